@@ -1,1 +1,18 @@
-//! placeholder
+//! Trajectory-tracking controllers for planar manipulators and their reference trajectories.
+//!
+//! [`Controller`] is the paper's adaptive RBF neural-network controller (GL-matrix form, eqs.
+//! 10-13 as corrected in `shared/MODEL.md`) in task or joint space, and the classical
+//! baselines (PD, PD + nominal gravity, nominal computed torque) on the same interface and in
+//! the same sliding-variable frame, so comparisons change one thing at a time.
+//!
+//! Lifecycle: built once from a validated [`nerve_config::CellConfig`] (every buffer allocated
+//! there), then [`Controller::step`] once per tick, which never allocates: the same object runs
+//! inside the offline simulator and, unchanged, inside the real-time controller process.
+
+mod controller;
+mod rbf;
+mod trajectory;
+
+pub use controller::{Controller, Robust, Telemetry};
+pub use rbf::RbfNetworks;
+pub use trajectory::Trajectory;

@@ -1,1 +1,17 @@
-//! placeholder
+//! What a run leaves behind: metrics, summary.json, the time series and plots.
+//!
+//! - [`Trace`]: the per-tick time series (preallocated, appendable inside a loop), written as
+//!   CSV (`timeseries.csv`);
+//! - [`metrics`]: tracking and torque metrics with shared/MODEL.md's definitions, the same for
+//!   offline, lockstep and realtime runs;
+//! - [`Summary`]: summary.json;
+//! - [`plots`]: PNG figures like the paper's figure 4 plus the tracking error on a log scale,
+//!   drawn with plotters and a bundled font, so no system font libraries are needed.
+
+pub mod metrics;
+pub mod plots;
+mod summary;
+mod trace;
+
+pub use summary::{SafeStop, SampleCounts, Summary, TimingSummary};
+pub use trace::{Field, RowMut, Trace};

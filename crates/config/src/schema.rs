@@ -1,0 +1,389 @@
+//! The file's shape. Field docs are the reference for cell authors (README points here).
+
+use serde::Deserialize;
+
+pub use crate::per_axis::PerAxis;
+
+/// A whole cell: robot, plant, controller, trajectory, loop and output settings.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CellConfig {
+    /// The cell's name: the config file's stem (not a key in the file).
+    #[serde(skip)]
+    pub name: String,
+    pub robot: RobotConfig,
+    #[serde(default)]
+    pub plant: PlantConfig,
+    pub controller: ControllerConfig,
+    pub trajectory: TrajectoryConfig,
+    #[serde(rename = "loop")]
+    pub timing: LoopConfig,
+    #[serde(default)]
+    pub output: OutputConfig,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RobotModel {
+    /// The paper's analytic two-link arm (point masses at the link tips).
+    TwoLink,
+    /// A planar chain of `mass.len()` links.
+    PlanarChain,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LinkShapeConfig {
+    /// Point mass at the distal end of each link.
+    #[default]
+    PointMass,
+    /// Thin uniform rods.
+    Uniform,
+}
+
+/// The real robot (what the plant simulates).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RobotConfig {
+    pub model: RobotModel,
+    /// Mass distribution of a planar chain (the two-link model is always point masses).
+    #[serde(default)]
+    pub links: LinkShapeConfig,
+    /// Link masses, kg, base to tip.
+    pub mass: Vec<f64>,
+    /// Link lengths, m.
+    pub length: Vec<f64>,
+    /// Gravitational acceleration along -y, m/s^2.
+    #[serde(default = "default_gravity")]
+    pub gravity: f64,
+    /// Initial joint angles, rad (q1 from the horizontal, the others relative).
+    pub q0: Vec<f64>,
+    /// Initial joint rates, rad/s (default zero).
+    #[serde(default)]
+    pub dq0: Option<Vec<f64>>,
+}
+
+fn default_gravity() -> f64 {
+    9.81
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum AdapterKind {
+    /// The built-in simulator.
+    #[default]
+    Sim,
+}
+
+/// The plant adapter and, for the simulator, the scenario.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PlantConfig {
+    #[serde(default)]
+    pub adapter: AdapterKind,
+    /// RK4 sub-steps per control period.
+    #[serde(default = "default_substeps")]
+    pub substeps: u32,
+    #[serde(default)]
+    pub friction: Option<FrictionConfig>,
+    #[serde(default)]
+    pub disturbance: Vec<DisturbanceConfig>,
+    #[serde(default)]
+    pub payload: Vec<PayloadConfig>,
+}
+
+impl Default for PlantConfig {
+    fn default() -> Self {
+        Self {
+            adapter: AdapterKind::Sim,
+            substeps: default_substeps(),
+            friction: None,
+            disturbance: Vec::new(),
+            payload: Vec::new(),
+        }
+    }
+}
+
+fn default_substeps() -> u32 {
+    4
+}
+
+/// Joint friction tau_f = viscous dq + coulomb sign(dq), opposing the motion.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FrictionConfig {
+    /// N m s/rad per joint.
+    #[serde(default)]
+    pub viscous: Option<PerAxis>,
+    /// N m per joint.
+    #[serde(default)]
+    pub coulomb: Option<PerAxis>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum DisturbanceKind {
+    /// `value` at all times.
+    Constant,
+    /// 0 before `at_s`, `value` from then on.
+    Step,
+    /// `amplitude * sin(omega_rad_s * t + phase_rad)`.
+    Sine,
+}
+
+/// An external torque added to one joint, evaluated continuously inside the integrator.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DisturbanceConfig {
+    /// Joint number, from 1.
+    pub joint: usize,
+    pub kind: DisturbanceKind,
+    /// N m (constant, step).
+    #[serde(default)]
+    pub value: Option<f64>,
+    /// s (step).
+    #[serde(default)]
+    pub at_s: Option<f64>,
+    /// N m (sine).
+    #[serde(default)]
+    pub amplitude: Option<f64>,
+    /// rad/s (sine).
+    #[serde(default)]
+    pub omega_rad_s: Option<f64>,
+    /// rad (sine, default 0).
+    #[serde(default)]
+    pub phase_rad: Option<f64>,
+}
+
+/// A link's mass changes at a time (a payload picked up or dropped); it takes effect at the
+/// first control tick at or after `at_s`.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PayloadConfig {
+    pub at_s: f64,
+    /// Link number, from 1.
+    pub link: usize,
+    /// The link's new mass, kg.
+    pub mass: f64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ControllerKind {
+    /// The paper's adaptive RBF neural-network controller (eqs. 10-13).
+    Rbf,
+    /// tau = Kp e + Kd de.
+    Pd,
+    /// PD plus the nominal model's gravity.
+    PdGravity,
+    /// Nominal-model computed torque in sliding-variable form:
+    /// M ddxr + C dxr + G + K r (+ robust term).
+    ComputedTorque,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Space {
+    /// End-effector position (two-joint arms).
+    Task,
+    /// Joint angles (any number of joints).
+    Joint,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RobustKind {
+    #[default]
+    None,
+    /// ks sign(r).
+    Sign,
+    /// ks sat(r / phi): a boundary layer of width phi.
+    BoundaryLayer,
+}
+
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ControllerConfig {
+    pub kind: ControllerKind,
+    pub space: Space,
+    /// Sliding-surface slope Lambda, per axis (rbf, computed_torque).
+    #[serde(default)]
+    pub lambda: Option<PerAxis>,
+    /// Gain K on r, per axis (rbf, computed_torque).
+    #[serde(default)]
+    pub k: Option<PerAxis>,
+    /// Robust term (rbf, computed_torque).
+    #[serde(default)]
+    pub robust: RobustKind,
+    /// Robust gain ks.
+    #[serde(default)]
+    pub ks: Option<f64>,
+    /// Boundary-layer width phi (robust = "boundary_layer").
+    #[serde(default)]
+    pub phi: Option<f64>,
+    /// Proportional gain per axis (pd, pd_gravity).
+    #[serde(default)]
+    pub kp: Option<PerAxis>,
+    /// Derivative gain per axis (pd, pd_gravity).
+    #[serde(default)]
+    pub kd: Option<PerAxis>,
+    /// The RBF networks (rbf).
+    #[serde(default)]
+    pub rbf: Option<RbfConfig>,
+    /// The controller's idea of the robot, where it differs from `[robot]` (model mismatch).
+    /// Used by the model-based controllers and by every task-space controller's kinematics.
+    #[serde(default)]
+    pub nominal: Option<NominalConfig>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum NetworkInputs {
+    /// s = x, z = [x; dx] (the textbook's choice).
+    Task,
+    /// s = q, z = [q; dq] (as the paper writes it).
+    Joint,
+}
+
+/// The three networks of the GL-matrix form: Mx_hat (theta), Cx_hat (alpha), Gx_hat (beta).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RbfConfig {
+    /// Hidden nodes per network.
+    pub nodes: usize,
+    /// Basis width b in h(v) = exp(-|v - c|^2 / b^2).
+    pub width: f64,
+    pub inputs: NetworkInputs,
+    /// Centres of the position inputs spread evenly over [from, to], one value per node,
+    /// shared by every position coordinate.
+    pub position_centres: [f64; 2],
+    /// The same for the velocity inputs of the C network.
+    pub velocity_centres: [f64; 2],
+    /// Adaptation gain Gamma of the M network.
+    pub gain_m: f64,
+    /// Adaptation gain Q of the C network.
+    pub gain_c: f64,
+    /// Adaptation gain N of the G network.
+    pub gain_g: f64,
+    /// sigma-modification: d(w) gets -gain * leakage * w (0 = off).
+    #[serde(default)]
+    pub leakage: f64,
+    /// Weight-norm projection: each network's weights are scaled back onto this Frobenius
+    /// norm when they exceed it (absent = off).
+    #[serde(default)]
+    pub max_weight_norm: Option<f64>,
+}
+
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct NominalConfig {
+    #[serde(default)]
+    pub mass: Option<Vec<f64>>,
+    #[serde(default)]
+    pub length: Option<Vec<f64>>,
+    #[serde(default)]
+    pub gravity: Option<f64>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TrajectoryKind {
+    /// Task-space circle: centre + radius (cos 2 pi f t, sin 2 pi f t).
+    Circle,
+    /// Joint-space sinusoids: offset + amplitude sin(2 pi f t + phase).
+    JointSine,
+    /// Minimum-jerk move from `start` to `goal` in the controller's space, then hold.
+    MinJerk,
+}
+
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrajectoryConfig {
+    pub kind: TrajectoryKind,
+    /// Circle centre, m.
+    #[serde(default)]
+    pub centre: Option<[f64; 2]>,
+    /// Circle radius, m.
+    #[serde(default)]
+    pub radius: Option<f64>,
+    /// Hz: a scalar for the circle, one per joint for joint sines.
+    #[serde(default)]
+    pub frequency_hz: Option<PerAxis>,
+    /// Joint sines: rad per joint.
+    #[serde(default)]
+    pub offset: Option<PerAxis>,
+    #[serde(default)]
+    pub amplitude: Option<PerAxis>,
+    #[serde(default)]
+    pub phase_rad: Option<PerAxis>,
+    /// Minimum jerk: start and goal in the controller's space, start time and duration.
+    #[serde(default)]
+    pub start: Option<Vec<f64>>,
+    #[serde(default)]
+    pub goal: Option<Vec<f64>>,
+    #[serde(default)]
+    pub start_s: Option<f64>,
+    #[serde(default)]
+    pub duration_s: Option<f64>,
+}
+
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LoopConfig {
+    /// Control rate, Hz.
+    pub rate_hz: f64,
+    /// Run length, s.
+    pub duration_s: f64,
+}
+
+impl LoopConfig {
+    /// Control period, s.
+    pub fn period_s(&self) -> f64 {
+        1.0 / self.rate_hz
+    }
+
+    /// Ticks in a run: t_k = k T for k in 0..cycles.
+    pub fn cycles(&self) -> u64 {
+        (self.duration_s * self.rate_hz).round() as u64
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct OutputConfig {
+    /// Where run directories go when `--out` is not given.
+    #[serde(default = "default_runs_dir")]
+    pub dir: String,
+    /// The error below which tracking counts as settled (m or rad).
+    #[serde(default = "default_settle_tolerance")]
+    pub settle_tolerance: f64,
+}
+
+impl Default for OutputConfig {
+    fn default() -> Self {
+        Self { dir: default_runs_dir(), settle_tolerance: default_settle_tolerance() }
+    }
+}
+
+fn default_runs_dir() -> String {
+    "runs".into()
+}
+
+fn default_settle_tolerance() -> f64 {
+    1e-3
+}
+
+impl CellConfig {
+    /// Number of joints of the robot.
+    pub fn joints(&self) -> usize {
+        self.robot.mass.len()
+    }
+
+    /// Dimension of the controller's space: 2 in task space, the joint count in joint space.
+    pub fn space_dim(&self) -> usize {
+        match self.controller.space {
+            Space::Task => 2,
+            Space::Joint => self.joints(),
+        }
+    }
+}

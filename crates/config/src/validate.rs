@@ -1,0 +1,363 @@
+//! Checks that serde's types cannot express: finiteness, ranges, array lengths against the
+//! joint count, which keys each kind needs, and a regular initial pose for task-space control.
+
+use nerve_model::MAX_JOINTS;
+
+use crate::schema::*;
+use crate::Problem;
+
+/// All problems of a parsed config (empty: valid).
+pub(crate) fn validate(cell: &CellConfig) -> Vec<Problem> {
+    let mut c = Checker::default();
+    let n = cell.joints();
+    robot(&mut c, &cell.robot);
+    plant(&mut c, &cell.plant, n);
+    controller(&mut c, cell, n);
+    trajectory(&mut c, cell);
+    let l = &cell.timing;
+    if c.positive("loop.rate_hz", l.rate_hz) && c.positive("loop.duration_s", l.duration_s) {
+        if l.cycles() == 0 {
+            c.fail("loop.duration_s", format!("shorter than one period at {} Hz", l.rate_hz));
+        }
+    }
+    c.positive("output.settle_tolerance", cell.output.settle_tolerance);
+    if cell.output.dir.trim().is_empty() {
+        c.fail("output.dir", "must not be empty");
+    }
+    c.problems
+}
+
+#[derive(Default)]
+struct Checker {
+    problems: Vec<Problem>,
+}
+
+impl Checker {
+    fn fail(&mut self, key: impl Into<String>, message: impl Into<String>) -> bool {
+        self.problems.push(Problem::new(key, message));
+        false
+    }
+
+    fn finite(&mut self, key: &str, v: f64) -> bool {
+        v.is_finite() || self.fail(key, format!("must be a finite number, got {v}"))
+    }
+
+    fn positive(&mut self, key: &str, v: f64) -> bool {
+        self.finite(key, v) && (v > 0.0 || self.fail(key, format!("must be > 0, got {v}")))
+    }
+
+    fn non_negative(&mut self, key: &str, v: f64) -> bool {
+        self.finite(key, v) && (v >= 0.0 || self.fail(key, format!("must be >= 0, got {v}")))
+    }
+
+    /// Each element with `check`; keys are `key[i]`.
+    fn each(&mut self, key: &str, values: &[f64], check: fn(&mut Self, &str, f64) -> bool) -> bool {
+        let mut ok = true;
+        for (i, &v) in values.iter().enumerate() {
+            ok &= check(self, &format!("{key}[{i}]"), v);
+        }
+        ok
+    }
+
+    fn length(&mut self, key: &str, len: usize, expected: usize, what: &str) -> bool {
+        len == expected
+            || self.fail(key, format!("has {len} values but {what} needs {expected}"))
+    }
+
+    fn per_axis(&mut self, key: &str, v: &PerAxis, n: usize, what: &str, check: fn(&mut Self, &str, f64) -> bool) {
+        if let PerAxis::Each(values) = v {
+            if !self.length(key, values.len(), n, what) {
+                return;
+            }
+        }
+        self.each(key, v.values(), check);
+    }
+
+    fn required<'a, T>(&mut self, key: &str, v: &'a Option<T>, why: &str) -> Option<&'a T> {
+        if v.is_none() {
+            self.fail(key, format!("missing: required {why}"));
+        }
+        v.as_ref()
+    }
+
+    fn unused<T>(&mut self, key: &str, v: &Option<T>, why: &str) {
+        if v.is_some() {
+            self.fail(key, format!("not used {why}; remove it"));
+        }
+    }
+}
+
+fn robot(c: &mut Checker, r: &RobotConfig) {
+    let n = r.mass.len();
+    if n == 0 {
+        c.fail("robot.mass", "needs one mass per link, got none");
+    } else if n > MAX_JOINTS {
+        c.fail("robot.mass", format!("{n} links; nerve supports at most {MAX_JOINTS}"));
+    }
+    if r.model == RobotModel::TwoLink && n != 2 {
+        c.fail("robot.mass", format!("model = \"two_link\" needs 2 masses, got {n}"));
+    }
+    if r.model == RobotModel::TwoLink && r.links != LinkShapeConfig::PointMass {
+        c.fail("robot.links", "model = \"two_link\" has point masses; use model = \"planar_chain\" for uniform links");
+    }
+    c.each("robot.mass", &r.mass, Checker::positive);
+    if c.length("robot.length", r.length.len(), n, "one per link (robot.mass)") {
+        c.each("robot.length", &r.length, Checker::positive);
+    }
+    c.non_negative("robot.gravity", r.gravity);
+    if c.length("robot.q0", r.q0.len(), n, "one per joint") {
+        c.each("robot.q0", &r.q0, Checker::finite);
+    }
+    if let Some(dq0) = &r.dq0 {
+        if c.length("robot.dq0", dq0.len(), n, "one per joint") {
+            c.each("robot.dq0", dq0, Checker::finite);
+        }
+    }
+}
+
+fn plant(c: &mut Checker, p: &PlantConfig, n: usize) {
+    if p.substeps == 0 || p.substeps > 1000 {
+        c.fail("plant.substeps", format!("must be 1 to 1000, got {}", p.substeps));
+    }
+    if let Some(f) = &p.friction {
+        if let Some(v) = &f.viscous {
+            c.per_axis("plant.friction.viscous", v, n, "one per joint", Checker::non_negative);
+        }
+        if let Some(v) = &f.coulomb {
+            c.per_axis("plant.friction.coulomb", v, n, "one per joint", Checker::non_negative);
+        }
+    }
+    for (i, d) in p.disturbance.iter().enumerate() {
+        let key = |field: &str| format!("plant.disturbance[{i}].{field}");
+        if d.joint == 0 || d.joint > n {
+            c.fail(key("joint"), format!("must name a joint 1 to {n}, got {}", d.joint));
+        }
+        let why = |kind: &str| format!("for kind = \"{kind}\"");
+        match d.kind {
+            DisturbanceKind::Constant | DisturbanceKind::Step => {
+                let kind = if d.kind == DisturbanceKind::Step { "step" } else { "constant" };
+                if let Some(v) = c.required(&key("value"), &d.value, &why(kind)) {
+                    c.finite(&key("value"), *v);
+                }
+                if d.kind == DisturbanceKind::Step {
+                    if let Some(t) = c.required(&key("at_s"), &d.at_s, &why(kind)) {
+                        c.non_negative(&key("at_s"), *t);
+                    }
+                } else {
+                    c.unused(&key("at_s"), &d.at_s, &why(kind));
+                }
+                c.unused(&key("amplitude"), &d.amplitude, &why(kind));
+                c.unused(&key("omega_rad_s"), &d.omega_rad_s, &why(kind));
+                c.unused(&key("phase_rad"), &d.phase_rad, &why(kind));
+            }
+            DisturbanceKind::Sine => {
+                if let Some(v) = c.required(&key("amplitude"), &d.amplitude, &why("sine")) {
+                    c.finite(&key("amplitude"), *v);
+                }
+                if let Some(v) = c.required(&key("omega_rad_s"), &d.omega_rad_s, &why("sine")) {
+                    c.non_negative(&key("omega_rad_s"), *v);
+                }
+                if let Some(v) = d.phase_rad {
+                    c.finite(&key("phase_rad"), v);
+                }
+                c.unused(&key("value"), &d.value, &why("sine"));
+                c.unused(&key("at_s"), &d.at_s, &why("sine"));
+            }
+        }
+    }
+    for (i, p) in p.payload.iter().enumerate() {
+        let key = |field: &str| format!("plant.payload[{i}].{field}");
+        c.non_negative(&key("at_s"), p.at_s);
+        if p.link == 0 || p.link > n {
+            c.fail(key("link"), format!("must name a link 1 to {n}, got {}", p.link));
+        }
+        c.positive(&key("mass"), p.mass);
+    }
+}
+
+fn controller(c: &mut Checker, cell: &CellConfig, n: usize) {
+    let ctl = &cell.controller;
+    let dim = cell.space_dim();
+    if ctl.space == Space::Task && n != 2 {
+        c.fail(
+            "controller.space",
+            format!("\"task\" needs a two-joint arm (the task space is the planar end-effector position), the robot has {n} joints; use space = \"joint\""),
+        );
+    }
+    let kind = match ctl.kind {
+        ControllerKind::Rbf => "rbf",
+        ControllerKind::Pd => "pd",
+        ControllerKind::PdGravity => "pd_gravity",
+        ControllerKind::ComputedTorque => "computed_torque",
+    };
+    let why = format!("by controller kind = \"{kind}\"");
+    let axes = "the controller's space";
+    let sliding = matches!(ctl.kind, ControllerKind::Rbf | ControllerKind::ComputedTorque);
+    if sliding {
+        if let Some(v) = c.required("controller.lambda", &ctl.lambda, &why) {
+            c.per_axis("controller.lambda", v, dim, axes, Checker::positive);
+        }
+        if let Some(v) = c.required("controller.k", &ctl.k, &why) {
+            c.per_axis("controller.k", v, dim, axes, Checker::non_negative);
+        }
+        match ctl.robust {
+            RobustKind::None => {
+                c.unused("controller.ks", &ctl.ks, "with robust = \"none\"");
+                c.unused("controller.phi", &ctl.phi, "with robust = \"none\"");
+            }
+            RobustKind::Sign | RobustKind::BoundaryLayer => {
+                if let Some(ks) = c.required("controller.ks", &ctl.ks, "with a robust term") {
+                    c.non_negative("controller.ks", *ks);
+                }
+                if ctl.robust == RobustKind::BoundaryLayer {
+                    if let Some(phi) = c.required("controller.phi", &ctl.phi, "for robust = \"boundary_layer\"") {
+                        c.positive("controller.phi", *phi);
+                    }
+                } else {
+                    c.unused("controller.phi", &ctl.phi, "with robust = \"sign\"");
+                }
+            }
+        }
+        c.unused("controller.kp", &ctl.kp, &why);
+        c.unused("controller.kd", &ctl.kd, &why);
+    } else {
+        if let Some(v) = c.required("controller.kp", &ctl.kp, &why) {
+            c.per_axis("controller.kp", v, dim, axes, Checker::non_negative);
+        }
+        if let Some(v) = c.required("controller.kd", &ctl.kd, &why) {
+            c.per_axis("controller.kd", v, dim, axes, Checker::non_negative);
+        }
+        c.unused("controller.lambda", &ctl.lambda, &why);
+        c.unused("controller.k", &ctl.k, &why);
+        c.unused("controller.ks", &ctl.ks, &why);
+        c.unused("controller.phi", &ctl.phi, &why);
+        if ctl.robust != RobustKind::None {
+            c.fail("controller.robust", format!("not used {why}; remove it"));
+        }
+    }
+    if ctl.kind == ControllerKind::Rbf {
+        if let Some(rbf) = c.required("controller.rbf", &ctl.rbf, "section [controller.rbf] for kind = \"rbf\"") {
+            rbf_section(c, rbf, ctl.space);
+        }
+    } else {
+        c.unused("controller.rbf", &ctl.rbf, &why);
+    }
+    if let Some(nom) = &ctl.nominal {
+        if let Some(m) = &nom.mass {
+            if c.length("controller.nominal.mass", m.len(), n, "one per link") {
+                c.each("controller.nominal.mass", m, Checker::positive);
+            }
+        }
+        if let Some(l) = &nom.length {
+            if c.length("controller.nominal.length", l.len(), n, "one per link") {
+                c.each("controller.nominal.length", l, Checker::positive);
+            }
+        }
+        if let Some(g) = nom.gravity {
+            c.non_negative("controller.nominal.gravity", g);
+        }
+    }
+    // The task-space controllers invert J at every tick: refuse to start on a singularity.
+    if ctl.space == Space::Task && n == 2 && cell.robot.q0.len() == 2 && cell.robot.q0[1].is_finite() {
+        let s2 = cell.robot.q0[1].sin();
+        if s2.abs() < 1e-3 {
+            c.fail(
+                "robot.q0",
+                format!(
+                    "singular initial pose for a task-space controller: q2 = {} rad gives det J = l1 l2 sin q2 = {:.2e}; bend the elbow",
+                    cell.robot.q0[1],
+                    cell.robot.length.first().unwrap_or(&1.0) * cell.robot.length.get(1).unwrap_or(&1.0) * s2
+                ),
+            );
+        }
+    }
+}
+
+fn rbf_section(c: &mut Checker, rbf: &RbfConfig, space: Space) {
+    if space == Space::Joint && rbf.inputs == NetworkInputs::Task {
+        c.fail("controller.rbf.inputs", "\"task\" inputs need controller.space = \"task\"; use \"joint\"");
+    }
+    if rbf.nodes == 0 || rbf.nodes > 1000 {
+        c.fail("controller.rbf.nodes", format!("must be 1 to 1000, got {}", rbf.nodes));
+    }
+    c.positive("controller.rbf.width", rbf.width);
+    c.each("controller.rbf.position_centres", &rbf.position_centres, Checker::finite);
+    c.each("controller.rbf.velocity_centres", &rbf.velocity_centres, Checker::finite);
+    c.non_negative("controller.rbf.gain_m", rbf.gain_m);
+    c.non_negative("controller.rbf.gain_c", rbf.gain_c);
+    c.non_negative("controller.rbf.gain_g", rbf.gain_g);
+    c.non_negative("controller.rbf.leakage", rbf.leakage);
+    if let Some(w) = rbf.max_weight_norm {
+        c.positive("controller.rbf.max_weight_norm", w);
+    }
+}
+
+fn trajectory(c: &mut Checker, cell: &CellConfig) {
+    let t = &cell.trajectory;
+    let (n, dim, space) = (cell.joints(), cell.space_dim(), cell.controller.space);
+    let kind = match t.kind {
+        TrajectoryKind::Circle => "circle",
+        TrajectoryKind::JointSine => "joint_sine",
+        TrajectoryKind::MinJerk => "min_jerk",
+    };
+    let why = format!("for trajectory kind = \"{kind}\"");
+    let (uses_circle, uses_sine, uses_min_jerk) = match t.kind {
+        TrajectoryKind::Circle => (true, false, false),
+        TrajectoryKind::JointSine => (false, true, false),
+        TrajectoryKind::MinJerk => (false, false, true),
+    };
+    if uses_circle && space != Space::Task {
+        c.fail("trajectory.kind", "\"circle\" is a task-space path; the controller's space is \"joint\"");
+    }
+    if uses_sine && space != Space::Joint {
+        c.fail("trajectory.kind", "\"joint_sine\" is a joint-space path; the controller's space is \"task\"");
+    }
+    let field = |c: &mut Checker, key: &str, present: bool, used: bool| -> bool {
+        match (present, used) {
+            (false, true) => c.fail(format!("trajectory.{key}"), format!("missing: required {why}")),
+            (true, false) => c.fail(format!("trajectory.{key}"), format!("not used {why}; remove it")),
+            (present, _) => present,
+        }
+    };
+    if field(c, "centre", t.centre.is_some(), uses_circle) {
+        c.each("trajectory.centre", t.centre.as_ref().unwrap(), Checker::finite);
+    }
+    if field(c, "radius", t.radius.is_some(), uses_circle) {
+        c.positive("trajectory.radius", t.radius.unwrap());
+    }
+    if field(c, "frequency_hz", t.frequency_hz.is_some(), uses_circle || uses_sine) {
+        let f = t.frequency_hz.as_ref().unwrap();
+        if uses_circle && !matches!(f, PerAxis::All(_)) {
+            c.fail("trajectory.frequency_hz", "a circle has one frequency: write a single number");
+        } else {
+            c.per_axis("trajectory.frequency_hz", f, n, "one per joint", Checker::non_negative);
+        }
+    }
+    for (key, v) in [("offset", &t.offset), ("amplitude", &t.amplitude)] {
+        if field(c, key, v.is_some(), uses_sine) {
+            c.per_axis(&format!("trajectory.{key}"), v.as_ref().unwrap(), n, "one per joint", Checker::finite);
+        }
+    }
+    if let Some(p) = &t.phase_rad {
+        if field(c, "phase_rad", true, uses_sine) {
+            c.per_axis("trajectory.phase_rad", p, n, "one per joint", Checker::finite);
+        }
+    }
+    for (key, v) in [("start", &t.start), ("goal", &t.goal)] {
+        if field(c, key, v.is_some(), uses_min_jerk) {
+            let v = v.as_ref().unwrap();
+            let k = format!("trajectory.{key}");
+            if c.length(&k, v.len(), dim, "the controller's space") {
+                c.each(&k, v, Checker::finite);
+            }
+        }
+    }
+    if let Some(s) = t.start_s {
+        if field(c, "start_s", true, uses_min_jerk) {
+            c.non_negative("trajectory.start_s", s);
+        }
+    }
+    if field(c, "duration_s", t.duration_s.is_some(), uses_min_jerk) {
+        c.positive("trajectory.duration_s", t.duration_s.unwrap());
+    }
+}
