@@ -27,7 +27,10 @@ pub struct Problem {
 
 impl Problem {
     pub fn new(key: impl Into<String>, message: impl Into<String>) -> Self {
-        Self { key: key.into(), message: message.into() }
+        Self {
+            key: key.into(),
+            message: message.into(),
+        }
     }
 }
 
@@ -35,8 +38,14 @@ impl Problem {
 /// problem.
 #[derive(Debug)]
 pub enum ConfigError {
-    Read { file: PathBuf, source: std::io::Error },
-    Invalid { file: PathBuf, problems: Vec<Problem> },
+    Read {
+        file: PathBuf,
+        source: std::io::Error,
+    },
+    Invalid {
+        file: PathBuf,
+        problems: Vec<Problem>,
+    },
 }
 
 impl ConfigError {
@@ -52,7 +61,11 @@ impl fmt::Display for ConfigError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
             ConfigError::Read { file, source } => {
-                write!(f, "{}: cannot read the cell config: {source}", file.display())
+                write!(
+                    f,
+                    "{}: cannot read the cell config: {source}",
+                    file.display()
+                )
             }
             ConfigError::Invalid { file, problems } => {
                 for (i, p) in problems.iter().enumerate() {
@@ -71,29 +84,130 @@ impl std::error::Error for ConfigError {}
 
 impl CellConfig {
     /// Reads, parses and validates a cell config file.
+    ///
+    /// A file may start with `extends = "other.toml"` or a list of such files (paths relative
+    /// to the file): they are loaded first, in order, and each later one, then this file, is
+    /// merged over them key by key: values and arrays replace, tables merge, except that a
+    /// table which sets `kind` replaces the base's table whole (a PD controller inherits no
+    /// RBF settings). A variant states only what differs from its base.
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
-        let text = std::fs::read_to_string(path)
-            .map_err(|source| ConfigError::Read { file: path.to_owned(), source })?;
-        let name = path.file_stem().map(|s| s.to_string_lossy().into_owned());
-        Self::parse(&text, name.as_deref().unwrap_or("cell"))
-            .map_err(|problems| ConfigError::Invalid { file: path.to_owned(), problems })
+        let name = path
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_else(|| "cell".into());
+        let text = read(path)?;
+        let invalid = |problems| ConfigError::Invalid {
+            file: path.to_owned(),
+            problems,
+        };
+        if !mentions_extends(&text) {
+            return Self::parse(&text, &name).map_err(invalid);
+        }
+        let merged = load_merged(path, &text, 0)?;
+        let cell: CellConfig = serde_path_to_error::deserialize(toml::Value::Table(merged))
+            .map_err(|e| invalid(vec![path_problem(e, None)]))?;
+        Self::finish(cell, &name).map_err(invalid)
     }
 
     /// Parses and validates config text; `name` is the cell's name (the file stem on load).
+    /// `extends` is only available through [`CellConfig::load`].
     pub fn parse(text: &str, name: &str) -> Result<Self, Vec<Problem>> {
         let de = toml::de::Deserializer::parse(text).map_err(|e| vec![syntax_problem(text, &e)])?;
-        let mut cell: CellConfig = serde_path_to_error::deserialize(de).map_err(|e| {
-            let key = e.path().to_string();
-            let inner = e.into_inner();
-            vec![Problem::new(
-                if key == "." { "(top level)".to_owned() } else { key },
-                describe_serde_error(text, &inner),
-            )]
-        })?;
+        let cell: CellConfig =
+            serde_path_to_error::deserialize(de).map_err(|e| vec![path_problem(e, Some(text))])?;
+        Self::finish(cell, name)
+    }
+
+    fn finish(mut cell: CellConfig, name: &str) -> Result<Self, Vec<Problem>> {
         cell.name = name.to_owned();
         let problems = validate::validate(&cell);
-        if problems.is_empty() { Ok(cell) } else { Err(problems) }
+        if problems.is_empty() {
+            Ok(cell)
+        } else {
+            Err(problems)
+        }
     }
+}
+
+const MAX_EXTENDS_DEPTH: usize = 8;
+
+fn read(path: &Path) -> Result<String, ConfigError> {
+    std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+        file: path.to_owned(),
+        source,
+    })
+}
+
+fn mentions_extends(text: &str) -> bool {
+    text.lines().any(|l| l.trim_start().starts_with("extends"))
+}
+
+/// The file's table with its `extends` chain merged in, base first.
+fn load_merged(path: &Path, text: &str, depth: usize) -> Result<toml::Table, ConfigError> {
+    let invalid = |key: &str, message: String| ConfigError::Invalid {
+        file: path.to_owned(),
+        problems: vec![Problem::new(key, message)],
+    };
+    let mut table: toml::Table =
+        toml::from_str(text).map_err(|e: toml::de::Error| ConfigError::Invalid {
+            file: path.to_owned(),
+            problems: vec![syntax_problem(text, &e)],
+        })?;
+    let Some(extends) = table.remove("extends") else {
+        return Ok(table);
+    };
+    let bases: Vec<&str> = match &extends {
+        toml::Value::String(s) => vec![s.as_str()],
+        toml::Value::Array(items) if items.iter().all(|v| v.is_str()) => {
+            items.iter().filter_map(|v| v.as_str()).collect()
+        }
+        _ => {
+            return Err(invalid(
+                "extends",
+                "must be a file path or a list of file paths".into(),
+            ));
+        }
+    };
+    if depth >= MAX_EXTENDS_DEPTH {
+        return Err(invalid(
+            "extends",
+            format!("more than {MAX_EXTENDS_DEPTH} levels deep (a cycle?)"),
+        ));
+    }
+    let mut merged = toml::Table::new();
+    for base in bases {
+        let base_path = path.parent().unwrap_or(Path::new(".")).join(base);
+        let base_text = read(&base_path)?;
+        merge(&mut merged, load_merged(&base_path, &base_text, depth + 1)?);
+    }
+    merge(&mut merged, table);
+    Ok(merged)
+}
+
+fn merge(base: &mut toml::Table, over: toml::Table) {
+    for (key, value) in over {
+        match (base.get_mut(&key), value) {
+            (Some(toml::Value::Table(b)), toml::Value::Table(o)) if !o.contains_key("kind") => {
+                merge(b, o)
+            }
+            (_, value) => {
+                base.insert(key, value);
+            }
+        }
+    }
+}
+
+fn path_problem(e: serde_path_to_error::Error<toml::de::Error>, text: Option<&str>) -> Problem {
+    let key = e.path().to_string();
+    let inner = e.into_inner();
+    Problem::new(
+        if key == "." {
+            "(top level)".to_owned()
+        } else {
+            key
+        },
+        describe_serde_error(text, &inner),
+    )
 }
 
 fn line_of(text: &str, offset: usize) -> usize {
@@ -101,15 +215,20 @@ fn line_of(text: &str, offset: usize) -> usize {
 }
 
 fn syntax_problem(text: &str, e: &toml::de::Error) -> Problem {
-    let at = e.span().map(|s| format!("line {}", line_of(text, s.start))).unwrap_or_default();
-    Problem::new(if at.is_empty() { "(syntax)".into() } else { at }, format!("invalid TOML: {}", e.message().trim()))
+    let at = e
+        .span()
+        .map(|s| format!("line {}", line_of(text, s.start)))
+        .unwrap_or_default();
+    Problem::new(
+        if at.is_empty() { "(syntax)".into() } else { at },
+        format!("invalid TOML: {}", e.message().trim()),
+    )
 }
 
-fn describe_serde_error(text: &str, e: &toml::de::Error) -> String {
+fn describe_serde_error(text: Option<&str>, e: &toml::de::Error) -> String {
     let message = e.message().trim().replace("unknown field", "unknown key");
-    match e.span() {
-        Some(s) => format!("{message} (line {})", line_of(text, s.start)),
-        None => message,
+    match (text, e.span()) {
+        (Some(text), Some(s)) => format!("{message} (line {})", line_of(text, s.start)),
+        _ => message,
     }
 }
-

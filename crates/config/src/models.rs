@@ -36,7 +36,11 @@ fn build(model: RobotModel, links: LinkShapeConfig, mass: &[f64], length: &[f64]
                 LinkShapeConfig::PointMass => LinkShape::PointMassAtTip,
                 LinkShapeConfig::Uniform => LinkShape::UniformRod,
             };
-            let links = mass.iter().zip(length).map(|(&m, &l)| PlanarLink::new(m, l, shape)).collect();
+            let links = mass
+                .iter()
+                .zip(length)
+                .map(|(&m, &l)| PlanarLink::new(m, l, shape))
+                .collect();
             Robot::Chain(PlanarChain::new(links, g))
         }
     }

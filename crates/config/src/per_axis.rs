@@ -2,8 +2,8 @@
 
 use std::fmt;
 
-use serde::de::{self, Deserializer, SeqAccess, Visitor};
 use serde::Deserialize;
+use serde::de::{self, Deserializer, SeqAccess, Visitor};
 
 /// `lambda = 15.0` (every axis) or `lambda = [15.0, 10.0]` (one per axis).
 #[derive(Debug, Clone, PartialEq)]

@@ -361,7 +361,10 @@ pub struct OutputConfig {
 
 impl Default for OutputConfig {
     fn default() -> Self {
-        Self { dir: default_runs_dir(), settle_tolerance: default_settle_tolerance() }
+        Self {
+            dir: default_runs_dir(),
+            settle_tolerance: default_settle_tolerance(),
+        }
     }
 }
 

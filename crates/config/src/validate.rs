@@ -3,8 +3,8 @@
 
 use nerve_model::MAX_JOINTS;
 
-use crate::schema::*;
 use crate::Problem;
+use crate::schema::*;
 
 /// All problems of a parsed config (empty: valid).
 pub(crate) fn validate(cell: &CellConfig) -> Vec<Problem> {
@@ -17,7 +17,10 @@ pub(crate) fn validate(cell: &CellConfig) -> Vec<Problem> {
     let l = &cell.timing;
     if c.positive("loop.rate_hz", l.rate_hz) && c.positive("loop.duration_s", l.duration_s) {
         if l.cycles() == 0 {
-            c.fail("loop.duration_s", format!("shorter than one period at {} Hz", l.rate_hz));
+            c.fail(
+                "loop.duration_s",
+                format!("shorter than one period at {} Hz", l.rate_hz),
+            );
         }
     }
     c.positive("output.settle_tolerance", cell.output.settle_tolerance);
@@ -60,11 +63,17 @@ impl Checker {
     }
 
     fn length(&mut self, key: &str, len: usize, expected: usize, what: &str) -> bool {
-        len == expected
-            || self.fail(key, format!("has {len} values but {what} needs {expected}"))
+        len == expected || self.fail(key, format!("has {len} values but {what} needs {expected}"))
     }
 
-    fn per_axis(&mut self, key: &str, v: &PerAxis, n: usize, what: &str, check: fn(&mut Self, &str, f64) -> bool) {
+    fn per_axis(
+        &mut self,
+        key: &str,
+        v: &PerAxis,
+        n: usize,
+        what: &str,
+        check: fn(&mut Self, &str, f64) -> bool,
+    ) {
         if let PerAxis::Each(values) = v {
             if !self.length(key, values.len(), n, what) {
                 return;
@@ -92,16 +101,30 @@ fn robot(c: &mut Checker, r: &RobotConfig) {
     if n == 0 {
         c.fail("robot.mass", "needs one mass per link, got none");
     } else if n > MAX_JOINTS {
-        c.fail("robot.mass", format!("{n} links; nerve supports at most {MAX_JOINTS}"));
+        c.fail(
+            "robot.mass",
+            format!("{n} links; nerve supports at most {MAX_JOINTS}"),
+        );
     }
     if r.model == RobotModel::TwoLink && n != 2 {
-        c.fail("robot.mass", format!("model = \"two_link\" needs 2 masses, got {n}"));
+        c.fail(
+            "robot.mass",
+            format!("model = \"two_link\" needs 2 masses, got {n}"),
+        );
     }
     if r.model == RobotModel::TwoLink && r.links != LinkShapeConfig::PointMass {
-        c.fail("robot.links", "model = \"two_link\" has point masses; use model = \"planar_chain\" for uniform links");
+        c.fail(
+            "robot.links",
+            "model = \"two_link\" has point masses; use model = \"planar_chain\" for uniform links",
+        );
     }
     c.each("robot.mass", &r.mass, Checker::positive);
-    if c.length("robot.length", r.length.len(), n, "one per link (robot.mass)") {
+    if c.length(
+        "robot.length",
+        r.length.len(),
+        n,
+        "one per link (robot.mass)",
+    ) {
         c.each("robot.length", &r.length, Checker::positive);
     }
     c.non_negative("robot.gravity", r.gravity);
@@ -117,25 +140,47 @@ fn robot(c: &mut Checker, r: &RobotConfig) {
 
 fn plant(c: &mut Checker, p: &PlantConfig, n: usize) {
     if p.substeps == 0 || p.substeps > 1000 {
-        c.fail("plant.substeps", format!("must be 1 to 1000, got {}", p.substeps));
+        c.fail(
+            "plant.substeps",
+            format!("must be 1 to 1000, got {}", p.substeps),
+        );
     }
     if let Some(f) = &p.friction {
         if let Some(v) = &f.viscous {
-            c.per_axis("plant.friction.viscous", v, n, "one per joint", Checker::non_negative);
+            c.per_axis(
+                "plant.friction.viscous",
+                v,
+                n,
+                "one per joint",
+                Checker::non_negative,
+            );
         }
         if let Some(v) = &f.coulomb {
-            c.per_axis("plant.friction.coulomb", v, n, "one per joint", Checker::non_negative);
+            c.per_axis(
+                "plant.friction.coulomb",
+                v,
+                n,
+                "one per joint",
+                Checker::non_negative,
+            );
         }
     }
     for (i, d) in p.disturbance.iter().enumerate() {
         let key = |field: &str| format!("plant.disturbance[{i}].{field}");
         if d.joint == 0 || d.joint > n {
-            c.fail(key("joint"), format!("must name a joint 1 to {n}, got {}", d.joint));
+            c.fail(
+                key("joint"),
+                format!("must name a joint 1 to {n}, got {}", d.joint),
+            );
         }
         let why = |kind: &str| format!("for kind = \"{kind}\"");
         match d.kind {
             DisturbanceKind::Constant | DisturbanceKind::Step => {
-                let kind = if d.kind == DisturbanceKind::Step { "step" } else { "constant" };
+                let kind = if d.kind == DisturbanceKind::Step {
+                    "step"
+                } else {
+                    "constant"
+                };
                 if let Some(v) = c.required(&key("value"), &d.value, &why(kind)) {
                     c.finite(&key("value"), *v);
                 }
@@ -169,7 +214,10 @@ fn plant(c: &mut Checker, p: &PlantConfig, n: usize) {
         let key = |field: &str| format!("plant.payload[{i}].{field}");
         c.non_negative(&key("at_s"), p.at_s);
         if p.link == 0 || p.link > n {
-            c.fail(key("link"), format!("must name a link 1 to {n}, got {}", p.link));
+            c.fail(
+                key("link"),
+                format!("must name a link 1 to {n}, got {}", p.link),
+            );
         }
         c.positive(&key("mass"), p.mass);
     }
@@ -192,7 +240,10 @@ fn controller(c: &mut Checker, cell: &CellConfig, n: usize) {
     };
     let why = format!("by controller kind = \"{kind}\"");
     let axes = "the controller's space";
-    let sliding = matches!(ctl.kind, ControllerKind::Rbf | ControllerKind::ComputedTorque);
+    let sliding = matches!(
+        ctl.kind,
+        ControllerKind::Rbf | ControllerKind::ComputedTorque
+    );
     if sliding {
         if let Some(v) = c.required("controller.lambda", &ctl.lambda, &why) {
             c.per_axis("controller.lambda", v, dim, axes, Checker::positive);
@@ -210,7 +261,11 @@ fn controller(c: &mut Checker, cell: &CellConfig, n: usize) {
                     c.non_negative("controller.ks", *ks);
                 }
                 if ctl.robust == RobustKind::BoundaryLayer {
-                    if let Some(phi) = c.required("controller.phi", &ctl.phi, "for robust = \"boundary_layer\"") {
+                    if let Some(phi) = c.required(
+                        "controller.phi",
+                        &ctl.phi,
+                        "for robust = \"boundary_layer\"",
+                    ) {
                         c.positive("controller.phi", *phi);
                     }
                 } else {
@@ -236,7 +291,11 @@ fn controller(c: &mut Checker, cell: &CellConfig, n: usize) {
         }
     }
     if ctl.kind == ControllerKind::Rbf {
-        if let Some(rbf) = c.required("controller.rbf", &ctl.rbf, "section [controller.rbf] for kind = \"rbf\"") {
+        if let Some(rbf) = c.required(
+            "controller.rbf",
+            &ctl.rbf,
+            "section [controller.rbf] for kind = \"rbf\"",
+        ) {
             rbf_section(c, rbf, ctl.space);
         }
     } else {
@@ -258,7 +317,11 @@ fn controller(c: &mut Checker, cell: &CellConfig, n: usize) {
         }
     }
     // The task-space controllers invert J at every tick: refuse to start on a singularity.
-    if ctl.space == Space::Task && n == 2 && cell.robot.q0.len() == 2 && cell.robot.q0[1].is_finite() {
+    if ctl.space == Space::Task
+        && n == 2
+        && cell.robot.q0.len() == 2
+        && cell.robot.q0[1].is_finite()
+    {
         let s2 = cell.robot.q0[1].sin();
         if s2.abs() < 1e-3 {
             c.fail(
@@ -275,14 +338,28 @@ fn controller(c: &mut Checker, cell: &CellConfig, n: usize) {
 
 fn rbf_section(c: &mut Checker, rbf: &RbfConfig, space: Space) {
     if space == Space::Joint && rbf.inputs == NetworkInputs::Task {
-        c.fail("controller.rbf.inputs", "\"task\" inputs need controller.space = \"task\"; use \"joint\"");
+        c.fail(
+            "controller.rbf.inputs",
+            "\"task\" inputs need controller.space = \"task\"; use \"joint\"",
+        );
     }
     if rbf.nodes == 0 || rbf.nodes > 1000 {
-        c.fail("controller.rbf.nodes", format!("must be 1 to 1000, got {}", rbf.nodes));
+        c.fail(
+            "controller.rbf.nodes",
+            format!("must be 1 to 1000, got {}", rbf.nodes),
+        );
     }
     c.positive("controller.rbf.width", rbf.width);
-    c.each("controller.rbf.position_centres", &rbf.position_centres, Checker::finite);
-    c.each("controller.rbf.velocity_centres", &rbf.velocity_centres, Checker::finite);
+    c.each(
+        "controller.rbf.position_centres",
+        &rbf.position_centres,
+        Checker::finite,
+    );
+    c.each(
+        "controller.rbf.velocity_centres",
+        &rbf.velocity_centres,
+        Checker::finite,
+    );
     c.non_negative("controller.rbf.gain_m", rbf.gain_m);
     c.non_negative("controller.rbf.gain_c", rbf.gain_c);
     c.non_negative("controller.rbf.gain_g", rbf.gain_g);
@@ -307,40 +384,82 @@ fn trajectory(c: &mut Checker, cell: &CellConfig) {
         TrajectoryKind::MinJerk => (false, false, true),
     };
     if uses_circle && space != Space::Task {
-        c.fail("trajectory.kind", "\"circle\" is a task-space path; the controller's space is \"joint\"");
+        c.fail(
+            "trajectory.kind",
+            "\"circle\" is a task-space path; the controller's space is \"joint\"",
+        );
     }
     if uses_sine && space != Space::Joint {
-        c.fail("trajectory.kind", "\"joint_sine\" is a joint-space path; the controller's space is \"task\"");
+        c.fail(
+            "trajectory.kind",
+            "\"joint_sine\" is a joint-space path; the controller's space is \"task\"",
+        );
     }
     let field = |c: &mut Checker, key: &str, present: bool, used: bool| -> bool {
         match (present, used) {
-            (false, true) => c.fail(format!("trajectory.{key}"), format!("missing: required {why}")),
-            (true, false) => c.fail(format!("trajectory.{key}"), format!("not used {why}; remove it")),
+            (false, true) => c.fail(
+                format!("trajectory.{key}"),
+                format!("missing: required {why}"),
+            ),
+            (true, false) => c.fail(
+                format!("trajectory.{key}"),
+                format!("not used {why}; remove it"),
+            ),
             (present, _) => present,
         }
     };
     if field(c, "centre", t.centre.is_some(), uses_circle) {
-        c.each("trajectory.centre", t.centre.as_ref().unwrap(), Checker::finite);
+        c.each(
+            "trajectory.centre",
+            t.centre.as_ref().unwrap(),
+            Checker::finite,
+        );
     }
     if field(c, "radius", t.radius.is_some(), uses_circle) {
         c.positive("trajectory.radius", t.radius.unwrap());
     }
-    if field(c, "frequency_hz", t.frequency_hz.is_some(), uses_circle || uses_sine) {
+    if field(
+        c,
+        "frequency_hz",
+        t.frequency_hz.is_some(),
+        uses_circle || uses_sine,
+    ) {
         let f = t.frequency_hz.as_ref().unwrap();
         if uses_circle && !matches!(f, PerAxis::All(_)) {
-            c.fail("trajectory.frequency_hz", "a circle has one frequency: write a single number");
+            c.fail(
+                "trajectory.frequency_hz",
+                "a circle has one frequency: write a single number",
+            );
         } else {
-            c.per_axis("trajectory.frequency_hz", f, n, "one per joint", Checker::non_negative);
+            c.per_axis(
+                "trajectory.frequency_hz",
+                f,
+                n,
+                "one per joint",
+                Checker::non_negative,
+            );
         }
     }
     for (key, v) in [("offset", &t.offset), ("amplitude", &t.amplitude)] {
         if field(c, key, v.is_some(), uses_sine) {
-            c.per_axis(&format!("trajectory.{key}"), v.as_ref().unwrap(), n, "one per joint", Checker::finite);
+            c.per_axis(
+                &format!("trajectory.{key}"),
+                v.as_ref().unwrap(),
+                n,
+                "one per joint",
+                Checker::finite,
+            );
         }
     }
     if let Some(p) = &t.phase_rad {
         if field(c, "phase_rad", true, uses_sine) {
-            c.per_axis("trajectory.phase_rad", p, n, "one per joint", Checker::finite);
+            c.per_axis(
+                "trajectory.phase_rad",
+                p,
+                n,
+                "one per joint",
+                Checker::finite,
+            );
         }
     }
     for (key, v) in [("start", &t.start), ("goal", &t.goal)] {

@@ -17,7 +17,7 @@
 
 use nalgebra::{DMatrix, DVector};
 use nerve_config::{CellConfig, ControllerKind, NetworkInputs, RobustKind, Space};
-use nerve_model::{task_space_dynamics, Manipulator, Robot};
+use nerve_model::{Manipulator, Robot, task_space_dynamics};
 
 use crate::rbf::RbfNetworks;
 use crate::trajectory::Trajectory;
@@ -36,7 +36,15 @@ impl Robust {
         match *self {
             Robust::None => 0.0,
             // sign(0) = 0: no push when exactly on the surface.
-            Robust::Sign { ks } => ks * if r > 0.0 { 1.0 } else if r < 0.0 { -1.0 } else { 0.0 },
+            Robust::Sign { ks } => {
+                ks * if r > 0.0 {
+                    1.0
+                } else if r < 0.0 {
+                    -1.0
+                } else {
+                    0.0
+                }
+            }
             Robust::BoundaryLayer { ks, phi } => ks * (r / phi).clamp(-1.0, 1.0),
         }
     }
@@ -125,20 +133,37 @@ impl Controller {
     pub fn from_config(cell: &CellConfig) -> Self {
         let ctl = &cell.controller;
         let (n, dim) = (cell.joints(), cell.space_dim());
-        let gains = |g: &Option<nerve_config::PerAxis>| g.as_ref().map(|g| g.resolve(dim)).unwrap_or_else(|| vec![0.0; dim]);
+        let gains = |g: &Option<nerve_config::PerAxis>| {
+            g.as_ref()
+                .map(|g| g.resolve(dim))
+                .unwrap_or_else(|| vec![0.0; dim])
+        };
         let robust = match ctl.robust {
             RobustKind::None => Robust::None,
-            RobustKind::Sign => Robust::Sign { ks: ctl.ks.unwrap_or(0.0) },
-            RobustKind::BoundaryLayer => Robust::BoundaryLayer { ks: ctl.ks.unwrap_or(0.0), phi: ctl.phi.unwrap_or(1.0) },
+            RobustKind::Sign => Robust::Sign {
+                ks: ctl.ks.unwrap_or(0.0),
+            },
+            RobustKind::BoundaryLayer => Robust::BoundaryLayer {
+                ks: ctl.ks.unwrap_or(0.0),
+                phi: ctl.phi.unwrap_or(1.0),
+            },
         };
-        let inputs = ctl.rbf.as_ref().map(|r| r.inputs).unwrap_or(NetworkInputs::Joint);
+        let inputs = ctl
+            .rbf
+            .as_ref()
+            .map(|r| r.inputs)
+            .unwrap_or(NetworkInputs::Joint);
         // Task inputs are the 2-D end-effector position; joint inputs are the n joint angles.
         let s_dim = match inputs {
             NetworkInputs::Task => 2,
             NetworkInputs::Joint => n,
         };
         let networks = match ctl.kind {
-            ControllerKind::Rbf => Some(RbfNetworks::new(ctl.rbf.as_ref().expect("validated"), dim, s_dim)),
+            ControllerKind::Rbf => Some(RbfNetworks::new(
+                ctl.rbf.as_ref().expect("validated"),
+                dim,
+                s_dim,
+            )),
             _ => None,
         };
         Self {
@@ -201,7 +226,9 @@ impl Controller {
     /// One control tick at time `t` on the measured joint state: writes the joint torque
     /// `tau`, then (rbf) advances the weights by one period. Allocation-free.
     pub fn step(&mut self, t: f64, q: &DVector<f64>, dq: &DVector<f64>, tau: &mut DVector<f64>) {
-        let Self { ws, telemetry: tm, .. } = self;
+        let Self {
+            ws, telemetry: tm, ..
+        } = self;
         let dim = tm.e.len();
 
         // Where the arm is, in the controller's space.
@@ -221,7 +248,8 @@ impl Controller {
         }
 
         // Errors and the sliding variable (paper eq. 10).
-        self.reference.sample(t, &mut tm.pd, &mut ws.dpd, &mut ws.ddpd);
+        self.reference
+            .sample(t, &mut tm.pd, &mut ws.dpd, &mut ws.ddpd);
         for i in 0..dim {
             tm.e[i] = tm.pd[i] - tm.p[i];
             tm.de[i] = ws.dpd[i] - tm.dp[i];
@@ -261,7 +289,8 @@ impl Controller {
                     }
                     // At a singular pose the transform is undefined: keep the last estimates.
                     Space::Task => {
-                        if let Some(task) = task_space_dynamics(&ws.m, &ws.c, &ws.g, &ws.j, &ws.dj) {
+                        if let Some(task) = task_space_dynamics(&ws.m, &ws.c, &ws.g, &ws.j, &ws.dj)
+                        {
                             for a in 0..2 {
                                 for b in 0..2 {
                                     tm.m_hat[(a, b)] = task.mx[(a, b)];
@@ -277,7 +306,10 @@ impl Controller {
         }
 
         // The law (paper eq. 11 for rbf).
-        let sliding = matches!(self.kind, ControllerKind::Rbf | ControllerKind::ComputedTorque);
+        let sliding = matches!(
+            self.kind,
+            ControllerKind::Rbf | ControllerKind::ComputedTorque
+        );
         for a in 0..dim {
             tm.tau_space[a] = if sliding {
                 let mut model = tm.g_hat[a];
@@ -286,7 +318,11 @@ impl Controller {
                 }
                 model + self.k[a] * tm.r[a] + self.robust.apply(tm.r[a])
             } else {
-                let gravity = if self.kind == ControllerKind::PdGravity { tm.g_hat[a] } else { 0.0 };
+                let gravity = if self.kind == ControllerKind::PdGravity {
+                    tm.g_hat[a]
+                } else {
+                    0.0
+                };
                 gravity + self.kp[a] * tm.e[a] + self.kd[a] * tm.de[a]
             };
         }

@@ -52,9 +52,14 @@ impl RbfNetworks {
     /// Networks with `dim` outputs over inputs s of `s_dim` coordinates (z = [s; ds]).
     pub fn new(cfg: &RbfConfig, dim: usize, s_dim: usize) -> Self {
         let nodes = cfg.nodes;
-        let centres_s = DMatrix::from_fn(nodes, s_dim, |i, _| spread(cfg.position_centres, i, nodes));
+        let centres_s =
+            DMatrix::from_fn(nodes, s_dim, |i, _| spread(cfg.position_centres, i, nodes));
         let centres_z = DMatrix::from_fn(nodes, 2 * s_dim, |i, c| {
-            let range = if c < s_dim { cfg.position_centres } else { cfg.velocity_centres };
+            let range = if c < s_dim {
+                cfg.position_centres
+            } else {
+                cfg.velocity_centres
+            };
             spread(range, i, nodes)
         });
         Self {
@@ -99,7 +104,8 @@ impl RbfNetworks {
         Self::basis(&self.centres_s, s, self.inv_width_sq, &mut self.xi);
         Self::basis(&self.centres_z, z, self.inv_width_sq, &mut self.zeta);
         let (m, nodes) = (self.dim, self.nodes);
-        let dot = |w: &[f64], h: &DVector<f64>| w.iter().zip(h.iter()).map(|(a, b)| a * b).sum::<f64>();
+        let dot =
+            |w: &[f64], h: &DVector<f64>| w.iter().zip(h.iter()).map(|(a, b)| a * b).sum::<f64>();
         for k in 0..m {
             for j in 0..m {
                 let at = (k * m + j) * nodes;
@@ -144,7 +150,11 @@ impl RbfNetworks {
 
     /// Frobenius norms of the theta (M), alpha (C) and beta (G) weights.
     pub fn weight_norms(&self) -> [f64; 3] {
-        [frobenius(&self.theta), frobenius(&self.alpha), frobenius(&self.beta)]
+        [
+            frobenius(&self.theta),
+            frobenius(&self.alpha),
+            frobenius(&self.beta),
+        ]
     }
 }
 

@@ -9,11 +9,25 @@ use nerve_config::{CellConfig, TrajectoryKind};
 #[derive(Debug, Clone, PartialEq)]
 pub enum Trajectory {
     /// centre + radius (cos wt, sin wt), w = 2 pi f: the paper's path.
-    Circle { centre: [f64; 2], radius: f64, omega: f64 },
+    Circle {
+        centre: [f64; 2],
+        radius: f64,
+        omega: f64,
+    },
     /// offset_i + amplitude_i sin(w_i t + phase_i) per joint.
-    JointSine { offset: Vec<f64>, amplitude: Vec<f64>, omega: Vec<f64>, phase: Vec<f64> },
+    JointSine {
+        offset: Vec<f64>,
+        amplitude: Vec<f64>,
+        omega: Vec<f64>,
+        phase: Vec<f64>,
+    },
     /// Minimum-jerk blend start -> goal over [start_s, start_s + duration_s], held outside it.
-    MinJerk { start: Vec<f64>, goal: Vec<f64>, start_s: f64, duration_s: f64 },
+    MinJerk {
+        start: Vec<f64>,
+        goal: Vec<f64>,
+        start_s: f64,
+        duration_s: f64,
+    },
 }
 
 impl Trajectory {
@@ -30,8 +44,19 @@ impl Trajectory {
             TrajectoryKind::JointSine => Trajectory::JointSine {
                 offset: t.offset.as_ref().expect("validated").resolve(n),
                 amplitude: t.amplitude.as_ref().expect("validated").resolve(n),
-                omega: t.frequency_hz.as_ref().expect("validated").resolve(n).iter().map(|f| TAU * f).collect(),
-                phase: t.phase_rad.as_ref().map(|p| p.resolve(n)).unwrap_or_else(|| vec![0.0; n]),
+                omega: t
+                    .frequency_hz
+                    .as_ref()
+                    .expect("validated")
+                    .resolve(n)
+                    .iter()
+                    .map(|f| TAU * f)
+                    .collect(),
+                phase: t
+                    .phase_rad
+                    .as_ref()
+                    .map(|p| p.resolve(n))
+                    .unwrap_or_else(|| vec![0.0; n]),
             },
             TrajectoryKind::MinJerk => Trajectory::MinJerk {
                 start: t.start.clone().expect("validated"),
@@ -52,9 +77,19 @@ impl Trajectory {
     }
 
     /// Writes the desired position, velocity and acceleration at time `t`.
-    pub fn sample(&self, t: f64, p: &mut DVector<f64>, dp: &mut DVector<f64>, ddp: &mut DVector<f64>) {
+    pub fn sample(
+        &self,
+        t: f64,
+        p: &mut DVector<f64>,
+        dp: &mut DVector<f64>,
+        ddp: &mut DVector<f64>,
+    ) {
         match self {
-            Trajectory::Circle { centre, radius, omega } => {
+            Trajectory::Circle {
+                centre,
+                radius,
+                omega,
+            } => {
                 let (s, c) = (omega * t).sin_cos();
                 let (r, w) = (*radius, *omega);
                 p[0] = centre[0] + r * c;
@@ -64,7 +99,12 @@ impl Trajectory {
                 ddp[0] = -r * w * w * c;
                 ddp[1] = -r * w * w * s;
             }
-            Trajectory::JointSine { offset, amplitude, omega, phase } => {
+            Trajectory::JointSine {
+                offset,
+                amplitude,
+                omega,
+                phase,
+            } => {
                 for i in 0..offset.len() {
                     let (s, c) = (omega[i] * t + phase[i]).sin_cos();
                     p[i] = offset[i] + amplitude[i] * s;
@@ -72,15 +112,28 @@ impl Trajectory {
                     ddp[i] = -amplitude[i] * omega[i] * omega[i] * s;
                 }
             }
-            Trajectory::MinJerk { start, goal, start_s, duration_s } => {
+            Trajectory::MinJerk {
+                start,
+                goal,
+                start_s,
+                duration_s,
+            } => {
                 let d = *duration_s;
                 let tau = ((t - start_s) / d).clamp(0.0, 1.0);
                 let moving = t > *start_s && t < start_s + d;
                 // s(tau) = 10 tau^3 - 15 tau^4 + 6 tau^5 and its derivatives in t.
                 let (t2, t3) = (tau * tau, tau * tau * tau);
                 let s = t3 * (10.0 - 15.0 * tau + 6.0 * t2);
-                let ds = if moving { 30.0 * t2 * (1.0 - tau) * (1.0 - tau) / d } else { 0.0 };
-                let dds = if moving { 60.0 * tau * (1.0 - tau) * (1.0 - 2.0 * tau) / (d * d) } else { 0.0 };
+                let ds = if moving {
+                    30.0 * t2 * (1.0 - tau) * (1.0 - tau) / d
+                } else {
+                    0.0
+                };
+                let dds = if moving {
+                    60.0 * tau * (1.0 - tau) * (1.0 - 2.0 * tau) / (d * d)
+                } else {
+                    0.0
+                };
                 for i in 0..start.len() {
                     let delta = goal[i] - start[i];
                     p[i] = start[i] + delta * s;

@@ -1,0 +1,359 @@
+//! The simulated plant: the true robot integrated with fixed-step RK4 under a zero-order-hold
+//! torque, plus the scenario (friction, disturbance torques, payload changes).
+//!
+//! Per control period T the applied torque is held constant and the state is advanced in
+//! `substeps` RK4 steps of T / substeps. Disturbances are functions of continuous time, so
+//! the integrator sees them inside the period; payload changes are discrete and take effect
+//! at the first tick at or after their time (shared/MODEL.md's discretisation).
+
+use nalgebra::{DMatrix, DVector};
+use nerve_config::{CellConfig, DisturbanceKind};
+use nerve_model::{Manipulator, Robot, cholesky_solve_in_place};
+
+/// The interface every plant offers the loop: the simulator here, drive adapters later.
+pub trait Plant {
+    /// Number of joints.
+    fn joints(&self) -> usize;
+    /// Measured joint angles and rates at the current tick.
+    fn state(&self) -> (&DVector<f64>, &DVector<f64>);
+    /// Applies `tau` over one period and advances to the next tick.
+    fn step(&mut self, tau: &DVector<f64>) -> Result<(), PlantError>;
+}
+
+/// Why the plant cannot go on.
+#[derive(Debug, Clone, PartialEq)]
+pub enum PlantError {
+    /// The integrated state became non-finite (the arm was driven unstable).
+    NonFiniteState { t_s: f64 },
+    /// The inertia matrix lost positive definiteness (non-physical parameters).
+    SingularInertia { t_s: f64 },
+}
+
+impl std::fmt::Display for PlantError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            PlantError::NonFiniteState { t_s } => {
+                write!(
+                    f,
+                    "the simulated state became non-finite at t = {t_s:.4} s (the loop went unstable)"
+                )
+            }
+            PlantError::SingularInertia { t_s } => {
+                write!(
+                    f,
+                    "the inertia matrix is not positive definite at t = {t_s:.4} s"
+                )
+            }
+        }
+    }
+}
+
+impl std::error::Error for PlantError {}
+
+/// An external torque on one joint.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Disturbance {
+    Constant {
+        joint: usize,
+        value: f64,
+    },
+    Step {
+        joint: usize,
+        at_s: f64,
+        value: f64,
+    },
+    Sine {
+        joint: usize,
+        amplitude: f64,
+        omega: f64,
+        phase: f64,
+    },
+}
+
+impl Disturbance {
+    fn add_to(&self, t: f64, tau: &mut DVector<f64>) {
+        match *self {
+            Disturbance::Constant { joint, value } => tau[joint] += value,
+            Disturbance::Step { joint, at_s, value } => {
+                if t >= at_s {
+                    tau[joint] += value
+                }
+            }
+            Disturbance::Sine {
+                joint,
+                amplitude,
+                omega,
+                phase,
+            } => tau[joint] += amplitude * (omega * t + phase).sin(),
+        }
+    }
+}
+
+/// A link mass change at a time (0-based link).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PayloadChange {
+    pub at_s: f64,
+    pub link: usize,
+    pub mass: f64,
+}
+
+#[derive(Debug, Clone)]
+pub struct SimPlant {
+    robot: Robot,
+    q: DVector<f64>,
+    dq: DVector<f64>,
+    tick: u64,
+    rate_hz: f64,
+    substeps: u32,
+    viscous: Vec<f64>,
+    coulomb: Vec<f64>,
+    disturbances: Vec<Disturbance>,
+    /// Sorted by time; `next_payload` indexes the first not yet applied.
+    payloads: Vec<PayloadChange>,
+    next_payload: usize,
+    scratch: Rk4Scratch,
+}
+
+#[derive(Debug, Clone)]
+struct Rk4Scratch {
+    kq: [DVector<f64>; 4],
+    kdq: [DVector<f64>; 4],
+    q: DVector<f64>,
+    dq: DVector<f64>,
+    m: DMatrix<f64>,
+    h: DVector<f64>,
+}
+
+impl SimPlant {
+    /// The plant of a validated cell config, at its initial state (t = 0).
+    pub fn from_config(cell: &CellConfig) -> Self {
+        let n = cell.joints();
+        let p = &cell.plant;
+        let friction =
+            |pick: fn(&nerve_config::FrictionConfig) -> &Option<nerve_config::PerAxis>| {
+                p.friction
+                    .as_ref()
+                    .and_then(|f| pick(f).as_ref())
+                    .map(|v| v.resolve(n))
+                    .unwrap_or_else(|| vec![0.0; n])
+            };
+        let disturbances = p
+            .disturbance
+            .iter()
+            .map(|d| {
+                let joint = d.joint - 1;
+                match d.kind {
+                    DisturbanceKind::Constant => Disturbance::Constant {
+                        joint,
+                        value: d.value.unwrap_or(0.0),
+                    },
+                    DisturbanceKind::Step => Disturbance::Step {
+                        joint,
+                        at_s: d.at_s.unwrap_or(0.0),
+                        value: d.value.unwrap_or(0.0),
+                    },
+                    DisturbanceKind::Sine => Disturbance::Sine {
+                        joint,
+                        amplitude: d.amplitude.unwrap_or(0.0),
+                        omega: d.omega_rad_s.unwrap_or(0.0),
+                        phase: d.phase_rad.unwrap_or(0.0),
+                    },
+                }
+            })
+            .collect();
+        let mut payloads: Vec<_> = p
+            .payload
+            .iter()
+            .map(|c| PayloadChange {
+                at_s: c.at_s,
+                link: c.link - 1,
+                mass: c.mass,
+            })
+            .collect();
+        payloads.sort_by(|a, b| a.at_s.total_cmp(&b.at_s));
+        let q0 = DVector::from_column_slice(&cell.robot.q0);
+        let dq0 = cell
+            .robot
+            .dq0
+            .as_deref()
+            .map(DVector::from_column_slice)
+            .unwrap_or_else(|| DVector::zeros(n));
+        let mut plant = Self::new(cell.plant_robot(), q0, dq0, cell.timing.rate_hz, p.substeps);
+        plant.viscous = friction(|f| &f.viscous);
+        plant.coulomb = friction(|f| &f.coulomb);
+        plant.disturbances = disturbances;
+        plant.payloads = payloads;
+        plant.apply_due_payloads();
+        plant
+    }
+
+    /// A frictionless, undisturbed plant of `robot` starting at (q0, dq0).
+    pub fn new(
+        robot: Robot,
+        q0: DVector<f64>,
+        dq0: DVector<f64>,
+        rate_hz: f64,
+        substeps: u32,
+    ) -> Self {
+        let n = robot.dof();
+        let v = || DVector::zeros(n);
+        Self {
+            robot,
+            q: q0,
+            dq: dq0,
+            tick: 0,
+            rate_hz,
+            substeps,
+            viscous: vec![0.0; n],
+            coulomb: vec![0.0; n],
+            disturbances: Vec::new(),
+            payloads: Vec::new(),
+            next_payload: 0,
+            scratch: Rk4Scratch {
+                kq: [v(), v(), v(), v()],
+                kdq: [v(), v(), v(), v()],
+                q: v(),
+                dq: v(),
+                m: DMatrix::zeros(n, n),
+                h: v(),
+            },
+        }
+    }
+
+    /// The true robot, with every payload change due so far applied.
+    pub fn robot(&self) -> &Robot {
+        &self.robot
+    }
+
+    /// Current tick k; the plant is at t_k = k / rate.
+    pub fn tick(&self) -> u64 {
+        self.tick
+    }
+
+    pub fn time_s(&self) -> f64 {
+        self.tick as f64 / self.rate_hz
+    }
+
+    fn apply_due_payloads(&mut self) {
+        let now = self.time_s();
+        while let Some(change) = self.payloads.get(self.next_payload) {
+            if change.at_s > now {
+                break;
+            }
+            self.robot.set_link_mass(change.link, change.mass);
+            self.next_payload += 1;
+        }
+    }
+
+    /// ddq = M^-1 (tau + d(t) - friction(dq) - C dq - G) at (t, q, dq), into `ddq`.
+    #[allow(clippy::too_many_arguments)]
+    fn acceleration(
+        robot: &Robot,
+        viscous: &[f64],
+        coulomb: &[f64],
+        disturbances: &[Disturbance],
+        m: &mut DMatrix<f64>,
+        h: &mut DVector<f64>,
+        t: f64,
+        q: &DVector<f64>,
+        dq: &DVector<f64>,
+        tau: &DVector<f64>,
+        ddq: &mut DVector<f64>,
+    ) -> bool {
+        robot.mass_matrix(q, m);
+        robot.bias(q, dq, h);
+        ddq.copy_from(tau);
+        for d in disturbances {
+            d.add_to(t, ddq);
+        }
+        for i in 0..ddq.len() {
+            let coulomb_sign = if dq[i] > 0.0 {
+                1.0
+            } else if dq[i] < 0.0 {
+                -1.0
+            } else {
+                0.0
+            };
+            ddq[i] -= h[i] + viscous[i] * dq[i] + coulomb[i] * coulomb_sign;
+        }
+        cholesky_solve_in_place(m, ddq).is_ok()
+    }
+}
+
+impl Plant for SimPlant {
+    fn joints(&self) -> usize {
+        self.robot.dof()
+    }
+
+    fn state(&self) -> (&DVector<f64>, &DVector<f64>) {
+        (&self.q, &self.dq)
+    }
+
+    fn step(&mut self, tau: &DVector<f64>) -> Result<(), PlantError> {
+        let t0 = self.time_s();
+        let h = 1.0 / (self.rate_hz * self.substeps as f64);
+        let Self {
+            robot,
+            q,
+            dq,
+            viscous,
+            coulomb,
+            disturbances,
+            scratch: s,
+            ..
+        } = self;
+        for sub in 0..self.substeps {
+            let t = t0 + sub as f64 * h;
+            // Stage i evaluates at (t + c_i h, y + a_i h k_{i-1}) with c = a = (0, 1/2, 1/2, 1).
+            for stage in 0..4 {
+                let (c, weight) = match stage {
+                    0 => (0.0, 0.0),
+                    1 | 2 => (0.5, 0.5),
+                    _ => (1.0, 1.0),
+                };
+                if stage == 0 {
+                    s.q.copy_from(q);
+                    s.dq.copy_from(dq);
+                } else {
+                    for i in 0..q.len() {
+                        s.q[i] = q[i] + weight * h * s.kq[stage - 1][i];
+                        s.dq[i] = dq[i] + weight * h * s.kdq[stage - 1][i];
+                    }
+                }
+                s.kq[stage].copy_from(&s.dq);
+                let ok = Self::acceleration(
+                    robot,
+                    viscous,
+                    coulomb,
+                    disturbances,
+                    &mut s.m,
+                    &mut s.h,
+                    t + c * h,
+                    &s.q,
+                    &s.dq,
+                    tau,
+                    &mut s.kdq[stage],
+                );
+                if !ok {
+                    let finite = s.q.iter().chain(s.dq.iter()).all(|v| v.is_finite());
+                    return Err(if finite {
+                        PlantError::SingularInertia { t_s: t }
+                    } else {
+                        PlantError::NonFiniteState { t_s: t }
+                    });
+                }
+            }
+            for i in 0..q.len() {
+                q[i] += h / 6.0 * (s.kq[0][i] + 2.0 * s.kq[1][i] + 2.0 * s.kq[2][i] + s.kq[3][i]);
+                dq[i] +=
+                    h / 6.0 * (s.kdq[0][i] + 2.0 * s.kdq[1][i] + 2.0 * s.kdq[2][i] + s.kdq[3][i]);
+            }
+        }
+        self.tick += 1;
+        if self.q.iter().chain(self.dq.iter()).any(|v| !v.is_finite()) {
+            return Err(PlantError::NonFiniteState { t_s: self.time_s() });
+        }
+        self.apply_due_payloads();
+        Ok(())
+    }
+}

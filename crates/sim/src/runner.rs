@@ -1,0 +1,188 @@
+//! The offline runner: controller and simulated plant coupled in one process, tick by tick,
+//! with the same discretisation the real-time processes use (state s_k at t_k = k T, torque
+//! tau_k computed from it, held over [t_k, t_k+1]).
+
+use nalgebra::{DMatrix, DVector};
+use nerve_config::{CellConfig, Space};
+use nerve_control::{Controller, Trajectory};
+use nerve_model::{Manipulator, task_space_dynamics};
+use nerve_report::{Field, Trace};
+
+use crate::plant::{Plant, PlantError, SimPlant};
+
+/// Why an offline run stopped early.
+#[derive(Debug, Clone, PartialEq)]
+pub enum RunError {
+    /// The controller produced a non-finite torque.
+    NonFiniteTorque {
+        t_s: f64,
+        joint: usize,
+    },
+    Plant(PlantError),
+}
+
+impl std::fmt::Display for RunError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            RunError::NonFiniteTorque { t_s, joint } => {
+                write!(
+                    f,
+                    "the controller commanded a non-finite torque on joint {} at t = {t_s:.4} s",
+                    joint + 1
+                )
+            }
+            RunError::Plant(e) => e.fmt(f),
+        }
+    }
+}
+
+impl std::error::Error for RunError {}
+
+/// A finished (or failed) offline run: the trace up to the last completed tick.
+pub struct OfflineRun {
+    pub trace: Trace,
+    pub cycles: u64,
+    /// Set when the run stopped before its duration.
+    pub error: Option<RunError>,
+}
+
+/// Fills one trace row per tick from the true plant: the evaluator the supervisor will also be,
+/// independent of the controller's own kinematics and reference.
+pub struct TickRecorder {
+    reference: Trajectory,
+    space: Space,
+    ref_p: DVector<f64>,
+    ref_v: DVector<f64>,
+    ref_a: DVector<f64>,
+    m: DMatrix<f64>,
+    c: DMatrix<f64>,
+    g: DVector<f64>,
+    j: DMatrix<f64>,
+    dj: DMatrix<f64>,
+    pos: DVector<f64>,
+    vel: DVector<f64>,
+}
+
+impl TickRecorder {
+    pub fn new(cell: &CellConfig) -> Self {
+        let (n, m) = (cell.joints(), cell.space_dim());
+        Self {
+            reference: Trajectory::from_config(cell),
+            space: cell.controller.space,
+            ref_p: DVector::zeros(m),
+            ref_v: DVector::zeros(m),
+            ref_a: DVector::zeros(m),
+            m: DMatrix::zeros(n, n),
+            c: DMatrix::zeros(n, n),
+            g: DVector::zeros(n),
+            j: DMatrix::zeros(2, n),
+            dj: DMatrix::zeros(2, n),
+            pos: DVector::zeros(m),
+            vel: DVector::zeros(m),
+        }
+    }
+
+    /// Appends the row of tick t: state, reference, error, torque, estimates and truth.
+    pub fn record(
+        &mut self,
+        trace: &mut Trace,
+        t: f64,
+        robot: &impl Manipulator,
+        q: &DVector<f64>,
+        dq: &DVector<f64>,
+        tau: &DVector<f64>,
+        controller: &Controller,
+    ) {
+        self.reference
+            .sample(t, &mut self.ref_p, &mut self.ref_v, &mut self.ref_a);
+        robot.mass_matrix(q, &mut self.m);
+        robot.coriolis_matrix(q, dq, &mut self.c);
+        robot.gravity(q, &mut self.g);
+        robot.jacobian(q, &mut self.j);
+        robot.jacobian_dot(q, dq, &mut self.dj);
+        let x = robot.end_effector(q);
+        let tm = controller.telemetry();
+        let mut row = trace.push_row();
+        row.set(Field::T, [t]);
+        row.set(Field::Q, q.iter().copied());
+        row.set(Field::Dq, dq.iter().copied());
+        row.set(Field::X, [x.x, x.y]);
+        match self.space {
+            Space::Task => {
+                self.pos[0] = x.x;
+                self.pos[1] = x.y;
+                self.j.mul_to(dq, &mut self.vel);
+                if let Some(task) =
+                    task_space_dynamics(&self.m, &self.c, &self.g, &self.j, &self.dj)
+                {
+                    row.set(Field::MTrue, task.mx.transpose().iter().copied());
+                    row.set(Field::CTrue, task.cx.transpose().iter().copied());
+                    row.set(Field::GTrue, task.gx.iter().copied());
+                }
+            }
+            Space::Joint => {
+                self.pos.copy_from(q);
+                self.vel.copy_from(dq);
+                row.set(Field::MTrue, self.m.transpose().iter().copied());
+                row.set(Field::CTrue, self.c.transpose().iter().copied());
+                row.set(Field::GTrue, self.g.iter().copied());
+            }
+        }
+        row.set(Field::Ref, self.ref_p.iter().copied());
+        row.set(Field::Pos, self.pos.iter().copied());
+        row.set(Field::RefVel, self.ref_v.iter().copied());
+        row.set(Field::Vel, self.vel.iter().copied());
+        let mut e2 = 0.0;
+        let e = row.field(Field::E);
+        for i in 0..e.len() {
+            e[i] = self.ref_p[i] - self.pos[i];
+            e2 += e[i] * e[i];
+        }
+        row.set(Field::ENorm, [e2.sqrt()]);
+        row.set(Field::Tau, tau.iter().copied());
+        // nalgebra iterates column-major; the trace stores row-major, hence the transposes.
+        row.set(Field::MHat, tm.m_hat.transpose().iter().copied());
+        row.set(Field::CHat, tm.c_hat.transpose().iter().copied());
+        row.set(Field::GHat, tm.g_hat.iter().copied());
+        row.set(Field::WeightNorm, tm.weight_norms);
+    }
+}
+
+/// Runs a validated cell offline. `progress(done, total)` is called every `progress_every`
+/// ticks (and at the end) for terminal output on long runs.
+pub fn run_offline(
+    cell: &CellConfig,
+    progress_every: u64,
+    mut progress: impl FnMut(u64, u64),
+) -> OfflineRun {
+    let cycles = cell.timing.cycles();
+    let rate = cell.timing.rate_hz;
+    let mut plant = SimPlant::from_config(cell);
+    let mut controller = Controller::from_config(cell);
+    let mut recorder = TickRecorder::new(cell);
+    let mut trace = Trace::with_capacity(cell.joints(), cell.space_dim(), cycles as usize);
+    let mut tau = DVector::zeros(cell.joints());
+    let mut error = None;
+    for k in 0..cycles {
+        let t = k as f64 / rate;
+        let (q, dq) = plant.state();
+        controller.step(t, q, dq, &mut tau);
+        if let Some(joint) = tau.iter().position(|v| !v.is_finite()) {
+            error = Some(RunError::NonFiniteTorque { t_s: t, joint });
+            break;
+        }
+        recorder.record(&mut trace, t, plant.robot(), q, dq, &tau, &controller);
+        if let Err(e) = plant.step(&tau) {
+            error = Some(RunError::Plant(e));
+            break;
+        }
+        if progress_every > 0 && (k + 1) % progress_every == 0 {
+            progress(k + 1, cycles);
+        }
+    }
+    OfflineRun {
+        trace,
+        cycles,
+        error,
+    }
+}
