@@ -1,0 +1,139 @@
+//! The simulator's physics and the paper's cells, run offline as `nerve sim` runs them.
+
+use std::path::PathBuf;
+
+use nalgebra::{DMatrix, DVector};
+use nerve_config::CellConfig;
+use nerve_model::{LinkShape, Manipulator, PlanarChain, PlanarLink, Robot, TwoLinkArm};
+use nerve_report::{metrics, Field, Trace};
+use nerve_sim::{run_offline, Plant, SimPlant};
+
+fn config(name: &str) -> CellConfig {
+    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../configs").join(name);
+    CellConfig::load(&path).unwrap_or_else(|e| panic!("{e}"))
+}
+
+fn run(name: &str) -> (CellConfig, Trace) {
+    let cell = config(name);
+    let run = run_offline(&cell, 0, |_, _| {});
+    assert!(run.error.is_none(), "{name}: {:?}", run.error);
+    assert_eq!(run.trace.rows() as u64, cell.timing.cycles());
+    (cell, run.trace)
+}
+
+/// Largest error over t >= duration / 2.
+fn max_error_second_half(cell: &CellConfig, trace: &Trace) -> f64 {
+    let half = 0.5 * cell.timing.duration_s;
+    trace.series(Field::T, 0).zip(trace.series(Field::ENorm, 0)).filter(|(t, _)| *t >= half).map(|(_, e)| e).fold(0.0, f64::max)
+}
+
+fn energy_drift(robot: Robot, q0: &[f64]) -> (f64, f64) {
+    let n = robot.dof();
+    let mut m = DMatrix::zeros(n, n);
+    let q0 = DVector::from_column_slice(q0);
+    let dq0 = DVector::from_element(n, 0.5);
+    let e0 = robot.total_energy(&q0, &dq0, &mut m);
+    let mut plant = SimPlant::new(robot.clone(), q0, dq0, 1000.0, 4);
+    let zero = DVector::zeros(n);
+    let mut worst: f64 = 0.0;
+    for _ in 0..10_000 {
+        plant.step(&zero).unwrap();
+        let (q, dq) = plant.state();
+        worst = worst.max((robot.total_energy(q, dq, &mut m) - e0).abs());
+    }
+    (worst, e0.abs().max(1.0))
+}
+
+#[test]
+fn energy_is_conserved_without_torque_or_friction() {
+    // RK4 at 4 x 1 kHz: the local error is O(h^5); over 10 s of swinging the energy stays
+    // within a few parts per million of its start.
+    let (drift, scale) = energy_drift(Robot::TwoLink(TwoLinkArm::paper()), &[0.3, 1.2]);
+    assert!(drift < 1e-6 * scale, "two-link: energy drift {drift:e} J (scale {scale})");
+    let links = vec![PlanarLink::new(2.0, 0.5, LinkShape::UniformRod); 3];
+    let (drift, scale) = energy_drift(Robot::Chain(PlanarChain::new(links, 9.81)), &[0.1, 0.7, -0.4]);
+    assert!(drift < 1e-6 * scale, "three-link: energy drift {drift:e} J (scale {scale})");
+}
+
+#[test]
+fn viscous_friction_dissipates_energy() {
+    let mut cell = config("paper-two-link.toml");
+    cell.plant.friction = Some(nerve_config::FrictionConfig {
+        viscous: Some(nerve_config::PerAxis::All(2.0)),
+        coulomb: Some(nerve_config::PerAxis::All(0.5)),
+    });
+    cell.robot.gravity = 0.0;
+    cell.robot.dq0 = Some(vec![2.0, -1.0]);
+    let mut plant = SimPlant::from_config(&cell);
+    let robot = plant.robot().clone();
+    let mut m = DMatrix::zeros(2, 2);
+    let (q, dq) = plant.state();
+    let initial = robot.total_energy(q, dq, &mut m);
+    let mut previous = initial;
+    for _ in 0..2000 {
+        plant.step(&DVector::zeros(2)).unwrap();
+        let (q, dq) = plant.state();
+        let e = robot.total_energy(q, dq, &mut m);
+        assert!(e <= previous + 1e-9, "energy rose from {previous} to {e}");
+        previous = e;
+    }
+    assert!(previous < 0.25 * initial, "energy {previous} J of {initial} J left after 2 s");
+}
+
+#[test]
+fn payload_change_takes_effect_at_its_tick() {
+    let cell = config("paper-two-link-robust.toml");
+    let mut plant = SimPlant::from_config(&cell);
+    let tau = DVector::zeros(2);
+    while plant.tick() < 4999 {
+        plant.step(&tau).unwrap();
+    }
+    assert_eq!(plant.robot().link_mass(1), 1.0, "before t = 5 s");
+    plant.step(&tau).unwrap();
+    assert_eq!(plant.time_s(), 5.0);
+    assert_eq!(plant.robot().link_mass(1), 1.5, "from the tick at t = 5 s");
+}
+
+#[test]
+fn paper_cell_converges_below_a_millimetre() {
+    let (cell, trace) = run("paper-two-link.toml");
+    let worst = max_error_second_half(&cell, &trace);
+    assert!(worst < 1e-3, "max error over the second half {worst:e} m");
+    // The first tick starts 0.1 m off the circle (x(0) = (1, 1), xd(0) = (1.1, 1)).
+    assert!((trace.get(0, Field::ENorm)[0] - 0.1).abs() < 1e-12);
+}
+
+#[test]
+fn boundary_layer_chatters_less_than_sign() {
+    let (_, sign) = run("paper-two-link.toml");
+    let (cell, layer) = run("paper-two-link-boundary.toml");
+    let (c_sign, c_layer) = (metrics::torque(&sign).chatter_nm, metrics::torque(&layer).chatter_nm);
+    assert!(c_layer < 0.5 * c_sign, "chatter: boundary layer {c_layer} vs sign {c_sign} N m per tick");
+    assert!(max_error_second_half(&cell, &layer) < 1e-3);
+}
+
+#[test]
+fn three_link_joint_space_cell_converges() {
+    let (cell, trace) = run("planar-three-link.toml");
+    let m = metrics::tracking(&trace, "joint", cell.timing.duration_s, 1e-3);
+    assert!(m.rms_second_half < 5e-3, "rms over the second half {} rad", m.rms_second_half);
+    assert!(m.rms_second_half < 0.5 * m.rms, "no convergence: {} vs {}", m.rms_second_half, m.rms);
+}
+
+#[test]
+fn offline_runs_are_deterministic() {
+    let (_, a) = run("paper-two-link-robust.toml");
+    let (_, b) = run("paper-two-link-robust.toml");
+    let bits = |t: &Trace| t.series(Field::Tau, 0).chain(t.series(Field::Tau, 1)).map(f64::to_bits).collect::<Vec<_>>();
+    assert_eq!(bits(&a), bits(&b));
+}
+
+#[test]
+fn an_unstable_loop_ends_with_an_error_and_keeps_its_trace() {
+    let mut cell = config("paper-two-link-pd.toml");
+    // A derivative gain far beyond the discrete-time limit at 1 kHz.
+    cell.controller.kd = Some(nerve_config::PerAxis::All(1e6));
+    let run = run_offline(&cell, 0, |_, _| {});
+    assert!(run.error.is_some());
+    assert!(run.trace.rows() > 0 && (run.trace.rows() as u64) < cell.timing.cycles());
+}
