@@ -115,6 +115,7 @@ impl TickRecorder {
                 if let Some(task) =
                     task_space_dynamics(&self.m, &self.c, &self.g, &self.j, &self.dj)
                 {
+                    // Fixed-size 2 x 2: transposing is free.
                     row.set(Field::MTrue, task.mx.transpose().iter().copied());
                     row.set(Field::CTrue, task.cx.transpose().iter().copied());
                     row.set(Field::GTrue, task.gx.iter().copied());
@@ -123,8 +124,8 @@ impl TickRecorder {
             Space::Joint => {
                 self.pos.copy_from(q);
                 self.vel.copy_from(dq);
-                row.set(Field::MTrue, self.m.transpose().iter().copied());
-                row.set(Field::CTrue, self.c.transpose().iter().copied());
+                row.set(Field::MTrue, row_major(&self.m));
+                row.set(Field::CTrue, row_major(&self.c));
                 row.set(Field::GTrue, self.g.iter().copied());
             }
         }
@@ -140,12 +141,17 @@ impl TickRecorder {
         }
         row.set(Field::ENorm, [e2.sqrt()]);
         row.set(Field::Tau, tau.iter().copied());
-        // nalgebra iterates column-major; the trace stores row-major, hence the transposes.
-        row.set(Field::MHat, tm.m_hat.transpose().iter().copied());
-        row.set(Field::CHat, tm.c_hat.transpose().iter().copied());
+        row.set(Field::MHat, row_major(&tm.m_hat));
+        row.set(Field::CHat, row_major(&tm.c_hat));
         row.set(Field::GHat, tm.g_hat.iter().copied());
         row.set(Field::WeightNorm, tm.weight_norms);
     }
+}
+
+/// A matrix's entries row by row (the trace's order; nalgebra stores column-major), without
+/// the allocation a `transpose()` of a dynamic matrix would make.
+fn row_major(m: &DMatrix<f64>) -> impl Iterator<Item = f64> + '_ {
+    (0..m.nrows()).flat_map(move |i| (0..m.ncols()).map(move |j| m[(i, j)]))
 }
 
 /// Runs a validated cell offline. `progress(done, total)` is called every `progress_every`

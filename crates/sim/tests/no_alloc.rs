@@ -1,0 +1,98 @@
+//! A controller step, a plant step and a recorded tick make no heap allocation: a counting
+//! global allocator watches real cycles of every controller kind and both robot models.
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+use std::path::PathBuf;
+
+use nalgebra::DVector;
+use nerve_config::CellConfig;
+use nerve_control::Controller;
+use nerve_report::Trace;
+use nerve_sim::{Plant, SimPlant, TickRecorder};
+
+struct CountingAllocator;
+
+thread_local! {
+    // Per thread, so the test harness's other threads cannot disturb a count.
+    static ALLOCATIONS: Cell<u64> = const { Cell::new(0) };
+}
+
+unsafe impl GlobalAlloc for CountingAllocator {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        ALLOCATIONS.with(|a| a.set(a.get() + 1));
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        ALLOCATIONS.with(|a| a.set(a.get() + 1));
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: CountingAllocator = CountingAllocator;
+
+fn allocations() -> u64 {
+    ALLOCATIONS.with(|a| a.get())
+}
+
+fn config(name: &str) -> CellConfig {
+    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../configs").join(name);
+    CellConfig::load(&path).unwrap_or_else(|e| panic!("{e}"))
+}
+
+/// Counts allocations over `ticks` closed-loop ticks of a cell, everything built beforehand.
+fn allocations_per_run(cell: &CellConfig, ticks: u64) -> (u64, u64, u64) {
+    let mut plant = SimPlant::from_config(cell);
+    let mut controller = Controller::from_config(cell);
+    let mut recorder = TickRecorder::new(cell);
+    let mut trace = Trace::with_capacity(cell.joints(), cell.space_dim(), ticks as usize);
+    let mut tau = DVector::zeros(cell.joints());
+    let (mut in_controller, mut in_plant, mut in_recorder) = (0, 0, 0);
+    for k in 0..ticks {
+        let t = k as f64 / cell.timing.rate_hz;
+        let before = allocations();
+        let (q, dq) = plant.state();
+        controller.step(t, q, dq, &mut tau);
+        let after_controller = allocations();
+        recorder.record(&mut trace, t, plant.robot(), q, dq, &tau, &controller);
+        let after_recorder = allocations();
+        plant.step(&tau).unwrap();
+        let after_plant = allocations();
+        in_controller += after_controller - before;
+        in_recorder += after_recorder - after_controller;
+        in_plant += after_plant - after_recorder;
+    }
+    (in_controller, in_plant, in_recorder)
+}
+
+#[test]
+fn the_counter_sees_allocations() {
+    let before = allocations();
+    let v = std::hint::black_box(vec![1u8; 64]);
+    assert_eq!(allocations() - before, 1);
+    drop(v);
+}
+
+#[test]
+fn cycles_of_every_cell_are_allocation_free() {
+    for name in [
+        "paper-two-link.toml",
+        "paper-two-link-robust.toml",
+        "paper-two-link-boundary.toml",
+        "paper-two-link-computed-torque.toml",
+        "paper-two-link-pd.toml",
+        "paper-two-link-pd-gravity.toml",
+        "planar-three-link.toml",
+    ] {
+        let mut cell = config(name);
+        // Long enough to cross the payload change at t = 5 s of the robust cell.
+        let ticks = 6000;
+        cell.timing.duration_s = ticks as f64 / cell.timing.rate_hz;
+        let (controller, plant, recorder) = allocations_per_run(&cell, ticks);
+        assert_eq!((controller, plant, recorder), (0, 0, 0), "{name}: allocations in controller, plant, recorder");
+    }
+}
