@@ -4,14 +4,16 @@
 //!   CSV (`timeseries.csv`);
 //! - [`metrics`]: tracking and torque metrics with shared/MODEL.md's definitions, the same for
 //!   offline, lockstep and realtime runs;
-//! - [`Summary`]: summary.json;
+//! - [`Summary`], summary.json;
 //! - [`plots`]: PNG figures like the paper's figure 4 plus the tracking error on a log scale,
 //!   drawn with plotters and a bundled font, so no system font libraries are needed.
 
 pub mod metrics;
 pub mod plots;
+mod run_dir;
 mod summary;
 mod trace;
 
+pub use run_dir::create_run_dir;
 pub use summary::{SafeStop, SampleCounts, Summary, TimingSummary};
 pub use trace::{Field, RowMut, Trace};

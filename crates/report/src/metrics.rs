@@ -28,7 +28,12 @@ pub struct TorqueMetrics {
     pub chatter_nm: f64,
 }
 
-pub fn tracking(trace: &Trace, space: &str, duration_s: f64, settle_tolerance: f64) -> TrackingMetrics {
+pub fn tracking(
+    trace: &Trace,
+    space: &str,
+    duration_s: f64,
+    settle_tolerance: f64,
+) -> TrackingMetrics {
     let (mut sum, mut n, mut sum_half, mut n_half, mut max) = (0.0, 0usize, 0.0, 0usize, 0.0f64);
     let mut settle_s = None;
     for (t, e) in trace.series(Field::T, 0).zip(trace.series(Field::ENorm, 0)) {
@@ -77,5 +82,13 @@ pub fn torque(trace: &Trace) -> TorqueMetrics {
         max_nm.fill(0.0);
         min_nm.fill(0.0);
     }
-    TorqueMetrics { max_nm, min_nm, chatter_nm: if steps == 0 { 0.0 } else { chatter / steps as f64 } }
+    TorqueMetrics {
+        max_nm,
+        min_nm,
+        chatter_nm: if steps == 0 {
+            0.0
+        } else {
+            chatter / steps as f64
+        },
+    }
 }

@@ -25,6 +25,9 @@ pub struct Summary {
     #[serde(skip_serializing_if = "Option::is_none")]
     pub samples: Option<SampleCounts>,
     pub safe_stop: Option<SafeStop>,
+    /// Why the run ended before its duration, if it did for a reason other than a safe stop.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub error: Option<String>,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize)]

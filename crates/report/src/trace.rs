@@ -94,7 +94,13 @@ impl Field {
             Field::T | Field::ENorm => 1,
             Field::Q | Field::Dq | Field::Tau => n,
             Field::X => 2,
-            Field::Ref | Field::Pos | Field::RefVel | Field::Vel | Field::E | Field::GHat | Field::GTrue => m,
+            Field::Ref
+            | Field::Pos
+            | Field::RefVel
+            | Field::Vel
+            | Field::E
+            | Field::GHat
+            | Field::GTrue => m,
             Field::MHat | Field::CHat | Field::MTrue | Field::CTrue => m * m,
             Field::WeightNorm => 3,
         }
@@ -119,7 +125,13 @@ impl Trace {
             offsets[i] = width;
             width += f.width(joints, dim);
         }
-        Self { joints, dim, offsets, width, data: Vec::with_capacity(width * rows) }
+        Self {
+            joints,
+            dim,
+            offsets,
+            width,
+            data: Vec::with_capacity(width * rows),
+        }
     }
 
     pub fn joints(&self) -> usize {
@@ -156,7 +168,9 @@ impl Trace {
     pub fn series(&self, f: Field, i: usize) -> impl Iterator<Item = f64> + '_ {
         let (off, w) = self.span(f);
         assert!(i < w, "{} has {w} components, asked for {i}", f.name());
-        self.data.chunks_exact(self.width).map(move |row| row[off + i])
+        self.data
+            .chunks_exact(self.width)
+            .map(move |row| row[off + i])
     }
 
     /// Column names: `t`, `q1`, `q2`, ..., `m_hat11`, `m_hat12`, ... (1-based, as in the paper).

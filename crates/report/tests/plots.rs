@@ -1,0 +1,204 @@
+//! write_plots on synthetic traces: the PNGs exist, have the right size and are not blank.
+//!
+//! Set NERVE_PLOT_CHECK_DIR to keep the figures (one subdirectory per test) for a look.
+
+use std::f64::consts::TAU;
+use std::fs;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::time::Instant;
+
+use nerve_report::plots::{PlotError, write_plots};
+use nerve_report::{Field, Trace};
+
+/// A fresh output directory; removed again by `finish` unless the figures are to be kept.
+fn out_dir(test: &str) -> (PathBuf, bool) {
+    if let Some(keep) = std::env::var_os("NERVE_PLOT_CHECK_DIR") {
+        let dir = Path::new(&keep).join(test);
+        let _ = fs::remove_dir_all(&dir);
+        return (dir, true);
+    }
+    static NEXT: AtomicUsize = AtomicUsize::new(0);
+    let unique = format!(
+        "nerve-report-plots-{}-{test}-{}",
+        std::process::id(),
+        NEXT.fetch_add(1, Ordering::Relaxed)
+    );
+    (std::env::temp_dir().join(unique), false)
+}
+
+fn finish((dir, keep): (PathBuf, bool)) {
+    if !keep {
+        fs::remove_dir_all(&dir).expect("remove the test's output directory");
+    }
+}
+
+/// A trace tracking a circle (task space, m = 2) or a sinusoid per joint (joint space,
+/// m = n) with an error decaying from 5 cm / 0.05 rad and estimates converging to the truth.
+fn synthetic(joints: usize, dim: usize, rows: usize, dt: f64) -> Trace {
+    let mut trace = Trace::with_capacity(joints, dim, rows);
+    let w = TAU / 5.0;
+    for k in 0..rows {
+        let t = k as f64 * dt;
+        let decay = (-t / 0.8).exp();
+        let phase = |i: usize| w * t + i as f64 * TAU / 4.0;
+        let reference: Vec<f64> = (0..dim)
+            .map(|i| 0.2 * phase(i).cos() + 0.8 / (i + 1) as f64)
+            .collect();
+        let ref_vel: Vec<f64> = (0..dim).map(|i| -0.2 * w * phase(i).sin()).collect();
+        let e: Vec<f64> = (0..dim)
+            .map(|i| 0.05 * decay * (3.0 * t + i as f64).cos())
+            .collect();
+        let pos: Vec<f64> = reference.iter().zip(&e).map(|(r, e)| r - e).collect();
+        let vel: Vec<f64> = ref_vel.iter().zip(&e).map(|(v, e)| v + e / 0.8).collect();
+        let e_norm = e.iter().map(|v| v * v).sum::<f64>().sqrt();
+        let m_true: Vec<f64> = (0..dim * dim)
+            .map(|i| {
+                if i % (dim + 1) == 0 {
+                    2.0 + (w * t).cos()
+                } else {
+                    0.3
+                }
+            })
+            .collect();
+        let c_true: Vec<f64> = (0..dim * dim)
+            .map(|i| 0.5 * (w * t + i as f64).sin())
+            .collect();
+        let g_true: Vec<f64> = (0..dim)
+            .map(|i| 9.81 * (1.0 + 0.1 * phase(i).cos()))
+            .collect();
+        let converge = |truth: &[f64]| truth.iter().map(|v| v * (1.0 - decay)).collect::<Vec<_>>();
+
+        let mut row = trace.push_row();
+        row.set(Field::T, [t]);
+        row.set(Field::Q, (0..joints).map(|j| 0.5 * phase(j).sin()));
+        row.set(Field::Dq, (0..joints).map(|j| 0.5 * w * phase(j).cos()));
+        row.set(Field::X, [pos[0], pos.get(1).copied().unwrap_or(0.0)]);
+        row.set(Field::Ref, reference.iter().copied());
+        row.set(Field::Pos, pos);
+        row.set(Field::RefVel, ref_vel);
+        row.set(Field::Vel, vel);
+        row.set(Field::E, e);
+        // The last rows track exactly: the log plot must cope with zeros.
+        row.set(Field::ENorm, [if k + 10 >= rows { 0.0 } else { e_norm }]);
+        row.set(
+            Field::Tau,
+            (0..joints)
+                .map(|j| 10.0 * (1.0 - j as f64 * 0.3) * (w * t + j as f64).sin() + 20.0 * decay),
+        );
+        row.set(Field::MHat, converge(&m_true));
+        row.set(Field::CHat, converge(&c_true));
+        row.set(Field::GHat, converge(&g_true));
+        row.set(Field::MTrue, m_true);
+        row.set(Field::CTrue, c_true);
+        row.set(Field::GTrue, g_true);
+        row.set(
+            Field::WeightNorm,
+            [1.0 - decay, 0.5 * (1.0 - decay), 2.0 * (1.0 - decay)],
+        );
+    }
+    trace
+}
+
+/// Checks a written figure: a PNG of `size` pixels with real content.
+fn assert_png(path: &Path, size: (u32, u32)) {
+    let bytes = fs::read(path).unwrap_or_else(|e| panic!("read {}: {e}", path.display()));
+    assert_eq!(
+        &bytes[..8],
+        b"\x89PNG\r\n\x1a\n",
+        "{} is not a PNG",
+        path.display()
+    );
+    assert_eq!(&bytes[12..16], b"IHDR");
+    let be = |at: usize| u32::from_be_bytes(bytes[at..at + 4].try_into().unwrap());
+    assert_eq!((be(16), be(20)), size, "pixel size of {}", path.display());
+    // A flat 1600 x 1200 image compresses to a few KB; text and lines take far more.
+    assert!(
+        bytes.len() > 30_000,
+        "{} is only {} bytes: blank?",
+        path.display(),
+        bytes.len()
+    );
+}
+
+fn check_figures(paths: &[PathBuf], dir: &Path) {
+    let names: Vec<_> = paths
+        .iter()
+        .map(|p| p.strip_prefix(dir).unwrap().to_str().unwrap())
+        .collect();
+    assert_eq!(names, ["tracking.png", "error.png", "estimates.png"]);
+    assert_png(&paths[0], (1600, 1200));
+    assert_png(&paths[1], (1600, 800));
+    assert_png(&paths[2], (1600, 1200));
+}
+
+#[test]
+fn task_space_figures() {
+    let out = out_dir("task");
+    let trace = synthetic(2, 2, 2000, 0.005);
+    let paths = write_plots(&trace, "task", "Synthetic circle, task space", &out.0).unwrap();
+    check_figures(&paths, &out.0);
+    finish(out);
+}
+
+#[test]
+fn joint_space_figures() {
+    let out = out_dir("joint");
+    let trace = synthetic(3, 3, 2000, 0.005);
+    let paths = write_plots(&trace, "joint", "Synthetic three-link, joint space", &out.0).unwrap();
+    check_figures(&paths, &out.0);
+    finish(out);
+}
+
+#[test]
+fn long_trace_is_drawn_quickly() {
+    // 10 s at 1 kHz; every line is reduced to a few thousand points before drawing.
+    let out = out_dir("long");
+    let trace = synthetic(2, 2, 10_001, 0.001);
+    let start = Instant::now();
+    let paths = write_plots(&trace, "task", "10 s at 1 kHz", &out.0).unwrap();
+    eprintln!(
+        "write_plots on {} rows: {:?}",
+        trace.rows(),
+        start.elapsed()
+    );
+    check_figures(&paths, &out.0);
+    finish(out);
+}
+
+#[test]
+fn empty_trace_is_an_error() {
+    let (dir, _) = out_dir("empty");
+    let err = write_plots(&Trace::with_capacity(2, 2, 0), "task", "empty", &dir).unwrap_err();
+    assert!(matches!(err, PlotError::EmptyTrace), "{err:?}");
+    assert_eq!(err.to_string(), "cannot plot an empty trace (0 rows)");
+    assert!(!dir.exists(), "nothing is written for an empty trace");
+}
+
+#[test]
+fn bad_arguments_are_errors() {
+    let trace = synthetic(2, 2, 10, 0.01);
+    let (dir, _) = out_dir("bad");
+    let err = write_plots(&trace, "cartesian", "bad", &dir).unwrap_err();
+    assert!(matches!(err, PlotError::UnknownSpace(_)), "{err:?}");
+    assert!(err.to_string().contains("\"cartesian\""), "{err}");
+
+    let three = synthetic(3, 3, 10, 0.01);
+    assert!(matches!(
+        write_plots(&three, "task", "bad", &dir),
+        Err(PlotError::TaskDim(3))
+    ));
+    assert!(!dir.exists());
+}
+
+#[test]
+fn unwritable_directory_names_the_path() {
+    // A regular file where the directory should be.
+    let (dir, _) = out_dir("unwritable");
+    fs::create_dir_all(dir.parent().unwrap()).unwrap();
+    fs::write(&dir, b"not a directory").unwrap();
+    let err = write_plots(&synthetic(2, 2, 10, 0.01), "task", "x", &dir).unwrap_err();
+    fs::remove_file(&dir).unwrap();
+    assert!(matches!(err, PlotError::Io { .. }), "{err:?}");
+    assert!(err.to_string().contains(&*dir.to_string_lossy()), "{err}");
+}
