@@ -1,0 +1,97 @@
+//! `nerve sim CELL.toml`: the offline run and its run directory.
+
+use std::error::Error;
+use std::path::Path;
+use std::process::ExitCode;
+use std::time::Instant;
+
+use nerve_config::{CellConfig, Space};
+use nerve_report::{Summary, create_run_dir, metrics, plots};
+use nerve_sim::run_offline;
+
+use crate::report_table::print_summary;
+
+pub fn run(
+    cell_path: &Path,
+    out: Option<&Path>,
+    with_plots: bool,
+) -> Result<ExitCode, Box<dyn Error>> {
+    let cell = CellConfig::load(cell_path)?;
+    let started = Instant::now();
+    let cycles = cell.timing.cycles();
+    // Progress roughly every 10 % on runs long enough to wait for.
+    let show_progress = cycles >= 200_000;
+    let run = run_offline(
+        &cell,
+        if show_progress { cycles / 10 } else { 0 },
+        |done, total| {
+            eprintln!(
+                "  {:>3.0} %  {done}/{total} ticks  {:.1} s",
+                100.0 * done as f64 / total as f64,
+                started.elapsed().as_secs_f64()
+            );
+        },
+    );
+    let wall = started.elapsed();
+
+    let space = match cell.controller.space {
+        Space::Task => "task",
+        Space::Joint => "joint",
+    };
+    let summary = Summary {
+        cell: cell.name.clone(),
+        mode: "offline".into(),
+        rate_hz: cell.timing.rate_hz,
+        duration_s: cell.timing.duration_s,
+        cycles: run.trace.rows() as u64,
+        controller: controller_name(&cell),
+        tracking: metrics::tracking(
+            &run.trace,
+            space,
+            cell.timing.duration_s,
+            cell.output.settle_tolerance,
+        ),
+        torque: metrics::torque(&run.trace),
+        timing: None,
+        deadline_misses: None,
+        samples: None,
+        safe_stop: None,
+        error: run.error.as_ref().map(|e| e.to_string()),
+    };
+
+    let dir = create_run_dir(out, Path::new(&cell.output.dir), &cell.name)
+        .map_err(|e| format!("cannot create the run directory: {e}"))?;
+    let write = |name: &str, bytes: &[u8]| {
+        std::fs::write(dir.join(name), bytes)
+            .map_err(|e| format!("cannot write {}: {e}", dir.join(name).display()))
+    };
+    write("summary.json", summary.to_json().as_bytes())?;
+    write("cell.toml", std::fs::read(cell_path)?.as_slice())?;
+    let csv = std::fs::File::create(dir.join("timeseries.csv"))?;
+    run.trace
+        .write_csv(csv)
+        .map_err(|e| format!("cannot write timeseries.csv: {e}"))?;
+    if with_plots && run.trace.rows() > 0 {
+        plots::write_plots(&run.trace, space, &cell.name, &dir)?;
+    }
+
+    print_summary(&summary, &dir, Some(wall));
+    match &run.error {
+        None => Ok(ExitCode::SUCCESS),
+        Some(e) => {
+            eprintln!("error: the run stopped early: {e}");
+            Ok(ExitCode::from(1))
+        }
+    }
+}
+
+pub fn controller_name(cell: &CellConfig) -> String {
+    use nerve_config::ControllerKind::*;
+    let kind = match cell.controller.kind {
+        Rbf => "rbf",
+        Pd => "pd",
+        PdGravity => "pd_gravity",
+        ComputedTorque => "computed_torque",
+    };
+    kind.to_owned()
+}

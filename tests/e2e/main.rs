@@ -1,0 +1,4 @@
+//! End-to-end tests: the `nerve` executable run as a user runs it.
+
+mod harness;
+mod sim;

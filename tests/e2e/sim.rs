@@ -1,0 +1,156 @@
+//! `nerve sim`: the offline run and its run directory.
+
+use crate::harness::{Scratch, config, nerve, text};
+
+fn summary(dir: &std::path::Path) -> serde_json::Value {
+    let json = std::fs::read_to_string(dir.join("summary.json")).expect("summary.json");
+    serde_json::from_str(&json).expect("summary.json is JSON")
+}
+
+#[test]
+fn sim_of_the_paper_cell_leaves_a_complete_run_directory() {
+    let scratch = Scratch::new("sim-paper");
+    let out = scratch.path("run");
+    let cell = config("paper-two-link.toml");
+    let result = nerve(
+        &scratch.dir,
+        &[
+            "sim",
+            cell.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ],
+    );
+    assert!(result.status.success(), "stderr: {}", text(&result.stderr));
+    let stdout = text(&result.stdout);
+    assert!(
+        stdout.contains("paper-two-link (rbf, task space, offline)"),
+        "{stdout}"
+    );
+    assert!(
+        stdout.contains("tracking error") && stdout.contains("torque joint 2"),
+        "{stdout}"
+    );
+
+    let s = summary(&out);
+    assert_eq!(s["cell"], "paper-two-link");
+    assert_eq!(s["mode"], "offline");
+    assert_eq!(s["rate_hz"], 1000.0);
+    assert_eq!(s["duration_s"], 10.0);
+    assert_eq!(s["cycles"], 10000);
+    assert_eq!(s["tracking"]["space"], "task");
+    assert!(s["tracking"]["rms_second_half"].as_f64().unwrap() < 1e-3);
+    assert!(s["tracking"]["settle_s"].as_f64().unwrap() > 0.0);
+    assert_eq!(s["torque"]["max_nm"].as_array().unwrap().len(), 2);
+    assert!(s["torque"]["chatter_nm"].as_f64().unwrap() > 0.0);
+    assert!(s["safe_stop"].is_null());
+    assert!(s.get("timing").is_none(), "no clock offline");
+
+    let csv = std::fs::read_to_string(out.join("timeseries.csv")).unwrap();
+    let mut lines = csv.lines();
+    let header = lines.next().unwrap();
+    for column in [
+        "t", "q1", "dq2", "x1", "ref1", "e_norm", "tau1", "m_hat12", "c_hat21", "g_hat2",
+        "m_true11",
+    ] {
+        assert!(
+            header.split(',').any(|c| c == column),
+            "no column {column} in {header}"
+        );
+    }
+    assert_eq!(lines.count(), 10000);
+    for png in ["tracking.png", "error.png", "estimates.png"] {
+        let bytes = std::fs::read(out.join(png)).unwrap_or_else(|e| panic!("{png}: {e}"));
+        assert!(bytes.starts_with(b"\x89PNG"), "{png} is not a PNG");
+    }
+    assert_eq!(
+        std::fs::read(out.join("cell.toml")).unwrap(),
+        std::fs::read(&cell).unwrap()
+    );
+}
+
+#[test]
+fn sim_without_out_writes_under_the_runs_directory() {
+    let scratch = Scratch::new("sim-default-dir");
+    let cell = config("paper-two-link-boundary.toml");
+    let result = nerve(&scratch.dir, &["sim", cell.to_str().unwrap(), "--no-plots"]);
+    assert!(result.status.success(), "stderr: {}", text(&result.stderr));
+    let runs: Vec<_> = std::fs::read_dir(scratch.path("runs"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    assert_eq!(runs.len(), 1);
+    let name = runs[0].file_name().unwrap().to_string_lossy().into_owned();
+    assert!(name.starts_with("paper-two-link-boundary-20"), "{name}");
+    assert_eq!(summary(&runs[0])["tracking"]["space"], "task");
+}
+
+#[test]
+fn a_bad_config_fails_with_file_key_and_problem() {
+    let scratch = Scratch::new("sim-bad-config");
+    let bad = scratch.path("bad.toml");
+    let paper = std::fs::read_to_string(config("paper-two-link.toml")).unwrap();
+    std::fs::write(
+        &bad,
+        paper
+            .replace("nodes = 7", "nodes = 0")
+            .replace("mass = [2.0, 1.0]", "mass = [2.0, -1.0]"),
+    )
+    .unwrap();
+    let result = nerve(&scratch.dir, &["sim", bad.to_str().unwrap()]);
+    assert_eq!(result.status.code(), Some(1));
+    let stderr = text(&result.stderr);
+    assert!(
+        stderr.contains(&format!(
+            "{}: robot.mass[1]: must be > 0, got -1",
+            bad.display()
+        )),
+        "{stderr}"
+    );
+    assert!(
+        stderr.contains(&format!(
+            "{}: controller.rbf.nodes: must be 1 to 1000, got 0",
+            bad.display()
+        )),
+        "{stderr}"
+    );
+    assert!(
+        !scratch.path("runs").exists(),
+        "no run directory for a refused config"
+    );
+
+    let missing = nerve(&scratch.dir, &["sim", "no-such-cell.toml"]);
+    assert_eq!(missing.status.code(), Some(1));
+    assert!(text(&missing.stderr).contains("no-such-cell.toml: cannot read the cell config"));
+}
+
+#[test]
+fn an_unstable_cell_ends_with_an_error_and_still_leaves_its_data() {
+    let scratch = Scratch::new("sim-unstable");
+    let cell = scratch.path("unstable.toml");
+    std::fs::write(
+        &cell,
+        format!("extends = \"{}\"\n[controller]\nkind = \"pd\"\nspace = \"task\"\nkp = 450.0\nkd = 1e6\n", config("paper-two-link.toml").display()),
+    )
+    .unwrap();
+    let out = scratch.path("run");
+    let result = nerve(
+        &scratch.dir,
+        &[
+            "sim",
+            cell.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--no-plots",
+        ],
+    );
+    assert_eq!(result.status.code(), Some(1));
+    assert!(
+        text(&result.stderr).contains("the run stopped early"),
+        "{}",
+        text(&result.stderr)
+    );
+    let s = summary(&out);
+    assert!(s["error"].as_str().unwrap().contains("non-finite"), "{s}");
+    assert!(s["cycles"].as_u64().unwrap() < 10000);
+}
