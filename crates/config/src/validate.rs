@@ -15,13 +15,14 @@ pub(crate) fn validate(cell: &CellConfig) -> Vec<Problem> {
     controller(&mut c, cell, n);
     trajectory(&mut c, cell);
     let l = &cell.timing;
-    if c.positive("loop.rate_hz", l.rate_hz) && c.positive("loop.duration_s", l.duration_s) {
-        if l.cycles() == 0 {
-            c.fail(
-                "loop.duration_s",
-                format!("shorter than one period at {} Hz", l.rate_hz),
-            );
-        }
+    if c.positive("loop.rate_hz", l.rate_hz)
+        && c.positive("loop.duration_s", l.duration_s)
+        && l.cycles() == 0
+    {
+        c.fail(
+            "loop.duration_s",
+            format!("shorter than one period at {} Hz", l.rate_hz),
+        );
     }
     c.positive("output.settle_tolerance", cell.output.settle_tolerance);
     if cell.output.dir.trim().is_empty() {
@@ -74,10 +75,10 @@ impl Checker {
         what: &str,
         check: fn(&mut Self, &str, f64) -> bool,
     ) {
-        if let PerAxis::Each(values) = v {
-            if !self.length(key, values.len(), n, what) {
-                return;
-            }
+        if let PerAxis::Each(values) = v
+            && !self.length(key, values.len(), n, what)
+        {
+            return;
         }
         self.each(key, v.values(), check);
     }
@@ -131,10 +132,10 @@ fn robot(c: &mut Checker, r: &RobotConfig) {
     if c.length("robot.q0", r.q0.len(), n, "one per joint") {
         c.each("robot.q0", &r.q0, Checker::finite);
     }
-    if let Some(dq0) = &r.dq0 {
-        if c.length("robot.dq0", dq0.len(), n, "one per joint") {
-            c.each("robot.dq0", dq0, Checker::finite);
-        }
+    if let Some(dq0) = &r.dq0
+        && c.length("robot.dq0", dq0.len(), n, "one per joint")
+    {
+        c.each("robot.dq0", dq0, Checker::finite);
     }
 }
 
@@ -302,15 +303,15 @@ fn controller(c: &mut Checker, cell: &CellConfig, n: usize) {
         c.unused("controller.rbf", &ctl.rbf, &why);
     }
     if let Some(nom) = &ctl.nominal {
-        if let Some(m) = &nom.mass {
-            if c.length("controller.nominal.mass", m.len(), n, "one per link") {
-                c.each("controller.nominal.mass", m, Checker::positive);
-            }
+        if let Some(m) = &nom.mass
+            && c.length("controller.nominal.mass", m.len(), n, "one per link")
+        {
+            c.each("controller.nominal.mass", m, Checker::positive);
         }
-        if let Some(l) = &nom.length {
-            if c.length("controller.nominal.length", l.len(), n, "one per link") {
-                c.each("controller.nominal.length", l, Checker::positive);
-            }
+        if let Some(l) = &nom.length
+            && c.length("controller.nominal.length", l.len(), n, "one per link")
+        {
+            c.each("controller.nominal.length", l, Checker::positive);
         }
         if let Some(g) = nom.gravity {
             c.non_negative("controller.nominal.gravity", g);
@@ -451,16 +452,16 @@ fn trajectory(c: &mut Checker, cell: &CellConfig) {
             );
         }
     }
-    if let Some(p) = &t.phase_rad {
-        if field(c, "phase_rad", true, uses_sine) {
-            c.per_axis(
-                "trajectory.phase_rad",
-                p,
-                n,
-                "one per joint",
-                Checker::finite,
-            );
-        }
+    if let Some(p) = &t.phase_rad
+        && field(c, "phase_rad", true, uses_sine)
+    {
+        c.per_axis(
+            "trajectory.phase_rad",
+            p,
+            n,
+            "one per joint",
+            Checker::finite,
+        );
     }
     for (key, v) in [("start", &t.start), ("goal", &t.goal)] {
         if field(c, key, v.is_some(), uses_min_jerk) {
@@ -471,10 +472,10 @@ fn trajectory(c: &mut Checker, cell: &CellConfig) {
             }
         }
     }
-    if let Some(s) = t.start_s {
-        if field(c, "start_s", true, uses_min_jerk) {
-            c.non_negative("trajectory.start_s", s);
-        }
+    if let Some(s) = t.start_s
+        && field(c, "start_s", true, uses_min_jerk)
+    {
+        c.non_negative("trajectory.start_s", s);
     }
     if field(c, "duration_s", t.duration_s.is_some(), uses_min_jerk) {
         c.positive("trajectory.duration_s", t.duration_s.unwrap());

@@ -21,14 +21,19 @@ fn edited(from: &str, to: &str) -> String {
 fn problems(text: &str) -> Vec<String> {
     match CellConfig::parse(text, "test") {
         Ok(_) => panic!("accepted an invalid config"),
-        Err(problems) => problems.into_iter().map(|p| format!("{}: {}", p.key, p.message)).collect(),
+        Err(problems) => problems
+            .into_iter()
+            .map(|p| format!("{}: {}", p.key, p.message))
+            .collect(),
     }
 }
 
 fn assert_problem(text: &str, key: &str, words: &str) {
     let found = problems(text);
     assert!(
-        found.iter().any(|p| p.starts_with(&format!("{key}: ")) && p.contains(words)),
+        found
+            .iter()
+            .any(|p| p.starts_with(&format!("{key}: ")) && p.contains(words)),
         "expected a problem at {key} mentioning {words:?}, got {found:#?}"
     );
 }
@@ -48,27 +53,63 @@ fn every_shipped_config_loads() {
 
 #[test]
 fn unknown_keys_are_named() {
-    assert_problem(&edited("gravity = 10.0", "gravity = 10.0\ngravty = 9.0"), "robot.gravty", "unknown key `gravty`, expected one of");
-    assert_problem(&format!("{PAPER}\n[supervisr]\nx = 1\n"), "supervisr", "unknown key `supervisr`");
-    assert_problem(&edited("nodes = 7", "nodes = 7\nnode = 3"), "controller.rbf.node", "unknown key `node`");
+    assert_problem(
+        &edited("gravity = 10.0", "gravity = 10.0\ngravty = 9.0"),
+        "robot.gravty",
+        "unknown key `gravty`, expected one of",
+    );
+    assert_problem(
+        &format!("{PAPER}\n[supervisr]\nx = 1\n"),
+        "supervisr",
+        "unknown key `supervisr`",
+    );
+    assert_problem(
+        &edited("nodes = 7", "nodes = 7\nnode = 3"),
+        "controller.rbf.node",
+        "unknown key `node`",
+    );
 }
 
 #[test]
 fn wrong_types_are_named() {
-    assert_problem(&edited("rate_hz = 1000.0", "rate_hz = \"fast\""), "loop.rate_hz", "invalid type");
-    assert_problem(&edited("nodes = 7", "nodes = 7.5"), "controller.rbf.nodes", "invalid type");
-    assert_problem(&edited("lambda = 15.0", "lambda = \"15\""), "controller.lambda", "a number or an array");
-    assert_problem(&edited("kind = \"rbf\"", "kind = \"neural\""), "controller.kind", "unknown variant");
+    assert_problem(
+        &edited("rate_hz = 1000.0", "rate_hz = \"fast\""),
+        "loop.rate_hz",
+        "invalid type",
+    );
+    assert_problem(
+        &edited("nodes = 7", "nodes = 7.5"),
+        "controller.rbf.nodes",
+        "invalid type",
+    );
+    assert_problem(
+        &edited("lambda = 15.0", "lambda = \"15\""),
+        "controller.lambda",
+        "a number or an array",
+    );
+    assert_problem(
+        &edited("kind = \"rbf\"", "kind = \"neural\""),
+        "controller.kind",
+        "unknown variant",
+    );
 }
 
 #[test]
 fn missing_sections_and_keys_are_named() {
     let no_loop = PAPER.split("[loop]").next().unwrap();
     assert_problem(no_loop, "(top level)", "missing field `loop`");
-    assert_problem(&edited("mass = [2.0, 1.0]", ""), "robot", "missing field `mass`");
+    assert_problem(
+        &edited("mass = [2.0, 1.0]", ""),
+        "robot",
+        "missing field `mass`",
+    );
     // The rbf section, required by kind = "rbf".
     let no_rbf = PAPER.replace("[controller.rbf]", "[unused]");
-    assert!(problems(&no_rbf).iter().any(|p| p.contains("unknown key `unused`")));
+    assert!(
+        problems(&no_rbf)
+            .iter()
+            .any(|p| p.contains("unknown key `unused`"))
+    );
     let text = PAPER.split("[controller.rbf]").next().unwrap().to_owned()
         + "\n[trajectory]\nkind = \"circle\"\ncentre = [1.0, 1.0]\nradius = 0.1\nfrequency_hz = 1.0\n[loop]\nrate_hz = 1000.0\nduration_s = 1.0\n";
     assert_problem(&text, "controller.rbf", "missing");
@@ -77,33 +118,93 @@ fn missing_sections_and_keys_are_named() {
 
 #[test]
 fn non_finite_values_are_refused() {
-    assert_problem(&edited("gravity = 10.0", "gravity = nan"), "robot.gravity", "finite");
-    assert_problem(&edited("radius = 0.1", "radius = inf"), "trajectory.radius", "finite");
-    assert_problem(&edited("q0 = [0.0, 1.5707963267948966]", "q0 = [0.0, -inf]"), "robot.q0[1]", "finite");
+    assert_problem(
+        &edited("gravity = 10.0", "gravity = nan"),
+        "robot.gravity",
+        "finite",
+    );
+    assert_problem(
+        &edited("radius = 0.1", "radius = inf"),
+        "trajectory.radius",
+        "finite",
+    );
+    assert_problem(
+        &edited("q0 = [0.0, 1.5707963267948966]", "q0 = [0.0, -inf]"),
+        "robot.q0[1]",
+        "finite",
+    );
 }
 
 #[test]
 fn out_of_range_values_are_refused() {
-    assert_problem(&edited("mass = [2.0, 1.0]", "mass = [2.0, -1.0]"), "robot.mass[1]", "must be > 0");
-    assert_problem(&edited("nodes = 7", "nodes = 0"), "controller.rbf.nodes", "1 to 1000");
-    assert_problem(&edited("rate_hz = 1000.0", "rate_hz = 0.0"), "loop.rate_hz", "must be > 0");
-    assert_problem(&edited("substeps = 4", "substeps = 0"), "plant.substeps", "1 to 1000");
-    assert_problem(&edited("width = 10.0", "width = 0.0"), "controller.rbf.width", "must be > 0");
-    assert_problem(&edited("duration_s = 10.0", "duration_s = 0.0001"), "loop.duration_s", "shorter than one period");
+    assert_problem(
+        &edited("mass = [2.0, 1.0]", "mass = [2.0, -1.0]"),
+        "robot.mass[1]",
+        "must be > 0",
+    );
+    assert_problem(
+        &edited("nodes = 7", "nodes = 0"),
+        "controller.rbf.nodes",
+        "1 to 1000",
+    );
+    assert_problem(
+        &edited("rate_hz = 1000.0", "rate_hz = 0.0"),
+        "loop.rate_hz",
+        "must be > 0",
+    );
+    assert_problem(
+        &edited("substeps = 4", "substeps = 0"),
+        "plant.substeps",
+        "1 to 1000",
+    );
+    assert_problem(
+        &edited("width = 10.0", "width = 0.0"),
+        "controller.rbf.width",
+        "must be > 0",
+    );
+    assert_problem(
+        &edited("duration_s = 10.0", "duration_s = 0.0001"),
+        "loop.duration_s",
+        "shorter than one period",
+    );
 }
 
 #[test]
 fn joint_count_mismatches_are_refused() {
-    assert_problem(&edited("length = [1.0, 1.0]", "length = [1.0, 1.0, 1.0]"), "robot.length", "has 3 values but");
-    assert_problem(&edited("lambda = 15.0", "lambda = [15.0, 15.0, 15.0]"), "controller.lambda", "has 3 values");
-    assert_problem(&edited("model = \"two_link\"", "model = \"planar_chain\"\nmass = [1.0, 1.0, 1.0]").replace("mass = [2.0, 1.0]", ""), "controller.space", "two-joint arm");
+    assert_problem(
+        &edited("length = [1.0, 1.0]", "length = [1.0, 1.0, 1.0]"),
+        "robot.length",
+        "has 3 values but",
+    );
+    assert_problem(
+        &edited("lambda = 15.0", "lambda = [15.0, 15.0, 15.0]"),
+        "controller.lambda",
+        "has 3 values",
+    );
+    assert_problem(
+        &edited(
+            "model = \"two_link\"",
+            "model = \"planar_chain\"\nmass = [1.0, 1.0, 1.0]",
+        )
+        .replace("mass = [2.0, 1.0]", ""),
+        "controller.space",
+        "two-joint arm",
+    );
     let disturbance = "\n[[plant.disturbance]]\njoint = 3\nkind = \"constant\"\nvalue = 1.0\n";
-    assert_problem(&edited("substeps = 4", &format!("substeps = 4{disturbance}")), "plant.disturbance[0].joint", "1 to 2");
+    assert_problem(
+        &edited("substeps = 4", &format!("substeps = 4{disturbance}")),
+        "plant.disturbance[0].joint",
+        "1 to 2",
+    );
 }
 
 #[test]
 fn a_singular_initial_pose_is_refused_for_task_space_control() {
-    assert_problem(&edited("q0 = [0.0, 1.5707963267948966]", "q0 = [0.3, 0.0]"), "robot.q0", "singular initial pose");
+    assert_problem(
+        &edited("q0 = [0.0, 1.5707963267948966]", "q0 = [0.3, 0.0]"),
+        "robot.q0",
+        "singular initial pose",
+    );
     // Joint space has no Jacobian to invert: the same pose is fine there.
     let joint = edited("q0 = [0.0, 1.5707963267948966]", "q0 = [0.3, 0.0]")
         .replace("space = \"task\"", "space = \"joint\"")
@@ -114,13 +215,22 @@ fn a_singular_initial_pose_is_refused_for_task_space_control() {
 
 #[test]
 fn keys_a_kind_does_not_use_are_refused() {
-    assert_problem(&edited("ks = 0.5", "ks = 0.5\nkp = 3.0"), "controller.kp", "not used by controller kind = \"rbf\"");
-    assert_problem(&edited("radius = 0.1", "radius = 0.1\ngoal = [1.0, 1.0]"), "trajectory.goal", "not used");
+    assert_problem(
+        &edited("ks = 0.5", "ks = 0.5\nkp = 3.0"),
+        "controller.kp",
+        "not used by controller kind = \"rbf\"",
+    );
+    assert_problem(
+        &edited("radius = 0.1", "radius = 0.1\ngoal = [1.0, 1.0]"),
+        "trajectory.goal",
+        "not used",
+    );
 }
 
 #[test]
 fn all_problems_are_reported_at_once() {
-    let text = edited("mass = [2.0, 1.0]", "mass = [-2.0, 1.0]").replace("radius = 0.1", "radius = -0.1");
+    let text =
+        edited("mass = [2.0, 1.0]", "mass = [-2.0, 1.0]").replace("radius = 0.1", "radius = -0.1");
     assert_eq!(problems(&text).len(), 2, "{:#?}", problems(&text));
 }
 
@@ -131,29 +241,58 @@ fn load_errors_name_the_file() {
     let bad = dir.join("bad.toml");
     std::fs::write(&bad, edited("mass = [2.0, 1.0]", "mass = [2.0, 0.0]")).unwrap();
     let message = CellConfig::load(&bad).unwrap_err().to_string();
-    assert_eq!(message, format!("{}: robot.mass[1]: must be > 0, got 0", bad.display()));
+    assert_eq!(
+        message,
+        format!("{}: robot.mass[1]: must be > 0, got 0", bad.display())
+    );
 
     let syntax = dir.join("syntax.toml");
     std::fs::write(&syntax, "[robot\nmass = 1").unwrap();
     let message = CellConfig::load(&syntax).unwrap_err().to_string();
-    assert!(message.starts_with(&format!("{}: line 1: invalid TOML", syntax.display())), "{message}");
+    assert!(
+        message.starts_with(&format!("{}: line 1: invalid TOML", syntax.display())),
+        "{message}"
+    );
 
     let missing = dir.join("nope.toml");
-    assert!(matches!(CellConfig::load(&missing), Err(ConfigError::Read { .. })));
-    assert!(CellConfig::load(&missing).unwrap_err().to_string().contains("nope.toml"));
+    assert!(matches!(
+        CellConfig::load(&missing),
+        Err(ConfigError::Read { .. })
+    ));
+    assert!(
+        CellConfig::load(&missing)
+            .unwrap_err()
+            .to_string()
+            .contains("nope.toml")
+    );
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
 #[test]
 fn extends_merges_tables_and_a_new_kind_replaces_its_table() {
-    let robust = CellConfig::load(&configs_dir().join("paper-two-link-robust-computed-torque.toml")).unwrap();
-    assert_eq!(robust.controller.kind, nerve_config::ControllerKind::ComputedTorque);
-    assert!(robust.controller.rbf.is_none(), "the rbf table must not leak into a computed-torque controller");
+    let robust =
+        CellConfig::load(&configs_dir().join("paper-two-link-robust-computed-torque.toml"))
+            .unwrap();
+    assert_eq!(
+        robust.controller.kind,
+        nerve_config::ControllerKind::ComputedTorque
+    );
+    assert!(
+        robust.controller.rbf.is_none(),
+        "the rbf table must not leak into a computed-torque controller"
+    );
     assert_eq!(robust.plant.payload.len(), 1);
     assert_eq!(robust.plant.disturbance.len(), 2);
     let layer = CellConfig::load(&configs_dir().join("paper-two-link-boundary.toml")).unwrap();
-    assert_eq!(layer.controller.robust, nerve_config::RobustKind::BoundaryLayer);
-    assert_eq!(layer.controller.rbf.as_ref().unwrap().nodes, 7, "merged from the base");
+    assert_eq!(
+        layer.controller.robust,
+        nerve_config::RobustKind::BoundaryLayer
+    );
+    assert_eq!(
+        layer.controller.rbf.as_ref().unwrap().nodes,
+        7,
+        "merged from the base"
+    );
     assert_eq!(layer.name, "paper-two-link-boundary");
 
     let dir = std::env::temp_dir().join(format!("nerve-extends-test-{}", std::process::id()));
@@ -163,8 +302,18 @@ fn extends_merges_tables_and_a_new_kind_replaces_its_table() {
     let message = CellConfig::load(&cycle).unwrap_err().to_string();
     assert!(message.contains("extends: more than 8 levels"), "{message}");
     let typo = dir.join("typo.toml");
-    std::fs::write(&typo, format!("extends = \"{}\"\n[loop]\nrate = 5.0\n", configs_dir().join("paper-two-link.toml").display())).unwrap();
+    std::fs::write(
+        &typo,
+        format!(
+            "extends = \"{}\"\n[loop]\nrate = 5.0\n",
+            configs_dir().join("paper-two-link.toml").display()
+        ),
+    )
+    .unwrap();
     let message = CellConfig::load(&typo).unwrap_err().to_string();
-    assert!(message.contains("typo.toml: loop.rate: unknown key `rate`"), "{message}");
+    assert!(
+        message.contains("typo.toml: loop.rate: unknown key `rate`"),
+        "{message}"
+    );
     std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -24,7 +24,14 @@ fn check_derivatives(traj: &Trajectory, times: &[f64]) {
 #[test]
 fn trajectory_derivatives_match_finite_differences() {
     let times = [0.1, 0.37, 1.0, 2.5];
-    check_derivatives(&Trajectory::Circle { centre: [1.0, 1.0], radius: 0.1, omega: std::f64::consts::TAU }, &times);
+    check_derivatives(
+        &Trajectory::Circle {
+            centre: [1.0, 1.0],
+            radius: 0.1,
+            omega: std::f64::consts::TAU,
+        },
+        &times,
+    );
     check_derivatives(
         &Trajectory::JointSine {
             offset: vec![0.1, -0.2, 0.3],
@@ -35,14 +42,23 @@ fn trajectory_derivatives_match_finite_differences() {
         &times,
     );
     check_derivatives(
-        &Trajectory::MinJerk { start: vec![0.0, 1.0], goal: vec![1.0, -1.0], start_s: 0.5, duration_s: 2.0 },
+        &Trajectory::MinJerk {
+            start: vec![0.0, 1.0],
+            goal: vec![1.0, -1.0],
+            start_s: 0.5,
+            duration_s: 2.0,
+        },
         &[0.2, 0.7, 1.5, 2.3, 3.0],
     );
 }
 
 #[test]
 fn the_paper_circle_starts_a_tenth_off_the_initial_pose() {
-    let circle = Trajectory::Circle { centre: [1.0, 1.0], radius: 0.1, omega: std::f64::consts::TAU };
+    let circle = Trajectory::Circle {
+        centre: [1.0, 1.0],
+        radius: 0.1,
+        omega: std::f64::consts::TAU,
+    };
     let (mut p, mut v, mut a) = (DVector::zeros(2), DVector::zeros(2), DVector::zeros(2));
     circle.sample(0.0, &mut p, &mut v, &mut a);
     assert_eq!((p[0], p[1]), (1.1, 1.0));
@@ -51,7 +67,12 @@ fn the_paper_circle_starts_a_tenth_off_the_initial_pose() {
 
 #[test]
 fn min_jerk_rests_at_both_ends() {
-    let mj = Trajectory::MinJerk { start: vec![0.2], goal: vec![1.2], start_s: 1.0, duration_s: 2.0 };
+    let mj = Trajectory::MinJerk {
+        start: vec![0.2],
+        goal: vec![1.2],
+        start_s: 1.0,
+        duration_s: 2.0,
+    };
     let (mut p, mut v, mut a) = (DVector::zeros(1), DVector::zeros(1), DVector::zeros(1));
     for (t, expected) in [(0.0, 0.2), (1.0, 0.2), (2.0, 0.7), (3.0, 1.2), (9.0, 1.2)] {
         mj.sample(t, &mut p, &mut v, &mut a);
@@ -65,9 +86,15 @@ fn min_jerk_rests_at_both_ends() {
 #[test]
 fn robust_terms() {
     let sign = Robust::Sign { ks: 0.5 };
-    assert_eq!([sign.apply(-3.0), sign.apply(0.0), sign.apply(1e-9)], [-0.5, 0.0, 0.5]);
+    assert_eq!(
+        [sign.apply(-3.0), sign.apply(0.0), sign.apply(1e-9)],
+        [-0.5, 0.0, 0.5]
+    );
     let layer = Robust::BoundaryLayer { ks: 0.5, phi: 0.1 };
-    assert_eq!([layer.apply(-3.0), layer.apply(0.05), layer.apply(0.2)], [-0.5, 0.25, 0.5]);
+    assert_eq!(
+        [layer.apply(-3.0), layer.apply(0.05), layer.apply(0.2)],
+        [-0.5, 0.25, 0.5]
+    );
     assert_eq!(Robust::None.apply(7.0), 0.0);
 }
 
@@ -90,21 +117,25 @@ fn first_rbf_tick_is_pure_feedback_and_the_networks_then_learn() {
     assert_eq!(tm.m_hat.amax(), 0.0);
     // e = (0.1, 0), de = dxd - 0 = (0, 0.2 pi) -> r = de + 15 e; tau_x = 30 r + 0.5 sign(r).
     let r = [15.0 * 0.1, 0.2 * std::f64::consts::PI];
-    for a in 0..2 {
-        assert!((tm.r[a] - r[a]).abs() < 1e-12, "r[{a}] = {}", tm.r[a]);
-        let expected = 30.0 * r[a] + 0.5 * r[a].signum();
+    for (a, &ra) in r.iter().enumerate() {
+        assert!((tm.r[a] - ra).abs() < 1e-12, "r[{a}] = {}", tm.r[a]);
+        let expected = 30.0 * ra + 0.5 * ra.signum();
         assert!((tm.tau_space[a] - expected).abs() < 1e-12);
     }
     // J^T at q = (0, pi/2) is [[-1, 1], [-1, 0]]: tau = (-f1 + f2, -f1).
     let f = &tm.tau_space;
     assert!((tau[0] - (-f[0] + f[1])).abs() < 1e-12 && (tau[1] + f[0]).abs() < 1e-12);
-    assert!(tm.weight_norms.iter().all(|w| *w > 0.0), "{:?}", tm.weight_norms);
+    assert!(
+        tm.weight_norms.iter().all(|w| *w > 0.0),
+        "{:?}",
+        tm.weight_norms
+    );
 }
 
 #[test]
 fn leakage_and_projection_bound_the_weights() {
     let run = |edit: &dyn Fn(String) -> String| {
-        let cell = paper_cell(|t| edit(t));
+        let cell = paper_cell(edit);
         let mut c = Controller::from_config(&cell);
         let q = DVector::from_vec(cell.robot.q0.clone());
         let (dq, mut tau) = (DVector::zeros(2), DVector::zeros(2));
@@ -117,7 +148,10 @@ fn leakage_and_projection_bound_the_weights() {
     let free = run(&|t| t);
     let leaky = run(&|t| t.replace("gain_g = 5.0", "gain_g = 5.0\nleakage = 5.0"));
     let projected = run(&|t| t.replace("gain_g = 5.0", "gain_g = 5.0\nmax_weight_norm = 0.5"));
-    assert!(leaky[0] < 0.1 * free[0], "leakage, M network: {leaky:?} vs {free:?}");
+    assert!(
+        leaky[0] < 0.1 * free[0],
+        "leakage, M network: {leaky:?} vs {free:?}"
+    );
     assert!(projected.iter().all(|w| *w <= 0.5 + 1e-12), "{projected:?}");
     assert!(free.iter().any(|w| *w > 0.5));
 }

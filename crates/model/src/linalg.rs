@@ -33,8 +33,8 @@ pub fn cholesky_solve_in_place(
         for k in 0..j {
             diag -= a[(j, k)] * a[(j, k)];
         }
-        // `!(diag > 0)` also rejects NaN.
-        if !(diag > 0.0) {
+        // Rejects NaN too.
+        if diag.is_nan() || diag <= 0.0 {
             return Err(NotPositiveDefinite { pivot: j });
         }
         let ljj = diag.sqrt();

@@ -13,4 +13,4 @@ mod plant;
 mod runner;
 
 pub use plant::{Disturbance, PayloadChange, Plant, PlantError, SimPlant};
-pub use runner::{OfflineRun, RunError, TickRecorder, run_offline};
+pub use runner::{OfflineRun, RunError, Tick, TickRecorder, run_offline};

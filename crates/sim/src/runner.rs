@@ -46,6 +46,15 @@ pub struct OfflineRun {
     pub error: Option<RunError>,
 }
 
+/// The measured state of tick k and the torque answering it.
+#[derive(Clone, Copy)]
+pub struct Tick<'a> {
+    pub t: f64,
+    pub q: &'a DVector<f64>,
+    pub dq: &'a DVector<f64>,
+    pub tau: &'a DVector<f64>,
+}
+
 /// Fills one trace row per tick from the true plant: the evaluator the supervisor will also be,
 /// independent of the controller's own kinematics and reference.
 pub struct TickRecorder {
@@ -86,13 +95,11 @@ impl TickRecorder {
     pub fn record(
         &mut self,
         trace: &mut Trace,
-        t: f64,
         robot: &impl Manipulator,
-        q: &DVector<f64>,
-        dq: &DVector<f64>,
-        tau: &DVector<f64>,
+        tick: Tick<'_>,
         controller: &Controller,
     ) {
+        let Tick { t, q, dq, tau } = tick;
         self.reference
             .sample(t, &mut self.ref_p, &mut self.ref_v, &mut self.ref_a);
         robot.mass_matrix(q, &mut self.m);
@@ -135,9 +142,9 @@ impl TickRecorder {
         row.set(Field::Vel, self.vel.iter().copied());
         let mut e2 = 0.0;
         let e = row.field(Field::E);
-        for i in 0..e.len() {
-            e[i] = self.ref_p[i] - self.pos[i];
-            e2 += e[i] * e[i];
+        for (i, e) in e.iter_mut().enumerate() {
+            *e = self.ref_p[i] - self.pos[i];
+            e2 += *e * *e;
         }
         row.set(Field::ENorm, [e2.sqrt()]);
         row.set(Field::Tau, tau.iter().copied());
@@ -177,7 +184,17 @@ pub fn run_offline(
             error = Some(RunError::NonFiniteTorque { t_s: t, joint });
             break;
         }
-        recorder.record(&mut trace, t, plant.robot(), q, dq, &tau, &controller);
+        recorder.record(
+            &mut trace,
+            plant.robot(),
+            Tick {
+                t,
+                q,
+                dq,
+                tau: &tau,
+            },
+            &controller,
+        );
         if let Err(e) = plant.step(&tau) {
             error = Some(RunError::Plant(e));
             break;

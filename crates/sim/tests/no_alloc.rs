@@ -9,7 +9,7 @@ use nalgebra::DVector;
 use nerve_config::CellConfig;
 use nerve_control::Controller;
 use nerve_report::Trace;
-use nerve_sim::{Plant, SimPlant, TickRecorder};
+use nerve_sim::{Plant, SimPlant, Tick, TickRecorder};
 
 struct CountingAllocator;
 
@@ -40,7 +40,9 @@ fn allocations() -> u64 {
 }
 
 fn config(name: &str) -> CellConfig {
-    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../configs").join(name);
+    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../../configs")
+        .join(name);
     CellConfig::load(&path).unwrap_or_else(|e| panic!("{e}"))
 }
 
@@ -58,7 +60,17 @@ fn allocations_per_run(cell: &CellConfig, ticks: u64) -> (u64, u64, u64) {
         let (q, dq) = plant.state();
         controller.step(t, q, dq, &mut tau);
         let after_controller = allocations();
-        recorder.record(&mut trace, t, plant.robot(), q, dq, &tau, &controller);
+        recorder.record(
+            &mut trace,
+            plant.robot(),
+            Tick {
+                t,
+                q,
+                dq,
+                tau: &tau,
+            },
+            &controller,
+        );
         let after_recorder = allocations();
         plant.step(&tau).unwrap();
         let after_plant = allocations();
@@ -93,6 +105,10 @@ fn cycles_of_every_cell_are_allocation_free() {
         let ticks = 6000;
         cell.timing.duration_s = ticks as f64 / cell.timing.rate_hz;
         let (controller, plant, recorder) = allocations_per_run(&cell, ticks);
-        assert_eq!((controller, plant, recorder), (0, 0, 0), "{name}: allocations in controller, plant, recorder");
+        assert_eq!(
+            (controller, plant, recorder),
+            (0, 0, 0),
+            "{name}: allocations in controller, plant, recorder"
+        );
     }
 }

@@ -5,11 +5,13 @@ use std::path::PathBuf;
 use nalgebra::{DMatrix, DVector};
 use nerve_config::CellConfig;
 use nerve_model::{LinkShape, Manipulator, PlanarChain, PlanarLink, Robot, TwoLinkArm};
-use nerve_report::{metrics, Field, Trace};
-use nerve_sim::{run_offline, Plant, SimPlant};
+use nerve_report::{Field, Trace, metrics};
+use nerve_sim::{Plant, SimPlant, run_offline};
 
 fn config(name: &str) -> CellConfig {
-    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../configs").join(name);
+    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../../configs")
+        .join(name);
     CellConfig::load(&path).unwrap_or_else(|e| panic!("{e}"))
 }
 
@@ -24,7 +26,12 @@ fn run(name: &str) -> (CellConfig, Trace) {
 /// Largest error over t >= duration / 2.
 fn max_error_second_half(cell: &CellConfig, trace: &Trace) -> f64 {
     let half = 0.5 * cell.timing.duration_s;
-    trace.series(Field::T, 0).zip(trace.series(Field::ENorm, 0)).filter(|(t, _)| *t >= half).map(|(_, e)| e).fold(0.0, f64::max)
+    trace
+        .series(Field::T, 0)
+        .zip(trace.series(Field::ENorm, 0))
+        .filter(|(t, _)| *t >= half)
+        .map(|(_, e)| e)
+        .fold(0.0, f64::max)
 }
 
 fn energy_drift(robot: Robot, q0: &[f64]) -> (f64, f64) {
@@ -49,10 +56,19 @@ fn energy_is_conserved_without_torque_or_friction() {
     // RK4 at 4 x 1 kHz: the local error is O(h^5); over 10 s of swinging the energy stays
     // within a few parts per million of its start.
     let (drift, scale) = energy_drift(Robot::TwoLink(TwoLinkArm::paper()), &[0.3, 1.2]);
-    assert!(drift < 1e-6 * scale, "two-link: energy drift {drift:e} J (scale {scale})");
+    assert!(
+        drift < 1e-6 * scale,
+        "two-link: energy drift {drift:e} J (scale {scale})"
+    );
     let links = vec![PlanarLink::new(2.0, 0.5, LinkShape::UniformRod); 3];
-    let (drift, scale) = energy_drift(Robot::Chain(PlanarChain::new(links, 9.81)), &[0.1, 0.7, -0.4]);
-    assert!(drift < 1e-6 * scale, "three-link: energy drift {drift:e} J (scale {scale})");
+    let (drift, scale) = energy_drift(
+        Robot::Chain(PlanarChain::new(links, 9.81)),
+        &[0.1, 0.7, -0.4],
+    );
+    assert!(
+        drift < 1e-6 * scale,
+        "three-link: energy drift {drift:e} J (scale {scale})"
+    );
 }
 
 #[test]
@@ -77,7 +93,10 @@ fn viscous_friction_dissipates_energy() {
         assert!(e <= previous + 1e-9, "energy rose from {previous} to {e}");
         previous = e;
     }
-    assert!(previous < 0.25 * initial, "energy {previous} J of {initial} J left after 2 s");
+    assert!(
+        previous < 0.25 * initial,
+        "energy {previous} J of {initial} J left after 2 s"
+    );
 }
 
 #[test]
@@ -107,8 +126,14 @@ fn paper_cell_converges_below_a_millimetre() {
 fn boundary_layer_chatters_less_than_sign() {
     let (_, sign) = run("paper-two-link.toml");
     let (cell, layer) = run("paper-two-link-boundary.toml");
-    let (c_sign, c_layer) = (metrics::torque(&sign).chatter_nm, metrics::torque(&layer).chatter_nm);
-    assert!(c_layer < 0.5 * c_sign, "chatter: boundary layer {c_layer} vs sign {c_sign} N m per tick");
+    let (c_sign, c_layer) = (
+        metrics::torque(&sign).chatter_nm,
+        metrics::torque(&layer).chatter_nm,
+    );
+    assert!(
+        c_layer < 0.5 * c_sign,
+        "chatter: boundary layer {c_layer} vs sign {c_sign} N m per tick"
+    );
     assert!(max_error_second_half(&cell, &layer) < 1e-3);
 }
 
@@ -116,15 +141,29 @@ fn boundary_layer_chatters_less_than_sign() {
 fn three_link_joint_space_cell_converges() {
     let (cell, trace) = run("planar-three-link.toml");
     let m = metrics::tracking(&trace, "joint", cell.timing.duration_s, 1e-3);
-    assert!(m.rms_second_half < 5e-3, "rms over the second half {} rad", m.rms_second_half);
-    assert!(m.rms_second_half < 0.5 * m.rms, "no convergence: {} vs {}", m.rms_second_half, m.rms);
+    assert!(
+        m.rms_second_half < 5e-3,
+        "rms over the second half {} rad",
+        m.rms_second_half
+    );
+    assert!(
+        m.rms_second_half < 0.5 * m.rms,
+        "no convergence: {} vs {}",
+        m.rms_second_half,
+        m.rms
+    );
 }
 
 #[test]
 fn offline_runs_are_deterministic() {
     let (_, a) = run("paper-two-link-robust.toml");
     let (_, b) = run("paper-two-link-robust.toml");
-    let bits = |t: &Trace| t.series(Field::Tau, 0).chain(t.series(Field::Tau, 1)).map(f64::to_bits).collect::<Vec<_>>();
+    let bits = |t: &Trace| {
+        t.series(Field::Tau, 0)
+            .chain(t.series(Field::Tau, 1))
+            .map(f64::to_bits)
+            .collect::<Vec<_>>()
+    };
     assert_eq!(bits(&a), bits(&b));
 }
 
