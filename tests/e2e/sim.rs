@@ -154,3 +154,31 @@ fn an_unstable_cell_ends_with_an_error_and_still_leaves_its_data() {
     assert!(s["error"].as_str().unwrap().contains("non-finite"), "{s}");
     assert!(s["cycles"].as_u64().unwrap() < 10000);
 }
+
+#[test]
+fn compare_prints_one_markdown_row_per_cell() {
+    let scratch = Scratch::new("compare");
+    let cells = [
+        config("paper-two-link.toml"),
+        config("paper-two-link-pd.toml"),
+    ];
+    let args: Vec<&str> = std::iter::once("compare")
+        .chain(cells.iter().map(|c| c.to_str().unwrap()))
+        .collect();
+    let result = nerve(&scratch.dir, &args);
+    assert!(result.status.success(), "stderr: {}", text(&result.stderr));
+    let stdout = text(&result.stdout);
+    let rows: Vec<&str> = stdout
+        .lines()
+        .filter(|l| l.starts_with("| paper"))
+        .collect();
+    assert_eq!(rows.len(), 2, "{stdout}");
+    assert!(
+        rows[0].starts_with("| paper-two-link | rbf |")
+            && rows[1].starts_with("| paper-two-link-pd | pd |")
+    );
+    assert!(
+        std::fs::read_dir(&scratch.dir).unwrap().next().is_none(),
+        "compare writes nothing"
+    );
+}

@@ -33,6 +33,12 @@ enum Command {
         #[arg(long)]
         no_plots: bool,
     },
+    /// Run several cells offline and print their metrics as one markdown table.
+    Compare {
+        /// Cell configs (TOML).
+        #[arg(required = true)]
+        cells: Vec<PathBuf>,
+    },
 }
 
 fn main() -> ExitCode {
@@ -43,6 +49,7 @@ fn main() -> ExitCode {
             out,
             no_plots,
         } => sim::run(&cell, out.as_deref(), !no_plots),
+        Command::Compare { cells } => sim::compare(&cells),
     };
     match result {
         Ok(code) => code,

@@ -7,7 +7,7 @@ use std::time::Instant;
 
 use nerve_config::{CellConfig, Space};
 use nerve_report::{Summary, create_run_dir, metrics, plots};
-use nerve_sim::run_offline;
+use nerve_sim::{OfflineRun, run_offline};
 
 use crate::report_table::print_summary;
 
@@ -34,30 +34,8 @@ pub fn run(
     );
     let wall = started.elapsed();
 
-    let space = match cell.controller.space {
-        Space::Task => "task",
-        Space::Joint => "joint",
-    };
-    let summary = Summary {
-        cell: cell.name.clone(),
-        mode: "offline".into(),
-        rate_hz: cell.timing.rate_hz,
-        duration_s: cell.timing.duration_s,
-        cycles: run.trace.rows() as u64,
-        controller: controller_name(&cell),
-        tracking: metrics::tracking(
-            &run.trace,
-            space,
-            cell.timing.duration_s,
-            cell.output.settle_tolerance,
-        ),
-        torque: metrics::torque(&run.trace),
-        timing: None,
-        deadline_misses: None,
-        samples: None,
-        safe_stop: None,
-        error: run.error.as_ref().map(|e| e.to_string()),
-    };
+    let summary = summarise(&cell, &run);
+    let space = summary.tracking.space.clone();
 
     let dir = create_run_dir(out, Path::new(&cell.output.dir), &cell.name)
         .map_err(|e| format!("cannot create the run directory: {e}"))?;
@@ -72,7 +50,7 @@ pub fn run(
         .write_csv(csv)
         .map_err(|e| format!("cannot write timeseries.csv: {e}"))?;
     if with_plots && run.trace.rows() > 0 {
-        plots::write_plots(&run.trace, space, &cell.name, &dir)?;
+        plots::write_plots(&run.trace, &space, &cell.name, &dir)?;
     }
 
     print_summary(&summary, &dir, Some(wall));
@@ -83,6 +61,87 @@ pub fn run(
             Ok(ExitCode::from(1))
         }
     }
+}
+
+/// summary.json of an offline run.
+pub fn summarise(cell: &CellConfig, run: &OfflineRun) -> Summary {
+    let space = match cell.controller.space {
+        Space::Task => "task",
+        Space::Joint => "joint",
+    };
+    Summary {
+        cell: cell.name.clone(),
+        mode: "offline".into(),
+        rate_hz: cell.timing.rate_hz,
+        duration_s: cell.timing.duration_s,
+        cycles: run.trace.rows() as u64,
+        controller: controller_name(cell),
+        tracking: metrics::tracking(
+            &run.trace,
+            space,
+            cell.timing.duration_s,
+            cell.output.settle_tolerance,
+        ),
+        torque: metrics::torque(&run.trace),
+        timing: None,
+        deadline_misses: None,
+        samples: None,
+        safe_stop: None,
+        error: run.error.as_ref().map(|e| e.to_string()),
+    }
+}
+
+/// `nerve compare CELL...`: runs each cell offline and prints one markdown table row per cell
+/// (what the README's comparison tables are made of). Writes no run directories.
+pub fn compare(cells: &[std::path::PathBuf]) -> Result<ExitCode, Box<dyn Error>> {
+    let configs = cells
+        .iter()
+        .map(|p| CellConfig::load(p))
+        .collect::<Result<Vec<_>, _>>()?;
+    println!(
+        "| cell | controller | rms | rms, 2nd half | settled at | torque max / min per joint (N m) | chatter (N m/tick) |"
+    );
+    println!("|---|---|---|---|---|---|---|");
+    let mut failed = false;
+    for cell in &configs {
+        let run = run_offline(cell, 0, |_, _| {});
+        let s = summarise(cell, &run);
+        let unit = if s.tracking.space == "task" {
+            "m"
+        } else {
+            "rad"
+        };
+        let torques: Vec<String> = s
+            .torque
+            .max_nm
+            .iter()
+            .zip(&s.torque.min_nm)
+            .map(|(max, min)| format!("{max:.1} / {min:.1}"))
+            .collect();
+        let settled = s
+            .tracking
+            .settle_s
+            .map(|t| format!("{t:.2} s"))
+            .unwrap_or_else(|| "never".into());
+        println!(
+            "| {} | {} | {:.2e} {unit} | {:.2e} {unit} | {settled} | {} | {:.3} |",
+            s.cell,
+            s.controller,
+            s.tracking.rms,
+            s.tracking.rms_second_half,
+            torques.join(", "),
+            s.torque.chatter_nm
+        );
+        if let Some(e) = &s.error {
+            eprintln!("error: {}: {e}", s.cell);
+            failed = true;
+        }
+    }
+    Ok(if failed {
+        ExitCode::from(1)
+    } else {
+        ExitCode::SUCCESS
+    })
 }
 
 pub fn controller_name(cell: &CellConfig) -> String {
