@@ -20,6 +20,13 @@ pub struct CellConfig {
     pub timing: LoopConfig,
     #[serde(default)]
     pub output: OutputConfig,
+    #[serde(default)]
+    pub supervisor: SupervisorConfig,
+    #[serde(default)]
+    pub ipc: IpcConfig,
+    /// Fault injection, for tests and drills.
+    #[serde(default)]
+    pub faults: FaultsConfig,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
@@ -61,6 +68,9 @@ pub struct RobotConfig {
     /// Initial joint rates, rad/s (default zero).
     #[serde(default)]
     pub dq0: Option<Vec<f64>>,
+    /// Hardware torque limit per joint, N m: the plant clamps whatever the controller sends.
+    #[serde(default)]
+    pub torque_limit: Option<PerAxis>,
 }
 
 fn default_gravity() -> f64 {
@@ -90,6 +100,24 @@ pub struct PlantConfig {
     pub disturbance: Vec<DisturbanceConfig>,
     #[serde(default)]
     pub payload: Vec<PayloadConfig>,
+    /// Consecutive missing or late torques that latch a safe stop.
+    #[serde(default = "default_max_missed")]
+    pub max_missed_cycles: u32,
+    /// The torque for tick k must arrive by t_k + deadline_fraction * T.
+    #[serde(default = "default_deadline_fraction")]
+    pub deadline_fraction: f64,
+    /// Safe-stop brake: saturated damping -sat(brake_damping dq, brake_max_torque), then the
+    /// joints lock once every |dq| is below 1e-3 rad/s.
+    #[serde(default = "default_brake_damping")]
+    pub brake_damping: f64,
+    #[serde(default = "default_brake_max_torque")]
+    pub brake_max_torque: f64,
+    /// How long the plant goes on after a safe stop (braking, then holding) before it ends.
+    #[serde(default = "default_safe_stop_hold")]
+    pub safe_stop_hold_s: f64,
+    /// Lockstep: how long the plant waits for a torque or verdict before a safe stop.
+    #[serde(default = "default_lockstep_timeout")]
+    pub lockstep_timeout_s: f64,
 }
 
 impl Default for PlantConfig {
@@ -100,8 +128,33 @@ impl Default for PlantConfig {
             friction: None,
             disturbance: Vec::new(),
             payload: Vec::new(),
+            max_missed_cycles: default_max_missed(),
+            deadline_fraction: default_deadline_fraction(),
+            brake_damping: default_brake_damping(),
+            brake_max_torque: default_brake_max_torque(),
+            safe_stop_hold_s: default_safe_stop_hold(),
+            lockstep_timeout_s: default_lockstep_timeout(),
         }
     }
+}
+
+fn default_max_missed() -> u32 {
+    3
+}
+fn default_deadline_fraction() -> f64 {
+    0.8
+}
+fn default_brake_damping() -> f64 {
+    100.0
+}
+fn default_brake_max_torque() -> f64 {
+    200.0
+}
+fn default_safe_stop_hold() -> f64 {
+    1.0
+}
+fn default_lockstep_timeout() -> f64 {
+    2.0
 }
 
 fn default_substeps() -> u32 {
@@ -327,6 +380,47 @@ pub struct TrajectoryConfig {
     pub duration_s: Option<f64>,
 }
 
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LoopMode {
+    /// The plant follows the clock.
+    #[default]
+    Realtime,
+    /// The plant advances as soon as it has the torque and the verdict of a tick.
+    Lockstep,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum WaitKind {
+    /// Poll, sleeping `poll_us` between polls.
+    Sleep,
+    /// Busy-poll (needs a core of its own).
+    Spin,
+    /// Block on an iceoryx2 event the peer notifies.
+    Event,
+}
+
+/// How one process waits and where it runs.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ProcessLoopConfig {
+    pub wait: WaitKind,
+    /// Poll interval of `wait = "sleep"`, microseconds.
+    #[serde(default = "default_poll_us")]
+    pub poll_us: f64,
+    /// SCHED_FIFO priority 1..=99 (absent: normal scheduling).
+    #[serde(default)]
+    pub priority: Option<u8>,
+    /// CPU to pin the process's loop thread to.
+    #[serde(default)]
+    pub cpu: Option<usize>,
+}
+
+fn default_poll_us() -> f64 {
+    20.0
+}
+
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct LoopConfig {
@@ -334,6 +428,60 @@ pub struct LoopConfig {
     pub rate_hz: f64,
     /// Run length, s.
     pub duration_s: f64,
+    #[serde(default)]
+    pub mode: LoopMode,
+    /// mlockall(MCL_CURRENT | MCL_FUTURE) in every process.
+    #[serde(default = "default_true")]
+    pub lock_memory: bool,
+    /// Hold /dev/cpu_dma_latency at 0 while running.
+    #[serde(default = "default_true")]
+    pub dma_latency: bool,
+    /// Refuse to start when any requested real-time setting cannot be applied.
+    #[serde(default)]
+    pub require_rt: bool,
+    /// How long a process waits for its peers at start, s.
+    #[serde(default = "default_start_timeout")]
+    pub start_timeout_s: f64,
+    #[serde(default = "default_plant_loop")]
+    pub plant: ProcessLoopConfig,
+    #[serde(default = "default_controller_loop")]
+    pub controller: ProcessLoopConfig,
+    #[serde(default = "default_supervisor_loop")]
+    pub supervisor: ProcessLoopConfig,
+}
+
+fn default_true() -> bool {
+    true
+}
+fn default_start_timeout() -> f64 {
+    30.0
+}
+// Defaults for 2 cores: nobody spins, the controller (the latency path) blocks on an event,
+// the plant polls for the torque, the supervisor polls coarsely; the plant has the highest
+// priority because it is the clock.
+fn default_plant_loop() -> ProcessLoopConfig {
+    ProcessLoopConfig {
+        wait: WaitKind::Sleep,
+        poll_us: 20.0,
+        priority: Some(80),
+        cpu: None,
+    }
+}
+fn default_controller_loop() -> ProcessLoopConfig {
+    ProcessLoopConfig {
+        wait: WaitKind::Event,
+        poll_us: 20.0,
+        priority: Some(79),
+        cpu: None,
+    }
+}
+fn default_supervisor_loop() -> ProcessLoopConfig {
+    ProcessLoopConfig {
+        wait: WaitKind::Sleep,
+        poll_us: 200.0,
+        priority: Some(70),
+        cpu: None,
+    }
 }
 
 impl LoopConfig {
@@ -376,7 +524,98 @@ fn default_settle_tolerance() -> f64 {
     1e-3
 }
 
+/// Bounds the supervisor enforces, all after `grace_s` and only after `debounce_cycles`
+/// consecutive violations; each absent bound is not checked.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SupervisorConfig {
+    /// |e| bound: metres in task space, radians in joint space.
+    #[serde(default)]
+    pub max_tracking_error: Option<f64>,
+    /// |q_i| bound per joint, rad.
+    #[serde(default)]
+    pub max_joint_position: Option<PerAxis>,
+    /// |dq_i| bound per joint, rad/s.
+    #[serde(default)]
+    pub max_joint_velocity: Option<PerAxis>,
+    /// |tau_i| bound per joint (applied torque), N m.
+    #[serde(default)]
+    pub max_torque: Option<PerAxis>,
+    #[serde(default = "default_grace")]
+    pub grace_s: f64,
+    #[serde(default = "default_debounce")]
+    pub debounce_cycles: u32,
+    /// The plant safe-stops when no verdict came for this long.
+    #[serde(default = "default_heartbeat_timeout")]
+    pub heartbeat_timeout_ms: f64,
+    /// Interval of the HdrHistogram interval logs, s.
+    #[serde(default = "default_histogram_interval")]
+    pub histogram_interval_s: f64,
+    /// Samples kept for the flight recorder, s.
+    #[serde(default = "default_flight_recorder")]
+    pub flight_recorder_s: f64,
+}
+
+impl Default for SupervisorConfig {
+    fn default() -> Self {
+        Self {
+            max_tracking_error: None,
+            max_joint_position: None,
+            max_joint_velocity: None,
+            max_torque: None,
+            grace_s: default_grace(),
+            debounce_cycles: default_debounce(),
+            heartbeat_timeout_ms: default_heartbeat_timeout(),
+            histogram_interval_s: default_histogram_interval(),
+            flight_recorder_s: default_flight_recorder(),
+        }
+    }
+}
+
+fn default_grace() -> f64 {
+    0.5
+}
+fn default_debounce() -> u32 {
+    3
+}
+fn default_heartbeat_timeout() -> f64 {
+    100.0
+}
+fn default_histogram_interval() -> f64 {
+    1.0
+}
+fn default_flight_recorder() -> f64 {
+    2.0
+}
+
+#[derive(Debug, Clone, PartialEq, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct IpcConfig {
+    /// Services live under `nerve/<namespace>/`; default: the cell's name.
+    #[serde(default)]
+    pub namespace: Option<String>,
+}
+
+#[derive(Debug, Clone, PartialEq, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FaultsConfig {
+    /// The controller sends a NaN torque at the first tick at or after this time, s.
+    #[serde(default)]
+    pub nan_torque_at_s: Option<f64>,
+    /// The controller stops answering from this time on, s.
+    #[serde(default)]
+    pub controller_silent_at_s: Option<f64>,
+}
+
 impl CellConfig {
+    /// The IPC namespace: `[ipc] namespace` or the cell's name.
+    pub fn namespace(&self) -> String {
+        self.ipc
+            .namespace
+            .clone()
+            .unwrap_or_else(|| self.name.clone())
+    }
+
     /// Number of joints of the robot.
     pub fn joints(&self) -> usize {
         self.robot.mass.len()

@@ -25,6 +25,7 @@ pub(crate) fn validate(cell: &CellConfig) -> Vec<Problem> {
         );
     }
     c.positive("output.settle_tolerance", cell.output.settle_tolerance);
+    realtime(&mut c, cell, n);
     if cell.output.dir.trim().is_empty() {
         c.fail("output.dir", "must not be empty");
     }
@@ -479,5 +480,94 @@ fn trajectory(c: &mut Checker, cell: &CellConfig) {
     }
     if field(c, "duration_s", t.duration_s.is_some(), uses_min_jerk) {
         c.positive("trajectory.duration_s", t.duration_s.unwrap());
+    }
+}
+
+fn realtime(c: &mut Checker, cell: &CellConfig, n: usize) {
+    let l = &cell.timing;
+    c.positive("loop.start_timeout_s", l.start_timeout_s);
+    for (name, p) in [
+        ("plant", &l.plant),
+        ("controller", &l.controller),
+        ("supervisor", &l.supervisor),
+    ] {
+        c.positive(&format!("loop.{name}.poll_us"), p.poll_us);
+        if let Some(prio) = p.priority
+            && !(1..=99).contains(&prio)
+        {
+            c.fail(
+                format!("loop.{name}.priority"),
+                format!("SCHED_FIFO priorities are 1 to 99, got {prio}"),
+            );
+        }
+    }
+    if let Some(limit) = &cell.robot.torque_limit {
+        c.per_axis(
+            "robot.torque_limit",
+            limit,
+            n,
+            "one per joint",
+            Checker::positive,
+        );
+    }
+    let p = &cell.plant;
+    if p.max_missed_cycles == 0 {
+        c.fail("plant.max_missed_cycles", "must be at least 1");
+    }
+    if c.positive("plant.deadline_fraction", p.deadline_fraction) && p.deadline_fraction >= 1.0 {
+        c.fail(
+            "plant.deadline_fraction",
+            format!(
+                "must be below 1 (a fraction of the period), got {}",
+                p.deadline_fraction
+            ),
+        );
+    }
+    c.positive("plant.brake_damping", p.brake_damping);
+    c.positive("plant.brake_max_torque", p.brake_max_torque);
+    c.non_negative("plant.safe_stop_hold_s", p.safe_stop_hold_s);
+    c.positive("plant.lockstep_timeout_s", p.lockstep_timeout_s);
+    let s = &cell.supervisor;
+    if let Some(v) = s.max_tracking_error {
+        c.positive("supervisor.max_tracking_error", v);
+    }
+    for (key, v) in [
+        ("supervisor.max_joint_position", &s.max_joint_position),
+        ("supervisor.max_joint_velocity", &s.max_joint_velocity),
+        ("supervisor.max_torque", &s.max_torque),
+    ] {
+        if let Some(v) = v {
+            c.per_axis(key, v, n, "one per joint", Checker::positive);
+        }
+    }
+    c.non_negative("supervisor.grace_s", s.grace_s);
+    if s.debounce_cycles == 0 {
+        c.fail("supervisor.debounce_cycles", "must be at least 1");
+    }
+    c.positive("supervisor.heartbeat_timeout_ms", s.heartbeat_timeout_ms);
+    c.positive("supervisor.histogram_interval_s", s.histogram_interval_s);
+    c.non_negative("supervisor.flight_recorder_s", s.flight_recorder_s);
+    if let Some(ns) = &cell.ipc.namespace
+        && (ns.is_empty()
+            || ns.len() > 64
+            || !ns
+                .chars()
+                .all(|ch| ch.is_ascii_alphanumeric() || ch == '-' || ch == '_'))
+    {
+        c.fail(
+            "ipc.namespace",
+            format!("must be 1 to 64 characters of [A-Za-z0-9_-], got {ns:?}"),
+        );
+    }
+    for (key, v) in [
+        ("faults.nan_torque_at_s", cell.faults.nan_torque_at_s),
+        (
+            "faults.controller_silent_at_s",
+            cell.faults.controller_silent_at_s,
+        ),
+    ] {
+        if let Some(v) = v {
+            c.non_negative(key, v);
+        }
     }
 }

@@ -10,9 +10,11 @@
 //! inside the offline simulator and, unchanged, inside the real-time controller process.
 
 mod controller;
+mod evaluator;
 mod rbf;
 mod trajectory;
 
 pub use controller::{Controller, Robust, Telemetry};
+pub use evaluator::ErrorEvaluator;
 pub use rbf::RbfNetworks;
 pub use trajectory::Trajectory;

@@ -1,8 +1,16 @@
 //! `nerve`: the command line over the nerve libraries. Each subcommand parses its arguments,
 //! loads the cell config and hands over to a library; nothing here computes anything.
 
+mod common;
+mod controller;
+mod plant;
 mod report_table;
+mod run;
 mod sim;
+mod supervisor;
+
+#[global_allocator]
+static ALLOCATOR: common::CountingAllocator = common::CountingAllocator;
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -33,6 +41,38 @@ enum Command {
         #[arg(long)]
         no_plots: bool,
     },
+    /// Run a cell as three processes (supervisor, controller, plant) over shared memory.
+    Run {
+        #[command(flatten)]
+        cell: common::CellArgs,
+        /// Run directory (default: <output.dir>/<cell>-<UTC time>).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
+    /// The plant process: the clock master and the hardware adapter (simulator).
+    Plant {
+        #[command(flatten)]
+        cell: common::CellArgs,
+        /// Where to write plant-status.json.
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
+    /// The controller process.
+    Controller {
+        #[command(flatten)]
+        cell: common::CellArgs,
+        /// Accepted for symmetry with the other processes; the controller writes nothing.
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
+    /// The supervisor process: bounds, verdicts, histograms, recording, summary.
+    Supervisor {
+        #[command(flatten)]
+        cell: common::CellArgs,
+        /// Run directory (default: <output.dir>/<cell>-<UTC time>).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
     /// Run several cells offline and print their metrics as one markdown table.
     Compare {
         /// Cell configs (TOML).
@@ -50,6 +90,12 @@ fn main() -> ExitCode {
             no_plots,
         } => sim::run(&cell, out.as_deref(), !no_plots),
         Command::Compare { cells } => sim::compare(&cells),
+        Command::Run { cell, out } => run::run(&cell, out.as_deref()).map_err(Into::into),
+        Command::Plant { cell, out } => plant::run(&cell, out.as_ref()).map_err(Into::into),
+        Command::Controller { cell, out: _ } => controller::run(&cell).map_err(Into::into),
+        Command::Supervisor { cell, out } => {
+            supervisor::run(&cell, out.as_deref()).map_err(Into::into)
+        }
     };
     match result {
         Ok(code) => code,

@@ -10,6 +10,7 @@
 
 pub mod metrics;
 pub mod plots;
+pub mod recording;
 mod run_dir;
 mod summary;
 mod trace;

@@ -28,67 +28,129 @@ pub struct TorqueMetrics {
     pub chatter_nm: f64,
 }
 
+/// Streaming form of the metrics: fed one tick at a time (no allocation after `new`), so the
+/// offline runner and the real-time supervisor compute them with the same arithmetic in the
+/// same order, and a lockstep run matches its offline twin bit for bit.
+#[derive(Debug, Clone)]
+pub struct MetricsAccumulator {
+    half_s: f64,
+    settle_tolerance: f64,
+    sum: f64,
+    n: usize,
+    sum_half: f64,
+    n_half: usize,
+    max: f64,
+    settle_s: Option<f64>,
+    max_nm: Vec<f64>,
+    min_nm: Vec<f64>,
+    previous: Vec<f64>,
+    chatter: f64,
+    chatter_steps: usize,
+}
+
+impl MetricsAccumulator {
+    pub fn new(joints: usize, duration_s: f64, settle_tolerance: f64) -> Self {
+        Self {
+            half_s: 0.5 * duration_s,
+            settle_tolerance,
+            sum: 0.0,
+            n: 0,
+            sum_half: 0.0,
+            n_half: 0,
+            max: 0.0,
+            settle_s: None,
+            max_nm: vec![f64::NEG_INFINITY; joints],
+            min_nm: vec![f64::INFINITY; joints],
+            previous: vec![0.0; joints],
+            chatter: 0.0,
+            chatter_steps: 0,
+        }
+    }
+
+    /// One tick: its time, the error norm and the torque applied from it.
+    pub fn push(&mut self, t: f64, e: f64, tau: &[f64]) {
+        self.sum += e * e;
+        if t >= self.half_s {
+            self.sum_half += e * e;
+            self.n_half += 1;
+        }
+        self.max = self.max.max(e);
+        // Settled from the first tick of the final run of ticks below tolerance.
+        if e < self.settle_tolerance {
+            self.settle_s.get_or_insert(t);
+        } else {
+            self.settle_s = None;
+        }
+        for (j, &v) in tau.iter().enumerate() {
+            self.max_nm[j] = self.max_nm[j].max(v);
+            self.min_nm[j] = self.min_nm[j].min(v);
+            if self.n > 0 {
+                self.chatter += (v - self.previous[j]).abs();
+                self.chatter_steps += 1;
+            }
+            self.previous[j] = v;
+        }
+        self.n += 1;
+    }
+
+    pub fn ticks(&self) -> usize {
+        self.n
+    }
+
+    pub fn tracking(&self, space: &str) -> TrackingMetrics {
+        let rms = |s: f64, n: usize| if n == 0 { 0.0 } else { (s / n as f64).sqrt() };
+        TrackingMetrics {
+            space: space.to_owned(),
+            rms: rms(self.sum, self.n),
+            rms_second_half: rms(self.sum_half, self.n_half),
+            max: self.max,
+            settle_s: self.settle_s,
+            settle_tolerance: self.settle_tolerance,
+        }
+    }
+
+    pub fn torque(&self) -> TorqueMetrics {
+        let finite = |v: &Vec<f64>| {
+            if self.n == 0 {
+                vec![0.0; v.len()]
+            } else {
+                v.clone()
+            }
+        };
+        TorqueMetrics {
+            max_nm: finite(&self.max_nm),
+            min_nm: finite(&self.min_nm),
+            chatter_nm: if self.chatter_steps == 0 {
+                0.0
+            } else {
+                self.chatter / self.chatter_steps as f64
+            },
+        }
+    }
+}
+
+/// The metrics of a recorded trace.
+pub fn of_trace(trace: &Trace, duration_s: f64, settle_tolerance: f64) -> MetricsAccumulator {
+    let mut acc = MetricsAccumulator::new(trace.joints(), duration_s, settle_tolerance);
+    for row in 0..trace.rows() {
+        acc.push(
+            trace.get(row, Field::T)[0],
+            trace.get(row, Field::ENorm)[0],
+            trace.get(row, Field::Tau),
+        );
+    }
+    acc
+}
+
 pub fn tracking(
     trace: &Trace,
     space: &str,
     duration_s: f64,
     settle_tolerance: f64,
 ) -> TrackingMetrics {
-    let (mut sum, mut n, mut sum_half, mut n_half, mut max) = (0.0, 0usize, 0.0, 0usize, 0.0f64);
-    let mut settle_s = None;
-    for (t, e) in trace.series(Field::T, 0).zip(trace.series(Field::ENorm, 0)) {
-        sum += e * e;
-        n += 1;
-        if t >= 0.5 * duration_s {
-            sum_half += e * e;
-            n_half += 1;
-        }
-        max = max.max(e);
-        // Settled from the first tick of the final run of ticks below tolerance.
-        if e < settle_tolerance {
-            settle_s.get_or_insert(t);
-        } else {
-            settle_s = None;
-        }
-    }
-    let rms = |s: f64, n: usize| if n == 0 { 0.0 } else { (s / n as f64).sqrt() };
-    TrackingMetrics {
-        space: space.to_owned(),
-        rms: rms(sum, n),
-        rms_second_half: rms(sum_half, n_half),
-        max,
-        settle_s,
-        settle_tolerance,
-    }
+    of_trace(trace, duration_s, settle_tolerance).tracking(space)
 }
 
 pub fn torque(trace: &Trace) -> TorqueMetrics {
-    let joints = trace.joints();
-    let (mut max_nm, mut min_nm) = (vec![f64::NEG_INFINITY; joints], vec![f64::INFINITY; joints]);
-    let (mut chatter, mut steps) = (0.0, 0usize);
-    for j in 0..joints {
-        let mut previous: Option<f64> = None;
-        for tau in trace.series(Field::Tau, j) {
-            max_nm[j] = max_nm[j].max(tau);
-            min_nm[j] = min_nm[j].min(tau);
-            if let Some(p) = previous {
-                chatter += (tau - p).abs();
-                steps += 1;
-            }
-            previous = Some(tau);
-        }
-    }
-    if trace.rows() == 0 {
-        max_nm.fill(0.0);
-        min_nm.fill(0.0);
-    }
-    TorqueMetrics {
-        max_nm,
-        min_nm,
-        chatter_nm: if steps == 0 {
-            0.0
-        } else {
-            chatter / steps as f64
-        },
-    }
+    of_trace(trace, 0.0, 0.0).torque()
 }

@@ -9,8 +9,10 @@
 //! records every tick into a [`nerve_report::Trace`]: what `nerve sim` runs, and the reference
 //! the real-time lockstep mode must reproduce bit for bit.
 
+mod adapter;
 mod plant;
 mod runner;
 
+pub use adapter::{Health, PlantAdapter, SimAdapter};
 pub use plant::{Disturbance, PayloadChange, Plant, PlantError, SimPlant};
 pub use runner::{OfflineRun, RunError, Tick, TickRecorder, run_offline};

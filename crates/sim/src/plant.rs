@@ -234,6 +234,13 @@ impl SimPlant {
         self.tick as f64 / self.rate_hz
     }
 
+    /// One period with the joints locked (a brake holding them): the arm does not move.
+    pub fn hold(&mut self) {
+        self.dq.fill(0.0);
+        self.tick += 1;
+        self.apply_due_payloads();
+    }
+
     fn apply_due_payloads(&mut self) {
         let now = self.time_s();
         while let Some(change) = self.payloads.get(self.next_payload) {

@@ -4,7 +4,7 @@
 
 use nalgebra::{DMatrix, DVector};
 use nerve_config::{CellConfig, Space};
-use nerve_control::{Controller, Trajectory};
+use nerve_control::{Controller, ErrorEvaluator};
 use nerve_model::{Manipulator, task_space_dynamics};
 use nerve_report::{Field, Trace};
 
@@ -58,36 +58,26 @@ pub struct Tick<'a> {
 /// Fills one trace row per tick from the true plant: the evaluator the supervisor will also be,
 /// independent of the controller's own kinematics and reference.
 pub struct TickRecorder {
-    reference: Trajectory,
+    evaluator: ErrorEvaluator,
     space: Space,
-    ref_p: DVector<f64>,
-    ref_v: DVector<f64>,
-    ref_a: DVector<f64>,
     m: DMatrix<f64>,
     c: DMatrix<f64>,
     g: DVector<f64>,
     j: DMatrix<f64>,
     dj: DMatrix<f64>,
-    pos: DVector<f64>,
-    vel: DVector<f64>,
 }
 
 impl TickRecorder {
     pub fn new(cell: &CellConfig) -> Self {
-        let (n, m) = (cell.joints(), cell.space_dim());
+        let n = cell.joints();
         Self {
-            reference: Trajectory::from_config(cell),
+            evaluator: ErrorEvaluator::new(cell),
             space: cell.controller.space,
-            ref_p: DVector::zeros(m),
-            ref_v: DVector::zeros(m),
-            ref_a: DVector::zeros(m),
             m: DMatrix::zeros(n, n),
             c: DMatrix::zeros(n, n),
             g: DVector::zeros(n),
             j: DMatrix::zeros(2, n),
             dj: DMatrix::zeros(2, n),
-            pos: DVector::zeros(m),
-            vel: DVector::zeros(m),
         }
     }
 
@@ -100,8 +90,7 @@ impl TickRecorder {
         controller: &Controller,
     ) {
         let Tick { t, q, dq, tau } = tick;
-        self.reference
-            .sample(t, &mut self.ref_p, &mut self.ref_v, &mut self.ref_a);
+        let e_norm = self.evaluator.evaluate(t, robot, q, dq);
         robot.mass_matrix(q, &mut self.m);
         robot.coriolis_matrix(q, dq, &mut self.c);
         robot.gravity(q, &mut self.g);
@@ -116,9 +105,6 @@ impl TickRecorder {
         row.set(Field::X, [x.x, x.y]);
         match self.space {
             Space::Task => {
-                self.pos[0] = x.x;
-                self.pos[1] = x.y;
-                self.j.mul_to(dq, &mut self.vel);
                 if let Some(task) =
                     task_space_dynamics(&self.m, &self.c, &self.g, &self.j, &self.dj)
                 {
@@ -129,24 +115,18 @@ impl TickRecorder {
                 }
             }
             Space::Joint => {
-                self.pos.copy_from(q);
-                self.vel.copy_from(dq);
                 row.set(Field::MTrue, row_major(&self.m));
                 row.set(Field::CTrue, row_major(&self.c));
                 row.set(Field::GTrue, self.g.iter().copied());
             }
         }
-        row.set(Field::Ref, self.ref_p.iter().copied());
-        row.set(Field::Pos, self.pos.iter().copied());
-        row.set(Field::RefVel, self.ref_v.iter().copied());
-        row.set(Field::Vel, self.vel.iter().copied());
-        let mut e2 = 0.0;
-        let e = row.field(Field::E);
-        for (i, e) in e.iter_mut().enumerate() {
-            *e = self.ref_p[i] - self.pos[i];
-            e2 += *e * *e;
-        }
-        row.set(Field::ENorm, [e2.sqrt()]);
+        let ev = &self.evaluator;
+        row.set(Field::Ref, ev.ref_p.iter().copied());
+        row.set(Field::Pos, ev.pos.iter().copied());
+        row.set(Field::RefVel, ev.ref_v.iter().copied());
+        row.set(Field::Vel, ev.vel.iter().copied());
+        row.set(Field::E, ev.e.iter().copied());
+        row.set(Field::ENorm, [e_norm]);
         row.set(Field::Tau, tau.iter().copied());
         row.set(Field::MHat, row_major(&tm.m_hat));
         row.set(Field::CHat, row_major(&tm.c_hat));

@@ -1,0 +1,18 @@
+//! The wire types and iceoryx2 services of a cell: the only crate that knows iceoryx2 exists.
+//!
+//! Services live under `nerve/<namespace>/`: `state` (plant to all), `torque` (controller to
+//! plant), `telemetry` (controller to supervisor), `verdict` (supervisor to all), and two
+//! events, `state-ready` and `torque-ready`, for peers that block instead of polling. Each
+//! process opens its [`Ports`] once at start; after that it only publishes, receives, notifies
+//! and waits, none of which allocates (iceoryx2 0.9.3; 0.10.0 allocates per loan).
+//!
+//! Nodes are created with `SignalHandlingMode::Disabled` so SIGINT/SIGTERM reach the process's
+//! own handler, and stale resources of dead nodes (a kill -9) are cleaned up before opening,
+//! so the next run starts without manual clean-up. iceoryx2 creates its shared memory with
+//! owner-only permissions: another user can neither read nor publish into a cell.
+
+mod ports;
+mod wire;
+
+pub use ports::{IpcError, Ports, Role};
+pub use wire::*;

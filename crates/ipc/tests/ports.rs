@@ -1,0 +1,69 @@
+//! The services of a cell as the three processes see them, exercised in one process.
+
+use nerve_ipc::{Ports, Role, StateSample, TorqueSample, VerdictSample};
+
+fn namespace(test: &str) -> String {
+    format!("test-{}-{test}", std::process::id())
+}
+
+#[test]
+fn every_role_receives_what_it_subscribes_to() {
+    let ns = namespace("roles");
+    let plant = Ports::open(&ns, Role::Plant, false, false).unwrap();
+    let controller = Ports::open(&ns, Role::Controller, false, false).unwrap();
+    let supervisor = Ports::open(&ns, Role::Supervisor, false, false).unwrap();
+    assert_eq!(plant.peers_of_plant_present(), (true, true));
+    assert!(controller.plant_present());
+
+    let state = StateSample {
+        seq: 7,
+        joints: 2,
+        ..Default::default()
+    };
+    plant.publish_state(&state).unwrap();
+    assert_eq!(controller.receive_state().unwrap().map(|s| s.seq), Some(7));
+    assert_eq!(supervisor.receive_state().unwrap().map(|s| s.seq), Some(7));
+
+    controller
+        .publish_torque(&TorqueSample {
+            seq: 7,
+            ..Default::default()
+        })
+        .unwrap();
+    assert_eq!(plant.receive_torque().unwrap().map(|t| t.seq), Some(7));
+    assert_eq!(supervisor.receive_torque().unwrap().map(|t| t.seq), Some(7));
+
+    supervisor
+        .publish_verdict(&VerdictSample {
+            seq: 7,
+            ..Default::default()
+        })
+        .unwrap();
+    assert_eq!(plant.receive_verdict().unwrap().map(|v| v.seq), Some(7));
+    assert_eq!(
+        controller.receive_verdict().unwrap().map(|v| v.seq),
+        Some(7)
+    );
+}
+
+#[test]
+fn a_plant_that_starts_last_reaches_everyone() {
+    let ns = namespace("order");
+    let supervisor = Ports::open(&ns, Role::Supervisor, false, false).unwrap();
+    let controller = Ports::open(&ns, Role::Controller, false, false).unwrap();
+    let plant = Ports::open(&ns, Role::Plant, false, false).unwrap();
+    for seq in 0..3 {
+        plant
+            .publish_state(&StateSample {
+                seq,
+                ..Default::default()
+            })
+            .unwrap();
+    }
+    assert_eq!(controller.receive_state().unwrap().map(|s| s.seq), Some(0));
+    let mut seen = Vec::new();
+    while let Some(s) = supervisor.receive_state().unwrap() {
+        seen.push(s.seq);
+    }
+    assert_eq!(seen, vec![0, 1, 2]);
+}

@@ -1,0 +1,215 @@
+//! What the three process subcommands share: command-line overrides, real-time set-up,
+//! signal handling, the wait strategies, and the allocation counter behind the
+//! "no allocation per cycle" proof.
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+
+use clap::{Args, ValueEnum};
+use nerve_config::{CellConfig, LoopMode, ProcessLoopConfig, WaitKind};
+use nerve_rt::{RtGuard, RtRequest, WaitStrategy, now_ns};
+
+/// Counts heap allocations per thread, so a process can prove its cycle makes none. One
+/// thread-local increment per allocation: negligible, and always on so the binary that is
+/// tested is the binary that ships.
+pub struct CountingAllocator;
+
+thread_local! {
+    static ALLOCATIONS: Cell<u64> = const { Cell::new(0) };
+}
+
+unsafe impl GlobalAlloc for CountingAllocator {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        let _ = ALLOCATIONS.try_with(|a| a.set(a.get() + 1));
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
+        let _ = ALLOCATIONS.try_with(|a| a.set(a.get() + 1));
+        unsafe { System.alloc_zeroed(layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        let _ = ALLOCATIONS.try_with(|a| a.set(a.get() + 1));
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+/// Allocations made by the calling thread so far.
+pub fn allocations() -> u64 {
+    ALLOCATIONS.try_with(|a| a.get()).unwrap_or(0)
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum ModeArg {
+    Realtime,
+    Lockstep,
+}
+
+/// The overrides every process subcommand takes.
+#[derive(Args, Debug, Clone)]
+pub struct CellArgs {
+    /// The cell config (TOML).
+    pub cell: PathBuf,
+    /// iceoryx2 namespace (default: `ipc.namespace`, else the cell's name).
+    #[arg(long)]
+    pub namespace: Option<String>,
+    /// Loop mode (default: `loop.mode`).
+    #[arg(long, value_enum)]
+    pub mode: Option<ModeArg>,
+    /// Run length in seconds (default: `loop.duration_s`).
+    #[arg(long)]
+    pub duration: Option<f64>,
+}
+
+impl CellArgs {
+    /// Loads the cell and applies the overrides (validated like the file's own values).
+    pub fn load(&self) -> Result<CellConfig, String> {
+        let mut cell = CellConfig::load(&self.cell).map_err(|e| e.to_string())?;
+        if let Some(ns) = &self.namespace {
+            cell.ipc.namespace = Some(ns.clone());
+        }
+        if let Some(mode) = self.mode {
+            cell.timing.mode = match mode {
+                ModeArg::Realtime => LoopMode::Realtime,
+                ModeArg::Lockstep => LoopMode::Lockstep,
+            };
+        }
+        if let Some(d) = self.duration {
+            if !(d.is_finite() && d > 0.0) {
+                return Err(format!(
+                    "--duration must be a positive number of seconds, got {d}"
+                ));
+            }
+            cell.timing.duration_s = d;
+        }
+        let ns = cell.namespace();
+        if ns.is_empty()
+            || ns.len() > 64
+            || !ns
+                .chars()
+                .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_')
+        {
+            return Err(format!(
+                "namespace {ns:?}: must be 1 to 64 characters of [A-Za-z0-9_-]"
+            ));
+        }
+        Ok(cell)
+    }
+}
+
+/// Applies the process's real-time settings and prints what took effect. With
+/// `loop.require_rt` any failure is an error.
+pub fn setup_rt(
+    cell: &CellConfig,
+    process: &str,
+    p: &ProcessLoopConfig,
+) -> Result<RtGuard, String> {
+    // Lockstep polls with sched_yield, which under SCHED_FIFO yields only to equal priorities:
+    // three polling FIFO processes on two cores would starve the lowest. Lockstep is about
+    // determinism, not latency, so it runs under normal scheduling.
+    let lockstep = cell.timing.mode == LoopMode::Lockstep;
+    let request = RtRequest {
+        priority: if lockstep { None } else { p.priority },
+        cpu: p.cpu,
+        lock_memory: cell.timing.lock_memory,
+        dma_latency: cell.timing.dma_latency,
+    };
+    let (report, guard) = nerve_rt::apply(&request);
+    eprintln!("nerve {process}: real-time set-up\n{report}");
+    if cell.timing.require_rt && !report.all_applied() {
+        let failed: Vec<String> = report
+            .failures()
+            .iter()
+            .map(|(what, why)| format!("{what}: {why}"))
+            .collect();
+        return Err(format!(
+            "loop.require_rt = true and the real-time set-up failed: {}",
+            failed.join("; ")
+        ));
+    }
+    Ok(guard)
+}
+
+/// Set on SIGINT or SIGTERM.
+pub fn stop_flag() -> Result<Arc<AtomicBool>, String> {
+    let flag = Arc::new(AtomicBool::new(false));
+    let f = flag.clone();
+    ctrlc::set_handler(move || f.store(true, Ordering::SeqCst))
+        .map_err(|e| format!("cannot install the signal handler: {e}"))?;
+    Ok(flag)
+}
+
+pub fn stopped(flag: &AtomicBool) -> bool {
+    flag.load(Ordering::Relaxed)
+}
+
+/// The process's wait: poll strategies from nerve-rt, or an iceoryx2 event.
+#[derive(Clone, Copy, Debug)]
+pub enum Wait {
+    Poll(WaitStrategy),
+    Event,
+}
+
+impl Wait {
+    /// The process's configured wait. Lockstep has no clock to sleep on and every process
+    /// waits on another in turn, so all poll with sched_yield: the peer gets the core at once.
+    pub fn for_process(cell: &CellConfig, p: &ProcessLoopConfig) -> Self {
+        if cell.timing.mode == LoopMode::Lockstep {
+            return Wait::Poll(WaitStrategy::Yield);
+        }
+        Self::from_config(p)
+    }
+
+    pub fn from_config(p: &ProcessLoopConfig) -> Self {
+        match p.wait {
+            WaitKind::Spin => Wait::Poll(WaitStrategy::Spin),
+            WaitKind::Sleep => Wait::Poll(WaitStrategy::Sleep {
+                poll_ns: (p.poll_us * 1e3) as u64,
+            }),
+            WaitKind::Event => Wait::Event,
+        }
+    }
+
+    /// Polls `poll` until it yields or `deadline_ns` passes; with `Event`, blocks on
+    /// `wait_event(timeout)` between polls.
+    pub fn until<T>(
+        &self,
+        deadline_ns: u64,
+        mut poll: impl FnMut() -> Option<T>,
+        mut wait_event: impl FnMut(Duration),
+    ) -> Option<T> {
+        match self {
+            Wait::Poll(strategy) => strategy.wait_until(deadline_ns, poll),
+            Wait::Event => loop {
+                if let Some(v) = poll() {
+                    return Some(v);
+                }
+                let now = now_ns();
+                if now >= deadline_ns {
+                    return None;
+                }
+                wait_event(Duration::from_nanos(deadline_ns - now));
+            },
+        }
+    }
+}
+
+pub fn secs_to_ns(s: f64) -> u64 {
+    (s * 1e9) as u64
+}
+
+/// Whether `role` blocks on an iceoryx2 event (so its peer must notify it).
+pub fn peer_blocks(cell: &CellConfig, role: nerve_ipc::Role) -> bool {
+    let p = match role {
+        nerve_ipc::Role::Plant => &cell.timing.plant,
+        nerve_ipc::Role::Controller => &cell.timing.controller,
+        nerve_ipc::Role::Supervisor => &cell.timing.supervisor,
+    };
+    matches!(Wait::for_process(cell, p), Wait::Event)
+}

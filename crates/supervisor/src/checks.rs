@@ -1,0 +1,146 @@
+//! The supervisor's bounds: tracking error, joint position, velocity and applied torque,
+//! checked after a grace period and only when violated on `debounce` consecutive cycles; the
+//! first confirmed violation is latched for the rest of the run.
+
+use nerve_config::CellConfig;
+
+/// What a bound is on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum BoundKind {
+    TrackingError,
+    JointPosition,
+    JointVelocity,
+    Torque,
+}
+
+/// A confirmed violation.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Violation {
+    pub kind: BoundKind,
+    /// Joint (from 0) for per-joint bounds, 0 for the tracking error.
+    pub index: usize,
+    pub value: f64,
+    pub bound: f64,
+    /// The cycle it was confirmed on.
+    pub seq: u64,
+    pub t_s: f64,
+}
+
+impl Violation {
+    pub fn describe(&self) -> String {
+        match self.kind {
+            BoundKind::TrackingError => format!(
+                "|e| = {:.4e} exceeded {:.4e} for the debounce window",
+                self.value, self.bound
+            ),
+            BoundKind::JointPosition => format!(
+                "|q{}| = {:.4} rad exceeded {:.4} rad",
+                self.index + 1,
+                self.value,
+                self.bound
+            ),
+            BoundKind::JointVelocity => format!(
+                "|dq{}| = {:.4} rad/s exceeded {:.4} rad/s",
+                self.index + 1,
+                self.value,
+                self.bound
+            ),
+            BoundKind::Torque => format!(
+                "|tau{}| = {:.2} N m exceeded {:.2} N m",
+                self.index + 1,
+                self.value,
+                self.bound
+            ),
+        }
+    }
+}
+
+pub struct BoundChecker {
+    tracking: Option<f64>,
+    position: Option<Vec<f64>>,
+    velocity: Option<Vec<f64>>,
+    torque: Option<Vec<f64>>,
+    grace_s: f64,
+    debounce: u32,
+    /// Consecutive violating cycles per bound kind.
+    streak: [u32; 4],
+    latched: Option<Violation>,
+}
+
+impl BoundChecker {
+    pub fn from_config(cell: &CellConfig) -> Self {
+        let s = &cell.supervisor;
+        let n = cell.joints();
+        Self {
+            tracking: s.max_tracking_error,
+            position: s.max_joint_position.as_ref().map(|v| v.resolve(n)),
+            velocity: s.max_joint_velocity.as_ref().map(|v| v.resolve(n)),
+            torque: s.max_torque.as_ref().map(|v| v.resolve(n)),
+            grace_s: s.grace_s,
+            debounce: s.debounce_cycles,
+            streak: [0; 4],
+            latched: None,
+        }
+    }
+
+    pub fn latched(&self) -> Option<&Violation> {
+        self.latched.as_ref()
+    }
+
+    /// Checks one cycle; returns the latched violation, if any. Allocation-free.
+    pub fn check(
+        &mut self,
+        seq: u64,
+        t_s: f64,
+        e_norm: f64,
+        q: &[f64],
+        dq: &[f64],
+        tau: &[f64],
+    ) -> Option<&Violation> {
+        if self.latched.is_some() || t_s < self.grace_s {
+            return self.latched.as_ref();
+        }
+        let worst = |values: &[f64], bounds: &Option<Vec<f64>>| -> Option<(usize, f64, f64)> {
+            let bounds = bounds.as_ref()?;
+            values
+                .iter()
+                .zip(bounds)
+                .enumerate()
+                // A NaN is a violation too: `!(x <= b)`.
+                .find(|(_, (v, b))| v.is_nan() || v.abs() > **b)
+                .map(|(i, (v, b))| (i, v.abs(), *b))
+        };
+        let found = [
+            self.tracking
+                .and_then(|b| (e_norm.is_nan() || e_norm > b).then_some((0, e_norm, b))),
+            worst(q, &self.position),
+            worst(dq, &self.velocity),
+            worst(tau, &self.torque),
+        ];
+        let kinds = [
+            BoundKind::TrackingError,
+            BoundKind::JointPosition,
+            BoundKind::JointVelocity,
+            BoundKind::Torque,
+        ];
+        for (i, hit) in found.into_iter().enumerate() {
+            match hit {
+                Some((index, value, bound)) => {
+                    self.streak[i] += 1;
+                    if self.streak[i] >= self.debounce && self.latched.is_none() {
+                        self.latched = Some(Violation {
+                            kind: kinds[i],
+                            index,
+                            value,
+                            bound,
+                            seq,
+                            t_s,
+                        });
+                    }
+                }
+                None => self.streak[i] = 0,
+            }
+        }
+        self.latched.as_ref()
+    }
+}
