@@ -106,12 +106,10 @@ pub struct PlantConfig {
     /// The torque for tick k must arrive by t_k + deadline_fraction * T.
     #[serde(default = "default_deadline_fraction")]
     pub deadline_fraction: f64,
-    /// Safe-stop brake: saturated damping -sat(brake_damping dq, brake_max_torque), then the
-    /// joints lock once every |dq| is below 1e-3 rad/s.
-    #[serde(default = "default_brake_damping")]
-    pub brake_damping: f64,
-    #[serde(default = "default_brake_max_torque")]
-    pub brake_max_torque: f64,
+    /// Safe-stop brake of the simulator: every joint decelerates at this rate, rad/s^2, until
+    /// it stands, and is then held.
+    #[serde(default = "default_brake_deceleration")]
+    pub brake_deceleration: f64,
     /// How long the plant goes on after a safe stop (braking, then holding) before it ends.
     #[serde(default = "default_safe_stop_hold")]
     pub safe_stop_hold_s: f64,
@@ -130,8 +128,7 @@ impl Default for PlantConfig {
             payload: Vec::new(),
             max_missed_cycles: default_max_missed(),
             deadline_fraction: default_deadline_fraction(),
-            brake_damping: default_brake_damping(),
-            brake_max_torque: default_brake_max_torque(),
+            brake_deceleration: default_brake_deceleration(),
             safe_stop_hold_s: default_safe_stop_hold(),
             lockstep_timeout_s: default_lockstep_timeout(),
         }
@@ -144,11 +141,8 @@ fn default_max_missed() -> u32 {
 fn default_deadline_fraction() -> f64 {
     0.8
 }
-fn default_brake_damping() -> f64 {
-    100.0
-}
-fn default_brake_max_torque() -> f64 {
-    200.0
+fn default_brake_deceleration() -> f64 {
+    20.0
 }
 fn default_safe_stop_hold() -> f64 {
     1.0

@@ -523,8 +523,7 @@ fn realtime(c: &mut Checker, cell: &CellConfig, n: usize) {
             ),
         );
     }
-    c.positive("plant.brake_damping", p.brake_damping);
-    c.positive("plant.brake_max_torque", p.brake_max_torque);
+    c.positive("plant.brake_deceleration", p.brake_deceleration);
     c.non_negative("plant.safe_stop_hold_s", p.safe_stop_hold_s);
     c.positive("plant.lockstep_timeout_s", p.lockstep_timeout_s);
     let s = &cell.supervisor;

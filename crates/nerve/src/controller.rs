@@ -14,7 +14,7 @@ use crate::common::{CellArgs, Wait, allocations, secs_to_ns, setup_rt, stop_flag
 /// How long without a state, once running, before the controller concludes the plant is gone.
 const PLANT_SILENT_S: f64 = 5.0;
 
-pub fn run(args: &CellArgs) -> Result<ExitCode, String> {
+pub fn run(args: &CellArgs, out: Option<&std::path::Path>) -> Result<ExitCode, String> {
     let cell = args.load()?;
     let ns = cell.namespace();
     let ports = Ports::open(
@@ -112,6 +112,13 @@ pub fn run(args: &CellArgs) -> Result<ExitCode, String> {
     eprintln!(
         "nerve controller: answered {answered} states, {cycle_allocations} allocations after the first 10 cycles"
     );
+    if let Some(dir) = out {
+        let status =
+            serde_json::json!({ "answered": answered, "cycle_allocations": cycle_allocations });
+        let path = dir.join("controller-status.json");
+        std::fs::write(&path, status.to_string())
+            .map_err(|e| format!("cannot write {}: {e}", path.display()))?;
+    }
     Ok(ExitCode::SUCCESS)
 }
 

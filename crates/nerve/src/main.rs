@@ -61,7 +61,7 @@ enum Command {
     Controller {
         #[command(flatten)]
         cell: common::CellArgs,
-        /// Accepted for symmetry with the other processes; the controller writes nothing.
+        /// Where to write controller-status.json.
         #[arg(long)]
         out: Option<PathBuf>,
     },
@@ -92,7 +92,9 @@ fn main() -> ExitCode {
         Command::Compare { cells } => sim::compare(&cells),
         Command::Run { cell, out } => run::run(&cell, out.as_deref()).map_err(Into::into),
         Command::Plant { cell, out } => plant::run(&cell, out.as_ref()).map_err(Into::into),
-        Command::Controller { cell, out: _ } => controller::run(&cell).map_err(Into::into),
+        Command::Controller { cell, out } => {
+            controller::run(&cell, out.as_deref()).map_err(Into::into)
+        }
         Command::Supervisor { cell, out } => {
             supervisor::run(&cell, out.as_deref()).map_err(Into::into)
         }

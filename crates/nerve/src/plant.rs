@@ -28,6 +28,8 @@ pub struct PlantStatus {
     pub at_rest: bool,
     /// Heap allocations on the loop thread after the first ten cycles (must be 0).
     pub cycle_allocations: u64,
+    /// States iceoryx2 refused to send (a peer died mid-delivery).
+    pub publish_failures: u64,
     pub final_q: Vec<f64>,
     pub final_dq: Vec<f64>,
 }
@@ -190,6 +192,7 @@ fn cycle_loop(
     let mut last_verdict_seq: Option<u64> = None;
     let mut clock = PeriodicClock::starting_now(period_ns);
     let mut allocs_from = None;
+    let mut publish_failures = 0u64;
     let mut k = 0u64;
     loop {
         if k == 10 {
@@ -229,18 +232,38 @@ fn cycle_loop(
         state.tau_applied = applied;
         state.t_ns = now_ns();
         let published_ns = state.t_ns;
-        ports.publish_state(&state).map_err(|e| e.to_string())?;
+        // A peer that died mid-send must not stop the plant: the safe stop has to run.
+        if ports.publish_state(&state).is_err() {
+            publish_failures += 1;
+        }
         if end {
             break;
         }
 
+        // Once stopped, the brake runs on its own: nobody is waited for any more.
+        let stopping = latch.stop.is_some();
         // The torque answering seq k, until the deadline; older ones are stale.
-        let torque_deadline = if lockstep {
+        // The first exchange is a handshake: every peer's connections are set up lazily on its
+        // first samples, so tick 0 waits as long as a start may take, and the clock starts
+        // after it.
+        let first = k == 0;
+        let start_timeout_ns = secs_to_ns(cell.timing.start_timeout_s);
+        let waited_s = if first {
+            cell.timing.start_timeout_s
+        } else {
+            cell.plant.lockstep_timeout_s
+        };
+        let torque_deadline = if stopping {
+            0
+        } else if first {
+            published_ns + start_timeout_ns
+        } else if lockstep {
             published_ns + lockstep_timeout_ns
         } else {
             scheduled_ns + deadline_ns
         };
-        let answer: Option<TorqueSample> = wait.until(
+        // A stop verdict ends the wait too: the controller stops commanding once it sees one.
+        let answer: Option<Option<TorqueSample>> = wait.until(
             torque_deadline,
             || {
                 let mut found = None;
@@ -249,14 +272,29 @@ fn cycle_loop(
                         found = Some(t);
                     }
                 }
-                found
+                if found.is_none() {
+                    take_verdicts(
+                        ports,
+                        k,
+                        &mut latch,
+                        &mut stop_cycle,
+                        &mut last_verdict_ns,
+                        &mut last_verdict_seq,
+                    );
+                    if latch.stop.is_some() {
+                        return Some(None);
+                    }
+                }
+                found.map(Some)
             },
             |timeout| {
                 let _ = ports.wait_torque_event(timeout);
             },
         );
         match answer {
-            Some(t) => {
+            // Stopped by the supervisor while waiting: the brake takes over below.
+            Some(None) => {}
+            Some(Some(t)) => {
                 last_roundtrip = now_ns().saturating_sub(published_ns);
                 consecutive = 0;
                 for j in 0..n {
@@ -271,17 +309,15 @@ fn cycle_loop(
                     tau.fill(0.0);
                 }
             }
+            None if stopping => {}
             None => {
                 // Hold the previous torque.
                 last_roundtrip = 0;
                 misses += 1;
                 consecutive += 1;
-                if lockstep {
+                if lockstep || first {
                     if latch.set(StopReason::LockstepTimeout, k, || {
-                        format!(
-                            "no torque for seq {k} within {} s",
-                            cell.plant.lockstep_timeout_s
-                        )
+                        format!("no torque for seq {k} within {waited_s} s")
                     }) {
                         stop_cycle = Some(k);
                     }
@@ -296,8 +332,13 @@ fn cycle_loop(
         }
 
         // The supervisor's verdicts: its heartbeat, and possibly its stop.
-        if lockstep {
-            let give_up = now_ns() + lockstep_timeout_ns;
+        if (lockstep || first) && !stopping {
+            let give_up = now_ns()
+                + if first {
+                    start_timeout_ns
+                } else {
+                    lockstep_timeout_ns
+                };
             while last_verdict_seq.is_none_or(|s| s < k) && now_ns() < give_up {
                 take_verdicts(
                     ports,
@@ -314,10 +355,7 @@ fn cycle_loop(
             }
             if last_verdict_seq.is_none_or(|s| s < k)
                 && latch.set(StopReason::LockstepTimeout, k, || {
-                    format!(
-                        "no verdict for seq {k} within {} s",
-                        cell.plant.lockstep_timeout_s
-                    )
+                    format!("no verdict for seq {k} within {waited_s} s")
                 })
             {
                 stop_cycle = Some(k);
@@ -359,6 +397,10 @@ fn cycle_loop(
             }
         }
         k += 1;
+        if k == 1 {
+            clock = PeriodicClock::starting_now(period_ns);
+            last_verdict_ns = now_ns();
+        }
         if !lockstep && clock.scheduled_ns() + period_ns < now_ns() {
             // An overrun of more than a period: do not burst through the backlog.
             clock.skip_to_now();
@@ -377,6 +419,7 @@ fn cycle_loop(
         }),
         at_rest: adapter.at_rest(),
         cycle_allocations,
+        publish_failures,
         final_q: q.iter().copied().collect(),
         final_dq: dq.iter().copied().collect(),
     })

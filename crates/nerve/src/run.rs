@@ -14,7 +14,7 @@ use nerve_report::create_run_dir;
 use nix::sys::signal::{Signal, kill};
 use nix::unistd::Pid;
 
-use crate::common::{CellArgs, ModeArg, stop_flag, stopped};
+use crate::common::{CellArgs, stop_flag, stopped};
 
 /// A child process that is killed if this one lets go of it.
 struct Guarded {
@@ -92,7 +92,6 @@ pub fn run(args: &CellArgs, out: Option<&Path>) -> Result<ExitCode, String> {
             status: None,
         })
     };
-    let _ = ModeArg::Realtime;
     eprintln!(
         "nerve run: {} ({:?}, {} s at {} Hz), namespace {ns}, run directory {}",
         cell.name,

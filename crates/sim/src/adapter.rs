@@ -41,16 +41,12 @@ pub trait PlantAdapter {
     fn health(&self) -> Health;
 }
 
-/// Joint speed below which the simulated brake counts the arm as stopped and locks it, rad/s.
-const LOCK_SPEED: f64 = 1e-3;
-
-/// The simulator as a plant adapter. Its safe stop is a brake: saturated damping
-/// -sat(d dq, tau_max) per joint until every joint is slower than 1e-3 rad/s, then the joints
-/// lock where they are.
+/// The simulator as a plant adapter. Its safe stop is a brake: every joint decelerates at
+/// `plant.brake_deceleration` (the brake's saturated torque, whatever gravity and the arm's
+/// own motion do) until it stands, then the joints are held where they are.
 pub struct SimAdapter {
     plant: SimPlant,
-    damping: f64,
-    max_torque: f64,
+    deceleration: f64,
     stopped: bool,
     locked: bool,
     applied: DVector<f64>,
@@ -61,8 +57,7 @@ impl SimAdapter {
     pub fn from_config(cell: &CellConfig) -> Self {
         Self {
             plant: SimPlant::from_config(cell),
-            damping: cell.plant.brake_damping,
-            max_torque: cell.plant.brake_max_torque,
+            deceleration: cell.plant.brake_deceleration,
             stopped: false,
             locked: false,
             applied: DVector::zeros(cell.joints()),
@@ -95,19 +90,10 @@ impl PlantAdapter for SimAdapter {
             return Ok(&self.applied);
         }
         if self.stopped {
-            let (_, dq) = self.plant.state();
-            if dq.iter().all(|v| v.abs() < LOCK_SPEED) {
-                self.locked = true;
-                self.applied.fill(0.0);
-                self.plant.hold();
-                return Ok(&self.applied);
-            }
-            for (a, v) in self.applied.iter_mut().zip(dq.iter()) {
-                *a = (-self.damping * v).clamp(-self.max_torque, self.max_torque);
-            }
-        } else {
-            self.applied.copy_from(tau);
+            self.locked = self.plant.brake_step(self.deceleration, &mut self.applied);
+            return Ok(&self.applied);
         }
+        self.applied.copy_from(tau);
         if let Err(e) = self.plant.step(&self.applied) {
             self.fault = Some(e.to_string());
             return Err(e);

@@ -234,6 +234,30 @@ impl SimPlant {
         self.tick as f64 / self.rate_hz
     }
 
+    /// One period of braking: every joint's rate moves towards zero by at most
+    /// `deceleration * T` (a brake's saturated torque), the angle follows the trapezoid of the
+    /// rates. Writes the torque that produces this motion (inverse dynamics) into `tau`.
+    /// Returns true once every joint stands.
+    pub fn brake_step(&mut self, deceleration: f64, tau: &mut DVector<f64>) -> bool {
+        let period = 1.0 / self.rate_hz;
+        let step = deceleration * period;
+        let s = &mut self.scratch;
+        for i in 0..self.q.len() {
+            let new_dq = self.dq[i] - self.dq[i].clamp(-step, step);
+            s.kq[0][i] = (new_dq - self.dq[i]) / period;
+            self.q[i] += 0.5 * (self.dq[i] + new_dq) * period;
+            s.dq[i] = new_dq;
+        }
+        self.robot.mass_matrix(&self.q, &mut s.m);
+        self.robot.bias(&self.q, &s.dq, &mut s.h);
+        s.m.mul_to(&s.kq[0], tau);
+        *tau += &s.h;
+        self.dq.copy_from(&s.dq);
+        self.tick += 1;
+        self.apply_due_payloads();
+        self.dq.iter().all(|v| *v == 0.0)
+    }
+
     /// One period with the joints locked (a brake holding them): the arm does not move.
     pub fn hold(&mut self) {
         self.dq.fill(0.0);
