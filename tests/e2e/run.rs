@@ -585,3 +585,68 @@ fn nix_is_root() -> bool {
     }
     unsafe { geteuid() == 0 }
 }
+
+#[test]
+fn the_plant_clamps_torque_to_the_robots_limits() {
+    let _one_at_a_time = realtime_lock();
+    let scratch = Scratch::new("clamp");
+    let ns = namespace("clamp");
+    let cell = cell(
+        &scratch,
+        "clamp",
+        "paper-two-link.toml",
+        "[robot]\ntorque_limit = [60.0, 20.0]\n",
+    );
+    let out = scratch.path("run");
+    let run = nerve(
+        &scratch.dir,
+        &[
+            "run",
+            cell.to_str().unwrap(),
+            "--mode",
+            "lockstep",
+            "--duration",
+            "2",
+            "--namespace",
+            &ns,
+            "--out",
+            out.to_str().unwrap(),
+        ],
+    );
+    assert_eq!(run.status.code(), Some(0), "{}", text(&run.stderr));
+    let torque = &json(&out.join("summary.json"))["torque"];
+    // The controller asks for 251 N m on joint 1 early on (see the offline run); the plant
+    // applies at most the limit.
+    assert_eq!(torque["max_nm"][0], 60.0);
+    assert!(
+        torque["max_nm"][1].as_f64().unwrap() <= 20.0
+            && torque["min_nm"][1].as_f64().unwrap() >= -20.0,
+        "{torque}"
+    );
+}
+
+#[test]
+fn require_rt_refuses_to_start_when_a_setting_cannot_be_applied() {
+    let scratch = Scratch::new("require-rt");
+    let cell = cell(
+        &scratch,
+        "strict",
+        "paper-two-link.toml",
+        "[loop]\nrequire_rt = true\n[loop.plant]\nwait = \"sleep\"\ncpu = 4096\n",
+    );
+    let out = nerve(
+        &scratch.dir,
+        &[
+            "plant",
+            cell.to_str().unwrap(),
+            "--namespace",
+            &namespace("require-rt"),
+        ],
+    );
+    assert_eq!(out.status.code(), Some(1));
+    let stderr = text(&out.stderr);
+    assert!(
+        stderr.contains("loop.require_rt = true") && stderr.contains("CPU 4096 does not exist"),
+        "{stderr}"
+    );
+}

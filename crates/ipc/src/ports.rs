@@ -65,6 +65,10 @@ pub struct Ports {
     /// The listeners' file descriptors, read once (reading them takes a lock).
     state_listener_fd: i32,
     torque_listener_fd: i32,
+    // Held for the process's lifetime: the last holder of a service destroys it on drop, and a
+    // peer opening it meanwhile would find it marked for destruction.
+    _state_event: EventFactory,
+    _torque_event: EventFactory,
     state_service: PubSubFactory<Svc, StateSample, ()>,
     torque_service: PubSubFactory<Svc, TorqueSample, ()>,
     verdict_service: PubSubFactory<Svc, VerdictSample, ()>,
@@ -82,15 +86,16 @@ fn pubsub<T: std::fmt::Debug + ZeroCopySend>(
         .as_str()
         .try_into()
         .map_err(|e| err(format!("service name {name}"), e))?;
-    node.service_builder(&service_name)
-        .publish_subscribe::<T>()
-        .max_publishers(2)
-        .max_subscribers(4)
-        .subscriber_max_buffer_size(SUPERVISOR_BUFFER)
-        .history_size(0)
-        .enable_safe_overflow(true)
-        .open_or_create()
-        .map_err(|e| err(format!("cannot open service {name}"), e))
+    open_retrying(&format!("cannot open service {name}"), || {
+        node.service_builder(&service_name)
+            .publish_subscribe::<T>()
+            .max_publishers(2)
+            .max_subscribers(4)
+            .subscriber_max_buffer_size(SUPERVISOR_BUFFER)
+            .history_size(0)
+            .enable_safe_overflow(true)
+            .open_or_create()
+    })
 }
 
 fn publisher<E: std::fmt::Debug>(what: &'static str) -> impl Fn(E) -> IpcError {
@@ -101,20 +106,36 @@ fn subscriber<E: std::fmt::Debug>(what: &'static str) -> impl Fn(E) -> IpcError 
     move |e| err(format!("cannot create the {what} subscriber"), e)
 }
 
-fn event(
-    node: &Node<Svc>,
-    ns: &str,
-    topic: &str,
-) -> Result<iceoryx2::service::port_factory::event::PortFactory<Svc>, IpcError> {
+type EventFactory = iceoryx2::service::port_factory::event::PortFactory<Svc>;
+
+/// Opens or creates a service; a peer that is creating or removing the same service at this
+/// instant makes the first attempts fail, so retry for a moment.
+fn open_retrying<T, E: std::fmt::Debug>(
+    what: &str,
+    mut open: impl FnMut() -> Result<T, E>,
+) -> Result<T, IpcError> {
+    let mut attempt = 0;
+    loop {
+        match open() {
+            Ok(v) => return Ok(v),
+            Err(_) if attempt < 50 => {
+                attempt += 1;
+                std::thread::sleep(Duration::from_millis(10));
+            }
+            Err(e) => return Err(err(what, e)),
+        }
+    }
+}
+
+fn event(node: &Node<Svc>, ns: &str, topic: &str) -> Result<EventFactory, IpcError> {
     let name = format!("nerve/{ns}/{topic}");
     let service_name: ServiceName = name
         .as_str()
         .try_into()
         .map_err(|e| err(format!("service name {name}"), e))?;
-    node.service_builder(&service_name)
-        .event()
-        .open_or_create()
-        .map_err(|e| err(format!("cannot open event {name}"), e))
+    open_retrying(&format!("cannot open event {name}"), || {
+        node.service_builder(&service_name).event().open_or_create()
+    })
 }
 
 impl Ports {
@@ -130,6 +151,9 @@ impl Ports {
         notify_state: bool,
         notify_torque: bool,
     ) -> Result<Self, IpcError> {
+        // iceoryx2 warns on every start that no config file was loaded (its defaults are what
+        // nerve wants); keep its errors, drop that noise.
+        set_log_level(LogLevel::Error);
         let config = Config::global_config();
         let _ = Node::<Svc>::try_cleanup_dead_nodes(config);
         let node_name = format!(
@@ -175,6 +199,8 @@ impl Ports {
             state_service,
             torque_service,
             verdict_service,
+            _state_event: state_event,
+            _torque_event: torque_event,
             _telemetry_service: telemetry_service,
             _node: node,
         };
@@ -205,14 +231,16 @@ impl Ports {
                 );
                 if notify_state {
                     ports.state_ready = Some(
-                        state_event
+                        ports
+                            ._state_event
                             .notifier_builder()
                             .create()
                             .map_err(|e| err("state-ready notifier", e))?,
                     );
                 }
                 ports.torque_listener = Some(
-                    torque_event
+                    ports
+                        ._torque_event
                         .listener_builder()
                         .create()
                         .map_err(|e| err("torque-ready listener", e))?,
@@ -251,14 +279,16 @@ impl Ports {
                 );
                 if notify_torque {
                     ports.torque_ready = Some(
-                        torque_event
+                        ports
+                            ._torque_event
                             .notifier_builder()
                             .create()
                             .map_err(|e| err("torque-ready notifier", e))?,
                     );
                 }
                 ports.state_listener = Some(
-                    state_event
+                    ports
+                        ._state_event
                         .listener_builder()
                         .create()
                         .map_err(|e| err("state-ready listener", e))?,

@@ -349,8 +349,14 @@ fn cycle_loop(
                     &mut last_verdict_seq,
                 );
                 if last_verdict_seq.is_none_or(|s| s < k) {
-                    std::hint::spin_loop();
-                    std::thread::yield_now();
+                    if lockstep {
+                        // Normal scheduling in lockstep: yielding hands the core over.
+                        std::thread::yield_now();
+                    } else {
+                        // The realtime handshake: a SCHED_FIFO yield would never let the
+                        // lower-priority supervisor run on this core, so sleep instead.
+                        std::thread::sleep(std::time::Duration::from_micros(100));
+                    }
                 }
             }
             if last_verdict_seq.is_none_or(|s| s < k)

@@ -118,9 +118,16 @@ pub fn run(args: &CellArgs, out: Option<&Path>) -> Result<ExitCode, String> {
         }
         std::thread::sleep(Duration::from_millis(20));
     }
-    // The others follow the plant's last sample; give them time, then insist.
+    // The others follow the plant's last sample; give them time, then insist. A plant that
+    // failed sent no last sample: end the others at once.
+    let plant_failed = !matches!(plant.status.and_then(|s| s.code()), Some(0) | Some(2));
+    let patience = if plant_failed {
+        Duration::from_millis(200)
+    } else {
+        Duration::from_secs(10)
+    };
     for child in [&mut supervisor, &mut controller] {
-        if !child.wait_for(Duration::from_secs(10)) {
+        if !child.wait_for(patience) {
             eprintln!("nerve run: {} did not end; terminating it", child.name);
             child.signal(Signal::SIGTERM);
             if !child.wait_for(Duration::from_secs(2)) {
