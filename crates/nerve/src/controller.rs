@@ -38,6 +38,7 @@ pub fn run(args: &CellArgs, out: Option<&std::path::Path>) -> Result<ExitCode, S
     let mut answered = 0u64;
     let mut allocs_from = None;
     let mut first = true;
+    let mut last_state_ns = now_ns();
     eprintln!("nerve controller: namespace {ns}, waiting for the plant");
     loop {
         if stopped(&stop) {
@@ -63,9 +64,19 @@ pub fn run(args: &CellArgs, out: Option<&std::path::Path>) -> Result<ExitCode, S
             },
         );
         let Some(state) = state else {
+            // Nothing within 0.2 s: give up only when the plant never came or went silent.
+            let silent_s = (now_ns() - last_state_ns) as f64 / 1e9;
+            if silent_s > timeout {
+                return Err(if first {
+                    format!("no plant in namespace {ns} after {timeout} s (loop.start_timeout_s)")
+                } else {
+                    format!("no state from the plant for {PLANT_SILENT_S} s: the plant is gone")
+                });
+            }
             continue;
         };
         first = false;
+        last_state_ns = now_ns();
         if state.flags & flags::END != 0 {
             break;
         }
