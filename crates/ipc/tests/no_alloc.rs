@@ -1,38 +1,13 @@
 //! Publishing, receiving, notifying and waiting make no heap allocation once the ports are
 //! open (iceoryx2 0.9.3; the reason nerve does not use 0.10.0, which allocates per loan).
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
+use nerve_alloc_count::{CountingAllocator, allocations};
 use std::time::Duration;
 
 use nerve_ipc::{Ports, Role, StateSample, TelemetrySample, TorqueSample, VerdictSample};
 
-struct CountingAllocator;
-
-thread_local! {
-    static ALLOCATIONS: Cell<u64> = const { Cell::new(0) };
-}
-
-unsafe impl GlobalAlloc for CountingAllocator {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        let _ = ALLOCATIONS.try_with(|a| a.set(a.get() + 1));
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        let _ = ALLOCATIONS.try_with(|a| a.set(a.get() + 1));
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
 #[global_allocator]
 static GLOBAL: CountingAllocator = CountingAllocator;
-
-fn allocations() -> u64 {
-    ALLOCATIONS.with(|a| a.get())
-}
 
 #[test]
 fn a_cycle_of_every_role_is_allocation_free() {

@@ -1,9 +1,7 @@
 //! What the three process subcommands share: command-line overrides, real-time set-up,
 //! signal handling, the wait strategies, and the allocation counter behind the
-//! "no allocation per cycle" proof.
+//! "no allocation per cycle" proof (nerve-alloc-count, installed in main.rs).
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -13,37 +11,7 @@ use clap::{Args, ValueEnum};
 use nerve_config::{CellConfig, LoopMode, ProcessLoopConfig, WaitKind};
 use nerve_rt::{RtGuard, RtRequest, WaitStrategy, now_ns};
 
-/// Counts heap allocations per thread, so a process can prove its cycle makes none. One
-/// thread-local increment per allocation: negligible, and always on so the binary that is
-/// tested is the binary that ships.
-pub struct CountingAllocator;
-
-thread_local! {
-    static ALLOCATIONS: Cell<u64> = const { Cell::new(0) };
-}
-
-unsafe impl GlobalAlloc for CountingAllocator {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        let _ = ALLOCATIONS.try_with(|a| a.set(a.get() + 1));
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
-        let _ = ALLOCATIONS.try_with(|a| a.set(a.get() + 1));
-        unsafe { System.alloc_zeroed(layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        let _ = ALLOCATIONS.try_with(|a| a.set(a.get() + 1));
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
-/// Allocations made by the calling thread so far.
-pub fn allocations() -> u64 {
-    ALLOCATIONS.try_with(|a| a.get()).unwrap_or(0)
-}
+pub use nerve_alloc_count::{CountingAllocator, allocations};
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 pub enum ModeArg {

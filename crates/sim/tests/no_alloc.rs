@@ -1,8 +1,7 @@
 //! A controller step, a plant step and a recorded tick make no heap allocation: a counting
 //! global allocator watches real cycles of every controller kind and both robot models.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
+use nerve_alloc_count::{CountingAllocator, allocations};
 use std::path::PathBuf;
 
 use nalgebra::DVector;
@@ -11,33 +10,8 @@ use nerve_control::Controller;
 use nerve_report::Trace;
 use nerve_sim::{Plant, SimPlant, Tick, TickRecorder};
 
-struct CountingAllocator;
-
-thread_local! {
-    // Per thread, so the test harness's other threads cannot disturb a count.
-    static ALLOCATIONS: Cell<u64> = const { Cell::new(0) };
-}
-
-unsafe impl GlobalAlloc for CountingAllocator {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.with(|a| a.set(a.get() + 1));
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCATIONS.with(|a| a.set(a.get() + 1));
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
 #[global_allocator]
 static GLOBAL: CountingAllocator = CountingAllocator;
-
-fn allocations() -> u64 {
-    ALLOCATIONS.with(|a| a.get())
-}
 
 fn config(name: &str) -> CellConfig {
     let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))

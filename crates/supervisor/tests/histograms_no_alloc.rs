@@ -4,59 +4,16 @@
 //! thread-local, so allocations by the test harness or by other tests running in parallel
 //! threads cannot be mistaken for ours.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
+use nerve_alloc_count::CountingAllocator;
 use std::hint::black_box;
 
 use nerve_supervisor::histograms::TimingHistograms;
-
-struct CountingAllocator;
-
-thread_local! {
-    // `const` initialisation with a Copy type needs no lazy setup and no destructor, so using
-    // it from inside the allocator cannot itself allocate or recurse.
-    static ALLOCATIONS: Cell<u64> = const { Cell::new(0) };
-}
-
-fn count_one() {
-    // try_with: the thread-local may already be gone while a thread is being torn down.
-    let _ = ALLOCATIONS.try_with(|n| n.set(n.get() + 1));
-}
-
-// SAFETY: every method forwards to the system allocator unchanged; counting has no effect on
-// the memory handed out.
-unsafe impl GlobalAlloc for CountingAllocator {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        count_one();
-        // SAFETY: the caller upholds GlobalAlloc::alloc's contract, which System shares.
-        unsafe { System.alloc(layout) }
-    }
-
-    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
-        count_one();
-        // SAFETY: as for alloc.
-        unsafe { System.alloc_zeroed(layout) }
-    }
-
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        count_one();
-        // SAFETY: as for alloc; `ptr` came from this allocator, i.e. from System.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: `ptr` came from this allocator, i.e. from System.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-}
 
 #[global_allocator]
 static GLOBAL: CountingAllocator = CountingAllocator;
 
 fn allocations_in(f: impl FnOnce()) -> u64 {
-    let before = ALLOCATIONS.with(Cell::get);
-    f();
-    ALLOCATIONS.with(Cell::get) - before
+    nerve_alloc_count::allocations_in(f).1
 }
 
 #[test]
