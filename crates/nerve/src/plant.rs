@@ -204,12 +204,9 @@ fn cycle_loop(
             let wake = clock.wait();
             (wake.scheduled_ns, wake.woke_ns)
         };
-        let end = k >= cycles
-            || stopped(stop)
-            || stop_cycle.is_some_and(|s: u64| k >= s + hold_cycles)
-            || (adapter.at_rest()
-                && stop_cycle.is_some_and(|s| k >= s + hold_cycles.min(100))
-                && hold_cycles == 0);
+        // After a safe stop the run goes on for the hold time (braking, then holding).
+        let end =
+            k >= cycles || stopped(stop) || stop_cycle.is_some_and(|s: u64| k >= s + hold_cycles);
         let (q, dq) = adapter.state();
         let mut state = StateSample {
             seq: k,

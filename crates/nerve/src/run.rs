@@ -6,6 +6,7 @@
 //! after a grace period is terminated, then killed. Exit 0 for a normal end, 2 for a safe
 //! stop, 1 for errors.
 
+use std::os::unix::process::CommandExt;
 use std::path::Path;
 use std::process::{Child, Command, ExitCode, Stdio};
 use std::time::{Duration, Instant};
@@ -83,6 +84,9 @@ pub fn run(args: &CellArgs, out: Option<&Path>) -> Result<ExitCode, String> {
             cmd.arg("--out").arg(&dir);
         }
         cmd.stdin(Stdio::null());
+        // A group of its own: Ctrl-C in the terminal reaches nerve run only, which ends the
+        // run through the plant; the others must not stop before the plant's last sample.
+        cmd.process_group(0);
         let child = cmd
             .spawn()
             .map_err(|e| format!("cannot start nerve {name}: {e}"))?;

@@ -144,3 +144,105 @@ impl BoundChecker {
         self.latched.as_ref()
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn checker(extra: &str) -> BoundChecker {
+        let text = format!(
+            "{}\n[supervisor]\ngrace_s = 1.0\ndebounce_cycles = 3\n{extra}",
+            include_str!("../../../configs/paper-two-link.toml")
+        );
+        BoundChecker::from_config(
+            &CellConfig::parse(&text, "t").unwrap_or_else(|p| panic!("{p:#?}")),
+        )
+    }
+
+    fn run(
+        c: &mut BoundChecker,
+        from_seq: u64,
+        cycles: u64,
+        e: f64,
+        q: [f64; 2],
+        dq: [f64; 2],
+        tau: [f64; 2],
+    ) -> Option<Violation> {
+        (from_seq..from_seq + cycles)
+            .filter_map(|seq| c.check(seq, seq as f64 * 1e-3, e, &q, &dq, &tau).copied())
+            .next()
+    }
+
+    #[test]
+    fn nothing_is_checked_during_the_grace_period() {
+        let mut c = checker("max_tracking_error = 0.01");
+        assert_eq!(run(&mut c, 0, 999, 1.0, [0.0; 2], [0.0; 2], [0.0; 2]), None);
+        let v = run(&mut c, 1000, 10, 1.0, [0.0; 2], [0.0; 2], [0.0; 2]).unwrap();
+        assert_eq!(
+            (v.kind, v.seq),
+            (BoundKind::TrackingError, 1002),
+            "confirmed on the third cycle"
+        );
+    }
+
+    #[test]
+    fn a_violation_must_last_the_debounce_window() {
+        let mut c = checker("max_tracking_error = 0.01");
+        for seq in 1000..1100 {
+            // Two bad cycles, one good: never three in a row.
+            let e = if seq % 3 == 2 { 0.0 } else { 1.0 };
+            assert!(
+                c.check(
+                    seq,
+                    1.0 + seq as f64 * 1e-3,
+                    e,
+                    &[0.0; 2],
+                    &[0.0; 2],
+                    &[0.0; 2]
+                )
+                .is_none()
+            );
+        }
+    }
+
+    #[test]
+    fn per_joint_bounds_name_the_joint_and_the_first_violation_latches() {
+        let mut c = checker(
+            "max_joint_position = [3.0, 3.0]\nmax_joint_velocity = 2.0\nmax_torque = [100.0, 50.0]",
+        );
+        assert_eq!(
+            run(&mut c, 1000, 10, 0.0, [1.0, -1.0], [0.5, 0.5], [10.0, 10.0]),
+            None
+        );
+        let v = run(
+            &mut c,
+            1010,
+            10,
+            0.0,
+            [1.0, -1.0],
+            [0.5, -2.5],
+            [10.0, -60.0],
+        )
+        .unwrap();
+        assert_eq!(
+            (v.kind, v.index, v.bound, v.seq),
+            (BoundKind::JointVelocity, 1, 2.0, 1012)
+        );
+        assert!(
+            v.describe()
+                .contains("|dq2| = 2.5000 rad/s exceeded 2.0000 rad/s"),
+            "{}",
+            v.describe()
+        );
+        // Latched: the torque violation that started at the same time does not replace it.
+        let again = run(&mut c, 1020, 10, 0.0, [5.0, 5.0], [0.0; 2], [0.0; 2]).unwrap();
+        assert_eq!(again.kind, BoundKind::JointVelocity);
+    }
+
+    #[test]
+    fn a_nan_is_a_violation() {
+        let mut c = checker("max_joint_position = 3.0");
+        let v = run(&mut c, 1000, 5, 0.0, [f64::NAN, 0.0], [0.0; 2], [0.0; 2]).unwrap();
+        assert_eq!((v.kind, v.index), (BoundKind::JointPosition, 0));
+    }
+}
