@@ -116,10 +116,7 @@ pub fn run(args: &CellArgs, out: Option<&Path>) -> Result<ExitCode, String> {
             plant.signal(Signal::SIGTERM);
             forwarded = true;
         }
-        if supervisor.poll() && controller.poll() {
-            // Both peers gone before the plant started or while it runs: it will safe-stop or
-            // time out on its own; give it its start timeout.
-        }
+        // Peers that die are the plant's business: it safe-stops (or times out at start).
         std::thread::sleep(Duration::from_millis(20));
     }
     // The others follow the plant's last sample; give them time, then insist. A plant that

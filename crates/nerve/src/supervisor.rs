@@ -206,7 +206,8 @@ fn supervise(
                 }
             );
         }
-        let got = wait.until(
+        // The poll does all the work; the result only ends the wait early.
+        let _ = wait.until(
             now_ns() + 5_000_000,
             || {
                 // Connections are set up lazily on the first receives: count from cycle 10 on,
@@ -310,7 +311,6 @@ fn supervise(
             },
             |_| {},
         );
-        let _ = got;
     }
     // The last tick's torque comes with the END sample; a run cut short keeps its last error.
     if let Some((t, e)) = pending.take() {
