@@ -174,7 +174,7 @@ fn killing_the_controller_safe_stops_the_plant_within_the_missed_cycle_budget() 
         &scratch,
         "kc",
         "paper-two-link.toml",
-        "[supervisor]\nheartbeat_timeout_ms = 1000.0\n",
+        "[plant]\nmax_missed_cycles = 3\n[supervisor]\nheartbeat_timeout_ms = 1000.0\n",
     );
     let out = scratch.path("run");
     let supervisor = start(
@@ -369,7 +369,7 @@ fn a_controller_that_stops_answering_is_a_deadline_miss() {
         &scratch,
         "silent",
         "paper-two-link.toml",
-        "[faults]\ncontroller_silent_at_s = 0.5\n[supervisor]\nheartbeat_timeout_ms = 1000.0\n",
+        "[plant]\nmax_missed_cycles = 3\n[faults]\ncontroller_silent_at_s = 0.5\n[supervisor]\nheartbeat_timeout_ms = 1000.0\n",
     );
     let out = scratch.path("run");
     let run = nerve(

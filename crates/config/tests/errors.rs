@@ -192,7 +192,7 @@ fn joint_count_mismatches_are_refused() {
     );
     let disturbance = "\n[[plant.disturbance]]\njoint = 3\nkind = \"constant\"\nvalue = 1.0\n";
     assert_problem(
-        &edited("substeps = 4", &format!("substeps = 4{disturbance}")),
+        &format!("{PAPER}{disturbance}"),
         "plant.disturbance[0].joint",
         "1 to 2",
     );

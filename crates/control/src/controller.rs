@@ -74,7 +74,8 @@ pub struct Telemetry {
 }
 
 impl Telemetry {
-    fn new(dim: usize) -> Self {
+    /// Zeroed telemetry of a space of dimension `dim`.
+    pub fn new(dim: usize) -> Self {
         let v = || DVector::zeros(dim);
         Self {
             p: v(),

@@ -3,6 +3,7 @@
 
 mod common;
 mod controller;
+mod outputs;
 mod plant;
 mod report_table;
 mod run;

@@ -257,7 +257,9 @@ fn cycle_loop(
         } else if lockstep {
             published_ns + lockstep_timeout_ns
         } else {
-            scheduled_ns + deadline_ns
+            // Woken late (a stall of the plant's own), the controller still gets half a
+            // window: its answer cannot be early for a state it has not been sent.
+            (scheduled_ns + deadline_ns).max(published_ns + deadline_ns / 2)
         };
         // A stop verdict ends the wait too: the controller stops commanding once it sees one.
         let answer: Option<Option<TorqueSample>> = wait.until(

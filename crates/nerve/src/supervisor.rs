@@ -94,6 +94,10 @@ pub fn run(args: &CellArgs, out: Option<&Path>) -> Result<ExitCode, String> {
     if let Err(e) = recording {
         summary.error.get_or_insert(format!("recording: {e}"));
     }
+    // The time series and plots `nerve sim` leaves, from the recording, now that the loop is over.
+    if let Err(e) = crate::outputs::write_trace_outputs(&cell, &dir) {
+        eprintln!("nerve supervisor: no time series or plots: {e}");
+    }
     let path = dir.join("summary.json");
     std::fs::write(&path, summary.to_json())
         .map_err(|e| format!("cannot write {}: {e}", path.display()))?;

@@ -4,7 +4,7 @@
 
 use nalgebra::{DMatrix, DVector};
 use nerve_config::{CellConfig, Space};
-use nerve_control::{Controller, ErrorEvaluator};
+use nerve_control::{Controller, ErrorEvaluator, Telemetry};
 use nerve_model::{Manipulator, task_space_dynamics};
 use nerve_report::{Field, Trace};
 
@@ -87,7 +87,7 @@ impl TickRecorder {
         trace: &mut Trace,
         robot: &impl Manipulator,
         tick: Tick<'_>,
-        controller: &Controller,
+        tm: &Telemetry,
     ) {
         let Tick { t, q, dq, tau } = tick;
         let e_norm = self.evaluator.evaluate(t, robot, q, dq);
@@ -97,7 +97,6 @@ impl TickRecorder {
         robot.jacobian(q, &mut self.j);
         robot.jacobian_dot(q, dq, &mut self.dj);
         let x = robot.end_effector(q);
-        let tm = controller.telemetry();
         let mut row = trace.push_row();
         row.set(Field::T, [t]);
         row.set(Field::Q, q.iter().copied());
@@ -173,7 +172,7 @@ pub fn run_offline(
                 dq,
                 tau: &tau,
             },
-            &controller,
+            controller.telemetry(),
         );
         if let Err(e) = plant.step(&tau) {
             error = Some(RunError::Plant(e));

@@ -43,7 +43,7 @@ fn allocations_per_run(cell: &CellConfig, ticks: u64) -> (u64, u64, u64) {
                 dq,
                 tau: &tau,
             },
-            &controller,
+            controller.telemetry(),
         );
         let after_recorder = allocations();
         plant.step(&tau).unwrap();
