@@ -25,8 +25,10 @@ pub fn print_summary(s: &Summary, dir: &Path, wall: Option<Duration>) {
             .unwrap_or_default()
     );
     println!(
-        "  tracking error  rms {:.3e} {unit}   second half {:.3e} {unit}   max {:.3e} {unit}",
-        t.rms, t.rms_second_half, t.max
+        "  tracking error  rms {:.3e} {unit}   second half {}   max {:.3e} {unit}",
+        t.rms,
+        nerve_report::metrics::format_metric(t.rms_second_half, unit),
+        t.max
     );
     match t.settle_s {
         Some(at) => println!(

@@ -197,9 +197,9 @@ fn print_run_summary(s: &serde_json::Value, dir: &Path) {
     );
     let t = &s["tracking"];
     println!(
-        "  tracking error  rms {:.3e} {unit}   second half {:.3e} {unit}   max {:.3e} {unit}",
+        "  tracking error  rms {:.3e} {unit}   second half {}   max {:.3e} {unit}",
         t["rms"].as_f64().unwrap_or(f64::NAN),
-        t["rms_second_half"].as_f64().unwrap_or(f64::NAN),
+        nerve_report::metrics::format_metric(t["rms_second_half"].as_f64(), unit),
         t["max"].as_f64().unwrap_or(f64::NAN)
     );
     if let Some(timing) = s["timing"].as_object() {

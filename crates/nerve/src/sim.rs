@@ -124,11 +124,14 @@ pub fn compare(cells: &[std::path::PathBuf]) -> Result<ExitCode, Box<dyn Error>>
             .map(|t| format!("{t:.2} s"))
             .unwrap_or_else(|| "never".into());
         println!(
-            "| {} | {} | {:.2e} {unit} | {:.2e} {unit} | {settled} | {} | {:.3} |",
+            "| {} | {} | {:.2e} {unit} | {} | {settled} | {} | {:.3} |",
             s.cell,
             s.controller,
             s.tracking.rms,
-            s.tracking.rms_second_half,
+            s.tracking
+                .rms_second_half
+                .map(|v| format!("{v:.2e} {unit}"))
+                .unwrap_or_else(|| "n/a".into()),
             torques.join(", "),
             s.torque.chatter_nm
         );

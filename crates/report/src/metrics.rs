@@ -11,8 +11,8 @@ pub struct TrackingMetrics {
     pub space: String,
     /// sqrt(mean e_k^2) over all ticks.
     pub rms: f64,
-    /// The same over t_k >= duration / 2.
-    pub rms_second_half: f64,
+    /// The same over t_k >= duration / 2; None when the run ended before reaching it.
+    pub rms_second_half: Option<f64>,
     pub max: f64,
     /// First time after which e_k stays below `settle_tolerance`; None if it never does.
     pub settle_s: Option<f64>,
@@ -102,7 +102,7 @@ impl MetricsAccumulator {
         TrackingMetrics {
             space: space.to_owned(),
             rms: rms(self.sum, self.n),
-            rms_second_half: rms(self.sum_half, self.n_half),
+            rms_second_half: (self.n_half > 0).then(|| rms(self.sum_half, self.n_half)),
             max: self.max,
             settle_s: self.settle_s,
             settle_tolerance: self.settle_tolerance,
@@ -153,4 +153,10 @@ pub fn tracking(
 
 pub fn torque(trace: &Trace) -> TorqueMetrics {
     of_trace(trace, 0.0, 0.0).torque()
+}
+
+/// A metric for a table: `1.234e-4 m`, or `n/a` where the run has none.
+pub fn format_metric(v: Option<f64>, unit: &str) -> String {
+    v.map(|v| format!("{v:.3e} {unit}"))
+        .unwrap_or_else(|| "n/a".into())
 }

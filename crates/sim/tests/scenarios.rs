@@ -141,15 +141,18 @@ fn boundary_layer_chatters_less_than_sign() {
 fn three_link_joint_space_cell_converges() {
     let (cell, trace) = run("planar-three-link.toml");
     let m = metrics::tracking(&trace, "joint", cell.timing.duration_s, 1e-3);
+    let second_half = m
+        .rms_second_half
+        .expect("a full run reaches its second half");
     assert!(
-        m.rms_second_half < 5e-3,
+        second_half < 5e-3,
         "rms over the second half {} rad",
-        m.rms_second_half
+        second_half
     );
     assert!(
-        m.rms_second_half < 0.5 * m.rms,
+        second_half < 0.5 * m.rms,
         "no convergence: {} vs {}",
-        m.rms_second_half,
+        second_half,
         m.rms
     );
 }
