@@ -369,7 +369,7 @@ fn a_controller_that_stops_answering_is_a_deadline_miss() {
         &scratch,
         "silent",
         "paper-two-link.toml",
-        "[plant]\nmax_missed_cycles = 3\n[faults]\ncontroller_silent_at_s = 0.5\n[supervisor]\nheartbeat_timeout_ms = 1000.0\n",
+        "[plant]\nmax_missed_cycles = 3\n[faults]\ncontroller_silent_at_s = 0.1\n[supervisor]\nheartbeat_timeout_ms = 1000.0\n",
     );
     let out = scratch.path("run");
     let run = nerve(
@@ -390,8 +390,8 @@ fn a_controller_that_stops_answering_is_a_deadline_miss() {
     assert_eq!(summary["safe_stop"]["reason"], "deadline_miss");
     let seq = summary["safe_stop"]["seq"].as_u64().unwrap();
     assert!(
-        (502..=504).contains(&seq),
-        "three misses from seq 500: stop at {seq}"
+        (102..=104).contains(&seq),
+        "three misses from seq 100 (early, so a VM stall before it is unlikely): stop at {seq}"
     );
 }
 
