@@ -155,6 +155,18 @@ fn a_realtime_run_loses_no_sample_ends_normally_and_never_allocates_in_its_cycle
     let states = seqs(&out.join("recording.mcap"), "/state");
     assert_eq!(states, (0..=3000).collect::<Vec<_>>());
     assert!(seqs(&out.join("recording.mcap"), "/verdict").len() >= 2990);
+    // The same time series and plots as `nerve sim`, rebuilt from the recording, and the
+    // latency percentile plot.
+    let csv = std::fs::read_to_string(out.join("timeseries.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 3001, "header and one row per tick");
+    for png in ["tracking.png", "error.png", "estimates.png", "latency.png"] {
+        assert!(
+            std::fs::read(out.join(png))
+                .unwrap()
+                .starts_with(b"\x89PNG"),
+            "{png}"
+        );
+    }
 
     for status in [
         "plant-status.json",

@@ -19,6 +19,7 @@ use nerve_ipc::{
     Ports, Role, StateSample, StopReason, TelemetrySample, TorqueSample, VerdictSample, flags,
 };
 use nerve_report::metrics::MetricsAccumulator;
+use nerve_report::plots::{self, LatencyCurve};
 use nerve_report::recording::McapRecorder;
 use nerve_report::{SafeStop, SampleCounts, Summary, create_run_dir};
 use nerve_rt::now_ns;
@@ -28,6 +29,9 @@ use serde_json::json;
 
 use crate::common::{CellArgs, Wait, allocations, setup_rt, stop_flag, stopped};
 use crate::sim::controller_name;
+
+/// Each histogram's whole-run percentile distribution, for latency.png.
+type LatencyCurves = Vec<(&'static str, Vec<(f64, u64)>)>;
 
 const HISTOGRAMS: [&str; 4] = [
     "wake_latency",
@@ -90,13 +94,20 @@ pub fn run(args: &CellArgs, out: Option<&Path>) -> Result<ExitCode, String> {
     let recording = writer
         .join()
         .map_err(|_| "the recorder thread panicked".to_string())?;
-    let (mut summary, cycle_allocations) = outcome?;
+    let (mut summary, cycle_allocations, curves) = outcome?;
     if let Err(e) = recording {
         summary.error.get_or_insert(format!("recording: {e}"));
     }
     // The time series and plots `nerve sim` leaves, from the recording, now that the loop is over.
     if let Err(e) = crate::outputs::write_trace_outputs(&cell, &dir) {
         eprintln!("nerve supervisor: no time series or plots: {e}");
+    }
+    let latency: Vec<LatencyCurve> = curves
+        .iter()
+        .map(|(name, points)| LatencyCurve { name, points })
+        .collect();
+    if let Err(e) = plots::write_latency_plot(&latency, &cell.name, &dir) {
+        eprintln!("nerve supervisor: no latency plot: {e}");
     }
     let path = dir.join("summary.json");
     std::fs::write(&path, summary.to_json())
@@ -120,7 +131,7 @@ fn supervise(
     dir: &Path,
     sender: &SyncSender<Record>,
     stop: &std::sync::atomic::AtomicBool,
-) -> Result<(Summary, u64), String> {
+) -> Result<(Summary, u64, LatencyCurves), String> {
     let n = cell.joints();
     let rate = cell.timing.rate_hz;
     let robot = cell.plant_robot();
@@ -360,7 +371,14 @@ fn supervise(
         safe_stop,
         error,
     };
-    Ok((summary, allocs))
+    // Percentile curves for latency.png (allocates: the loop is over).
+    let curves = HISTOGRAMS
+        .iter()
+        .enumerate()
+        .filter(|(_, name)| realtime || !matches!(**name, "wake_latency" | "cycle_period"))
+        .map(|(i, name)| (*name, hists.percentile_curve(i)))
+        .collect();
+    Ok((summary, allocs, curves))
 }
 
 fn slice(v: &[f64], n: usize) -> &[f64] {

@@ -12,6 +12,13 @@
 //! - `estimates.png` (1600 x 1200): the Frobenius norms of the controller's M, C and G
 //!   estimates against the plant's true ones, one panel each.
 //!
+//! [`write_latency_plot`] writes a fourth figure for real-time runs:
+//!
+//! - `latency.png` (1600 x 800): the loop-timing percentile distributions (e.g. from
+//!   nerve-supervisor's `TimingHistograms::percentile_curve`) as HdrHistogram plots them, with
+//!   the percentile on a log scale of 1/(1 − p) so the tail from 90% to 99.999% gets most of the
+//!   width, and the latency in µs on a log axis; one line per measured quantity.
+//!
 //! Reference lines are dashed, actual lines solid, in the same colour per axis. Long traces are
 //! reduced to at most [`MAX_POINTS`] points per line before drawing, keeping each bucket's
 //! minimum and maximum so spikes survive. Text uses DejaVu Sans, embedded in the crate and
@@ -38,6 +45,14 @@ pub const MAX_POINTS: usize = 4000;
 /// Smallest error norm drawn on the log axis; smaller values (including 0) are raised to it.
 pub const ERROR_FLOOR: f64 = 1e-12;
 
+/// Highest percentile drawn in `latency.png`: the last point of a distribution is at 100%,
+/// where 1/(1 − p) is infinite, so it is drawn here, one decade past the 99.999% tick.
+pub const LATENCY_MAX_PERCENTILE: f64 = 99.9999;
+
+/// Smallest latency drawn on `latency.png`'s log axis, in µs; smaller values (0 ns) are raised
+/// to it.
+pub const LATENCY_FLOOR_US: f64 = 0.001;
+
 /// Why the figures could not be written.
 #[derive(Debug, thiserror::Error)]
 pub enum PlotError {
@@ -47,6 +62,8 @@ pub enum PlotError {
     UnknownSpace(String),
     #[error("the end-effector path needs a task space of dimension 2, the trace has {0}")]
     TaskDim(usize),
+    #[error("no latency curve has any points to plot")]
+    NoLatencyData,
     #[error("the bundled font {FONT_FILE} could not be loaded")]
     Font,
     #[error("cannot write {}: {source}", .path.display())]
@@ -74,10 +91,7 @@ pub fn write_plots(
         return Err(PlotError::TaskDim(trace.dim()));
     }
     ensure_font()?;
-    fs::create_dir_all(dir).map_err(|source| PlotError::Io {
-        path: dir.to_owned(),
-        source,
-    })?;
+    create_dir(dir)?;
 
     let data = Data::new(trace, space);
     let figures: [(&str, (u32, u32), Figure); 3] = [
@@ -92,6 +106,45 @@ pub fn write_plots(
         paths.push(path);
     }
     Ok(paths)
+}
+
+/// One line of `latency.png`: a measured quantity and its percentile distribution.
+pub struct LatencyCurve<'a> {
+    /// The legend entry, e.g. `"wake_latency"`.
+    pub name: &'a str,
+    /// (percentile in 0..=100, latency in ns) in increasing percentile, as
+    /// `TimingHistograms::percentile_curve` gives them.
+    pub points: &'a [(f64, u64)],
+}
+
+/// Writes `<dir>/latency.png` (`dir` is created if missing) and returns its path: one line per
+/// curve, x = percentile on HdrHistogram's log scale (1/(1 − p/100), ticks 0%, 90%, 99%, ...,
+/// 99.999%), y = latency in µs on a log axis, a legend with the names, and `title` on top.
+///
+/// Curves without points are skipped (a quantity that was never measured); if all are empty
+/// it is an error, [`PlotError::NoLatencyData`], and nothing is written. Percentiles above
+/// [`LATENCY_MAX_PERCENTILE`] are drawn at it and latencies below [`LATENCY_FLOOR_US`] at it.
+pub fn write_latency_plot(
+    curves: &[LatencyCurve<'_>],
+    title: &str,
+    dir: &Path,
+) -> Result<PathBuf, PlotError> {
+    let lines = latency_lines(curves);
+    if lines.is_empty() {
+        return Err(PlotError::NoLatencyData);
+    }
+    ensure_font()?;
+    create_dir(dir)?;
+    let path = dir.join("latency.png");
+    render(&path, (1600, 800), title, |area| draw_latency(area, &lines))?;
+    Ok(path)
+}
+
+fn create_dir(dir: &Path) -> Result<(), PlotError> {
+    fs::create_dir_all(dir).map_err(|source| PlotError::Io {
+        path: dir.to_owned(),
+        source,
+    })
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -330,6 +383,41 @@ fn thin(x: &[f64], y: &[f64], max_points: usize) -> Vec<(f64, f64)> {
         .collect()
 }
 
+/// The drawable lines of the latency figure, in (1/(1 − p), µs); colours follow the curves'
+/// positions, skipped ones included, so a quantity keeps its colour from run to run.
+fn latency_lines(curves: &[LatencyCurve<'_>]) -> Vec<Line> {
+    curves
+        .iter()
+        .enumerate()
+        .filter_map(|(i, curve)| {
+            let points: Vec<(f64, f64)> = curve
+                .points
+                .iter()
+                .filter(|(p, _)| p.is_finite())
+                .map(|&(p, ns)| (percentile_axis(p), latency_us(ns)))
+                .collect();
+            (!points.is_empty()).then(|| Line {
+                label: curve.name.to_owned(),
+                color: palette(i),
+                dashed: false,
+                points,
+            })
+        })
+        .collect()
+}
+
+/// HdrHistogram's percentile axis, 1/(1 − p): 0% → 1, 90% → 10, 99% → 100, ... Clamped at
+/// [`LATENCY_MAX_PERCENTILE`] because 100% maps to infinity.
+fn percentile_axis(percentile: f64) -> f64 {
+    let p = percentile.clamp(0.0, LATENCY_MAX_PERCENTILE) / 100.0;
+    1.0 / (1.0 - p)
+}
+
+/// Nanoseconds to µs, raised to [`LATENCY_FLOOR_US`] since log(0) cannot be drawn.
+fn latency_us(ns: u64) -> f64 {
+    (ns as f64 / 1000.0).max(LATENCY_FLOOR_US)
+}
+
 // ---------------------------------------------------------------------------------------------
 // Axis ranges
 
@@ -352,15 +440,27 @@ fn padded_range(values: impl Iterator<Item = f64>) -> Range<f64> {
     lo - 0.05 * span..hi + 0.05 * span
 }
 
-/// Extends a range upwards so that the legend in the upper-right corner, `entries` lines
-/// tall, sits above the data instead of over it.
+/// Extends a range upwards so that a legend in an upper corner, `entries` lines tall (0 for
+/// none), sits above the data instead of over it.
 fn with_legend_room(y: Range<f64>, entries: usize, plot_height: f64) -> Range<f64> {
-    if entries < 2 || plot_height <= 0.0 {
+    if entries == 0 || plot_height <= 0.0 {
         return y;
     }
     let legend_px = (entries as f64) * LEGEND_ROW_PX + 2.0 * LEGEND_MARGIN_PX;
     let fraction = (legend_px / plot_height).min(0.5);
     y.start..y.start + (y.end - y.start) / (1.0 - fraction)
+}
+
+/// [`with_legend_room`] for a log axis: the room is the same fraction of the height, which on
+/// a log axis is a fraction of the decades spanned.
+fn with_log_legend_room(y: Range<f64>, entries: usize, plot_height: f64) -> Range<f64> {
+    let decades = with_legend_room(y.start.log10()..y.end.log10(), entries, plot_height);
+    10f64.powf(decades.start)..10f64.powf(decades.end)
+}
+
+/// Rows of the legend [`draw_lines`] draws: one per line, or 0 since a single line gets none.
+fn legend_entries(lines: &[Line]) -> usize {
+    if lines.len() > 1 { lines.len() } else { 0 }
 }
 
 /// Widens one of the ranges so a unit spans the same number of pixels on both axes.
@@ -373,19 +473,22 @@ fn equal_scale(x: Range<f64>, y: Range<f64>, (w, h): (f64, f64)) -> (Range<f64>,
     (around(x, w), around(y, h))
 }
 
-/// Range for the log axis: whole decades around the data, at least one decade, so the axis
-/// always has labelled ticks (plotters labels powers of ten).
-fn log_range(values: impl Iterator<Item = f64>) -> Range<f64> {
+/// Range for a log axis: whole decades around the data (raised to `floor`), at least one
+/// decade, so the axis always has labelled ticks (plotters labels powers of ten).
+fn log_range(values: impl Iterator<Item = f64>, floor: f64) -> Range<f64> {
     let (lo, hi) = values
         .filter(|v| v.is_finite())
         .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
             (lo.min(v), hi.max(v))
         });
     if lo > hi {
-        return ERROR_FLOOR..1.0;
+        return floor..10.0 * floor;
     }
-    let lo = lo.max(ERROR_FLOOR).log10().floor();
-    let hi = hi.max(ERROR_FLOOR).log10().ceil().max(lo + 1.0);
+    // A value a rounding error past a decade (1/(1 − 0.99999) is 100000.0000008) does not
+    // open a new, empty decade.
+    const SLACK: f64 = 1e-9;
+    let lo = (lo.max(floor).log10() + SLACK).floor();
+    let hi = (hi.max(floor).log10() - SLACK).ceil().max(lo + 1.0);
     // A hair wider than the decades, so rounding in plotters' tick search keeps both ends.
     0.999 * 10f64.powf(lo)..1.001 * 10f64.powf(hi)
 }
@@ -410,6 +513,9 @@ const MARGIN: u32 = 14;
 const TOP_MARGIN: u32 = 8;
 const X_LABEL_AREA: u32 = 55;
 const Y_LABEL_AREA: u32 = 80;
+/// Right margin of the latency chart: its last x tick label is centred on the right edge and
+/// needs about half its width past it.
+const LATENCY_RIGHT_MARGIN: u32 = 55;
 
 /// Draws one figure into the PNG at `path`: white background, `title` on top, then `draw`.
 fn render(
@@ -501,7 +607,7 @@ fn draw_time_chart(
 ) -> DrawResult {
     let (body, (_, plot_h)) = panel(area, caption)?;
     let y = padded_range(lines.iter().flat_map(|l| l.points.iter().map(|p| p.1)));
-    let y = with_legend_room(y, lines.len(), plot_h);
+    let y = with_legend_room(y, legend_entries(lines), plot_h);
     draw_chart(&body, ("t (s)", y_desc), t, y, lines)
 }
 
@@ -529,6 +635,21 @@ fn draw_lines<'a, 'b: 'a, CT>(
 where
     CT: CoordTranslate<From = (f64, f64)>,
 {
+    draw_series(chart, lines)?;
+    if legend_entries(lines) > 0 {
+        draw_legend(chart, SeriesLabelPosition::UpperRight)?;
+    }
+    Ok(())
+}
+
+/// Draws the lines, each with its legend entry (drawn later by [`draw_legend`]).
+fn draw_series<'a, 'b: 'a, CT>(
+    chart: &mut ChartContext<'a, BitMapBackend<'b>, CT>,
+    lines: &[Line],
+) -> DrawResult
+where
+    CT: CoordTranslate<From = (f64, f64)>,
+{
     for line in lines {
         let style = line.color.stroke_width(2);
         let points = line.points.iter().copied();
@@ -546,15 +667,23 @@ where
                 .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], style));
         }
     }
-    if lines.len() > 1 {
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::UpperRight)
-            .label_font((FONT, LEGEND_SIZE))
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK.mix(0.4))
-            .draw()?;
-    }
+    Ok(())
+}
+
+fn draw_legend<'a, 'b: 'a, CT>(
+    chart: &mut ChartContext<'a, BitMapBackend<'b>, CT>,
+    position: SeriesLabelPosition,
+) -> DrawResult
+where
+    CT: CoordTranslate<From = (f64, f64)>,
+{
+    chart
+        .configure_series_labels()
+        .position(position)
+        .label_font((FONT, LEGEND_SIZE))
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK.mix(0.4))
+        .draw()?;
     Ok(())
 }
 
@@ -609,7 +738,7 @@ fn draw_path(area: &Area<'_>, data: &Data<'_>) -> DrawResult {
     let (body, plot) = panel(area, "(d) End-effector path")?;
     let x = padded_range(lines.iter().flat_map(|l| l.points.iter().map(|p| p.0)));
     let y = padded_range(lines.iter().flat_map(|l| l.points.iter().map(|p| p.1)));
-    let y = with_legend_room(y, lines.len(), plot.1);
+    let y = with_legend_room(y, legend_entries(&lines), plot.1);
     let (x, y) = equal_scale(x, y, plot);
     draw_chart(&body, ("x₁ (m)", "x₂ (m)"), x, y, &lines)
 }
@@ -622,7 +751,7 @@ fn draw_error(area: &Area<'_>, data: &Data<'_>) -> DrawResult {
     for p in &mut line.points {
         p.1 = p.1.max(ERROR_FLOOR);
     }
-    let y = log_range(line.points.iter().map(|p| p.1));
+    let y = log_range(line.points.iter().map(|p| p.1), ERROR_FLOOR);
 
     let caption = format!(
         "Tracking error norm ‖e‖ (log scale; values below {ERROR_FLOOR:.0e} shown at {ERROR_FLOOR:.0e})"
@@ -677,6 +806,86 @@ fn draw_estimates(area: &Area<'_>, data: &Data<'_>) -> DrawResult {
     Ok(())
 }
 
+/// The latency figure: percentile distributions on HdrHistogram's axes. The legend goes upper
+/// left, where the curves are lowest (the tails rise to the right), in room kept above them.
+fn draw_latency(area: &Area<'_>, lines: &[Line]) -> DrawResult {
+    let (body, (_, plot_h)) = panel(area, "Loop timing: percentile distribution")?;
+    let points = || lines.iter().flat_map(|l| l.points.iter().copied());
+    let x = log_range(points().map(|p| p.0), 1.0);
+    let y = log_range(points().map(|p| p.1), LATENCY_FLOOR_US);
+    let y = with_log_legend_room(y, lines.len(), plot_h);
+    // Left to itself plotters also labels 2, 3, ... times the decades on short log axes;
+    // fixed ticks put the x labels exactly on 90%, 99%, ... and give y a 1-2-5 sequence.
+    let (x_bold, _) = log_ticks(&x, false);
+    let (y_bold, y_light) = log_ticks(&y, true);
+    let x = x.log_scale().with_key_points(x_bold);
+    let y = y
+        .log_scale()
+        .with_key_points(y_bold)
+        .with_light_points(y_light);
+
+    // The last tick sits on the right edge; its label ("99.9999%") needs room past it.
+    let mut chart = builder(&body)
+        .margin_right(LATENCY_RIGHT_MARGIN)
+        .build_cartesian_2d(x, y)?;
+    chart
+        .configure_mesh()
+        .x_desc("percentile (log scale of 1/(1 − p))")
+        .y_desc("latency (µs)")
+        .x_label_formatter(&|v| percentile_label(*v))
+        .y_label_formatter(&|v| latency_label(*v))
+        .label_style((FONT, LABEL_SIZE))
+        .axis_desc_style((FONT, DESC_SIZE))
+        .bold_line_style(BLACK.mix(0.15))
+        .light_line_style(BLACK.mix(0.05))
+        .draw()?;
+    draw_series(&mut chart, lines)?;
+    draw_legend(&mut chart, SeriesLabelPosition::UpperLeft)
+}
+
+/// Ticks of a log axis over `range`: labelled (bold) ones at the powers of ten, and with
+/// `dense` also at 2 and 5 times them when the axis spans about 3 decades or fewer (else it
+/// would have only 2 to 4 labels); light grid lines at the other multiples (with `dense` only).
+fn log_ticks(range: &Range<f64>, dense: bool) -> (Vec<f64>, Vec<f64>) {
+    let (lo, hi) = (range.start.log10().floor(), range.end.log10().ceil());
+    let labelled: &[f64] = if dense && (range.end / range.start).log10() < 3.5 {
+        &[1.0, 2.0, 5.0]
+    } else {
+        &[1.0]
+    };
+    let (mut bold, mut light) = (Vec::new(), Vec::new());
+    for decade in (lo as i32)..=(hi as i32) {
+        for m in 1..10 {
+            let m = f64::from(m);
+            let v = m * 10f64.powi(decade);
+            if !range.contains(&v) {
+                continue;
+            }
+            if labelled.contains(&m) {
+                bold.push(v);
+            } else if dense {
+                light.push(v);
+            }
+        }
+    }
+    (bold, light)
+}
+
+/// The percentile at `x` = 1/(1 − p) as HdrHistogram labels it: 0%, 90%, 99%, 99.9%, ...
+/// with as many decimals as the decade needs.
+fn percentile_label(x: f64) -> String {
+    let percentile = 100.0 * (1.0 - 1.0 / x);
+    let decimals = (x.log10().round() - 2.0).max(0.0) as usize;
+    format!("{percentile:.decimals$}%")
+}
+
+/// A latency tick in µs, plain rather than in exponent notation, with just the decimals a
+/// tick below 1 µs needs: 0.005, 0.1, 2, 1000.
+fn latency_label(us: f64) -> String {
+    let decimals = (-(us.log10() + 1e-9).floor()).max(0.0) as usize;
+    format!("{us:.decimals$}")
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -714,13 +923,56 @@ mod tests {
             [0.0, 3e-4, 0.02]
                 .into_iter()
                 .map(|v: f64| v.max(ERROR_FLOOR)),
+            ERROR_FLOOR,
         );
         assert!(
             (r.start / 1e-12 - 1.0).abs() < 0.01 && (r.end / 0.1 - 1.0).abs() < 0.01,
             "{r:?}"
         );
-        let r = log_range([0.5, 0.5].into_iter());
+        let r = log_range([0.5, 0.5].into_iter(), ERROR_FLOOR);
         assert!(r.end / r.start > 9.0, "{r:?}");
+        // Rounding a hair past a decade does not add one.
+        let r = log_range([1.0, percentile_axis(99.999)].into_iter(), 1.0);
+        assert!((r.end / 1e5 - 1.0).abs() < 0.01, "{r:?}");
+    }
+
+    #[test]
+    fn percentile_axis_and_labels() {
+        let ticks = [0.0, 90.0, 99.0, 99.9, 99.99, 99.999];
+        let labels: Vec<String> = ticks
+            .iter()
+            .map(|&p| percentile_label(percentile_axis(p)))
+            .collect();
+        assert_eq!(labels, ["0%", "90%", "99%", "99.9%", "99.99%", "99.999%"]);
+        assert!(
+            (percentile_axis(100.0) / 1e6 - 1.0).abs() < 1e-6,
+            "100% drawn at 99.9999%"
+        );
+        assert_eq!(percentile_axis(-1.0), 1.0);
+    }
+
+    #[test]
+    fn latency_labels_and_floor() {
+        let labels: Vec<String> = [0.001, 0.005, 0.1, 2.0, 1000.0]
+            .into_iter()
+            .map(latency_label)
+            .collect();
+        assert_eq!(labels, ["0.001", "0.005", "0.1", "2", "1000"]);
+        assert_eq!(latency_us(0), LATENCY_FLOOR_US);
+        assert_eq!(latency_us(2500), 2.5);
+    }
+
+    #[test]
+    fn log_ticks_label_decades_and_more_when_few() {
+        let (bold, light) = log_ticks(&(0.999..1001.0), true);
+        assert_eq!(
+            bold,
+            [1.0, 2.0, 5.0, 10.0, 20.0, 50.0, 100.0, 200.0, 500.0, 1000.0]
+        );
+        assert_eq!(light.len(), 3 * 6);
+        let (bold, light) = log_ticks(&(0.999..1.001e6), false);
+        assert_eq!(bold, [1.0, 10.0, 100.0, 1e3, 1e4, 1e5, 1e6]);
+        assert!(light.is_empty());
     }
 
     #[test]

@@ -1,4 +1,5 @@
-//! write_plots on synthetic traces: the PNGs exist, have the right size and are not blank.
+//! write_plots on synthetic traces and write_latency_plot on synthetic percentile curves: the
+//! PNGs exist, have the right size and are not blank.
 //!
 //! Set NERVE_PLOT_CHECK_DIR to keep the figures (one subdirectory per test) for a look.
 
@@ -8,7 +9,7 @@ use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
 
-use nerve_report::plots::{PlotError, write_plots};
+use nerve_report::plots::{LatencyCurve, PlotError, write_latency_plot, write_plots};
 use nerve_report::{Field, Trace};
 
 /// A fresh output directory; removed again by `finish` unless the figures are to be kept.
@@ -102,6 +103,11 @@ fn synthetic(joints: usize, dim: usize, rows: usize, dt: f64) -> Trace {
 
 /// Checks a written figure: a PNG of `size` pixels with real content.
 fn assert_png(path: &Path, size: (u32, u32)) {
+    // A flat 1600 x 1200 image compresses to a few KB; text and lines take far more.
+    assert_png_of_at_least(path, size, 30_000);
+}
+
+fn assert_png_of_at_least(path: &Path, size: (u32, u32), min_bytes: usize) {
     let bytes = fs::read(path).unwrap_or_else(|e| panic!("read {}: {e}", path.display()));
     assert_eq!(
         &bytes[..8],
@@ -112,9 +118,8 @@ fn assert_png(path: &Path, size: (u32, u32)) {
     assert_eq!(&bytes[12..16], b"IHDR");
     let be = |at: usize| u32::from_be_bytes(bytes[at..at + 4].try_into().unwrap());
     assert_eq!((be(16), be(20)), size, "pixel size of {}", path.display());
-    // A flat 1600 x 1200 image compresses to a few KB; text and lines take far more.
     assert!(
-        bytes.len() > 30_000,
+        bytes.len() > min_bytes,
         "{} is only {} bytes: blank?",
         path.display(),
         bytes.len()
@@ -201,4 +206,61 @@ fn unwritable_directory_names_the_path() {
     fs::remove_file(&dir).unwrap();
     assert!(matches!(err, PlotError::Io { .. }), "{err:?}");
     assert!(err.to_string().contains(&*dir.to_string_lossy()), "{err}");
+}
+
+/// A percentile distribution at HdrHistogram's ticks (5 per halving of the distance to 100%)
+/// up to 99.99%, then the max at 100%: `median_ns` up to 90%, rising to `max_ns`.
+fn synthetic_curve(median_ns: u64, max_ns: u64) -> Vec<(f64, u64)> {
+    let mut points: Vec<(f64, u64)> = (0..70)
+        .map(|k| {
+            let p = 100.0 * (1.0 - 0.5f64.powf(f64::from(k) / 5.0));
+            // 1/(1 - p) from 1 to 10^4, as a 0..1 fraction of the log axis.
+            let tail = ((1.0 / (1.0 - p / 100.0)).log10() / 4.0).min(1.0);
+            let value = median_ns as f64 * (max_ns as f64 / median_ns as f64).powf(tail.powi(3));
+            (p, value as u64)
+        })
+        .collect();
+    points.push((100.0, max_ns));
+    points
+}
+
+#[test]
+fn latency_figure() {
+    let out = out_dir("latency");
+    let wake = synthetic_curve(8_000, 180_000);
+    let mut compute = synthetic_curve(1_500, 40_000);
+    compute[0].1 = 0; // a 0 ns minimum must still be drawable on the log axis
+    let curves = [
+        LatencyCurve {
+            name: "wake_latency",
+            points: &wake,
+        },
+        LatencyCurve {
+            name: "never_measured",
+            points: &[],
+        },
+        LatencyCurve {
+            name: "controller_compute",
+            points: &compute,
+        },
+    ];
+    let path = write_latency_plot(&curves, "Synthetic real-time run", &out.0).unwrap();
+    assert_eq!(path, out.0.join("latency.png"));
+    assert_png_of_at_least(&path, (1600, 800), 20_000);
+    finish(out);
+}
+
+#[test]
+fn latency_figure_of_only_empty_curves_is_an_error() {
+    let (dir, _) = out_dir("latency-empty");
+    let empty = [LatencyCurve {
+        name: "wake_latency",
+        points: &[],
+    }];
+    for curves in [&empty[..], &[]] {
+        let err = write_latency_plot(curves, "empty", &dir).unwrap_err();
+        assert!(matches!(err, PlotError::NoLatencyData), "{err:?}");
+        assert_eq!(err.to_string(), "no latency curve has any points to plot");
+    }
+    assert!(!dir.exists(), "nothing is written without data");
 }

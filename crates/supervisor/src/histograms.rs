@@ -5,7 +5,8 @@
 //! one pair per name:
 //!
 //! - a *whole-run* histogram, summarised once at the end into summary.json
-//!   ([`TimingHistograms::summary`]);
+//!   ([`TimingHistograms::summary`]) and, for the latency plot, into its percentile
+//!   distribution ([`TimingHistograms::percentile_curve`]);
 //! - an *interval* histogram, written out and reset about once a second by [`IntervalLogs`], so
 //!   that a run leaves `<name>.hlog` files showing how the latency evolved over time.
 //!
@@ -64,6 +65,10 @@ const LOWEST_NS: u64 = 1;
 const HIGHEST_NS: u64 = 10_000_000_000;
 /// Significant decimal digits: values are resolved to within 1 part in 1000.
 const SIGNIFICANT_DIGITS: u8 = 3;
+
+/// Percentile ticks per halving of the distance to 100%: HdrHistogram's standard
+/// percentile-distribution output (the .hgrm files its plotter reads) uses 5.
+const PERCENTILE_TICKS_PER_HALF_DISTANCE: u32 = 5;
 
 /// The legend line Java's `HistogramLogWriter` writes after the headers.
 const LEGEND: &str =
@@ -165,6 +170,27 @@ impl TimingHistograms {
                 };
                 (name.to_string(), summary)
             })
+            .collect()
+    }
+
+    /// The whole-run percentile distribution of histogram `index`: (percentile in 0..100, value
+    /// in ns) points at HdrHistogram's standard percentile ticks (`iter_quantiles` with 5 ticks
+    /// per half distance, as Java's `outputPercentileDistribution` prints them), ending at the
+    /// max. Empty for an empty histogram or a bad index. Allocates: call after the loop.
+    ///
+    /// Percentiles are the ticks iterated to, strictly increasing from 0 to 100; values are the
+    /// highest equivalent value of their bucket (at most 0.1% above the recorded value), like
+    /// [`summary`](Self::summary)'s.
+    pub fn percentile_curve(&self, index: usize) -> Vec<(f64, u64)> {
+        let Some(timing) = self.timings.get(index) else {
+            return Vec::new();
+        };
+        let h = &timing.whole_run;
+        if h.is_empty() {
+            return Vec::new();
+        }
+        h.iter_quantiles(PERCENTILE_TICKS_PER_HALF_DISTANCE)
+            .map(|v| (100.0 * v.quantile_iterated_to(), v.value_iterated_to()))
             .collect()
     }
 

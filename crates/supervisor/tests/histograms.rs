@@ -1,4 +1,4 @@
-//! TimingHistograms percentiles and saturation, and IntervalLogs files read back with
+//! TimingHistograms percentiles, percentile curves and saturation, and IntervalLogs files read back with
 //! hdrhistogram's own log parser and deserializer.
 
 use std::fs;
@@ -125,6 +125,68 @@ fn an_index_out_of_range_is_ignored() {
     h.record(usize::MAX, u64::MAX);
     assert_eq!(h.saturated(usize::MAX), 0);
     assert!(h.summary().values().all(|s| s.count == 0));
+}
+
+#[test]
+fn percentile_curve_of_uniform_values() {
+    let mut h = TimingHistograms::new(&NAMES);
+    for v in 1..=1000u64 {
+        h.record(0, v);
+    }
+    let curve = h.percentile_curve(0);
+    // 5 ticks per half distance: 0, 10, ..., 50, 55, ... until 1000 values run out, then 100.
+    assert!(curve.len() > 30, "{curve:?}");
+    assert_eq!(curve[0], (0.0, 1), "starts at percentile 0 with the min");
+    assert!((curve[1].0 - 10.0).abs() < 1e-9, "{curve:?}");
+    assert_eq!(*curve.last().unwrap(), (100.0, 1000), "ends at the max");
+    assert!(
+        curve
+            .windows(2)
+            .all(|w| w[0].0 < w[1].0 && w[0].1 <= w[1].1),
+        "percentiles increase, values do not decrease: {curve:?}"
+    );
+    assert!(curve.iter().all(|&(p, _)| (0.0..=100.0).contains(&p)));
+
+    // Values below 2048 are exact with 3 significant digits, so each tick's value is the
+    // smallest v with v/1000 at or above the tick: about 10·p. (The ticks are sums of
+    // fractions, so 75% may come out as 75.00000000000003 and give 751.)
+    for &(p, v) in &curve {
+        let want = (p * 10.0).ceil().max(1.0);
+        assert!((v as f64 - want).abs() <= 1.0, "({p}, {v})");
+    }
+    let p50 = curve.iter().find(|c| (c.0 - 50.0).abs() < 1e-9).unwrap();
+    assert_eq!(p50.1, 500, "{p50:?}");
+    let p90 = curve.iter().find(|c| (c.0 - 90.0).abs() < 1e-9).unwrap();
+    assert!((900..=901).contains(&p90.1), "{p90:?}");
+    // Ticks get denser towards 100%: there are points beyond 99.9%.
+    assert!(curve.iter().any(|c| c.0 > 99.9 && c.0 < 100.0), "{curve:?}");
+}
+
+#[test]
+fn percentile_curve_matches_the_summary_and_shows_a_tail() {
+    let mut h = TimingHistograms::new(&NAMES);
+    // 99.5% of cycles at 50 µs, 0.5% at 2 ms.
+    for i in 0..100_000u64 {
+        h.record(2, if i % 200 == 0 { 2_000_000 } else { 50_000 });
+    }
+    let curve = h.percentile_curve(2);
+    let s = &h.summary()["roundtrip"];
+    assert_eq!(curve.last().unwrap().1, s.max_ns);
+    let tail_starts = curve.iter().position(|c| c.1 > s.p50_ns).unwrap();
+    assert_close(s.p50_ns, 50_000);
+    assert!(curve[..tail_starts].iter().all(|c| c.1 == s.p50_ns));
+    assert!(curve[tail_starts - 1].0 < 99.5 && curve[tail_starts].0 >= 99.5);
+    assert!(curve[tail_starts..].iter().all(|c| c.1 == s.max_ns));
+}
+
+#[test]
+fn percentile_curve_is_empty_without_values() {
+    let mut h = TimingHistograms::new(&NAMES);
+    h.record(1, 7);
+    assert!(h.percentile_curve(0).is_empty(), "empty histogram");
+    assert!(h.percentile_curve(NAMES.len()).is_empty(), "bad index");
+    assert!(h.percentile_curve(usize::MAX).is_empty(), "bad index");
+    assert_eq!(h.percentile_curve(1), [(0.0, 7), (100.0, 7)]);
 }
 
 /// Everything a reader needs from one `.hlog` file.
