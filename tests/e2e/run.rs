@@ -440,6 +440,16 @@ fn sigterm_to_nerve_run_ends_it_in_order_with_a_summary() {
         "{summary}"
     );
     assert_eq!(summary["samples"]["lost"], 0);
+    // Stopped long before the second half of its 60 s: no second-half error, not a zero.
+    assert!(
+        summary["tracking"]["rms_second_half"].is_null(),
+        "{summary}"
+    );
+    assert!(
+        text(&done.stdout).contains("second half n/a"),
+        "{}",
+        text(&done.stdout)
+    );
 }
 
 #[test]
@@ -660,38 +670,5 @@ fn require_rt_refuses_to_start_when_a_setting_cannot_be_applied() {
     assert!(
         stderr.contains("loop.require_rt = true") && stderr.contains("CPU 4096 does not exist"),
         "{stderr}"
-    );
-}
-
-#[test]
-fn a_run_stopped_before_its_second_half_reports_no_second_half_error() {
-    let _one_at_a_time = realtime_lock();
-    let scratch = Scratch::new("short");
-    let ns = namespace("short");
-    let cell = cell(&scratch, "short", "paper-two-link.toml", TOLERANT);
-    let out = scratch.path("run");
-    let run = Proc::start(
-        &scratch.dir,
-        &[
-            "run",
-            cell.to_str().unwrap(),
-            "--duration",
-            "60",
-            "--namespace",
-            &ns,
-            "--out",
-            out.to_str().unwrap(),
-        ],
-    );
-    wait_for_file(&out.join("cell.toml"), Duration::from_secs(10));
-    std::thread::sleep(Duration::from_millis(1000));
-    run.signal(SIGTERM);
-    let done = run.wait(Duration::from_secs(20));
-    assert_eq!(done.status.code(), Some(0), "{}", text(&done.stderr));
-    assert!(json(&out.join("summary.json"))["tracking"]["rms_second_half"].is_null());
-    assert!(
-        text(&done.stdout).contains("second half n/a"),
-        "{}",
-        text(&done.stdout)
     );
 }

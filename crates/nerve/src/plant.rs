@@ -115,45 +115,57 @@ pub fn run(args: &CellArgs, out: Option<&PathBuf>) -> Result<ExitCode, String> {
     })
 }
 
-struct Latch {
+/// The plant's safety state: the latched stop (first reason wins) and the verdict stream.
+struct Safety {
+    /// Reason, the seq it refers to, detail.
     stop: Option<(StopReason, u64, String)>,
+    /// The cycle the stop was latched on (the hold time counts from here).
+    stop_cycle: Option<u64>,
+    last_verdict_ns: u64,
+    last_verdict_seq: Option<u64>,
 }
 
-impl Latch {
-    fn set(&mut self, reason: StopReason, seq: u64, detail: impl FnOnce() -> String) -> bool {
-        if self.stop.is_none() {
-            self.stop = Some((reason, seq, detail()));
-            true
-        } else {
-            false
+impl Safety {
+    fn new() -> Self {
+        Self {
+            stop: None,
+            stop_cycle: None,
+            last_verdict_ns: now_ns(),
+            last_verdict_seq: None,
         }
     }
-}
 
-/// Drains the verdicts: the supervisor's heartbeat, and possibly its stop.
-fn take_verdicts(
-    ports: &Ports,
-    k: u64,
-    latch: &mut Latch,
-    stop_cycle: &mut Option<u64>,
-    last_ns: &mut u64,
-    last_seq: &mut Option<u64>,
-) {
-    while let Ok(Some(v)) = ports.receive_verdict() {
-        *last_ns = now_ns();
-        *last_seq = Some(v.seq);
-        if v.stop_reason != 0 {
-            let reason = StopReason::from_wire(v.stop_reason);
-            let detail = || {
-                format!(
-                    "supervisor: {} (value {:.4e}, bound {:.4e})",
-                    reason.name(),
-                    v.value,
-                    v.bound
-                )
-            };
-            if latch.set(reason, v.stop_seq, detail) {
-                *stop_cycle = Some(k);
+    fn stopped(&self) -> bool {
+        self.stop.is_some()
+    }
+
+    /// Latches a stop at cycle `k` unless one is latched already.
+    fn latch(&mut self, k: u64, reason: StopReason, seq: u64, detail: impl FnOnce() -> String) {
+        if self.stop.is_none() {
+            self.stop = Some((reason, seq, detail()));
+            self.stop_cycle = Some(k);
+        }
+    }
+
+    fn has_verdict_for(&self, k: u64) -> bool {
+        self.last_verdict_seq.is_some_and(|s| s >= k)
+    }
+
+    /// Drains the verdicts: the supervisor's heartbeat, and possibly its stop.
+    fn take_verdicts(&mut self, ports: &Ports, k: u64) {
+        while let Ok(Some(v)) = ports.receive_verdict() {
+            self.last_verdict_ns = now_ns();
+            self.last_verdict_seq = Some(v.seq);
+            if v.stop_reason != 0 {
+                let reason = StopReason::from_wire(v.stop_reason);
+                self.latch(k, reason, v.stop_seq, || {
+                    format!(
+                        "supervisor: {} (value {:.4e}, bound {:.4e})",
+                        reason.name(),
+                        v.value,
+                        v.bound
+                    )
+                });
             }
         }
     }
@@ -185,11 +197,8 @@ fn cycle_loop(
 
     let mut tau = DVector::zeros(n);
     let mut applied = [0.0; MAX_JOINTS];
-    let mut latch = Latch { stop: None };
-    let mut stop_cycle = None;
+    let mut safety = Safety::new();
     let (mut misses, mut consecutive, mut last_roundtrip) = (0u64, 0u64, 0u64);
-    let mut last_verdict_ns = now_ns();
-    let mut last_verdict_seq: Option<u64> = None;
     let mut clock = PeriodicClock::starting_now(period_ns);
     let mut allocs_from = None;
     let mut publish_failures = 0u64;
@@ -206,7 +215,7 @@ fn cycle_loop(
         };
         // After a safe stop the run goes on for the hold time (braking, then holding).
         let end =
-            k >= cycles || stopped(stop) || stop_cycle.is_some_and(|s: u64| k >= s + hold_cycles);
+            k >= cycles || stopped(stop) || safety.stop_cycle.is_some_and(|s| k >= s + hold_cycles);
         let (q, dq) = adapter.state();
         let mut state = StateSample {
             seq: k,
@@ -219,7 +228,7 @@ fn cycle_loop(
             flags: if end { flags::END } else { 0 },
             ..Default::default()
         };
-        if let Some((reason, seq, _)) = &latch.stop {
+        if let Some((reason, seq, _)) = &safety.stop {
             state.flags |= flags::SAFE_STOP;
             state.stop_reason = *reason as u32;
             state.stop_seq = *seq;
@@ -238,7 +247,7 @@ fn cycle_loop(
         }
 
         // Once stopped, the brake runs on its own: nobody is waited for any more.
-        let stopping = latch.stop.is_some();
+        let stopping = safety.stopped();
         // The torque answering seq k, until the deadline; older ones are stale.
         // The first exchange is a handshake: every peer's connections are set up lazily on its
         // first samples, so tick 0 waits as long as a start may take, and the clock starts
@@ -272,15 +281,8 @@ fn cycle_loop(
                     }
                 }
                 if found.is_none() {
-                    take_verdicts(
-                        ports,
-                        k,
-                        &mut latch,
-                        &mut stop_cycle,
-                        &mut last_verdict_ns,
-                        &mut last_verdict_seq,
-                    );
-                    if latch.stop.is_some() {
+                    safety.take_verdicts(ports, k);
+                    if safety.stopped() {
                         return Some(None);
                     }
                 }
@@ -300,11 +302,9 @@ fn cycle_loop(
                     tau[j] = t.tau[j];
                 }
                 if let Some(j) = tau.iter().position(|v| !v.is_finite()) {
-                    if latch.set(StopReason::NonFiniteTorque, k, || {
+                    safety.latch(k, StopReason::NonFiniteTorque, k, || {
                         format!("torque on joint {} was {}", j + 1, tau[j])
-                    }) {
-                        stop_cycle = Some(k);
-                    }
+                    });
                     tau.fill(0.0);
                 }
             }
@@ -315,17 +315,13 @@ fn cycle_loop(
                 misses += 1;
                 consecutive += 1;
                 if lockstep || first {
-                    if latch.set(StopReason::LockstepTimeout, k, || {
+                    safety.latch(k, StopReason::LockstepTimeout, k, || {
                         format!("no torque for seq {k} within {waited_s} s")
-                    }) {
-                        stop_cycle = Some(k);
-                    }
-                } else if consecutive >= max_missed
-                    && latch.set(StopReason::DeadlineMiss, k, || {
+                    });
+                } else if consecutive >= max_missed {
+                    safety.latch(k, StopReason::DeadlineMiss, k, || {
                         format!("{consecutive} consecutive torques missing or late")
-                    })
-                {
-                    stop_cycle = Some(k);
+                    });
                 }
             }
         }
@@ -338,16 +334,9 @@ fn cycle_loop(
                 } else {
                     lockstep_timeout_ns
                 };
-            while last_verdict_seq.is_none_or(|s| s < k) && now_ns() < give_up {
-                take_verdicts(
-                    ports,
-                    k,
-                    &mut latch,
-                    &mut stop_cycle,
-                    &mut last_verdict_ns,
-                    &mut last_verdict_seq,
-                );
-                if last_verdict_seq.is_none_or(|s| s < k) {
+            while !safety.has_verdict_for(k) && now_ns() < give_up {
+                safety.take_verdicts(ports, k);
+                if !safety.has_verdict_for(k) {
                     if lockstep {
                         // Normal scheduling in lockstep: yielding hands the core over.
                         std::thread::yield_now();
@@ -358,33 +347,22 @@ fn cycle_loop(
                     }
                 }
             }
-            if last_verdict_seq.is_none_or(|s| s < k)
-                && latch.set(StopReason::LockstepTimeout, k, || {
+            if !safety.has_verdict_for(k) {
+                safety.latch(k, StopReason::LockstepTimeout, k, || {
                     format!("no verdict for seq {k} within {waited_s} s")
-                })
-            {
-                stop_cycle = Some(k);
+                });
             }
         } else {
-            take_verdicts(
-                ports,
-                k,
-                &mut latch,
-                &mut stop_cycle,
-                &mut last_verdict_ns,
-                &mut last_verdict_seq,
-            );
-            let silent_ns = now_ns().saturating_sub(last_verdict_ns);
-            if silent_ns > heartbeat_ns
-                && latch.set(StopReason::SupervisorSilent, k, || {
+            safety.take_verdicts(ports, k);
+            let silent_ns = now_ns().saturating_sub(safety.last_verdict_ns);
+            if silent_ns > heartbeat_ns {
+                safety.latch(k, StopReason::SupervisorSilent, k, || {
                     format!("no verdict for {:.1} ms", silent_ns as f64 / 1e6)
-                })
-            {
-                stop_cycle = Some(k);
+                });
             }
         }
 
-        if latch.stop.is_some() && !adapter.is_stopped() {
+        if safety.stopped() && !adapter.is_stopped() {
             adapter.safe_stop();
         }
         for j in 0..n {
@@ -393,9 +371,7 @@ fn cycle_loop(
         match adapter.cycle(&tau) {
             Ok(a) => applied[..n].copy_from_slice(a.as_slice()),
             Err(e) => {
-                if latch.set(StopReason::PlantFault, k, || e.to_string()) {
-                    stop_cycle = Some(k);
-                }
+                safety.latch(k, StopReason::PlantFault, k, || e.to_string());
                 // A failed simulator cannot brake: end the run now.
                 k += 1;
                 continue;
@@ -404,7 +380,7 @@ fn cycle_loop(
         k += 1;
         if k == 1 {
             clock = PeriodicClock::starting_now(period_ns);
-            last_verdict_ns = now_ns();
+            safety.last_verdict_ns = now_ns();
         }
         if !lockstep && clock.scheduled_ns() + period_ns < now_ns() {
             // An overrun of more than a period: do not burst through the backlog.
@@ -416,7 +392,7 @@ fn cycle_loop(
     Ok(PlantStatus {
         cycles: k,
         deadline_misses: misses,
-        safe_stop: latch.stop.map(|(reason, seq, detail)| PlantStop {
+        safe_stop: safety.stop.map(|(reason, seq, detail)| PlantStop {
             reason: reason.name().into(),
             seq,
             t_s: seq as f64 / rate,
