@@ -67,12 +67,12 @@ pub struct Ports {
     torque_listener_fd: i32,
     // Held for the process's lifetime: the last holder of a service destroys it on drop, and a
     // peer opening it meanwhile would find it marked for destruction.
-    _state_event: EventFactory,
-    _torque_event: EventFactory,
+    state_event: EventFactory,
+    torque_event: EventFactory,
     state_service: PubSubFactory<Svc, StateSample, ()>,
     torque_service: PubSubFactory<Svc, TorqueSample, ()>,
     verdict_service: PubSubFactory<Svc, VerdictSample, ()>,
-    _telemetry_service: PubSubFactory<Svc, TelemetrySample, ()>,
+    telemetry_service: PubSubFactory<Svc, TelemetrySample, ()>,
     _node: Node<Svc>,
 }
 
@@ -98,12 +98,26 @@ fn pubsub<T: std::fmt::Debug + ZeroCopySend>(
     })
 }
 
-fn publisher<E: std::fmt::Debug>(what: &'static str) -> impl Fn(E) -> IpcError {
-    move |e| err(format!("cannot create the {what} publisher"), e)
+fn new_publisher<T: std::fmt::Debug + ZeroCopySend>(
+    service: &PubSubFactory<Svc, T, ()>,
+    what: &str,
+) -> Result<Publisher<Svc, T, ()>, IpcError> {
+    service
+        .publisher_builder()
+        .create()
+        .map_err(|e| err(format!("cannot create the {what} publisher"), e))
 }
 
-fn subscriber<E: std::fmt::Debug>(what: &'static str) -> impl Fn(E) -> IpcError {
-    move |e| err(format!("cannot create the {what} subscriber"), e)
+fn new_subscriber<T: std::fmt::Debug + ZeroCopySend>(
+    service: &PubSubFactory<Svc, T, ()>,
+    buffer: usize,
+    what: &str,
+) -> Result<Subscriber<Svc, T, ()>, IpcError> {
+    service
+        .subscriber_builder()
+        .buffer_size(buffer)
+        .create()
+        .map_err(|e| err(format!("cannot create the {what} subscriber"), e))
 }
 
 type EventFactory = iceoryx2::service::port_factory::event::PortFactory<Svc>;
@@ -199,40 +213,28 @@ impl Ports {
             state_service,
             torque_service,
             verdict_service,
-            _state_event: state_event,
-            _torque_event: torque_event,
-            _telemetry_service: telemetry_service,
+            state_event,
+            torque_event,
+            telemetry_service,
             _node: node,
         };
         match role {
             Role::Plant => {
-                ports.state_pub = Some(
-                    ports
-                        .state_service
-                        .publisher_builder()
-                        .create()
-                        .map_err(publisher("state"))?,
-                );
-                ports.torque_sub = Some(
-                    ports
-                        .torque_service
-                        .subscriber_builder()
-                        .buffer_size(PEER_BUFFER)
-                        .create()
-                        .map_err(subscriber("torque"))?,
-                );
-                ports.verdict_sub = Some(
-                    ports
-                        .verdict_service
-                        .subscriber_builder()
-                        .buffer_size(PEER_BUFFER)
-                        .create()
-                        .map_err(subscriber("verdict"))?,
-                );
+                ports.state_pub = Some(new_publisher(&ports.state_service, "state")?);
+                ports.torque_sub = Some(new_subscriber(
+                    &ports.torque_service,
+                    PEER_BUFFER,
+                    "torque",
+                )?);
+                ports.verdict_sub = Some(new_subscriber(
+                    &ports.verdict_service,
+                    PEER_BUFFER,
+                    "verdict",
+                )?);
                 if notify_state {
                     ports.state_ready = Some(
                         ports
-                            ._state_event
+                            .state_event
                             .notifier_builder()
                             .create()
                             .map_err(|e| err("state-ready notifier", e))?,
@@ -240,47 +242,25 @@ impl Ports {
                 }
                 ports.torque_listener = Some(
                     ports
-                        ._torque_event
+                        .torque_event
                         .listener_builder()
                         .create()
                         .map_err(|e| err("torque-ready listener", e))?,
                 );
             }
             Role::Controller => {
-                ports.state_sub = Some(
-                    ports
-                        .state_service
-                        .subscriber_builder()
-                        .buffer_size(PEER_BUFFER)
-                        .create()
-                        .map_err(subscriber("state"))?,
-                );
-                ports.torque_pub = Some(
-                    ports
-                        .torque_service
-                        .publisher_builder()
-                        .create()
-                        .map_err(publisher("torque"))?,
-                );
-                ports.telemetry_pub = Some(
-                    ports
-                        ._telemetry_service
-                        .publisher_builder()
-                        .create()
-                        .map_err(publisher("telemetry"))?,
-                );
-                ports.verdict_sub = Some(
-                    ports
-                        .verdict_service
-                        .subscriber_builder()
-                        .buffer_size(PEER_BUFFER)
-                        .create()
-                        .map_err(subscriber("verdict"))?,
-                );
+                ports.state_sub = Some(new_subscriber(&ports.state_service, PEER_BUFFER, "state")?);
+                ports.torque_pub = Some(new_publisher(&ports.torque_service, "torque")?);
+                ports.telemetry_pub = Some(new_publisher(&ports.telemetry_service, "telemetry")?);
+                ports.verdict_sub = Some(new_subscriber(
+                    &ports.verdict_service,
+                    PEER_BUFFER,
+                    "verdict",
+                )?);
                 if notify_torque {
                     ports.torque_ready = Some(
                         ports
-                            ._torque_event
+                            .torque_event
                             .notifier_builder()
                             .create()
                             .map_err(|e| err("torque-ready notifier", e))?,
@@ -288,44 +268,29 @@ impl Ports {
                 }
                 ports.state_listener = Some(
                     ports
-                        ._state_event
+                        .state_event
                         .listener_builder()
                         .create()
                         .map_err(|e| err("state-ready listener", e))?,
                 );
             }
             Role::Supervisor => {
-                ports.state_sub = Some(
-                    ports
-                        .state_service
-                        .subscriber_builder()
-                        .buffer_size(SUPERVISOR_BUFFER)
-                        .create()
-                        .map_err(subscriber("state"))?,
-                );
-                ports.torque_sub = Some(
-                    ports
-                        .torque_service
-                        .subscriber_builder()
-                        .buffer_size(SUPERVISOR_BUFFER)
-                        .create()
-                        .map_err(subscriber("torque"))?,
-                );
-                ports.telemetry_sub = Some(
-                    ports
-                        ._telemetry_service
-                        .subscriber_builder()
-                        .buffer_size(SUPERVISOR_BUFFER)
-                        .create()
-                        .map_err(subscriber("telemetry"))?,
-                );
-                ports.verdict_pub = Some(
-                    ports
-                        .verdict_service
-                        .publisher_builder()
-                        .create()
-                        .map_err(publisher("verdict"))?,
-                );
+                ports.state_sub = Some(new_subscriber(
+                    &ports.state_service,
+                    SUPERVISOR_BUFFER,
+                    "state",
+                )?);
+                ports.torque_sub = Some(new_subscriber(
+                    &ports.torque_service,
+                    SUPERVISOR_BUFFER,
+                    "torque",
+                )?);
+                ports.telemetry_sub = Some(new_subscriber(
+                    &ports.telemetry_service,
+                    SUPERVISOR_BUFFER,
+                    "telemetry",
+                )?);
+                ports.verdict_pub = Some(new_publisher(&ports.verdict_service, "verdict")?);
             }
         }
         // SAFETY: the raw fd is only polled, never closed, and the listener owning it lives as
