@@ -185,6 +185,7 @@ fn cycle_loop(
     let wait = Wait::for_process(cell, &cell.timing.plant);
     let deadline_ns = (cell.plant.deadline_fraction * period_ns as f64) as u64;
     let lockstep_timeout_ns = secs_to_ns(cell.plant.lockstep_timeout_s);
+    let start_timeout_ns = secs_to_ns(cell.timing.start_timeout_s);
     let heartbeat_ns = (cell.supervisor.heartbeat_timeout_ms * 1e6) as u64;
     let max_missed = cell.plant.max_missed_cycles as u64;
     let hold_cycles = (cell.plant.safe_stop_hold_s * rate).round() as u64;
@@ -253,7 +254,6 @@ fn cycle_loop(
         // first samples, so tick 0 waits as long as a start may take, and the clock starts
         // after it.
         let first = k == 0;
-        let start_timeout_ns = secs_to_ns(cell.timing.start_timeout_s);
         let waited_s = if first {
             cell.timing.start_timeout_s
         } else {
