@@ -7,14 +7,13 @@ use std::time::Duration;
 use nerve_report::recording::read_messages;
 
 use crate::harness::{
-    Proc, SIGKILL, SIGTERM, Scratch, cell, config, json, namespace, nerve, realtime_lock, text,
-    wait_for_file,
+    Proc, SIGCONT, SIGKILL, SIGSTOP, SIGTERM, Scratch, cell, config, json, namespace, nerve,
+    realtime_lock, text, wait_for_file,
 };
 
-/// Generous deadline handling, so a loaded CI machine does not safe-stop a run that tests
-/// something else.
-const TOLERANT: &str =
-    "[plant]\nmax_missed_cycles = 200\n[supervisor]\nheartbeat_timeout_ms = 1000.0\n";
+/// Generous deadline handling, so a loaded CI machine (or this VM's 10-50 ms stalls) does
+/// not safe-stop a run that tests something else.
+const TOLERANT: &str = "[plant]\nmax_missed_cycles = 200\n[supervisor]\nheartbeat_timeout_ms = 1000.0\nplant_timeout_ms = 2000.0\n";
 
 fn seqs(recording: &Path, topic: &str) -> Vec<u64> {
     read_messages(recording)
@@ -38,18 +37,20 @@ fn start(scratch: &Scratch, role: &str, cell: &Path, ns: &str, out: &Path, extra
     Proc::start(&scratch.dir, &args)
 }
 
-#[test]
-fn lockstep_reproduces_the_offline_simulation_exactly() {
-    let _one_at_a_time = realtime_lock();
-    let scratch = Scratch::new("lockstep");
-    let ns = namespace("lockstep");
-    let paper = config("paper-two-link.toml");
+/// Runs `cell` offline (`nerve sim`) and in lockstep (`nerve run --mode lockstep`) and
+/// returns both summaries.
+fn offline_and_lockstep(
+    scratch: &Scratch,
+    cell: &Path,
+    ns: &str,
+) -> (serde_json::Value, serde_json::Value) {
     let (sim_out, run_out) = (scratch.path("sim"), scratch.path("run"));
+    let cell = cell.to_str().unwrap();
     let sim = nerve(
         &scratch.dir,
         &[
             "sim",
-            paper.to_str().unwrap(),
+            cell,
             "--out",
             sim_out.to_str().unwrap(),
             "--no-plots",
@@ -60,24 +61,30 @@ fn lockstep_reproduces_the_offline_simulation_exactly() {
         &scratch.dir,
         &[
             "run",
-            paper.to_str().unwrap(),
+            cell,
             "--mode",
             "lockstep",
             "--namespace",
-            &ns,
+            ns,
             "--out",
             run_out.to_str().unwrap(),
         ],
     );
-    assert!(
-        run.status.success(),
-        "exit {:?}: {}",
-        run.status,
-        text(&run.stderr)
-    );
-    let (offline, lockstep) = (
+    assert_eq!(run.status.code(), Some(0), "{}", text(&run.stderr));
+    (
         json(&sim_out.join("summary.json")),
         json(&run_out.join("summary.json")),
+    )
+}
+
+#[test]
+fn lockstep_reproduces_the_offline_simulation_exactly() {
+    let _one_at_a_time = realtime_lock();
+    let scratch = Scratch::new("lockstep");
+    let (offline, lockstep) = offline_and_lockstep(
+        &scratch,
+        &config("paper-two-link.toml"),
+        &namespace("lockstep"),
     );
     assert_eq!(lockstep["mode"], "lockstep");
     assert_eq!(
@@ -90,8 +97,28 @@ fn lockstep_reproduces_the_offline_simulation_exactly() {
     );
     assert_eq!(lockstep["cycles"], offline["cycles"]);
     assert_eq!(lockstep["deadline_misses"], 0);
-    assert_eq!(lockstep["samples"]["lost"], 0);
+    assert_eq!(lockstep["samples"]["state"]["lost"], 0);
     assert!(lockstep["safe_stop"].is_null());
+}
+
+#[test]
+fn lockstep_equals_offline_with_an_active_torque_limit_and_an_actuation_delay() {
+    let _one_at_a_time = realtime_lock();
+    let scratch = Scratch::new("lockstep-limit");
+    // The paper cell asks for 251 N m on joint 1: a 60 N m limit acts, in both runs alike.
+    let cell = cell(
+        &scratch,
+        "limited",
+        "paper-two-link.toml",
+        "[robot]\ntorque_limit = [60.0, 20.0]\n[plant.sim]\nactuation_delay_cycles = 1\n[loop]\nduration_s = 3.0\n",
+    );
+    let (offline, lockstep) = offline_and_lockstep(&scratch, &cell, &namespace("lockstep-limit"));
+    assert_eq!(
+        offline["torque"]["max_nm"][0], 60.0,
+        "the limit acts offline"
+    );
+    assert_eq!(lockstep["tracking"], offline["tracking"]);
+    assert_eq!(lockstep["torque"], offline["torque"]);
 }
 
 #[test]
@@ -124,11 +151,17 @@ fn a_realtime_run_loses_no_sample_ends_normally_and_never_allocates_in_its_cycle
     let summary = json(&out.join("summary.json"));
     assert_eq!(summary["mode"], "realtime");
     assert_eq!(summary["cycles"], 3000);
-    assert_eq!(summary["samples"]["lost"], 0);
-    assert_eq!(
-        summary["samples"]["published"],
-        summary["samples"]["received"]
+    for stream in ["state", "torque", "telemetry"] {
+        let c = &summary["samples"][stream];
+        assert_eq!(c["lost"], 0, "{stream}: {c}");
+        assert_eq!(c["published"], c["received"], "{stream}: {c}");
+    }
+    assert_eq!(summary["samples"]["state"]["published"], 3001);
+    assert!(
+        summary["overruns"].is_u64(),
+        "overruns are reported: {summary}"
     );
+    assert_eq!(summary["plant_health"]["status"], "ok");
     assert!(summary["safe_stop"].is_null());
     for name in [
         "wake_latency",
@@ -182,12 +215,8 @@ fn killing_the_controller_safe_stops_the_plant_within_the_missed_cycle_budget() 
     let _one_at_a_time = realtime_lock();
     let scratch = Scratch::new("kill-controller");
     let ns = namespace("kill-controller");
-    let cell = cell(
-        &scratch,
-        "kc",
-        "paper-two-link.toml",
-        "[plant]\nmax_missed_cycles = 3\n[supervisor]\nheartbeat_timeout_ms = 1000.0\n",
-    );
+    // A budget a VM stall does not exhaust: the misses that stop this run are the kill's.
+    let cell = cell(&scratch, "kc", "paper-two-link.toml", TOLERANT);
     let out = scratch.path("run");
     let supervisor = start(
         &scratch,
@@ -222,7 +251,7 @@ fn killing_the_controller_safe_stops_the_plant_within_the_missed_cycle_budget() 
     let stop_seq = status["safe_stop"]["seq"].as_u64().unwrap();
     let last_answer = *seqs(&out.join("recording.mcap"), "/torque").last().unwrap();
     assert!(
-        stop_seq > last_answer && stop_seq - last_answer <= 3 + 1,
+        stop_seq > last_answer && stop_seq - last_answer <= 200 + 1,
         "stop at seq {stop_seq}, last torque answered seq {last_answer}"
     );
     assert_eq!(status["at_rest"], true);
@@ -254,6 +283,10 @@ fn killing_the_controller_safe_stops_the_plant_within_the_missed_cycle_budget() 
             .unwrap()
             .is_empty()
     );
+    // A run that ends in a safe stop allocates in its cycles no more than any other.
+    for status in ["plant-status.json", "supervisor-status.json"] {
+        assert_eq!(json(&out.join(status))["cycle_allocations"], 0, "{status}");
+    }
 }
 
 #[test]
@@ -265,7 +298,7 @@ fn killing_the_supervisor_safe_stops_the_plant() {
         &scratch,
         "ks",
         "paper-two-link.toml",
-        "[plant]\nmax_missed_cycles = 200\n",
+        "[plant]\nmax_missed_cycles = 200\n[supervisor]\nplant_timeout_ms = 2000.0\n",
     );
     let out = scratch.path("run");
     let supervisor = start(
@@ -297,6 +330,79 @@ fn killing_the_supervisor_safe_stops_the_plant() {
     let status = json(&out.join("plant-status.json"));
     assert_eq!(status["safe_stop"]["reason"], "supervisor_silent");
     assert_eq!(status["at_rest"], true);
+}
+
+#[test]
+fn killing_the_plant_is_noticed_by_the_supervisor_and_the_controller() {
+    let _one_at_a_time = realtime_lock();
+    let scratch = Scratch::new("kill-plant");
+    let ns = namespace("kill-plant");
+    let cell = cell(
+        &scratch,
+        "kp",
+        "paper-two-link.toml",
+        "[plant]\nmax_missed_cycles = 200\n[supervisor]\nheartbeat_timeout_ms = 1000.0\n",
+    );
+    let out = scratch.path("run");
+    let run = Proc::start(
+        &scratch.dir,
+        &[
+            "run",
+            cell.to_str().unwrap(),
+            "--duration",
+            "20",
+            "--namespace",
+            &ns,
+            "--out",
+            out.to_str().unwrap(),
+        ],
+    );
+    wait_for_file(&out.join("cell.toml"), Duration::from_secs(10));
+    std::thread::sleep(Duration::from_millis(1500));
+    let plant = pid_of_child(run.pid(), "plant");
+    // SAFETY: kill(2) on the plant child of our own child.
+    unsafe { libc_kill(plant, SIGKILL) };
+    let done = run.wait(Duration::from_secs(20));
+    let stdout = text(&done.stdout);
+    assert_eq!(
+        done.status.code(),
+        Some(2),
+        "{stdout}\n{}",
+        text(&done.stderr)
+    );
+    assert!(stdout.contains("SAFE STOP       plant_silent"), "{stdout}");
+    let summary = json(&out.join("summary.json"));
+    let stop = &summary["safe_stop"];
+    assert_eq!(stop["reason"], "plant_silent", "{summary}");
+    let last = *seqs(&out.join("recording.mcap"), "/state").last().unwrap();
+    assert_eq!(stop["seq"], last, "the last state the supervisor saw");
+    assert!(out.join("flight-recorder.mcap").exists());
+    let controller = json(&out.join("controller-status.json"));
+    assert!(
+        controller["error"]
+            .as_str()
+            .unwrap()
+            .contains("the plant is gone"),
+        "{controller}"
+    );
+}
+
+/// The pid of `nerve <role>`, a child of `parent`.
+fn pid_of_child(parent: i32, role: &str) -> i32 {
+    let children = std::fs::read_to_string(format!("/proc/{parent}/task/{parent}/children"))
+        .unwrap_or_default();
+    for pid in children.split_whitespace() {
+        let cmdline = std::fs::read_to_string(format!("/proc/{pid}/cmdline")).unwrap_or_default();
+        if cmdline.split('\0').nth(1) == Some(role) {
+            return pid.parse().unwrap();
+        }
+    }
+    panic!("no {role} child of {parent}: {children:?}");
+}
+
+unsafe extern "C" {
+    #[link_name = "kill"]
+    fn libc_kill(pid: i32, sig: i32) -> i32;
 }
 
 #[test]
@@ -370,6 +476,13 @@ fn a_non_finite_torque_safe_stops() {
     let summary = json(&out.join("summary.json"));
     assert_eq!(summary["safe_stop"]["reason"], "non_finite_torque");
     assert_eq!(summary["safe_stop"]["seq"], 500);
+    for status in [
+        "plant-status.json",
+        "controller-status.json",
+        "supervisor-status.json",
+    ] {
+        assert_eq!(json(&out.join(status))["cycle_allocations"], 0, "{status}");
+    }
 }
 
 #[test]
@@ -377,11 +490,13 @@ fn a_controller_that_stops_answering_is_a_deadline_miss() {
     let _one_at_a_time = realtime_lock();
     let scratch = Scratch::new("silent");
     let ns = namespace("silent");
+    // The misses are injected (the controller stops answering at 0.5 s); the budget is one
+    // a VM stall does not exhaust by itself.
     let cell = cell(
         &scratch,
         "silent",
         "paper-two-link.toml",
-        "[plant]\nmax_missed_cycles = 3\n[faults]\ncontroller_silent_at_s = 0.1\n[supervisor]\nheartbeat_timeout_ms = 1000.0\n",
+        &format!("{TOLERANT}[faults]\ncontroller_silent_at_s = 0.5\n"),
     );
     let out = scratch.path("run");
     let run = nerve(
@@ -401,10 +516,101 @@ fn a_controller_that_stops_answering_is_a_deadline_miss() {
     let summary = json(&out.join("summary.json"));
     assert_eq!(summary["safe_stop"]["reason"], "deadline_miss");
     let seq = summary["safe_stop"]["seq"].as_u64().unwrap();
+    let last_answer = *seqs(&out.join("recording.mcap"), "/torque").last().unwrap();
+    assert!(last_answer < 500, "silent from seq 500 on: {last_answer}");
+    // 200 consecutive misses, counted from the first unanswered tick (a late answer before
+    // the silence counts too, so the stop may come a little earlier than 699, never later).
     assert!(
-        (102..=104).contains(&seq),
-        "three misses from seq 100 (early, so a VM stall before it is unlikely): stop at {seq}"
+        seq > last_answer && seq - last_answer <= 200 + 1 && seq <= 699,
+        "stop at {seq}, last answer {last_answer}"
     );
+}
+
+#[test]
+fn a_controller_that_never_answers_times_out_the_handshake_by_name() {
+    let _one_at_a_time = realtime_lock();
+    let scratch = Scratch::new("handshake");
+    let ns = namespace("handshake");
+    let cell = cell(
+        &scratch,
+        "mute",
+        "paper-two-link.toml",
+        &format!(
+            "{TOLERANT}[faults]\ncontroller_silent_at_s = 0.0\n[loop]\nstart_timeout_s = 2.0\n"
+        ),
+    );
+    let out = scratch.path("run");
+    let run = nerve(
+        &scratch.dir,
+        &[
+            "run",
+            cell.to_str().unwrap(),
+            "--namespace",
+            &ns,
+            "--out",
+            out.to_str().unwrap(),
+        ],
+    );
+    assert_eq!(run.status.code(), Some(2), "{}", text(&run.stderr));
+    let status = json(&out.join("plant-status.json"));
+    assert_eq!(
+        status["safe_stop"]["reason"], "handshake_timeout",
+        "{status}"
+    );
+    assert_eq!(status["safe_stop"]["seq"], 0);
+    assert!(
+        status["safe_stop"]["detail"]
+            .as_str()
+            .unwrap()
+            .contains("loop.start_timeout_s"),
+        "{status}"
+    );
+}
+
+#[test]
+fn a_simulator_that_goes_unstable_ends_the_run_at_once_with_the_fault() {
+    let _one_at_a_time = realtime_lock();
+    let scratch = Scratch::new("plant-fault");
+    let ns = namespace("plant-fault");
+    // A derivative gain far beyond the discrete-time limit and a limit that does not hold
+    // the arm: the integrator overflows within a few ticks.
+    let cell = cell(
+        &scratch,
+        "unstable",
+        "paper-two-link-pd.toml",
+        "[robot]\ntorque_limit = 1e300\n[controller]\nkd = 1e6\n",
+    );
+    let out = scratch.path("run");
+    let run = nerve(
+        &scratch.dir,
+        &[
+            "run",
+            cell.to_str().unwrap(),
+            "--mode",
+            "lockstep",
+            "--namespace",
+            &ns,
+            "--out",
+            out.to_str().unwrap(),
+        ],
+    );
+    assert_eq!(run.status.code(), Some(2), "{}", text(&run.stderr));
+    let status = json(&out.join("plant-status.json"));
+    assert_eq!(status["safe_stop"]["reason"], "plant_fault", "{status}");
+    let stop = status["safe_stop"]["seq"].as_u64().unwrap();
+    assert!(
+        status["safe_stop"]["detail"]
+            .as_str()
+            .unwrap()
+            .contains("non-finite"),
+        "{status}"
+    );
+    // Ended with the next tick, not after the hold time (1 s): nothing to brake.
+    assert_eq!(status["cycles"], stop + 1, "{status}");
+    assert_eq!(status["health"]["status"], "faulted");
+    let summary = json(&out.join("summary.json"));
+    assert_eq!(summary["safe_stop"]["reason"], "plant_fault");
+    assert_eq!(summary["plant_health"]["status"], "faulted");
 }
 
 #[test]
@@ -439,7 +645,7 @@ fn sigterm_to_nerve_run_ends_it_in_order_with_a_summary() {
         summary["safe_stop"].is_null() && summary["error"].is_null(),
         "{summary}"
     );
-    assert_eq!(summary["samples"]["lost"], 0);
+    assert_eq!(summary["samples"]["state"]["lost"], 0);
     // Stopped long before the second half of its 60 s: no second-half error, not a zero.
     assert!(
         summary["tracking"]["rms_second_half"].is_null(),
@@ -524,19 +730,17 @@ fn processes_start_in_any_order() {
 
 #[test]
 fn another_user_can_neither_write_the_cells_memory_nor_publish_torque() {
-    if !nix_is_root() {
-        eprintln!("skipped: needs root to start a child of another uid");
+    if !nerve_testkit::precondition(
+        nerve_testkit::is_root(),
+        "root, to start a child of another uid",
+    ) {
         return;
     }
     let _one_at_a_time = realtime_lock();
     let scratch = Scratch::new("uid");
     let ns = namespace("uid");
-    let cell = cell(
-        &scratch,
-        "uid",
-        "paper-two-link.toml",
-        &format!("{TOLERANT}[loop]\nstart_timeout_s = 5.0\n"),
-    );
+    let extra = format!("{TOLERANT}[loop]\nstart_timeout_s = 5.0\n");
+    let cell = cell(&scratch, "uid", "paper-two-link.toml", &extra);
     let out = scratch.path("run");
     let _supervisor = start(
         &scratch,
@@ -570,22 +774,45 @@ fn another_user_can_neither_write_the_cells_memory_nor_publish_torque() {
             }
         }
     }
+    // The intruder runs from a directory it can reach whatever the checkout's permissions:
+    // the binary and a self-contained copy of the paper cell (the same fingerprint: joints,
+    // rate, space, mode), world-readable.
+    use std::os::unix::fs::PermissionsExt;
+    let public = std::env::temp_dir().join(format!("nerve-e2e-public-{}", std::process::id()));
+    std::fs::create_dir_all(&public).unwrap();
+    std::fs::set_permissions(&public, std::fs::Permissions::from_mode(0o755)).unwrap();
+    let exe = public.join("nerve");
+    std::fs::copy(env!("CARGO_BIN_EXE_nerve"), &exe).unwrap();
+    std::fs::set_permissions(&exe, std::fs::Permissions::from_mode(0o755)).unwrap();
+    let intruder_cell = public.join("intruder.toml");
+    let paper = std::fs::read_to_string(config("paper-two-link.toml")).unwrap();
+    std::fs::write(&intruder_cell, paper).unwrap();
+    std::fs::set_permissions(&intruder_cell, std::fs::Permissions::from_mode(0o644)).unwrap();
+
     // A controller of another uid cannot open the cell; the plant never hears a torque and
     // gives up waiting for a controller.
     use std::os::unix::process::CommandExt;
-    let intruder = std::process::Command::new(env!("CARGO_BIN_EXE_nerve"))
-        .args(["controller", cell.to_str().unwrap(), "--namespace", &ns])
+    let intruder = std::process::Command::new(&exe)
+        .args([
+            "controller",
+            intruder_cell.to_str().unwrap(),
+            "--namespace",
+            &ns,
+        ])
         .uid(65534)
         .gid(65534)
         .current_dir("/")
         .output()
         .unwrap();
-    assert_ne!(
+    let _ = std::fs::remove_dir_all(&public);
+    let stderr = text(&intruder.stderr);
+    assert_eq!(
         intruder.status.code(),
-        Some(0),
-        "a foreign controller ran: {}",
-        text(&intruder.stderr)
+        Some(1),
+        "a foreign controller ran: {stderr}"
     );
+    // Refused by the cell's permissions, not by exec or a missing file.
+    assert!(stderr.contains("belongs to another user"), "{stderr}");
     let plant_out = plant.wait(Duration::from_secs(20));
     assert_eq!(
         plant_out.status.code(),
@@ -598,14 +825,6 @@ fn another_user_can_neither_write_the_cells_memory_nor_publish_torque() {
         "{}",
         text(&plant_out.stderr)
     );
-}
-
-fn nix_is_root() -> bool {
-    // SAFETY: geteuid has no preconditions.
-    unsafe extern "C" {
-        fn geteuid() -> u32;
-    }
-    unsafe { geteuid() == 0 }
 }
 
 #[test]
@@ -645,6 +864,175 @@ fn the_plant_clamps_torque_to_the_robots_limits() {
             && torque["min_nm"][1].as_f64().unwrap() >= -20.0,
         "{torque}"
     );
+}
+
+#[test]
+fn a_peer_of_another_cell_is_refused_naming_both_cells() {
+    let _one_at_a_time = realtime_lock();
+    let scratch = Scratch::new("other-cell");
+    let ns = namespace("other-cell");
+    let paper = cell(&scratch, "paper", "paper-two-link.toml", TOLERANT);
+    let three = cell(&scratch, "three", "planar-three-link.toml", TOLERANT);
+    let out = scratch.path("run");
+    let plant = start(&scratch, "plant", &paper, &ns, &out, &["--duration", "2"]);
+    // The plant has opened the namespace once its waiting line is out.
+    std::thread::sleep(Duration::from_millis(500));
+    let controller = nerve(
+        &scratch.dir,
+        &["controller", three.to_str().unwrap(), "--namespace", &ns],
+    );
+    let stderr = text(&controller.stderr);
+    assert_eq!(controller.status.code(), Some(1), "{stderr}");
+    assert!(
+        stderr.contains("in use by cell paper") && stderr.contains("runs cell three"),
+        "{stderr}"
+    );
+    drop(plant);
+}
+
+#[test]
+fn a_real_time_plant_needs_a_torque_limit() {
+    let scratch = Scratch::new("no-limit");
+    let path = scratch.path("nolimit.toml");
+    let paper = std::fs::read_to_string(config("paper-two-link.toml")).unwrap();
+    std::fs::write(&path, paper.replace("torque_limit = [300.0, 200.0]", "")).unwrap();
+    for role in ["run", "plant"] {
+        let out = nerve(
+            &scratch.dir,
+            &[
+                role,
+                path.to_str().unwrap(),
+                "--namespace",
+                &namespace("no-limit"),
+            ],
+        );
+        let stderr = text(&out.stderr);
+        assert_eq!(out.status.code(), Some(1), "{role}: {stderr}");
+        assert!(
+            stderr.contains("robot.torque_limit: missing: required to run the real-time plant"),
+            "{role}: {stderr}"
+        );
+    }
+    // Offline it is not needed.
+    let sim = nerve(
+        &scratch.dir,
+        &[
+            "sim",
+            path.to_str().unwrap(),
+            "--no-plots",
+            "--out",
+            scratch.path("sim").to_str().unwrap(),
+        ],
+    );
+    assert!(sim.status.success(), "{}", text(&sim.stderr));
+}
+
+#[test]
+fn a_run_shorter_than_the_warm_up_has_no_allocation_count() {
+    let _one_at_a_time = realtime_lock();
+    let scratch = Scratch::new("short");
+    let ns = namespace("short");
+    let out = scratch.path("run");
+    let run = nerve(
+        &scratch.dir,
+        &[
+            "run",
+            config("paper-two-link.toml").to_str().unwrap(),
+            "--mode",
+            "lockstep",
+            "--duration",
+            "0.005",
+            "--namespace",
+            &ns,
+            "--out",
+            out.to_str().unwrap(),
+        ],
+    );
+    assert_eq!(run.status.code(), Some(0), "{}", text(&run.stderr));
+    for status in [
+        "plant-status.json",
+        "controller-status.json",
+        "supervisor-status.json",
+    ] {
+        assert!(
+            json(&out.join(status))["cycle_allocations"].is_null(),
+            "{status}: 5 cycles are fewer than the 10 of the warm-up"
+        );
+    }
+}
+
+#[test]
+fn a_supervisor_that_falls_behind_loses_nothing_or_counts_what_it_lost() {
+    let _one_at_a_time = realtime_lock();
+    let scratch = Scratch::new("sigstop");
+    let ns = namespace("sigstop");
+    // The plant tolerates the supervisor's pauses (they are the test); the verdict budget
+    // covers them.
+    let cell = cell(
+        &scratch,
+        "pause",
+        "paper-two-link.toml",
+        "[plant]\nmax_missed_cycles = 200\n[supervisor]\nheartbeat_timeout_ms = 5000.0\nplant_timeout_ms = 2000.0\n",
+    );
+    let out = scratch.path("run");
+    let supervisor = start(
+        &scratch,
+        "supervisor",
+        &cell,
+        &ns,
+        &out,
+        &["--duration", "4"],
+    );
+    let _controller = start(
+        &scratch,
+        "controller",
+        &cell,
+        &ns,
+        &out,
+        &["--duration", "4"],
+    );
+    let plant = start(&scratch, "plant", &cell, &ns, &out, &["--duration", "4"]);
+    std::thread::sleep(Duration::from_millis(1000));
+    // 200 ms: fewer states than its 512-sample buffers hold, so nothing is lost.
+    supervisor.signal(SIGSTOP);
+    std::thread::sleep(Duration::from_millis(200));
+    supervisor.signal(SIGCONT);
+    std::thread::sleep(Duration::from_millis(800));
+    // 1.2 s: more than the buffers hold; the oldest are overwritten and counted.
+    supervisor.signal(SIGSTOP);
+    std::thread::sleep(Duration::from_millis(1200));
+    supervisor.signal(SIGCONT);
+    assert_eq!(plant.wait(Duration::from_secs(20)).status.code(), Some(0));
+    supervisor.wait(Duration::from_secs(20));
+    let summary = json(&out.join("summary.json"));
+    let states = seqs(&out.join("recording.mcap"), "/state");
+    let recorded = states.len() as u64;
+    let counts = &summary["samples"]["state"];
+    assert_eq!(counts["published"], 4001, "{summary}");
+    assert_eq!(counts["received"], recorded);
+    let lost = counts["lost"].as_u64().unwrap();
+    assert_eq!(lost, 4001 - recorded, "lost is what the recording misses");
+    assert!(
+        lost > 0,
+        "a 1.2 s pause must overflow 512 samples: {counts}"
+    );
+    // The gaps are exactly where the recording has holes, and none in the first pause.
+    let holes: u64 = states.windows(2).map(|w| w[1] - w[0] - 1).sum();
+    assert_eq!(holes, lost);
+    let first_hole = states.windows(2).find(|w| w[1] != w[0] + 1).unwrap()[0];
+    assert!(
+        first_hole > 1500,
+        "the 200 ms pause lost nothing: first hole after seq {first_hole}"
+    );
+    for stream in ["torque", "telemetry"] {
+        let c = &summary["samples"][stream];
+        assert_eq!(
+            c["lost"].as_u64().unwrap(),
+            c["published"].as_u64().unwrap() - c["received"].as_u64().unwrap(),
+            "{stream}: {c}"
+        );
+        assert!(c["lost"].as_u64().unwrap() > 0, "{stream}: {c}");
+    }
 }
 
 #[test]

@@ -130,7 +130,8 @@ fn an_unstable_cell_ends_with_an_error_and_still_leaves_its_data() {
     let cell = scratch.path("unstable.toml");
     std::fs::write(
         &cell,
-        format!("extends = \"{}\"\n[controller]\nkind = \"pd\"\nspace = \"task\"\nkp = 450.0\nkd = 1e6\n", config("paper-two-link.toml").display()),
+        // No torque limit to speak of: the limit would keep even this loop bounded.
+        format!("extends = \"{}\"\n[robot]\ntorque_limit = 1e300\n[controller]\nkind = \"pd\"\nspace = \"task\"\nkp = 450.0\nkd = 1e6\n", config("paper-two-link.toml").display()),
     )
     .unwrap();
     let out = scratch.path("run");

@@ -68,3 +68,30 @@ pub fn allocations_in<T>(f: impl FnOnce() -> T) -> (T, u64) {
     let value = f();
     (value, allocations() - before)
 }
+
+/// Counts a loop thread's allocations from a start point to "now", for a process to report
+/// how many its cycles made: `start` arms it once (later calls do nothing, so calling it
+/// every cycle past the warm-up cannot re-arm it), `count` reads it, `None` if the loop
+/// ended before it was armed (a run shorter than the warm-up has no count, not zero).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct AllocationCounter {
+    from: Option<u64>,
+}
+
+impl AllocationCounter {
+    pub const fn new() -> Self {
+        Self { from: None }
+    }
+
+    /// Starts counting, if not already started.
+    pub fn start(&mut self) {
+        if self.from.is_none() {
+            self.from = Some(allocations());
+        }
+    }
+
+    /// Allocations on this thread since `start`.
+    pub fn count(&self) -> Option<u64> {
+        self.from.map(|from| allocations() - from)
+    }
+}

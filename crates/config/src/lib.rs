@@ -9,6 +9,7 @@
 //! Joints and links are numbered from 1 in the file, as a control engineer names them.
 
 mod models;
+mod names;
 mod per_axis;
 mod schema;
 mod validate;
@@ -16,6 +17,7 @@ mod validate;
 use std::fmt;
 use std::path::{Path, PathBuf};
 
+pub use names::UnknownName;
 pub use schema::*;
 
 /// One problem with a config: the dotted key path (e.g. `robot.mass[1]`) and what is wrong.
@@ -49,6 +51,14 @@ pub enum ConfigError {
 }
 
 impl ConfigError {
+    /// The problems of `file` found after loading (e.g. against command-line overrides).
+    pub fn invalid(file: impl Into<PathBuf>, problems: Vec<Problem>) -> Self {
+        ConfigError::Invalid {
+            file: file.into(),
+            problems,
+        }
+    }
+
     pub fn problems(&self) -> &[Problem] {
         match self {
             ConfigError::Read { .. } => &[],
@@ -104,6 +114,10 @@ impl CellConfig {
             return Self::parse(&text, &name).map_err(invalid);
         }
         let merged = load_merged(path, &text, 0)?;
+        let moved = moved_keys(&merged);
+        if !moved.is_empty() {
+            return Err(invalid(moved));
+        }
         let cell: CellConfig = serde_path_to_error::deserialize(toml::Value::Table(merged))
             .map_err(|e| invalid(vec![path_problem(e, None)]))?;
         Self::finish(cell, &name).map_err(invalid)
@@ -112,10 +126,32 @@ impl CellConfig {
     /// Parses and validates config text; `name` is the cell's name (the file stem on load).
     /// `extends` is only available through [`CellConfig::load`].
     pub fn parse(text: &str, name: &str) -> Result<Self, Vec<Problem>> {
+        if let Ok(table) = toml::from_str::<toml::Table>(text) {
+            let moved = moved_keys(&table);
+            if !moved.is_empty() {
+                return Err(moved);
+            }
+        }
         let de = toml::de::Deserializer::parse(text).map_err(|e| vec![syntax_problem(text, &e)])?;
         let cell: CellConfig =
             serde_path_to_error::deserialize(de).map_err(|e| vec![path_problem(e, Some(text))])?;
         Self::finish(cell, name)
+    }
+
+    /// Validates again, after command-line overrides changed values (a `--duration`, say).
+    pub fn revalidate(&self) -> Result<(), Vec<Problem>> {
+        let problems = validate::validate(self);
+        if problems.is_empty() {
+            Ok(())
+        } else {
+            Err(problems)
+        }
+    }
+
+    /// What the real-time plant needs beyond a valid cell (`nerve run`, `nerve plant`): a
+    /// torque limit on every joint, since the plant is the last line that clamps.
+    pub fn realtime_plant_problems(&self) -> Vec<Problem> {
+        validate::realtime_plant(self)
     }
 
     fn finish(mut cell: CellConfig, name: &str) -> Result<Self, Vec<Problem>> {
@@ -130,6 +166,32 @@ impl CellConfig {
 }
 
 const MAX_EXTENDS_DEPTH: usize = 8;
+
+/// Keys that moved from `[plant]` to `[plant.sim]` when the plant got adapters: an old file
+/// gets told where they went, not just that they are unknown.
+const MOVED_TO_PLANT_SIM: [&str; 5] = [
+    "substeps",
+    "friction",
+    "disturbance",
+    "payload",
+    "brake_deceleration",
+];
+
+fn moved_keys(table: &toml::Table) -> Vec<Problem> {
+    let Some(toml::Value::Table(plant)) = table.get("plant") else {
+        return Vec::new();
+    };
+    MOVED_TO_PLANT_SIM
+        .iter()
+        .filter(|key| plant.contains_key(**key))
+        .map(|key| {
+            Problem::new(
+                format!("plant.{key}"),
+                format!("the simulator's keys live in [plant.sim]: write `{key}` there"),
+            )
+        })
+        .collect()
+}
 
 fn read(path: &Path) -> Result<String, ConfigError> {
     std::fs::read_to_string(path).map_err(|source| ConfigError::Read {

@@ -80,36 +80,28 @@ fn default_gravity() -> f64 {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum AdapterKind {
-    /// The built-in simulator.
+    /// The built-in simulator, configured in `[plant.sim]`.
     #[default]
     Sim,
 }
 
-/// The plant adapter and, for the simulator, the scenario.
+/// The plant process: which adapter drives the joints, and the loop-safety policy the plant
+/// applies whatever the adapter is.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct PlantConfig {
     #[serde(default)]
     pub adapter: AdapterKind,
-    /// RK4 sub-steps per control period.
-    #[serde(default = "default_substeps")]
-    pub substeps: u32,
+    /// The simulator (adapter = "sim"; also the dynamics a drive simulator moves). Absent:
+    /// the defaults of [`SimConfig`].
     #[serde(default)]
-    pub friction: Option<FrictionConfig>,
-    #[serde(default)]
-    pub disturbance: Vec<DisturbanceConfig>,
-    #[serde(default)]
-    pub payload: Vec<PayloadConfig>,
+    pub sim: Option<SimConfig>,
     /// Consecutive missing or late torques that latch a safe stop.
     #[serde(default = "default_max_missed")]
     pub max_missed_cycles: u32,
     /// The torque for tick k must arrive by t_k + deadline_fraction * T.
     #[serde(default = "default_deadline_fraction")]
     pub deadline_fraction: f64,
-    /// Safe-stop brake of the simulator: every joint decelerates at this rate, rad/s^2, until
-    /// it stands, and is then held.
-    #[serde(default = "default_brake_deceleration")]
-    pub brake_deceleration: f64,
     /// How long the plant goes on after a safe stop (braking, then holding) before it ends.
     #[serde(default = "default_safe_stop_hold")]
     pub safe_stop_hold_s: f64,
@@ -122,15 +114,49 @@ impl Default for PlantConfig {
     fn default() -> Self {
         Self {
             adapter: AdapterKind::Sim,
+            sim: None,
+            max_missed_cycles: default_max_missed(),
+            deadline_fraction: default_deadline_fraction(),
+            safe_stop_hold_s: default_safe_stop_hold(),
+            lockstep_timeout_s: default_lockstep_timeout(),
+        }
+    }
+}
+
+/// The simulator: integration, the scenario (friction, disturbances, payload changes), its
+/// safe-stop brake and the actuation delay of the drives it stands in for.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SimConfig {
+    /// RK4 sub-steps per control period.
+    #[serde(default = "default_substeps")]
+    pub substeps: u32,
+    #[serde(default)]
+    pub friction: Option<FrictionConfig>,
+    #[serde(default)]
+    pub disturbance: Vec<DisturbanceConfig>,
+    #[serde(default)]
+    pub payload: Vec<PayloadConfig>,
+    /// Safe-stop brake: every joint decelerates at this rate, rad/s^2, until it stands, and is
+    /// then held.
+    #[serde(default = "default_brake_deceleration")]
+    pub brake_deceleration: f64,
+    /// The torque computed from s_k is applied d periods later: over [t_k+d, t_k+d+1]. A drive
+    /// in cyclic synchronous mode with transmission type 1 has d = 1 (shared/CAN.md); the
+    /// joints get zero torque until the first command arrives.
+    #[serde(default)]
+    pub actuation_delay_cycles: u32,
+}
+
+impl Default for SimConfig {
+    fn default() -> Self {
+        Self {
             substeps: default_substeps(),
             friction: None,
             disturbance: Vec::new(),
             payload: Vec::new(),
-            max_missed_cycles: default_max_missed(),
-            deadline_fraction: default_deadline_fraction(),
             brake_deceleration: default_brake_deceleration(),
-            safe_stop_hold_s: default_safe_stop_hold(),
-            lockstep_timeout_s: default_lockstep_timeout(),
+            actuation_delay_cycles: 0,
         }
     }
 }
@@ -539,9 +565,14 @@ pub struct SupervisorConfig {
     pub grace_s: f64,
     #[serde(default = "default_debounce")]
     pub debounce_cycles: u32,
-    /// The plant safe-stops when no verdict came for this long.
+    /// The plant safe-stops when the newest verdict it has is for a tick this long ago
+    /// (counted in ticks at the cell's rate, so a stall of the plant itself does not count).
     #[serde(default = "default_heartbeat_timeout")]
     pub heartbeat_timeout_ms: f64,
+    /// Once the run is going, the supervisor and the controller conclude that the plant is
+    /// gone when no state came for this long (lockstep: at least `plant.lockstep_timeout_s`).
+    #[serde(default = "default_plant_timeout")]
+    pub plant_timeout_ms: f64,
     /// Interval of the HdrHistogram interval logs, s.
     #[serde(default = "default_histogram_interval")]
     pub histogram_interval_s: f64,
@@ -560,6 +591,7 @@ impl Default for SupervisorConfig {
             grace_s: default_grace(),
             debounce_cycles: default_debounce(),
             heartbeat_timeout_ms: default_heartbeat_timeout(),
+            plant_timeout_ms: default_plant_timeout(),
             histogram_interval_s: default_histogram_interval(),
             flight_recorder_s: default_flight_recorder(),
         }
@@ -574,6 +606,10 @@ fn default_debounce() -> u32 {
 }
 fn default_heartbeat_timeout() -> f64 {
     100.0
+}
+// Long enough for this VM's 10-50 ms stalls, short enough that a dead plant is noticed at once.
+fn default_plant_timeout() -> f64 {
+    250.0
 }
 fn default_histogram_interval() -> f64 {
     1.0
@@ -602,6 +638,30 @@ pub struct FaultsConfig {
 }
 
 impl CellConfig {
+    /// The simulator's settings: `[plant.sim]`, or its defaults when the section is absent.
+    pub fn sim(&self) -> &SimConfig {
+        static DEFAULT: std::sync::LazyLock<SimConfig> =
+            std::sync::LazyLock::new(SimConfig::default);
+        self.plant.sim.as_ref().unwrap_or(&DEFAULT)
+    }
+
+    /// A fingerprint of what the processes of a cell must agree on to run together: joints,
+    /// rate, the controller's space and the loop mode (FNV-1a over their canonical text, so
+    /// it is the same in every build). Peers with different fingerprints refuse each other.
+    pub fn loop_fingerprint(&self) -> u64 {
+        let text = format!(
+            "joints={};rate_hz={:?};space={};dim={};mode={}",
+            self.joints(),
+            self.timing.rate_hz,
+            self.controller.space,
+            self.space_dim(),
+            self.timing.mode
+        );
+        text.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| {
+            (h ^ b as u64).wrapping_mul(0x0000_0100_0000_01b3)
+        })
+    }
+
     /// The IPC namespace: `[ipc] namespace` or the cell's name.
     pub fn namespace(&self) -> String {
         self.ipc

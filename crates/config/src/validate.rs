@@ -6,17 +6,35 @@ use nerve_model::MAX_JOINTS;
 use crate::Problem;
 use crate::schema::*;
 
+/// The clock's limits: a period of at least 10 us (the plant's wake-up alone takes tens of
+/// microseconds on a stock kernel), and of at most a second.
+pub const MIN_RATE_HZ: f64 = 1.0;
+pub const MAX_RATE_HZ: f64 = 100_000.0;
+/// About 115 days: every duration converts to nanoseconds without overflow, and a service
+/// meant to run for longer is restarted or run until stopped.
+pub const MAX_DURATION_S: f64 = 1e7;
+/// Timeouts and hold times: long enough for any start, short enough that time arithmetic in
+/// nanoseconds never comes near u64's range.
+const MAX_WAIT_S: f64 = 86_400.0;
+const MAX_WAIT_MS: f64 = 60_000.0;
+const MAX_COUNT: u32 = 1_000_000;
+
 /// All problems of a parsed config (empty: valid).
 pub(crate) fn validate(cell: &CellConfig) -> Vec<Problem> {
     let mut c = Checker::default();
     let n = cell.joints();
     robot(&mut c, &cell.robot);
-    plant(&mut c, &cell.plant, n);
+    plant(&mut c, cell, n);
     controller(&mut c, cell, n);
     trajectory(&mut c, cell);
     let l = &cell.timing;
-    if c.positive("loop.rate_hz", l.rate_hz)
-        && c.positive("loop.duration_s", l.duration_s)
+    let rate_ok = c.in_range("loop.rate_hz", l.rate_hz, MIN_RATE_HZ, MAX_RATE_HZ);
+    if c.in_range(
+        "loop.duration_s",
+        l.duration_s,
+        f64::MIN_POSITIVE,
+        MAX_DURATION_S,
+    ) && rate_ok
         && l.cycles() == 0
     {
         c.fail(
@@ -53,6 +71,25 @@ impl Checker {
 
     fn non_negative(&mut self, key: &str, v: f64) -> bool {
         self.finite(key, v) && (v >= 0.0 || self.fail(key, format!("must be >= 0, got {v}")))
+    }
+
+    /// `min <= v <= max` (with `min` = f64::MIN_POSITIVE meaning "> 0").
+    fn in_range(&mut self, key: &str, v: f64, min: f64, max: f64) -> bool {
+        if !self.finite(key, v) {
+            return false;
+        }
+        if v < min {
+            return if min == f64::MIN_POSITIVE {
+                self.fail(key, format!("must be > 0, got {v}"))
+            } else {
+                self.fail(key, format!("must be at least {min}, got {v}"))
+            };
+        }
+        v <= max || self.fail(key, format!("must be at most {max}, got {v}"))
+    }
+
+    fn count(&mut self, key: &str, v: u32, min: u32, max: u32) -> bool {
+        (min..=max).contains(&v) || self.fail(key, format!("must be {min} to {max}, got {v}"))
     }
 
     /// Each element with `check`; keys are `key[i]`.
@@ -140,17 +177,20 @@ fn robot(c: &mut Checker, r: &RobotConfig) {
     }
 }
 
-fn plant(c: &mut Checker, p: &PlantConfig, n: usize) {
-    if p.substeps == 0 || p.substeps > 1000 {
-        c.fail(
-            "plant.substeps",
-            format!("must be 1 to 1000, got {}", p.substeps),
-        );
-    }
+fn plant(c: &mut Checker, cell: &CellConfig, n: usize) {
+    let p = cell.sim();
+    c.count("plant.sim.substeps", p.substeps, 1, 1000);
+    c.count(
+        "plant.sim.actuation_delay_cycles",
+        p.actuation_delay_cycles,
+        0,
+        1000,
+    );
+    c.positive("plant.sim.brake_deceleration", p.brake_deceleration);
     if let Some(f) = &p.friction {
         if let Some(v) = &f.viscous {
             c.per_axis(
-                "plant.friction.viscous",
+                "plant.sim.friction.viscous",
                 v,
                 n,
                 "one per joint",
@@ -159,7 +199,7 @@ fn plant(c: &mut Checker, p: &PlantConfig, n: usize) {
         }
         if let Some(v) = &f.coulomb {
             c.per_axis(
-                "plant.friction.coulomb",
+                "plant.sim.friction.coulomb",
                 v,
                 n,
                 "one per joint",
@@ -168,7 +208,7 @@ fn plant(c: &mut Checker, p: &PlantConfig, n: usize) {
         }
     }
     for (i, d) in p.disturbance.iter().enumerate() {
-        let key = |field: &str| format!("plant.disturbance[{i}].{field}");
+        let key = |field: &str| format!("plant.sim.disturbance[{i}].{field}");
         if d.joint == 0 || d.joint > n {
             c.fail(
                 key("joint"),
@@ -213,7 +253,7 @@ fn plant(c: &mut Checker, p: &PlantConfig, n: usize) {
         }
     }
     for (i, p) in p.payload.iter().enumerate() {
-        let key = |field: &str| format!("plant.payload[{i}].{field}");
+        let key = |field: &str| format!("plant.sim.payload[{i}].{field}");
         c.non_negative(&key("at_s"), p.at_s);
         if p.link == 0 || p.link > n {
             c.fail(
@@ -485,13 +525,30 @@ fn trajectory(c: &mut Checker, cell: &CellConfig) {
 
 fn realtime(c: &mut Checker, cell: &CellConfig, n: usize) {
     let l = &cell.timing;
-    c.positive("loop.start_timeout_s", l.start_timeout_s);
+    c.in_range(
+        "loop.start_timeout_s",
+        l.start_timeout_s,
+        f64::MIN_POSITIVE,
+        MAX_WAIT_S,
+    );
+    if l.supervisor.wait == WaitKind::Event {
+        c.fail(
+            "loop.supervisor.wait",
+            "\"event\" is not available to the supervisor (it listens to three streams and \
+             nobody notifies it); use \"sleep\" or \"spin\"",
+        );
+    }
     for (name, p) in [
         ("plant", &l.plant),
         ("controller", &l.controller),
         ("supervisor", &l.supervisor),
     ] {
-        c.positive(&format!("loop.{name}.poll_us"), p.poll_us);
+        c.in_range(
+            &format!("loop.{name}.poll_us"),
+            p.poll_us,
+            f64::MIN_POSITIVE,
+            1e6,
+        );
         if let Some(prio) = p.priority
             && !(1..=99).contains(&prio)
         {
@@ -511,9 +568,7 @@ fn realtime(c: &mut Checker, cell: &CellConfig, n: usize) {
         );
     }
     let p = &cell.plant;
-    if p.max_missed_cycles == 0 {
-        c.fail("plant.max_missed_cycles", "must be at least 1");
-    }
+    c.count("plant.max_missed_cycles", p.max_missed_cycles, 1, MAX_COUNT);
     if c.positive("plant.deadline_fraction", p.deadline_fraction) && p.deadline_fraction >= 1.0 {
         c.fail(
             "plant.deadline_fraction",
@@ -523,9 +578,13 @@ fn realtime(c: &mut Checker, cell: &CellConfig, n: usize) {
             ),
         );
     }
-    c.positive("plant.brake_deceleration", p.brake_deceleration);
-    c.non_negative("plant.safe_stop_hold_s", p.safe_stop_hold_s);
-    c.positive("plant.lockstep_timeout_s", p.lockstep_timeout_s);
+    c.in_range("plant.safe_stop_hold_s", p.safe_stop_hold_s, 0.0, 3600.0);
+    c.in_range(
+        "plant.lockstep_timeout_s",
+        p.lockstep_timeout_s,
+        f64::MIN_POSITIVE,
+        MAX_WAIT_S,
+    );
     let s = &cell.supervisor;
     if let Some(v) = s.max_tracking_error {
         c.positive("supervisor.max_tracking_error", v);
@@ -539,13 +598,46 @@ fn realtime(c: &mut Checker, cell: &CellConfig, n: usize) {
             c.per_axis(key, v, n, "one per joint", Checker::positive);
         }
     }
-    c.non_negative("supervisor.grace_s", s.grace_s);
-    if s.debounce_cycles == 0 {
-        c.fail("supervisor.debounce_cycles", "must be at least 1");
+    c.in_range("supervisor.grace_s", s.grace_s, 0.0, MAX_DURATION_S);
+    c.count(
+        "supervisor.debounce_cycles",
+        s.debounce_cycles,
+        1,
+        MAX_COUNT,
+    );
+    // A verdict answers the state of the tick before, so anything under two periods would
+    // call a healthy peer silent.
+    let two_periods_ms = 2e3 / l.rate_hz;
+    for (key, v) in [
+        ("supervisor.heartbeat_timeout_ms", s.heartbeat_timeout_ms),
+        ("supervisor.plant_timeout_ms", s.plant_timeout_ms),
+    ] {
+        if c.in_range(key, v, f64::MIN_POSITIVE, MAX_WAIT_MS)
+            && l.rate_hz.is_finite()
+            && l.rate_hz > 0.0
+            && v < two_periods_ms
+        {
+            c.fail(
+                key,
+                format!(
+                    "must be at least two periods ({two_periods_ms} ms at {} Hz), got {v}",
+                    l.rate_hz
+                ),
+            );
+        }
     }
-    c.positive("supervisor.heartbeat_timeout_ms", s.heartbeat_timeout_ms);
-    c.positive("supervisor.histogram_interval_s", s.histogram_interval_s);
-    c.non_negative("supervisor.flight_recorder_s", s.flight_recorder_s);
+    c.in_range(
+        "supervisor.histogram_interval_s",
+        s.histogram_interval_s,
+        f64::MIN_POSITIVE,
+        3600.0,
+    );
+    c.in_range(
+        "supervisor.flight_recorder_s",
+        s.flight_recorder_s,
+        0.0,
+        600.0,
+    );
     if let Some(ns) = &cell.ipc.namespace
         && (ns.is_empty()
             || ns.len() > 64
@@ -569,4 +661,17 @@ fn realtime(c: &mut Checker, cell: &CellConfig, n: usize) {
             c.non_negative(key, v);
         }
     }
+}
+
+/// The real-time plant clamps every torque to `robot.torque_limit`: it must have one.
+pub(crate) fn realtime_plant(cell: &CellConfig) -> Vec<Problem> {
+    let mut c = Checker::default();
+    if cell.robot.torque_limit.is_none() {
+        c.fail(
+            "robot.torque_limit",
+            "missing: required to run the real-time plant, which clamps every torque to it \
+             whatever the controller sends (one value in N m, or one per joint)",
+        );
+    }
+    c.problems
 }

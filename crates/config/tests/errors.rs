@@ -150,11 +150,11 @@ fn out_of_range_values_are_refused() {
     assert_problem(
         &edited("rate_hz = 1000.0", "rate_hz = 0.0"),
         "loop.rate_hz",
-        "must be > 0",
+        "must be at least 1",
     );
     assert_problem(
         &edited("substeps = 4", "substeps = 0"),
-        "plant.substeps",
+        "plant.sim.substeps",
         "1 to 1000",
     );
     assert_problem(
@@ -190,10 +190,10 @@ fn joint_count_mismatches_are_refused() {
         "controller.space",
         "two-joint arm",
     );
-    let disturbance = "\n[[plant.disturbance]]\njoint = 3\nkind = \"constant\"\nvalue = 1.0\n";
+    let disturbance = "\n[[plant.sim.disturbance]]\njoint = 3\nkind = \"constant\"\nvalue = 1.0\n";
     assert_problem(
         &format!("{PAPER}{disturbance}"),
-        "plant.disturbance[0].joint",
+        "plant.sim.disturbance[0].joint",
         "1 to 2",
     );
 }
@@ -281,8 +281,8 @@ fn extends_merges_tables_and_a_new_kind_replaces_its_table() {
         robust.controller.rbf.is_none(),
         "the rbf table must not leak into a computed-torque controller"
     );
-    assert_eq!(robust.plant.payload.len(), 1);
-    assert_eq!(robust.plant.disturbance.len(), 2);
+    assert_eq!(robust.sim().payload.len(), 1);
+    assert_eq!(robust.sim().disturbance.len(), 2);
     let layer = CellConfig::load(&configs_dir().join("paper-two-link-boundary.toml")).unwrap();
     assert_eq!(
         layer.controller.robust,
@@ -316,4 +316,146 @@ fn extends_merges_tables_and_a_new_kind_replaces_its_table() {
         "{message}"
     );
     std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn the_simulators_keys_moved_to_plant_sim_and_old_files_are_told_where() {
+    let old = PAPER.replace("[plant.sim]\nsubsteps = 4", "substeps = 4\n[plant.sim]");
+    assert_problem(&old, "plant.substeps", "live in [plant.sim]");
+    let cell = CellConfig::parse(PAPER, "t").unwrap();
+    assert_eq!(cell.sim().substeps, 4);
+    assert_eq!(
+        cell.sim().actuation_delay_cycles,
+        0,
+        "no delay unless asked for"
+    );
+}
+
+#[test]
+fn values_that_would_overflow_time_arithmetic_are_bounded() {
+    // A rate beyond the clock's reach (a period of 0 ns), huge durations and timeouts.
+    assert_problem(
+        &edited("rate_hz = 1000.0", "rate_hz = 2e9"),
+        "loop.rate_hz",
+        "must be at most 100000",
+    );
+    assert_problem(
+        &edited("duration_s = 10.0", "duration_s = 1e300"),
+        "loop.duration_s",
+        "must be at most",
+    );
+    let with = |extra: &str| format!("{PAPER}\n{extra}");
+    let plant = |key: &str, v: &str| {
+        PAPER.replace(
+            "max_missed_cycles = 10",
+            &format!("max_missed_cycles = 10\n{key} = {v}"),
+        )
+    };
+    assert_problem(
+        &plant("safe_stop_hold_s", "1e20"),
+        "plant.safe_stop_hold_s",
+        "at most 3600",
+    );
+    assert_problem(
+        &plant("lockstep_timeout_s", "1e20"),
+        "plant.lockstep_timeout_s",
+        "at most",
+    );
+    assert_problem(
+        &plant("max_missed_cycles", "0").replacen("max_missed_cycles = 10\n", "", 1),
+        "plant.max_missed_cycles",
+        "1 to",
+    );
+    assert_problem(
+        &PAPER.replace(
+            "duration_s = 10.0",
+            "duration_s = 10.0\nstart_timeout_s = 1e19",
+        ),
+        "loop.start_timeout_s",
+        "at most",
+    );
+    assert_problem(
+        &with("[supervisor]\nheartbeat_timeout_ms = 1e30"),
+        "supervisor.heartbeat_timeout_ms",
+        "at most",
+    );
+    assert_problem(
+        &with("[supervisor]\nplant_timeout_ms = 0.5"),
+        "supervisor.plant_timeout_ms",
+        "at least two periods",
+    );
+    assert_problem(
+        &with("[supervisor]\nflight_recorder_s = 1e9"),
+        "supervisor.flight_recorder_s",
+        "at most",
+    );
+    assert_problem(
+        &edited(
+            "substeps = 4",
+            "substeps = 4\nactuation_delay_cycles = 5000",
+        ),
+        "plant.sim.actuation_delay_cycles",
+        "0 to 1000",
+    );
+}
+
+#[test]
+fn the_supervisor_cannot_wait_on_an_event() {
+    assert_problem(
+        &format!("{PAPER}\n[loop.supervisor]\nwait = \"event\"\n"),
+        "loop.supervisor.wait",
+        "not available to the supervisor",
+    );
+}
+
+#[test]
+fn the_real_time_plant_needs_a_torque_limit() {
+    let cell = CellConfig::parse(&edited("torque_limit = [300.0, 200.0]", ""), "t").unwrap();
+    let problems = cell.realtime_plant_problems();
+    assert_eq!(problems.len(), 1);
+    assert_eq!(problems[0].key, "robot.torque_limit");
+    assert!(problems[0].message.contains("required"), "{problems:?}");
+    let paper = CellConfig::parse(PAPER, "t").unwrap();
+    assert!(paper.realtime_plant_problems().is_empty());
+}
+
+#[test]
+fn every_shipped_cell_has_a_torque_limit() {
+    for entry in std::fs::read_dir(configs_dir()).unwrap() {
+        let path = entry.unwrap().path();
+        if path.extension().is_some_and(|e| e == "toml") {
+            let cell = CellConfig::load(&path).unwrap();
+            assert!(
+                cell.realtime_plant_problems().is_empty(),
+                "{}: {:?}",
+                path.display(),
+                cell.realtime_plant_problems()
+            );
+        }
+    }
+}
+
+#[test]
+fn overrides_are_validated_like_the_file() {
+    let mut cell = CellConfig::parse(PAPER, "t").unwrap();
+    cell.timing.duration_s = 1e12;
+    cell.ipc.namespace = Some("no spaces".into());
+    let problems = cell.revalidate().unwrap_err();
+    let keys: Vec<&str> = problems.iter().map(|p| p.key.as_str()).collect();
+    assert_eq!(keys, ["loop.duration_s", "ipc.namespace"], "{problems:?}");
+}
+
+#[test]
+fn the_fingerprint_tells_cells_apart_by_what_the_loop_needs() {
+    let paper = CellConfig::parse(PAPER, "paper").unwrap();
+    let renamed = CellConfig::parse(PAPER, "other-name").unwrap();
+    assert_eq!(paper.loop_fingerprint(), renamed.loop_fingerprint());
+    let mut faster = paper.clone();
+    faster.timing.rate_hz = 2000.0;
+    let mut lockstep = paper.clone();
+    lockstep.timing.mode = nerve_config::LoopMode::Lockstep;
+    let three = CellConfig::load(&configs_dir().join("planar-three-link.toml")).unwrap();
+    for other in [&faster, &lockstep, &three] {
+        assert_ne!(paper.loop_fingerprint(), other.loop_fingerprint());
+    }
 }

@@ -4,15 +4,25 @@
 //! plant), `telemetry` (controller to supervisor), `verdict` (supervisor to all), and two
 //! events, `state-ready` and `torque-ready`, for peers that block instead of polling. Each
 //! process opens its [`Ports`] once at start; after that it only publishes, receives, notifies
-//! and waits, none of which allocates (iceoryx2 0.9.3; 0.10.0 allocates per loan).
+//! and waits, none of which allocates (iceoryx2 0.9.3; 0.10.0 allocates per loan), and whose
+//! errors are `Copy` enums.
 //!
-//! Nodes are created with `SignalHandlingMode::Disabled` so SIGINT/SIGTERM reach the process's
-//! own handler, and stale resources of dead nodes (a kill -9) are cleaned up before opening,
-//! so the next run starts without manual clean-up. iceoryx2 creates its shared memory with
-//! owner-only permissions: another user can neither read nor publish into a cell.
+//! Every service carries the cell's name and a fingerprint of what the loop depends on as
+//! iceoryx2 attributes ([`CellIdentity`]): a process of another cell cannot open a namespace
+//! in use, and is told which cell holds it. Nodes are created with
+//! `SignalHandlingMode::Disabled` so SIGINT/SIGTERM reach the process's own handler, and
+//! stale resources of dead nodes (a kill -9) are cleaned up before opening, so the next run
+//! starts without manual clean-up. iceoryx2 creates its shared memory with owner-only
+//! permissions: another user can neither read nor publish into a cell.
+//!
+//! Each sample lists its fields once ([`Fields`]); [`json`] turns samples into the
+//! recording's JSON and back through that list.
 
+mod error;
+pub mod json;
 mod ports;
 mod wire;
 
-pub use ports::{IpcError, Ports, Role};
+pub use error::{OpenError, PortKind, PublishError, ReceiveError, ServiceError, WaitError};
+pub use ports::{CellIdentity, Ports, Role, SUPERVISOR_BUFFER};
 pub use wire::*;

@@ -7,32 +7,19 @@ use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
+use iceoryx2::service::attribute::{AttributeKey, AttributeSpecifier, AttributeVerifier};
+use iceoryx2::service::builder::event::{EventCreateError, EventOpenError};
+use iceoryx2::service::builder::publish_subscribe::{
+    PublishSubscribeCreateError, PublishSubscribeOpenError,
+};
 use iceoryx2::service::port_factory::PortFactory;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
 
+use crate::error::{OpenError, PortKind, PublishError, ReceiveError, ServiceError, WaitError};
 use crate::wire::{StateSample, TelemetrySample, TorqueSample, VerdictSample};
 
 type Svc = ipc::Service;
-
-/// Something iceoryx2 refused, with the service it was about.
-#[derive(Debug)]
-pub struct IpcError {
-    pub what: String,
-}
-
-impl std::fmt::Display for IpcError {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(&self.what)
-    }
-}
-
-impl std::error::Error for IpcError {}
-
-fn err(what: impl std::fmt::Display, e: impl std::fmt::Debug) -> IpcError {
-    IpcError {
-        what: format!("{what}: {e:?}"),
-    }
-}
+type EventFactory = iceoryx2::service::port_factory::event::PortFactory<Svc>;
 
 /// Which process is opening the ports.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -42,9 +29,33 @@ pub enum Role {
     Supervisor,
 }
 
-/// Deep enough that the supervisor, polling every few hundred microseconds at up to 10 kHz,
-/// never loses a sample; the controller and plant read only the newest.
-const SUPERVISOR_BUFFER: usize = 512;
+impl Role {
+    pub fn name(self) -> &'static str {
+        match self {
+            Role::Plant => "plant",
+            Role::Controller => "controller",
+            Role::Supervisor => "supervisor",
+        }
+    }
+}
+
+/// Which cell a process runs: its name, and a fingerprint of what the loop depends on
+/// (joints, rate, the controller's space, the loop mode). Every service of a namespace
+/// carries both as attributes; a process of another fingerprint cannot open them.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct CellIdentity {
+    pub name: String,
+    pub fingerprint: u64,
+}
+
+const CELL_KEY: &str = "nerve.cell";
+const FINGERPRINT_KEY: &str = "nerve.fingerprint";
+
+/// How many samples a subscriber keeps. The supervisor polls every few hundred microseconds
+/// and a real-time run publishes one state per period, so 512 hold half a second at 1 kHz:
+/// a supervisor stalled for longer loses the oldest (safe overflow), and its counters show
+/// how many. The controller and the plant read only the newest.
+pub const SUPERVISOR_BUFFER: usize = 512;
 const PEER_BUFFER: usize = 4;
 
 /// The ports of one role, all created and connected at start.
@@ -76,85 +87,240 @@ pub struct Ports {
     _node: Node<Svc>,
 }
 
+/// One attempt at opening a service.
+enum Attempt<T> {
+    Opened(T),
+    /// Someone else is creating or removing it right now.
+    Retry,
+    /// It exists, made by a process of another cell.
+    OtherCell,
+    Failed(ServiceError),
+}
+
+/// Opens a service of this cell or creates it; another process creating or removing the
+/// same service at this instant makes the first attempts fail, so retry for a moment.
+fn open_retrying<T>(
+    service: &str,
+    ns: &str,
+    cell: &CellIdentity,
+    mut attempt: impl FnMut() -> Attempt<T>,
+    theirs: impl Fn() -> Option<CellIdentity>,
+) -> Result<T, OpenError> {
+    let mut last = ServiceError::Contended;
+    for _ in 0..100 {
+        match attempt() {
+            Attempt::Opened(v) => return Ok(v),
+            Attempt::Retry => std::thread::sleep(Duration::from_millis(10)),
+            Attempt::OtherCell => {
+                return Err(OpenError::OtherCell {
+                    namespace: ns.to_owned(),
+                    ours: cell.clone(),
+                    theirs: theirs(),
+                });
+            }
+            Attempt::Failed(e) => {
+                last = e;
+                std::thread::sleep(Duration::from_millis(10));
+            }
+        }
+    }
+    Err(OpenError::Service {
+        service: service.to_owned(),
+        error: last,
+    })
+}
+
+fn key(k: &str) -> AttributeKey {
+    AttributeKey::try_from(k).expect("a valid attribute key")
+}
+
+fn attribute_value(v: &str) -> iceoryx2::service::attribute::AttributeValue {
+    iceoryx2::service::attribute::AttributeValue::try_from(v).expect("a valid attribute value")
+}
+
+fn verifier(cell: &CellIdentity) -> AttributeVerifier {
+    AttributeVerifier::new()
+        .require(
+            &key(FINGERPRINT_KEY),
+            &attribute_value(&format!("{:016x}", cell.fingerprint)),
+        )
+        .expect("two attributes fit")
+}
+
+fn specifier(cell: &CellIdentity) -> AttributeSpecifier {
+    AttributeSpecifier::new()
+        .define(
+            &key(FINGERPRINT_KEY),
+            &attribute_value(&format!("{:016x}", cell.fingerprint)),
+        )
+        .and_then(|s| s.define(&key(CELL_KEY), &attribute_value(&cell.name)))
+        .expect("two attributes fit")
+}
+
+/// The cell that made a service, from its attributes.
+fn identity_of(attributes: &iceoryx2::service::attribute::AttributeSet) -> Option<CellIdentity> {
+    let name = attributes.key_value(&key(CELL_KEY), 0)?.to_string();
+    let fingerprint = u64::from_str_radix(
+        &attributes.key_value(&key(FINGERPRINT_KEY), 0)?.to_string(),
+        16,
+    )
+    .ok()?;
+    Some(CellIdentity { name, fingerprint })
+}
+
+fn service_name(ns: &str, topic: &str) -> Result<(String, ServiceName), OpenError> {
+    let name = format!("nerve/{ns}/{topic}");
+    let service = name
+        .as_str()
+        .try_into()
+        .map_err(|_| OpenError::Name { name: name.clone() })?;
+    Ok((name, service))
+}
+
 fn pubsub<T: std::fmt::Debug + ZeroCopySend>(
     node: &Node<Svc>,
     ns: &str,
     topic: &str,
-) -> Result<PubSubFactory<Svc, T, ()>, IpcError> {
-    let name = format!("nerve/{ns}/{topic}");
-    let service_name: ServiceName = name
-        .as_str()
-        .try_into()
-        .map_err(|e| err(format!("service name {name}"), e))?;
-    open_retrying(&format!("cannot open service {name}"), || {
-        node.service_builder(&service_name)
+    cell: &CellIdentity,
+) -> Result<PubSubFactory<Svc, T, ()>, OpenError> {
+    let (name, service) = service_name(ns, topic)?;
+    let builder = || {
+        node.service_builder(&service)
             .publish_subscribe::<T>()
             .max_publishers(2)
             .max_subscribers(4)
             .subscriber_max_buffer_size(SUPERVISOR_BUFFER)
             .history_size(0)
             .enable_safe_overflow(true)
-            .open_or_create()
-    })
+    };
+    open_retrying(
+        &name,
+        ns,
+        cell,
+        || match builder().open_with_attributes(&verifier(cell)) {
+            Ok(f) => Attempt::Opened(f),
+            Err(PublishSubscribeOpenError::IncompatibleAttributes) => Attempt::OtherCell,
+            Err(PublishSubscribeOpenError::DoesNotExist) => {
+                match builder().create_with_attributes(&specifier(cell)) {
+                    Ok(f) => Attempt::Opened(f),
+                    Err(
+                        PublishSubscribeCreateError::AlreadyExists
+                        | PublishSubscribeCreateError::IsBeingCreatedByAnotherInstance,
+                    ) => Attempt::Retry,
+                    Err(e) => Attempt::Failed(ServiceError::PubSubCreate(e)),
+                }
+            }
+            Err(PublishSubscribeOpenError::IsMarkedForDestruction) => Attempt::Retry,
+            Err(e) => Attempt::Failed(ServiceError::PubSubOpen(e)),
+        },
+        || {
+            builder()
+                .open()
+                .ok()
+                .and_then(|f| identity_of(f.attributes()))
+        },
+    )
+}
+
+fn event(
+    node: &Node<Svc>,
+    ns: &str,
+    topic: &str,
+    cell: &CellIdentity,
+) -> Result<EventFactory, OpenError> {
+    let (name, service) = service_name(ns, topic)?;
+    let builder = || node.service_builder(&service).event();
+    open_retrying(
+        &name,
+        ns,
+        cell,
+        || match builder().open_with_attributes(&verifier(cell)) {
+            Ok(f) => Attempt::Opened(f),
+            Err(EventOpenError::IncompatibleAttributes) => Attempt::OtherCell,
+            Err(EventOpenError::DoesNotExist) => {
+                match builder().create_with_attributes(&specifier(cell)) {
+                    Ok(f) => Attempt::Opened(f),
+                    Err(
+                        EventCreateError::AlreadyExists
+                        | EventCreateError::IsBeingCreatedByAnotherInstance,
+                    ) => Attempt::Retry,
+                    Err(e) => Attempt::Failed(ServiceError::EventCreate(e)),
+                }
+            }
+            Err(EventOpenError::IsMarkedForDestruction) => Attempt::Retry,
+            Err(e) => Attempt::Failed(ServiceError::EventOpen(e)),
+        },
+        || {
+            builder()
+                .open()
+                .ok()
+                .and_then(|f| identity_of(f.attributes()))
+        },
+    )
 }
 
 fn new_publisher<T: std::fmt::Debug + ZeroCopySend>(
     service: &PubSubFactory<Svc, T, ()>,
-    what: &str,
-) -> Result<Publisher<Svc, T, ()>, IpcError> {
+    topic: &'static str,
+) -> Result<Publisher<Svc, T, ()>, OpenError> {
     service
         .publisher_builder()
         .create()
-        .map_err(|e| err(format!("cannot create the {what} publisher"), e))
+        .map_err(|e| OpenError::Port {
+            topic,
+            kind: PortKind::Publisher(e),
+        })
 }
 
 fn new_subscriber<T: std::fmt::Debug + ZeroCopySend>(
     service: &PubSubFactory<Svc, T, ()>,
     buffer: usize,
-    what: &str,
-) -> Result<Subscriber<Svc, T, ()>, IpcError> {
+    topic: &'static str,
+) -> Result<Subscriber<Svc, T, ()>, OpenError> {
     service
         .subscriber_builder()
         .buffer_size(buffer)
         .create()
-        .map_err(|e| err(format!("cannot create the {what} subscriber"), e))
+        .map_err(|e| OpenError::Port {
+            topic,
+            kind: PortKind::Subscriber(e),
+        })
 }
 
-type EventFactory = iceoryx2::service::port_factory::event::PortFactory<Svc>;
-
-/// Opens or creates a service; a peer that is creating or removing the same service at this
-/// instant makes the first attempts fail, so retry for a moment.
-fn open_retrying<T, E: std::fmt::Debug>(
-    what: &str,
-    mut open: impl FnMut() -> Result<T, E>,
-) -> Result<T, IpcError> {
-    let mut attempt = 0;
-    loop {
-        match open() {
-            Ok(v) => return Ok(v),
-            Err(_) if attempt < 50 => {
-                attempt += 1;
-                std::thread::sleep(Duration::from_millis(10));
-            }
-            Err(e) => return Err(err(what, e)),
-        }
-    }
+fn new_notifier(service: &EventFactory, topic: &'static str) -> Result<Notifier<Svc>, OpenError> {
+    service
+        .notifier_builder()
+        .create()
+        .map_err(|e| OpenError::Port {
+            topic,
+            kind: PortKind::Notifier(e),
+        })
 }
 
-fn event(node: &Node<Svc>, ns: &str, topic: &str) -> Result<EventFactory, IpcError> {
-    let name = format!("nerve/{ns}/{topic}");
-    let service_name: ServiceName = name
-        .as_str()
-        .try_into()
-        .map_err(|e| err(format!("service name {name}"), e))?;
-    open_retrying(&format!("cannot open event {name}"), || {
-        node.service_builder(&service_name).event().open_or_create()
-    })
+fn new_listener(service: &EventFactory, topic: &'static str) -> Result<Listener<Svc>, OpenError> {
+    service
+        .listener_builder()
+        .create()
+        .map_err(|e| OpenError::Port {
+            topic,
+            kind: PortKind::Listener(e),
+        })
+}
+
+/// Whether this user may create entries in `dir` (a missing directory counts: it will be
+/// created).
+fn accessible(dir: &str) -> bool {
+    let Ok(path) = std::ffi::CString::new(dir) else {
+        return false;
+    };
+    // SAFETY: a valid NUL-terminated path; access(2) only reads it.
+    let rc = unsafe { libc::access(path.as_ptr(), libc::W_OK | libc::X_OK) };
+    rc == 0 || std::io::Error::last_os_error().raw_os_error() == Some(libc::ENOENT)
 }
 
 impl Ports {
     /// Cleans up after dead nodes, then opens (or creates) the cell's services and this role's
-    /// ports.
+    /// ports. Refuses a namespace whose services another cell (another fingerprint) made.
     ///
     /// `notify_state` / `notify_torque`: whether this process notifies the state-ready /
     /// torque-ready event after publishing (only when the peer blocks on it; unread events
@@ -162,38 +328,36 @@ impl Ports {
     pub fn open(
         namespace: &str,
         role: Role,
+        cell: &CellIdentity,
         notify_state: bool,
         notify_torque: bool,
-    ) -> Result<Self, IpcError> {
+    ) -> Result<Self, OpenError> {
         // iceoryx2 warns on every start that no config file was loaded (its defaults are what
         // nerve wants); keep its errors, drop that noise.
         set_log_level(LogLevel::Error);
         let config = Config::global_config();
         let _ = Node::<Svc>::try_cleanup_dead_nodes(config);
-        let node_name = format!(
-            "nerve-{}-{namespace}",
-            match role {
-                Role::Plant => "plant",
-                Role::Controller => "controller",
-                Role::Supervisor => "supervisor",
-            }
-        );
+        let node_name = format!("nerve-{}-{namespace}", role.name());
         let node = NodeBuilder::new()
             .name(
                 &node_name
                     .as_str()
                     .try_into()
-                    .map_err(|e| err("node name", e))?,
+                    .map_err(|_| OpenError::Name { name: node_name })?,
             )
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<Svc>()
-            .map_err(|e| err("cannot create the iceoryx2 node", e))?;
-        let state_service = pubsub::<StateSample>(&node, namespace, "state")?;
-        let torque_service = pubsub::<TorqueSample>(&node, namespace, "torque")?;
-        let telemetry_service = pubsub::<TelemetrySample>(&node, namespace, "telemetry")?;
-        let verdict_service = pubsub::<VerdictSample>(&node, namespace, "verdict")?;
-        let state_event = event(&node, namespace, "state-ready")?;
-        let torque_event = event(&node, namespace, "torque-ready")?;
+            .map_err(|error| OpenError::Node {
+                error,
+                root: config.global.root_path().to_string(),
+                accessible: accessible(&config.global.root_path().to_string()),
+            })?;
+        let state_service = pubsub::<StateSample>(&node, namespace, "state", cell)?;
+        let torque_service = pubsub::<TorqueSample>(&node, namespace, "torque", cell)?;
+        let telemetry_service = pubsub::<TelemetrySample>(&node, namespace, "telemetry", cell)?;
+        let verdict_service = pubsub::<VerdictSample>(&node, namespace, "verdict", cell)?;
+        let state_event = event(&node, namespace, "state-ready", cell)?;
+        let torque_event = event(&node, namespace, "torque-ready", cell)?;
 
         let mut ports = Ports {
             state_pub: None,
@@ -232,21 +396,9 @@ impl Ports {
                     "verdict",
                 )?);
                 if notify_state {
-                    ports.state_ready = Some(
-                        ports
-                            .state_event
-                            .notifier_builder()
-                            .create()
-                            .map_err(|e| err("state-ready notifier", e))?,
-                    );
+                    ports.state_ready = Some(new_notifier(&ports.state_event, "state-ready")?);
                 }
-                ports.torque_listener = Some(
-                    ports
-                        .torque_event
-                        .listener_builder()
-                        .create()
-                        .map_err(|e| err("torque-ready listener", e))?,
-                );
+                ports.torque_listener = Some(new_listener(&ports.torque_event, "torque-ready")?);
             }
             Role::Controller => {
                 ports.state_sub = Some(new_subscriber(&ports.state_service, PEER_BUFFER, "state")?);
@@ -258,21 +410,9 @@ impl Ports {
                     "verdict",
                 )?);
                 if notify_torque {
-                    ports.torque_ready = Some(
-                        ports
-                            .torque_event
-                            .notifier_builder()
-                            .create()
-                            .map_err(|e| err("torque-ready notifier", e))?,
-                    );
+                    ports.torque_ready = Some(new_notifier(&ports.torque_event, "torque-ready")?);
                 }
-                ports.state_listener = Some(
-                    ports
-                        .state_event
-                        .listener_builder()
-                        .create()
-                        .map_err(|e| err("state-ready listener", e))?,
-                );
+                ports.state_listener = Some(new_listener(&ports.state_event, "state-ready")?);
             }
             Role::Supervisor => {
                 ports.state_sub = Some(new_subscriber(
@@ -312,97 +452,104 @@ impl Ports {
             self.verdict_service.dynamic_config().number_of_publishers() > 0,
         )
     }
-
-    /// Whether a plant (state publisher) is there.
-    pub fn plant_present(&self) -> bool {
-        self.state_service.dynamic_config().number_of_publishers() > 0
-    }
 }
 
 fn publish<T: std::fmt::Debug + ZeroCopySend + Copy>(
     p: &Option<Publisher<Svc, T, ()>>,
     value: &T,
-) -> Result<(), IpcError> {
+) -> Result<(), PublishError> {
     let p = p.as_ref().expect("this role has the publisher");
-    let sample = p.loan_uninit().map_err(|e| err("loan", e))?;
+    let sample = p.loan_uninit().map_err(PublishError::Loan)?;
     sample
         .write_payload(*value)
         .send()
-        .map_err(|e| err("send", e))?;
+        .map_err(PublishError::Send)?;
     Ok(())
 }
 
 fn receive<T: std::fmt::Debug + ZeroCopySend + Copy>(
     s: &Option<Subscriber<Svc, T, ()>>,
-) -> Result<Option<T>, IpcError> {
+) -> Result<Option<T>, ReceiveError> {
     let s = s.as_ref().expect("this role has the subscriber");
-    Ok(s.receive()
-        .map_err(|e| err("receive", e))?
-        .map(|sample| *sample))
+    Ok(s.receive().map_err(ReceiveError)?.map(|sample| *sample))
 }
 
 /// Waits on a listener up to `timeout`; true if an event came. iceoryx2's `timed_wait_*`
-/// allocates on every call (0.9.3, measured), so this polls the listener's file descriptor
-/// itself (one poll(2)) and then drains it with the allocation-free `try_wait_all`.
-fn wait(l: &Option<Listener<Svc>>, fd: i32, timeout: Duration) -> Result<bool, IpcError> {
+/// allocates on every call (0.9.3, measured), so this waits on the listener's file descriptor
+/// itself, with ppoll's nanosecond timeout (poll's milliseconds would round a 0.3 ms wait up
+/// to 1 ms, past a 1 kHz plant's deadline), then drains it with the allocation-free
+/// `try_wait_all`.
+fn wait(l: &Option<Listener<Svc>>, fd: i32, timeout: Duration) -> Result<bool, WaitError> {
     let l = l.as_ref().expect("this role has the listener");
     let mut pfd = libc::pollfd {
         fd,
         events: libc::POLLIN,
         revents: 0,
     };
-    let ms = timeout.as_micros().div_ceil(1000).min(i32::MAX as u128) as i32;
-    // SAFETY: one valid pollfd; EINTR and timeouts both just return to the caller's loop.
-    let ready = unsafe { libc::poll(&mut pfd, 1, ms) };
-    if ready <= 0 {
+    let ts = libc::timespec {
+        tv_sec: timeout.as_secs().min(i32::MAX as u64) as libc::time_t,
+        tv_nsec: timeout.subsec_nanos() as libc::c_long,
+    };
+    // SAFETY: one valid pollfd and a valid timespec; no signal mask change (null).
+    let ready = unsafe { libc::ppoll(&mut pfd, 1, &ts, std::ptr::null()) };
+    if ready < 0 {
+        let errno = std::io::Error::last_os_error().raw_os_error().unwrap_or(0);
+        // A signal is the caller's to look at (its stop flag): report it as no event.
+        return if errno == libc::EINTR {
+            Ok(false)
+        } else {
+            Err(WaitError::Poll(errno))
+        };
+    }
+    if ready == 0 {
         return Ok(false);
     }
     let mut any = false;
     l.try_wait_all(|_| any = true)
-        .map_err(|e| err("event wait", e))?;
+        .map_err(WaitError::Listener)?;
     Ok(any)
 }
 
-fn notify(n: &Option<Notifier<Svc>>) -> Result<(), IpcError> {
+fn notify(n: &Option<Notifier<Svc>>) -> Result<(), PublishError> {
     if let Some(n) = n {
-        n.notify().map_err(|e| err("notify", e))?;
+        n.notify().map_err(PublishError::Notify)?;
     }
     Ok(())
 }
 
 impl Ports {
-    pub fn publish_state(&self, s: &StateSample) -> Result<(), IpcError> {
+    pub fn publish_state(&self, s: &StateSample) -> Result<(), PublishError> {
         publish(&self.state_pub, s)?;
         notify(&self.state_ready)
     }
-    pub fn publish_torque(&self, s: &TorqueSample) -> Result<(), IpcError> {
+    pub fn publish_torque(&self, s: &TorqueSample) -> Result<(), PublishError> {
         publish(&self.torque_pub, s)?;
         notify(&self.torque_ready)
     }
-    pub fn publish_telemetry(&self, s: &TelemetrySample) -> Result<(), IpcError> {
+    pub fn publish_telemetry(&self, s: &TelemetrySample) -> Result<(), PublishError> {
         publish(&self.telemetry_pub, s)
     }
-    pub fn publish_verdict(&self, s: &VerdictSample) -> Result<(), IpcError> {
+    pub fn publish_verdict(&self, s: &VerdictSample) -> Result<(), PublishError> {
         publish(&self.verdict_pub, s)
     }
-    pub fn receive_state(&self) -> Result<Option<StateSample>, IpcError> {
+    pub fn receive_state(&self) -> Result<Option<StateSample>, ReceiveError> {
         receive(&self.state_sub)
     }
-    pub fn receive_torque(&self) -> Result<Option<TorqueSample>, IpcError> {
+    pub fn receive_torque(&self) -> Result<Option<TorqueSample>, ReceiveError> {
         receive(&self.torque_sub)
     }
-    pub fn receive_telemetry(&self) -> Result<Option<TelemetrySample>, IpcError> {
+    pub fn receive_telemetry(&self) -> Result<Option<TelemetrySample>, ReceiveError> {
         receive(&self.telemetry_sub)
     }
-    pub fn receive_verdict(&self) -> Result<Option<VerdictSample>, IpcError> {
+    pub fn receive_verdict(&self) -> Result<Option<VerdictSample>, ReceiveError> {
         receive(&self.verdict_sub)
     }
     /// Controller: block until the plant notifies a new state or `timeout` passes.
-    pub fn wait_state_event(&self, timeout: Duration) -> Result<bool, IpcError> {
+    pub fn wait_state_event(&self, timeout: Duration) -> Result<bool, WaitError> {
         wait(&self.state_listener, self.state_listener_fd, timeout)
     }
     /// Plant: block until the controller notifies a torque or `timeout` passes.
-    pub fn wait_torque_event(&self, timeout: Duration) -> Result<bool, IpcError> {
+    pub fn wait_torque_event(&self, timeout: Duration) -> Result<bool, WaitError> {
         wait(&self.torque_listener, self.torque_listener_fd, timeout)
     }
 }

@@ -4,7 +4,9 @@
 use nerve_alloc_count::{CountingAllocator, allocations};
 use std::time::Duration;
 
-use nerve_ipc::{Ports, Role, StateSample, TelemetrySample, TorqueSample, VerdictSample};
+use nerve_ipc::{
+    CellIdentity, Ports, Role, StateSample, TelemetrySample, TorqueSample, VerdictSample,
+};
 
 #[global_allocator]
 static GLOBAL: CountingAllocator = CountingAllocator;
@@ -12,9 +14,9 @@ static GLOBAL: CountingAllocator = CountingAllocator;
 #[test]
 fn a_cycle_of_every_role_is_allocation_free() {
     let ns = format!("test-{}-noalloc", std::process::id());
-    let plant = Ports::open(&ns, Role::Plant, true, true).unwrap();
-    let controller = Ports::open(&ns, Role::Controller, true, true).unwrap();
-    let supervisor = Ports::open(&ns, Role::Supervisor, true, true).unwrap();
+    let plant = Ports::open(&ns, Role::Plant, &cell(), true, true).unwrap();
+    let controller = Ports::open(&ns, Role::Controller, &cell(), true, true).unwrap();
+    let supervisor = Ports::open(&ns, Role::Supervisor, &cell(), true, true).unwrap();
     let cycle = |seq: u64| {
         plant
             .publish_state(&StateSample {
@@ -68,4 +70,11 @@ fn a_cycle_of_every_role_is_allocation_free() {
         cycle(seq);
     }
     assert_eq!(allocations() - before, 0, "allocations in 2990 cycles");
+}
+
+fn cell() -> CellIdentity {
+    CellIdentity {
+        name: "test-cell".into(),
+        fingerprint: 0x1234,
+    }
 }

@@ -1,6 +1,6 @@
 //! The services of a cell as the three processes see them, exercised in one process.
 
-use nerve_ipc::{Ports, Role, StateSample, TorqueSample, VerdictSample};
+use nerve_ipc::{CellIdentity, Ports, Role, StateSample, TorqueSample, VerdictSample};
 
 fn namespace(test: &str) -> String {
     format!("test-{}-{test}", std::process::id())
@@ -9,11 +9,10 @@ fn namespace(test: &str) -> String {
 #[test]
 fn every_role_receives_what_it_subscribes_to() {
     let ns = namespace("roles");
-    let plant = Ports::open(&ns, Role::Plant, false, false).unwrap();
-    let controller = Ports::open(&ns, Role::Controller, false, false).unwrap();
-    let supervisor = Ports::open(&ns, Role::Supervisor, false, false).unwrap();
+    let plant = Ports::open(&ns, Role::Plant, &cell(), false, false).unwrap();
+    let controller = Ports::open(&ns, Role::Controller, &cell(), false, false).unwrap();
+    let supervisor = Ports::open(&ns, Role::Supervisor, &cell(), false, false).unwrap();
     assert_eq!(plant.peers_of_plant_present(), (true, true));
-    assert!(controller.plant_present());
 
     let state = StateSample {
         seq: 7,
@@ -49,9 +48,9 @@ fn every_role_receives_what_it_subscribes_to() {
 #[test]
 fn a_plant_that_starts_last_reaches_everyone() {
     let ns = namespace("order");
-    let supervisor = Ports::open(&ns, Role::Supervisor, false, false).unwrap();
-    let controller = Ports::open(&ns, Role::Controller, false, false).unwrap();
-    let plant = Ports::open(&ns, Role::Plant, false, false).unwrap();
+    let supervisor = Ports::open(&ns, Role::Supervisor, &cell(), false, false).unwrap();
+    let controller = Ports::open(&ns, Role::Controller, &cell(), false, false).unwrap();
+    let plant = Ports::open(&ns, Role::Plant, &cell(), false, false).unwrap();
     for seq in 0..3 {
         plant
             .publish_state(&StateSample {
@@ -66,4 +65,39 @@ fn a_plant_that_starts_last_reaches_everyone() {
         seen.push(s.seq);
     }
     assert_eq!(seen, vec![0, 1, 2]);
+}
+
+fn cell() -> CellIdentity {
+    CellIdentity {
+        name: "test-cell".into(),
+        fingerprint: 0x1234,
+    }
+}
+
+#[test]
+fn a_process_of_another_cell_is_refused_with_both_cells_named() {
+    let ns = namespace("other-cell");
+    let _plant = Ports::open(&ns, Role::Plant, &cell(), false, false).unwrap();
+    let other = CellIdentity {
+        name: "planar-three-link".into(),
+        fingerprint: 0xbeef,
+    };
+    let err = match Ports::open(&ns, Role::Controller, &other, false, false) {
+        Ok(_) => panic!("a controller of another cell opened the namespace"),
+        Err(e) => e,
+    };
+    match &err {
+        nerve_ipc::OpenError::OtherCell { ours, theirs, .. } => {
+            assert_eq!(ours, &other);
+            assert_eq!(theirs.as_ref(), Some(&cell()));
+        }
+        e => panic!("{e}"),
+    }
+    let text = err.to_string();
+    assert!(
+        text.contains("test-cell") && text.contains("planar-three-link"),
+        "{text}"
+    );
+    // The same cell opens it.
+    assert!(Ports::open(&ns, Role::Controller, &cell(), false, false).is_ok());
 }

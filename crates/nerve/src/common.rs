@@ -1,5 +1,5 @@
 //! What the three process subcommands share: command-line overrides, real-time set-up,
-//! signal handling, the wait strategies, and the allocation counter behind the
+//! signal handling, the wait strategies, timeouts, and the allocation counter behind the
 //! "no allocation per cycle" proof (nerve-alloc-count, installed in main.rs).
 
 use std::path::PathBuf;
@@ -7,17 +7,16 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
-use clap::{Args, ValueEnum};
-use nerve_config::{CellConfig, LoopMode, ProcessLoopConfig, WaitKind};
+use clap::Args;
+use nerve_config::{CellConfig, ConfigError, LoopMode, ProcessLoopConfig, WaitKind};
+use nerve_ipc::CellIdentity;
 use nerve_rt::{RtGuard, RtRequest, WaitStrategy, now_ns};
 
-pub use nerve_alloc_count::{CountingAllocator, allocations};
+pub use nerve_alloc_count::{AllocationCounter, CountingAllocator};
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
-pub enum ModeArg {
-    Realtime,
-    Lockstep,
-}
+/// Cycles before a process starts counting its loop's allocations: iceoryx2 sets up its
+/// connections lazily on the first samples.
+pub const WARMUP_CYCLES: u64 = 10;
 
 /// The overrides every process subcommand takes.
 #[derive(Args, Debug, Clone)]
@@ -27,9 +26,9 @@ pub struct CellArgs {
     /// iceoryx2 namespace (default: `ipc.namespace`, else the cell's name).
     #[arg(long)]
     pub namespace: Option<String>,
-    /// Loop mode (default: `loop.mode`).
-    #[arg(long, value_enum)]
-    pub mode: Option<ModeArg>,
+    /// Loop mode, realtime or lockstep (default: `loop.mode`).
+    #[arg(long)]
+    pub mode: Option<LoopMode>,
     /// Run length in seconds (default: `loop.duration_s`).
     #[arg(long)]
     pub duration: Option<f64>,
@@ -43,31 +42,38 @@ impl CellArgs {
             cell.ipc.namespace = Some(ns.clone());
         }
         if let Some(mode) = self.mode {
-            cell.timing.mode = match mode {
-                ModeArg::Realtime => LoopMode::Realtime,
-                ModeArg::Lockstep => LoopMode::Lockstep,
-            };
+            cell.timing.mode = mode;
         }
         if let Some(d) = self.duration {
-            if !(d.is_finite() && d > 0.0) {
-                return Err(format!(
-                    "--duration must be a positive number of seconds, got {d}"
-                ));
-            }
             cell.timing.duration_s = d;
         }
-        let ns = cell.namespace();
-        if ns.is_empty()
-            || ns.len() > 64
-            || !ns
-                .chars()
-                .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_')
-        {
-            return Err(format!(
-                "namespace {ns:?}: must be 1 to 64 characters of [A-Za-z0-9_-]"
-            ));
+        // The overrides get the file's own checks (ranges, the namespace's characters).
+        cell.revalidate().map_err(|problems| {
+            format!(
+                "with the command-line overrides:\n{}",
+                ConfigError::invalid(&self.cell, problems)
+            )
+        })?;
+        Ok(cell)
+    }
+
+    /// The cell for a real-time plant (`nerve plant`, `nerve run`): it must also have what
+    /// the plant needs to run hardware safely.
+    pub fn load_for_plant(&self) -> Result<CellConfig, String> {
+        let cell = self.load()?;
+        let problems = cell.realtime_plant_problems();
+        if !problems.is_empty() {
+            return Err(ConfigError::invalid(&self.cell, problems).to_string());
         }
         Ok(cell)
+    }
+}
+
+/// The identity every service of the cell carries.
+pub fn identity(cell: &CellConfig) -> CellIdentity {
+    CellIdentity {
+        name: cell.name.clone(),
+        fingerprint: cell.loop_fingerprint(),
     }
 }
 
@@ -168,8 +174,36 @@ impl Wait {
     }
 }
 
+/// Seconds to nanoseconds, for validated values (a day at most: far from overflow).
 pub fn secs_to_ns(s: f64) -> u64 {
-    (s * 1e9) as u64
+    (s * 1e9).round() as u64
+}
+
+/// How long, once the run is going, a peer waits for the plant's next state before it
+/// concludes the plant is gone: `supervisor.plant_timeout_ms`, in lockstep at least the
+/// plant's own timeout (a lockstep tick may legitimately wait that long for its peers).
+pub fn plant_timeout_ns(cell: &CellConfig) -> u64 {
+    let timeout = secs_to_ns(cell.supervisor.plant_timeout_ms * 1e-3);
+    if cell.timing.mode == LoopMode::Lockstep {
+        timeout.max(secs_to_ns(cell.plant.lockstep_timeout_s))
+    } else {
+        timeout
+    }
+}
+
+/// Writes `value` as pretty JSON to `dir/name`.
+pub fn write_json(
+    dir: &std::path::Path,
+    name: &str,
+    value: &impl serde::Serialize,
+) -> Result<(), String> {
+    std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    let path = dir.join(name);
+    std::fs::write(
+        &path,
+        serde_json::to_string_pretty(value).expect("serialises"),
+    )
+    .map_err(|e| format!("cannot write {}: {e}", path.display()))
 }
 
 /// Whether `role` blocks on an iceoryx2 event (so its peer must notify it).

@@ -1,6 +1,7 @@
 //! `nerve controller CELL.toml`: waits for each state, computes the torque answering it with
 //! the cell's controller (the same object `nerve sim` runs), publishes torque and telemetry.
-//! It stops commanding once the plant or the supervisor reports a safe stop.
+//! It stops commanding once the plant or the supervisor reports a safe stop, and gives up
+//! (exit 1) when the plant never comes or goes silent.
 
 use std::process::ExitCode;
 
@@ -8,11 +9,28 @@ use nalgebra::DVector;
 use nerve_control::Controller;
 use nerve_ipc::{MAX_JOINTS, Ports, Role, StateSample, TelemetrySample, TorqueSample, flags};
 use nerve_rt::now_ns;
+use serde::Serialize;
 
-use crate::common::{CellArgs, Wait, allocations, secs_to_ns, setup_rt, stop_flag, stopped};
+use crate::common::{
+    AllocationCounter, CellArgs, WARMUP_CYCLES, Wait, identity, plant_timeout_ns, secs_to_ns,
+    setup_rt, stop_flag, stopped, write_json,
+};
 
-/// How long without a state, once running, before the controller concludes the plant is gone.
-const PLANT_SILENT_S: f64 = 5.0;
+/// The longest single wait, so a signal is noticed promptly.
+const WAIT_SLICE_NS: u64 = 50_000_000;
+
+/// controller-status.json.
+#[derive(Debug, Serialize)]
+struct ControllerStatus {
+    answered: u64,
+    /// States that were not this cell's (another joint count): dropped.
+    rejected_states: u64,
+    /// Heap allocations on the loop thread from the tenth state to the end of the loop
+    /// (must be 0; null for a run shorter than that).
+    cycle_allocations: Option<u64>,
+    /// Why the controller gave up, if it did.
+    error: Option<String>,
+}
 
 pub fn run(args: &CellArgs, out: Option<&std::path::Path>) -> Result<ExitCode, String> {
     let cell = args.load()?;
@@ -20,6 +38,7 @@ pub fn run(args: &CellArgs, out: Option<&std::path::Path>) -> Result<ExitCode, S
     let ports = Ports::open(
         &ns,
         Role::Controller,
+        &identity(&cell),
         crate::common::peer_blocks(&cell, Role::Controller),
         crate::common::peer_blocks(&cell, Role::Plant),
     )
@@ -32,25 +51,34 @@ pub fn run(args: &CellArgs, out: Option<&std::path::Path>) -> Result<ExitCode, S
     let wait = Wait::for_process(&cell, &cell.timing.controller);
     let nan_at = cell.faults.nan_torque_at_s;
     let silent_at = cell.faults.controller_silent_at_s;
+    let start_timeout_ns = secs_to_ns(cell.timing.start_timeout_s);
+    let plant_timeout_ns = plant_timeout_ns(&cell);
     let (mut q, mut dq, mut tau) = (DVector::zeros(n), DVector::zeros(n), DVector::zeros(n));
     let mut commanding = true;
     let mut nan_sent = false;
-    let mut answered = 0u64;
-    let mut allocs_from = None;
-    let mut first = true;
-    let mut last_state_ns = now_ns();
+    let (mut states, mut answered, mut rejected) = (0u64, 0u64, 0u64);
+    let mut telemetry_sent = 0u64;
+    let mut allocations = AllocationCounter::new();
+    let mut last_state: Option<(u64, u64)> = None;
+    let started_ns = now_ns();
+    let mut gone = None;
     eprintln!("nerve controller: namespace {ns}, waiting for the plant");
     loop {
         if stopped(&stop) {
             break;
         }
-        let timeout = if first {
-            cell.timing.start_timeout_s
-        } else {
-            PLANT_SILENT_S
+        // The plant never came, or went silent.
+        let silent_deadline = match last_state {
+            None => started_ns.saturating_add(start_timeout_ns),
+            Some((_, at)) => at.saturating_add(plant_timeout_ns),
         };
+        let now = now_ns();
+        if now > silent_deadline {
+            gone = Some(last_state.map(|(seq, _)| seq));
+            break;
+        }
         let state: Option<StateSample> = wait.until(
-            now_ns() + secs_to_ns(timeout.min(0.2)),
+            silent_deadline.min(now + WAIT_SLICE_NS),
             || {
                 // Only the newest state matters: answering an old one is answering too late.
                 let mut newest = None;
@@ -64,25 +92,20 @@ pub fn run(args: &CellArgs, out: Option<&std::path::Path>) -> Result<ExitCode, S
             },
         );
         let Some(state) = state else {
-            // Nothing within 0.2 s: give up only when the plant never came or went silent.
-            let silent_s = (now_ns() - last_state_ns) as f64 / 1e9;
-            if silent_s > timeout {
-                return Err(if first {
-                    format!("no plant in namespace {ns} after {timeout} s (loop.start_timeout_s)")
-                } else {
-                    format!("no state from the plant for {PLANT_SILENT_S} s: the plant is gone")
-                });
-            }
             continue;
         };
-        first = false;
-        last_state_ns = now_ns();
+        let received_ns = now_ns();
+        last_state = Some((state.seq, received_ns));
         if state.flags & flags::END != 0 {
             break;
         }
-        let received_ns = now_ns();
-        if answered == 10 {
-            allocs_from = Some(allocations());
+        if state.joints as usize != n {
+            rejected += 1;
+            continue;
+        }
+        states += 1;
+        if states > WARMUP_CYCLES {
+            allocations.start();
         }
         while let Ok(Some(v)) = ports.receive_verdict() {
             if v.stop_reason != 0 {
@@ -102,6 +125,7 @@ pub fn run(args: &CellArgs, out: Option<&std::path::Path>) -> Result<ExitCode, S
         let compute_ns = now_ns() - received_ns;
         let mut out = TorqueSample {
             seq: state.seq,
+            index: answered,
             state_received_ns: received_ns,
             compute_ns,
             joints: n as u32,
@@ -113,31 +137,54 @@ pub fn run(args: &CellArgs, out: Option<&std::path::Path>) -> Result<ExitCode, S
             nan_sent = true;
         }
         out.t_ns = now_ns();
-        ports.publish_torque(&out).map_err(|e| e.to_string())?;
-        ports
-            .publish_telemetry(&telemetry(&controller, state.seq))
-            .map_err(|e| e.to_string())?;
-        answered += 1;
+        // A plant or supervisor that died mid-delivery is the plant's business (it stops);
+        // the controller keeps answering whoever is left.
+        if ports.publish_torque(&out).is_ok() {
+            answered += 1;
+        }
+        if ports
+            .publish_telemetry(&telemetry(&controller, state.seq, telemetry_sent))
+            .is_ok()
+        {
+            telemetry_sent += 1;
+        }
     }
-    let cycle_allocations = allocs_from.map(|a| allocations() - a).unwrap_or(0);
+    let cycle_allocations = allocations.count();
+    let error = gone.map(|last| match last {
+        None => format!(
+            "no plant in namespace {ns} after {} s (loop.start_timeout_s)",
+            cell.timing.start_timeout_s
+        ),
+        Some(seq) => format!(
+            "no state from the plant for {} ms after seq {seq} (supervisor.plant_timeout_ms): the plant is gone",
+            plant_timeout_ns / 1_000_000
+        ),
+    });
     eprintln!(
-        "nerve controller: answered {answered} states, {cycle_allocations} allocations after the first 10 cycles"
+        "nerve controller: answered {answered} states, {} allocations after the first {WARMUP_CYCLES}",
+        cycle_allocations.map_or("no count of".into(), |a| a.to_string())
     );
+    let status = ControllerStatus {
+        answered,
+        rejected_states: rejected,
+        cycle_allocations,
+        error: error.clone(),
+    };
     if let Some(dir) = out {
-        let status =
-            serde_json::json!({ "answered": answered, "cycle_allocations": cycle_allocations });
-        let path = dir.join("controller-status.json");
-        std::fs::write(&path, status.to_string())
-            .map_err(|e| format!("cannot write {}: {e}", path.display()))?;
+        write_json(dir, "controller-status.json", &status)?;
     }
-    Ok(ExitCode::SUCCESS)
+    match error {
+        Some(e) => Err(e),
+        None => Ok(ExitCode::SUCCESS),
+    }
 }
 
-fn telemetry(controller: &Controller, seq: u64) -> TelemetrySample {
+fn telemetry(controller: &Controller, seq: u64, index: u64) -> TelemetrySample {
     let tm = controller.telemetry();
     let m = controller.dim();
     let mut s = TelemetrySample {
         seq,
+        index,
         t_ns: now_ns(),
         dim: m as u32,
         weight_norms: tm.weight_norms,

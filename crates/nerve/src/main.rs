@@ -1,6 +1,7 @@
 //! `nerve`: the command line over the nerve libraries. Each subcommand parses its arguments,
 //! loads the cell config and hands over to a library; nothing here computes anything.
 
+mod adapters;
 mod common;
 mod controller;
 mod outputs;

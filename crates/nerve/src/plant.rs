@@ -1,59 +1,80 @@
-//! `nerve plant CELL.toml`: the clock master. Per tick k it publishes the state s_k, waits
-//! (until a deadline inside the period) for the torque answering seq k, applies it over the
-//! period through the plant adapter, and watches the supervisor's verdict stream.
-//!
-//! A late or missing torque holds the previous one and counts a miss; `max_missed_cycles`
-//! consecutive misses, a non-finite torque, a silent supervisor or a supervisor's stop latch a
-//! safe stop, which the adapter executes whatever the controller does. Torque is clamped to
-//! `robot.torque_limit` here, whatever the controller sends.
+//! `nerve plant CELL.toml`: the clock master. Wiring only: each tick it moves samples
+//! between the ports, the plant adapter (nerve-plant's trait, built by [`crate::adapters`])
+//! and the safety policy (nerve-plant's `SafetyPolicy`), which decides everything: the
+//! deadlines, what counts as a miss, when to stop, what torque to apply.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use nalgebra::DVector;
 use nerve_config::{CellConfig, LoopMode};
-use nerve_ipc::{MAX_JOINTS, Ports, Role, StateSample, StopReason, TorqueSample, flags};
+use nerve_ipc::{MAX_JOINTS, NO_JOINT, Ports, Role, StateSample, VerdictSample, flags};
+use nerve_plant::{PlantAdapter, SafetyParams, SafetyPolicy, SupervisorStop, TorqueOffer, Verdict};
+use nerve_report::SafeStop;
 use nerve_rt::{PeriodicClock, now_ns};
-use nerve_sim::{PlantAdapter, SimAdapter};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
-use crate::common::{CellArgs, Wait, allocations, secs_to_ns, setup_rt, stop_flag, stopped};
+use crate::common::{
+    AllocationCounter, CellArgs, WARMUP_CYCLES, Wait, identity, secs_to_ns, setup_rt, stop_flag,
+    stopped, write_json,
+};
 
 /// What the plant reports at the end (plant-status.json in the run directory).
-#[derive(Debug, Serialize)]
+#[derive(Debug, Serialize, Deserialize)]
 pub struct PlantStatus {
+    pub adapter: String,
     pub cycles: u64,
+    /// Torques that were missing or late at their deadline.
     pub deadline_misses: u64,
-    pub safe_stop: Option<PlantStop>,
+    /// Of those, the ones that arrived later (dropped, never applied).
+    pub late_torques: u64,
+    /// Torque samples that were not this cell's (another joint count, a future tick).
+    pub rejected_torques: u64,
+    /// Overruns of the plant's own clock (it woke more than a period late) and the ticks
+    /// they dropped.
+    pub overruns: u64,
+    pub skipped_ticks: u64,
+    pub safe_stop: Option<SafeStop>,
     pub at_rest: bool,
-    /// Heap allocations on the loop thread after the first ten cycles (must be 0).
-    pub cycle_allocations: u64,
+    pub health: HealthReport,
+    /// Heap allocations on the loop thread from cycle 10 to the end of the loop (must be 0;
+    /// null for a run shorter than that).
+    pub cycle_allocations: Option<u64>,
     /// States iceoryx2 refused to send (a peer died mid-delivery).
     pub publish_failures: u64,
     pub final_q: Vec<f64>,
     pub final_dq: Vec<f64>,
 }
 
-#[derive(Debug, Serialize, Clone)]
-pub struct PlantStop {
-    pub reason: String,
-    pub seq: u64,
-    pub t_s: f64,
-    pub detail: String,
+#[derive(Debug, Serialize, Deserialize)]
+pub struct HealthReport {
+    pub status: String,
+    pub incomplete_measurements: u64,
+    pub transport_errors: u64,
+    pub fault: Option<String>,
 }
 
 pub fn run(args: &CellArgs, out: Option<&PathBuf>) -> Result<ExitCode, String> {
-    let cell = args.load()?;
+    let cell = args.load_for_plant()?;
     let ns = cell.namespace();
+    let mut adapter = crate::adapters::build(&cell);
+    if cell.timing.mode == LoopMode::Lockstep && !adapter.supports_lockstep() {
+        return Err(format!(
+            "plant.adapter = \"{}\" moves real joints, which follow the clock whatever the loop \
+             does: it cannot run in lockstep (loop.mode or --mode)",
+            adapter.kind()
+        ));
+    }
     let ports = Ports::open(
         &ns,
         Role::Plant,
+        &identity(&cell),
         crate::common::peer_blocks(&cell, Role::Controller),
         crate::common::peer_blocks(&cell, Role::Plant),
     )
     .map_err(|e| e.to_string())?;
-    let mut adapter = SimAdapter::from_config(&cell);
-    adapter.start().map_err(|e| e.to_string())?;
+    adapter
+        .start()
+        .map_err(|e| format!("the plant adapter did not start: {e}"))?;
     let _rt = setup_rt(&cell, "plant", &cell.timing.plant)?;
     let stop = stop_flag()?;
 
@@ -88,11 +109,14 @@ pub fn run(args: &CellArgs, out: Option<&PathBuf>) -> Result<ExitCode, String> {
     while let Ok(Some(_)) = ports.receive_torque() {}
     while let Ok(Some(_)) = ports.receive_verdict() {}
 
-    let status = cycle_loop(&cell, &ports, &mut adapter, &stop)?;
+    let outcome = cycle_loop(&cell, &ports, adapter.as_mut(), &stop);
+    let disabled = adapter.stop();
+    let status = status_of(&cell, &outcome, adapter.as_ref());
     eprintln!(
-        "nerve plant: {} cycles, {} deadline misses{}",
+        "nerve plant: {} cycles, {} deadline misses, {} overruns{}",
         status.cycles,
         status.deadline_misses,
+        status.overruns,
         status
             .safe_stop
             .as_ref()
@@ -100,13 +124,10 @@ pub fn run(args: &CellArgs, out: Option<&PathBuf>) -> Result<ExitCode, String> {
             .unwrap_or_default()
     );
     if let Some(dir) = out {
-        std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
-        let path = dir.join("plant-status.json");
-        std::fs::write(
-            &path,
-            serde_json::to_string_pretty(&status).expect("serialises"),
-        )
-        .map_err(|e| format!("cannot write {}: {e}", path.display()))?;
+        write_json(dir, "plant-status.json", &status)?;
+    }
+    if let Err(e) = disabled {
+        return Err(format!("the plant adapter did not disable: {e}"));
     }
     Ok(if status.safe_stop.is_some() {
         ExitCode::from(2)
@@ -115,98 +136,49 @@ pub fn run(args: &CellArgs, out: Option<&PathBuf>) -> Result<ExitCode, String> {
     })
 }
 
-/// The plant's safety state: the latched stop (first reason wins) and the verdict stream.
-struct Safety {
-    /// Reason, the seq it refers to, detail.
-    stop: Option<(StopReason, u64, String)>,
-    /// The cycle the stop was latched on (the hold time counts from here).
-    stop_cycle: Option<u64>,
-    last_verdict_ns: u64,
-    last_verdict_seq: Option<u64>,
+/// What the loop leaves: plain numbers and the policy, described after the loop.
+struct LoopOutcome {
+    cycles: u64,
+    policy: SafetyPolicy,
+    cycle_allocations: Option<u64>,
+    publish_failures: u64,
 }
 
-impl Safety {
-    fn new() -> Self {
-        Self {
-            stop: None,
-            stop_cycle: None,
-            last_verdict_ns: now_ns(),
-            last_verdict_seq: None,
-        }
-    }
-
-    fn stopped(&self) -> bool {
-        self.stop.is_some()
-    }
-
-    /// Latches a stop at cycle `k` unless one is latched already.
-    fn latch(&mut self, k: u64, reason: StopReason, seq: u64, detail: impl FnOnce() -> String) {
-        if self.stop.is_none() {
-            self.stop = Some((reason, seq, detail()));
-            self.stop_cycle = Some(k);
-        }
-    }
-
-    fn has_verdict_for(&self, k: u64) -> bool {
-        self.last_verdict_seq.is_some_and(|s| s >= k)
-    }
-
-    /// Drains the verdicts: the supervisor's heartbeat, and possibly its stop.
-    fn take_verdicts(&mut self, ports: &Ports, k: u64) {
-        while let Ok(Some(v)) = ports.receive_verdict() {
-            self.last_verdict_ns = now_ns();
-            self.last_verdict_seq = Some(v.seq);
-            if v.stop_reason != 0 {
-                let reason = StopReason::from_wire(v.stop_reason);
-                self.latch(k, reason, v.stop_seq, || {
-                    format!(
-                        "supervisor: {} (value {:.4e}, bound {:.4e})",
-                        reason.name(),
-                        v.value,
-                        v.bound
-                    )
-                });
-            }
-        }
+fn verdict(v: &VerdictSample) -> Verdict {
+    Verdict {
+        seq: v.seq,
+        stop: (v.stop_reason != 0).then_some(SupervisorStop {
+            code: v.stop_reason,
+            index: v.index,
+            seq: v.stop_seq,
+            value: v.value,
+            bound: v.bound,
+        }),
     }
 }
 
 fn cycle_loop(
     cell: &CellConfig,
     ports: &Ports,
-    adapter: &mut SimAdapter,
+    adapter: &mut dyn PlantAdapter,
     stop: &std::sync::atomic::AtomicBool,
-) -> Result<PlantStatus, String> {
+) -> LoopOutcome {
     let n = cell.joints();
-    let rate = cell.timing.rate_hz;
-    let period_ns = (1e9 / rate).round() as u64;
     let cycles = cell.timing.cycles();
     let lockstep = cell.timing.mode == LoopMode::Lockstep;
     let wait = Wait::for_process(cell, &cell.timing.plant);
-    let deadline_ns = (cell.plant.deadline_fraction * period_ns as f64) as u64;
-    let lockstep_timeout_ns = secs_to_ns(cell.plant.lockstep_timeout_s);
-    let start_timeout_ns = secs_to_ns(cell.timing.start_timeout_s);
-    let heartbeat_ns = (cell.supervisor.heartbeat_timeout_ms * 1e6) as u64;
-    let max_missed = cell.plant.max_missed_cycles as u64;
-    let hold_cycles = (cell.plant.safe_stop_hold_s * rate).round() as u64;
-    let limit = cell
-        .robot
-        .torque_limit
-        .as_ref()
-        .map(|l| l.resolve(n))
-        .unwrap_or_else(|| vec![f64::INFINITY; n]);
+    let mut policy = SafetyPolicy::new(SafetyParams::from_cell(cell));
+    let period_ns = policy.params().period_ns;
 
-    let mut tau = DVector::zeros(n);
     let mut applied = [0.0; MAX_JOINTS];
-    let mut safety = Safety::new();
-    let (mut misses, mut consecutive, mut last_roundtrip) = (0u64, 0u64, 0u64);
+    let mut last_roundtrip = 0u64;
     let mut clock = PeriodicClock::starting_now(period_ns);
-    let mut allocs_from = None;
-    let mut publish_failures = 0u64;
+    let mut allocations = AllocationCounter::new();
+    let (mut published, mut publish_failures) = (0u64, 0u64);
     let mut k = 0u64;
     loop {
-        if k == 10 {
-            allocs_from = Some(allocations());
+        if k == WARMUP_CYCLES {
+            allocations.start();
         }
         let (scheduled_ns, wake_ns) = if lockstep {
             (0, 0)
@@ -214,129 +186,80 @@ fn cycle_loop(
             let wake = clock.wait();
             (wake.scheduled_ns, wake.woke_ns)
         };
-        // After a safe stop the run goes on for the hold time (braking, then holding).
-        let end =
-            k >= cycles || stopped(stop) || safety.stop_cycle.is_some_and(|s| k >= s + hold_cycles);
-        let (q, dq) = adapter.state();
-        let mut state = StateSample {
-            seq: k,
-            t_ns: 0,
+        let end = k >= cycles || stopped(stop) || policy.run_over(k);
+        if !policy.adapter_failed() {
+            match adapter.measure(policy.measure_deadline(scheduled_ns, now_ns())) {
+                Ok(m) => policy.measured(k, m),
+                Err(fault) => policy.plant_fault(k, fault),
+            }
+        }
+
+        let state = state_sample(
+            k,
+            published,
             scheduled_ns,
             wake_ns,
-            roundtrip_ns: last_roundtrip,
-            misses,
-            joints: n as u32,
-            flags: if end { flags::END } else { 0 },
-            ..Default::default()
-        };
-        if let Some((reason, seq, _)) = &safety.stop {
-            state.flags |= flags::SAFE_STOP;
-            state.stop_reason = *reason as u32;
-            state.stop_seq = *seq;
-        }
-        state.q[..n].copy_from_slice(q.as_slice());
-        state.dq[..n].copy_from_slice(dq.as_slice());
-        state.tau_applied = applied;
-        state.t_ns = now_ns();
+            last_roundtrip,
+            end,
+            &policy,
+            adapter,
+            &applied,
+        );
         let published_ns = state.t_ns;
         // A peer that died mid-send must not stop the plant: the safe stop has to run.
-        if ports.publish_state(&state).is_err() {
-            publish_failures += 1;
+        match ports.publish_state(&state) {
+            Ok(()) => published += 1,
+            Err(_) => publish_failures += 1,
         }
         if end {
             break;
         }
 
-        // Once stopped, the brake runs on its own: nobody is waited for any more.
-        let stopping = safety.stopped();
-        // The torque answering seq k, until the deadline; older ones are stale.
-        // The first exchange is a handshake: every peer's connections are set up lazily on its
-        // first samples, so tick 0 waits as long as a start may take, and the clock starts
-        // after it.
-        let first = k == 0;
-        let waited_s = if first {
-            cell.timing.start_timeout_s
-        } else {
-            cell.plant.lockstep_timeout_s
-        };
-        let torque_deadline = if stopping {
-            0
-        } else if first {
-            published_ns + start_timeout_ns
-        } else if lockstep {
-            published_ns + lockstep_timeout_ns
-        } else {
-            // Woken late (a stall of the plant's own), the controller still gets half a
-            // window: its answer cannot be early for a state it has not been sent.
-            (scheduled_ns + deadline_ns).max(published_ns + deadline_ns / 2)
-        };
-        // A stop verdict ends the wait too: the controller stops commanding once it sees one.
-        let answer: Option<Option<TorqueSample>> = wait.until(
-            torque_deadline,
-            || {
-                let mut found = None;
-                while let Ok(Some(t)) = ports.receive_torque() {
-                    if t.seq == k {
-                        found = Some(t);
+        // Tick k's torque, until its deadline; a stop verdict ends the wait too (the
+        // controller stops commanding once it sees one). Once stopped, the adapter's stop
+        // runs on its own: nobody is waited for any more.
+        if !policy.stopped() {
+            let deadline = policy.torque_deadline(k, scheduled_ns, published_ns);
+            let answer = wait.until(
+                deadline,
+                || {
+                    let mut taken = false;
+                    while let Ok(Some(t)) = ports.receive_torque() {
+                        taken |= policy.offer_torque(k, t.seq, t.joints as usize, &t.tau)
+                            == TorqueOffer::Taken;
                     }
-                }
-                if found.is_none() {
-                    safety.take_verdicts(ports, k);
-                    if safety.stopped() {
-                        return Some(None);
+                    if taken {
+                        return Some(true);
                     }
-                }
-                found.map(Some)
-            },
-            |timeout| {
-                let _ = ports.wait_torque_event(timeout);
-            },
-        );
-        match answer {
-            // Stopped by the supervisor while waiting: the brake takes over below.
-            Some(None) => {}
-            Some(Some(t)) => {
-                last_roundtrip = now_ns().saturating_sub(published_ns);
-                consecutive = 0;
-                for j in 0..n {
-                    tau[j] = t.tau[j];
-                }
-                if let Some(j) = tau.iter().position(|v| !v.is_finite()) {
-                    safety.latch(k, StopReason::NonFiniteTorque, k, || {
-                        format!("torque on joint {} was {}", j + 1, tau[j])
-                    });
-                    tau.fill(0.0);
-                }
-            }
-            None if stopping => {}
-            None => {
-                // Hold the previous torque.
-                last_roundtrip = 0;
-                misses += 1;
-                consecutive += 1;
-                if lockstep || first {
-                    safety.latch(k, StopReason::LockstepTimeout, k, || {
-                        format!("no torque for seq {k} within {waited_s} s")
-                    });
-                } else if consecutive >= max_missed {
-                    safety.latch(k, StopReason::DeadlineMiss, k, || {
-                        format!("{consecutive} consecutive torques missing or late")
-                    });
+                    while let Ok(Some(v)) = ports.receive_verdict() {
+                        policy.offer_verdict(k, verdict(&v));
+                    }
+                    policy.stopped().then_some(false)
+                },
+                |timeout| {
+                    let _ = ports.wait_torque_event(timeout);
+                },
+            );
+            match answer {
+                Some(true) => last_roundtrip = now_ns().saturating_sub(published_ns),
+                // Stopped by the supervisor while waiting: the adapter's stop takes over.
+                Some(false) => {}
+                None => {
+                    last_roundtrip = 0;
+                    policy.torque_missing(k);
                 }
             }
         }
 
-        // The supervisor's verdicts: its heartbeat, and possibly its stop.
-        if (lockstep || first) && !stopping {
-            let give_up = now_ns()
-                + if first {
-                    start_timeout_ns
-                } else {
-                    lockstep_timeout_ns
-                };
-            while !safety.has_verdict_for(k) && now_ns() < give_up {
-                safety.take_verdicts(ports, k);
-                if !safety.has_verdict_for(k) {
+        // The supervisor's verdicts: its heartbeat, and possibly its stop. The first
+        // exchange and every lockstep tick wait for their own verdict.
+        if policy.waits_for_verdict(k) {
+            let give_up = policy.verdict_deadline(k, now_ns());
+            while !policy.has_verdict_for(k) && now_ns() < give_up {
+                while let Ok(Some(v)) = ports.receive_verdict() {
+                    policy.offer_verdict(k, verdict(&v));
+                }
+                if !policy.has_verdict_for(k) {
                     if lockstep {
                         // Normal scheduling in lockstep: yielding hands the core over.
                         std::thread::yield_now();
@@ -347,61 +270,122 @@ fn cycle_loop(
                     }
                 }
             }
-            if !safety.has_verdict_for(k) {
-                safety.latch(k, StopReason::LockstepTimeout, k, || {
-                    format!("no verdict for seq {k} within {waited_s} s")
-                });
+            if !policy.has_verdict_for(k) {
+                policy.verdict_missing(k);
             }
         } else {
-            safety.take_verdicts(ports, k);
-            let silent_ns = now_ns().saturating_sub(safety.last_verdict_ns);
-            if silent_ns > heartbeat_ns {
-                safety.latch(k, StopReason::SupervisorSilent, k, || {
-                    format!("no verdict for {:.1} ms", silent_ns as f64 / 1e6)
-                });
+            while let Ok(Some(v)) = ports.receive_verdict() {
+                policy.offer_verdict(k, verdict(&v));
+            }
+            if !lockstep {
+                policy.check_heartbeat(k);
             }
         }
 
-        if safety.stopped() && !adapter.is_stopped() {
+        if policy.stopped() && !adapter.is_stopping() {
             adapter.safe_stop();
         }
-        for j in 0..n {
-            tau[j] = tau[j].clamp(-limit[j], limit[j]);
-        }
-        match adapter.cycle(&tau) {
-            Ok(a) => applied[..n].copy_from_slice(a.as_slice()),
-            Err(e) => {
-                safety.latch(k, StopReason::PlantFault, k, || e.to_string());
-                // A failed simulator cannot brake: end the run now.
-                k += 1;
-                continue;
-            }
+        match adapter.apply(policy.command()) {
+            Ok(a) => applied[..n].copy_from_slice(a),
+            // The policy ends the run with the next tick: a failed plant cannot brake.
+            Err(fault) => policy.plant_fault(k, fault),
         }
         k += 1;
         if k == 1 {
+            // The handshake is over: the clock starts now.
             clock = PeriodicClock::starting_now(period_ns);
-            safety.last_verdict_ns = now_ns();
         }
         if !lockstep && clock.scheduled_ns() + period_ns < now_ns() {
             // An overrun of more than a period: do not burst through the backlog.
-            clock.skip_to_now();
+            policy.overrun(clock.skip_to_now());
         }
     }
-    let cycle_allocations = allocs_from.map(|a| allocations() - a).unwrap_or(0);
-    let (q, dq) = adapter.state();
-    Ok(PlantStatus {
+    LoopOutcome {
+        cycle_allocations: allocations.count(),
         cycles: k,
-        deadline_misses: misses,
-        safe_stop: safety.stop.map(|(reason, seq, detail)| PlantStop {
-            reason: reason.name().into(),
-            seq,
-            t_s: seq as f64 / rate,
-            detail,
+        policy,
+        publish_failures,
+    }
+}
+
+/// The state sample of tick `k`: the adapter's measurement, the policy's counters and
+/// latched stop, the adapter's health.
+#[allow(clippy::too_many_arguments)]
+fn state_sample(
+    k: u64,
+    index: u64,
+    scheduled_ns: u64,
+    wake_ns: u64,
+    roundtrip_ns: u64,
+    end: bool,
+    policy: &SafetyPolicy,
+    adapter: &dyn PlantAdapter,
+    applied: &[f64; MAX_JOINTS],
+) -> StateSample {
+    let health = adapter.health();
+    let mut state = StateSample {
+        seq: k,
+        index,
+        scheduled_ns,
+        wake_ns,
+        roundtrip_ns,
+        misses: policy.misses(),
+        overruns: policy.overruns(),
+        incomplete_measurements: health.incomplete_measurements,
+        transport_errors: health.transport_errors,
+        joints: adapter.joints() as u32,
+        flags: if end { flags::END } else { 0 },
+        health: health.status as u32,
+        fault_joint: NO_JOINT,
+        tau_applied: *applied,
+        ..Default::default()
+    };
+    if let Some(f) = health.fault {
+        state.fault_kind = f.kind.code();
+        state.fault_joint = f.joint.map_or(NO_JOINT, |j| j as u32);
+        state.fault_code = f.code.unwrap_or(0);
+    }
+    if let Some(l) = policy.latched() {
+        state.flags |= flags::SAFE_STOP;
+        state.stop_reason = l.cause.reason().code();
+        state.stop_seq = l.seq;
+    }
+    let (q, dq) = adapter.state();
+    let n = q.len();
+    state.q[..n].copy_from_slice(q);
+    state.dq[..n].copy_from_slice(dq);
+    state.t_ns = now_ns();
+    state
+}
+
+fn status_of(cell: &CellConfig, o: &LoopOutcome, adapter: &dyn PlantAdapter) -> PlantStatus {
+    let p = &o.policy;
+    let health = adapter.health();
+    let (q, dq) = adapter.state();
+    PlantStatus {
+        adapter: adapter.kind().into(),
+        cycles: o.cycles,
+        deadline_misses: p.misses(),
+        late_torques: p.late_torques(),
+        rejected_torques: p.rejected_torques(),
+        overruns: p.overruns(),
+        skipped_ticks: p.skipped_ticks(),
+        safe_stop: p.latched().map(|l| SafeStop {
+            reason: l.cause.reason().name().into(),
+            seq: l.seq,
+            t_s: l.seq as f64 / cell.timing.rate_hz,
+            detail: l.cause.describe(),
         }),
         at_rest: adapter.at_rest(),
-        cycle_allocations,
-        publish_failures,
-        final_q: q.iter().copied().collect(),
-        final_dq: dq.iter().copied().collect(),
-    })
+        health: HealthReport {
+            status: health.status.name().into(),
+            incomplete_measurements: health.incomplete_measurements,
+            transport_errors: health.transport_errors,
+            fault: health.fault.map(|f| f.to_string()),
+        },
+        cycle_allocations: o.cycle_allocations,
+        publish_failures: o.publish_failures,
+        final_q: q.to_vec(),
+        final_dq: dq.to_vec(),
+    }
 }

@@ -11,11 +11,12 @@ use std::path::Path;
 use std::process::{Child, Command, ExitCode, Stdio};
 use std::time::{Duration, Instant};
 
-use nerve_report::create_run_dir;
+use nerve_report::{Summary, create_run_dir};
 use nix::sys::signal::{Signal, kill};
 use nix::unistd::Pid;
 
-use crate::common::{CellArgs, stop_flag, stopped};
+use crate::common::{CellArgs, plant_timeout_ns, stop_flag, stopped};
+use crate::plant::PlantStatus;
 
 /// A child process that is killed if this one lets go of it.
 struct Guarded {
@@ -61,7 +62,7 @@ impl Drop for Guarded {
 }
 
 pub fn run(args: &CellArgs, out: Option<&Path>) -> Result<ExitCode, String> {
-    let cell = args.load()?;
+    let cell = args.load_for_plant()?;
     let dir = create_run_dir(out, Path::new(&cell.output.dir), &cell.name)
         .map_err(|e| format!("cannot create the run directory: {e}"))?;
     let ns = cell.namespace();
@@ -76,10 +77,7 @@ pub fn run(args: &CellArgs, out: Option<&Path>) -> Result<ExitCode, String> {
             .arg(&ns)
             .arg("--duration")
             .arg(cell.timing.duration_s.to_string());
-        cmd.arg("--mode").arg(match cell.timing.mode {
-            nerve_config::LoopMode::Realtime => "realtime",
-            nerve_config::LoopMode::Lockstep => "lockstep",
-        });
+        cmd.arg("--mode").arg(cell.timing.mode.name());
         if with_out {
             cmd.arg("--out").arg(&dir);
         }
@@ -97,7 +95,7 @@ pub fn run(args: &CellArgs, out: Option<&Path>) -> Result<ExitCode, String> {
         })
     };
     eprintln!(
-        "nerve run: {} ({:?}, {} s at {} Hz), namespace {ns}, run directory {}",
+        "nerve run: {} ({}, {} s at {} Hz), namespace {ns}, run directory {}",
         cell.name,
         cell.timing.mode,
         cell.timing.duration_s,
@@ -120,10 +118,11 @@ pub fn run(args: &CellArgs, out: Option<&Path>) -> Result<ExitCode, String> {
         std::thread::sleep(Duration::from_millis(20));
     }
     // The others follow the plant's last sample; give them time, then insist. A plant that
-    // failed sent no last sample: end the others at once.
+    // failed sent no last sample: the others notice its silence within the plant timeout
+    // and leave their reports (the supervisor records plant_silent).
     let plant_failed = !matches!(plant.status.and_then(|s| s.code()), Some(0) | Some(2));
     let patience = if plant_failed {
-        Duration::from_millis(200)
+        Duration::from_nanos(plant_timeout_ns(&cell)) + Duration::from_secs(5)
     } else {
         Duration::from_secs(10)
     };
@@ -138,14 +137,12 @@ pub fn run(args: &CellArgs, out: Option<&Path>) -> Result<ExitCode, String> {
         }
     }
 
-    let summary_path = dir.join("summary.json");
-    let summary: Option<serde_json::Value> = std::fs::read_to_string(&summary_path)
+    let summary: Option<Summary> = std::fs::read_to_string(dir.join("summary.json"))
+        .ok()
+        .and_then(|s| Summary::from_json(&s).ok());
+    let plant_status: Option<PlantStatus> = std::fs::read_to_string(dir.join("plant-status.json"))
         .ok()
         .and_then(|s| serde_json::from_str(&s).ok());
-    let plant_status: Option<serde_json::Value> =
-        std::fs::read_to_string(dir.join("plant-status.json"))
-            .ok()
-            .and_then(|s| serde_json::from_str(&s).ok());
     match &summary {
         Some(s) => print_run_summary(s, &dir),
         None => eprintln!(
@@ -153,25 +150,26 @@ pub fn run(args: &CellArgs, out: Option<&Path>) -> Result<ExitCode, String> {
             supervisor.status
         ),
     }
-    let safe_stop = summary.as_ref().is_some_and(|s| !s["safe_stop"].is_null())
-        || plant_status
-            .as_ref()
-            .is_some_and(|p| !p["safe_stop"].is_null());
-    if let Some(p) = plant_status.as_ref().filter(|p| !p["safe_stop"].is_null())
-        && summary.as_ref().is_none_or(|s| s["safe_stop"].is_null())
+    if plant_failed {
+        println!(
+            "  plant           ended without its last sample ({:?})",
+            plant.status
+        );
+    }
+    let plant_stop = plant_status.as_ref().and_then(|p| p.safe_stop.as_ref());
+    if let Some(stop) = plant_stop
+        && summary.as_ref().is_none_or(|s| s.safe_stop.is_none())
     {
         println!(
             "  SAFE STOP       {} at seq {} (reported by the plant): {}",
-            p["safe_stop"]["reason"], p["safe_stop"]["seq"], p["safe_stop"]["detail"]
+            stop.reason, stop.seq, stop.detail
         );
     }
-    let failed = summary.is_none()
-        || summary
-            .as_ref()
-            .is_some_and(|s| !s["error"].is_null() && s["safe_stop"].is_null())
-        || plant
-            .status
-            .is_none_or(|s| !matches!(s.code(), Some(0) | Some(2)));
+    let safe_stop = summary.as_ref().is_some_and(|s| s.safe_stop.is_some()) || plant_stop.is_some();
+    let failed = summary
+        .as_ref()
+        .is_none_or(|s| s.error.is_some() && s.safe_stop.is_none())
+        || (plant_failed && !safe_stop);
     Ok(if safe_stop {
         ExitCode::from(2)
     } else if failed {
@@ -181,56 +179,73 @@ pub fn run(args: &CellArgs, out: Option<&Path>) -> Result<ExitCode, String> {
     })
 }
 
-fn print_run_summary(s: &serde_json::Value, dir: &Path) {
-    let unit = if s["tracking"]["space"] == "task" {
+fn print_run_summary(s: &Summary, dir: &Path) {
+    let unit = if s.tracking.space == "task" {
         "m"
     } else {
         "rad"
     };
     println!(
         "{} ({}, {}): {} cycles at {} Hz",
-        s["cell"].as_str().unwrap_or("?"),
-        s["controller"].as_str().unwrap_or("?"),
-        s["mode"].as_str().unwrap_or("?"),
-        s["cycles"],
-        s["rate_hz"]
+        s.cell, s.controller, s.mode, s.cycles, s.rate_hz
     );
-    let t = &s["tracking"];
+    let t = &s.tracking;
     println!(
         "  tracking error  rms {:.3e} {unit}   second half {}   max {:.3e} {unit}",
-        t["rms"].as_f64().unwrap_or(f64::NAN),
-        nerve_report::metrics::format_metric(t["rms_second_half"].as_f64(), unit),
-        t["max"].as_f64().unwrap_or(f64::NAN)
+        t.rms,
+        nerve_report::metrics::format_metric(t.rms_second_half, unit),
+        t.max
     );
-    if let Some(timing) = s["timing"].as_object() {
-        for (name, h) in timing {
-            let us = |k: &str| h[k].as_f64().unwrap_or(0.0) / 1e3;
+    for (name, h) in s.timing.iter().flatten() {
+        let us = |ns: u64| ns as f64 / 1e3;
+        println!(
+            "  {name:<18} p50 {:8.1} us  p99 {:8.1} us  p99.9 {:8.1} us  max {:9.1} us  ({} samples)",
+            us(h.p50_ns),
+            us(h.p99_ns),
+            us(h.p999_ns),
+            us(h.max_ns),
+            h.count
+        );
+    }
+    println!(
+        "  deadline misses {}   overruns {}",
+        s.deadline_misses.unwrap_or(0),
+        s.overruns.unwrap_or(0)
+    );
+    if let Some(samples) = &s.samples {
+        for (name, c) in [
+            ("state", &samples.state),
+            ("torque", &samples.torque),
+            ("telemetry", &samples.telemetry),
+        ] {
             println!(
-                "  {name:<18} p50 {:8.1} us  p99 {:8.1} us  p99.9 {:8.1} us  max {:9.1} us  ({} samples)",
-                us("p50_ns"),
-                us("p99_ns"),
-                us("p999_ns"),
-                us("max_ns"),
-                h["count"]
+                "  {name:<15} published {} received {} lost {}{}",
+                c.published,
+                c.received,
+                c.lost,
+                if c.rejected > 0 {
+                    format!(" rejected {}", c.rejected)
+                } else {
+                    String::new()
+                }
             );
         }
     }
-    println!("  deadline misses {}", s["deadline_misses"]);
-    println!(
-        "  samples         published {} received {} lost {}",
-        s["samples"]["published"], s["samples"]["received"], s["samples"]["lost"]
-    );
-    if !s["safe_stop"].is_null() {
-        let st = &s["safe_stop"];
+    if let Some(h) = &s.plant_health
+        && h.status != "ok"
+    {
         println!(
-            "  SAFE STOP       {} at seq {} (t = {} s): {}",
-            st["reason"].as_str().unwrap_or("?"),
-            st["seq"],
-            st["t_s"],
-            st["detail"].as_str().unwrap_or("")
+            "  plant health    {} ({} incomplete measurements, {} transport errors)",
+            h.status, h.incomplete_measurements, h.transport_errors
         );
     }
-    if let Some(e) = s["error"].as_str() {
+    if let Some(st) = &s.safe_stop {
+        println!(
+            "  SAFE STOP       {} at seq {} (t = {} s): {}",
+            st.reason, st.seq, st.t_s, st.detail
+        );
+    }
+    if let Some(e) = &s.error {
         println!("  error           {e}");
     }
     println!("  run directory   {}", dir.display());

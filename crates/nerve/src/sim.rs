@@ -5,7 +5,7 @@ use std::path::Path;
 use std::process::ExitCode;
 use std::time::Instant;
 
-use nerve_config::{CellConfig, Space};
+use nerve_config::CellConfig;
 use nerve_report::{Summary, create_run_dir, metrics, plots};
 use nerve_sim::{OfflineRun, run_offline};
 
@@ -65,17 +65,14 @@ pub fn run(
 
 /// summary.json of an offline run.
 pub fn summarise(cell: &CellConfig, run: &OfflineRun) -> Summary {
-    let space = match cell.controller.space {
-        Space::Task => "task",
-        Space::Joint => "joint",
-    };
+    let space = cell.controller.space.name();
     Summary {
         cell: cell.name.clone(),
         mode: "offline".into(),
         rate_hz: cell.timing.rate_hz,
         duration_s: cell.timing.duration_s,
         cycles: run.trace.rows() as u64,
-        controller: controller_name(cell),
+        controller: cell.controller.kind.name().into(),
         tracking: metrics::tracking(
             &run.trace,
             space,
@@ -85,7 +82,9 @@ pub fn summarise(cell: &CellConfig, run: &OfflineRun) -> Summary {
         torque: metrics::torque(&run.trace),
         timing: None,
         deadline_misses: None,
+        overruns: None,
         samples: None,
+        plant_health: None,
         safe_stop: None,
         error: run.error.as_ref().map(|e| e.to_string()),
     }
@@ -145,15 +144,4 @@ pub fn compare(cells: &[std::path::PathBuf]) -> Result<ExitCode, Box<dyn Error>>
     } else {
         ExitCode::SUCCESS
     })
-}
-
-pub fn controller_name(cell: &CellConfig) -> String {
-    use nerve_config::ControllerKind::*;
-    let kind = match cell.controller.kind {
-        Rbf => "rbf",
-        Pd => "pd",
-        PdGravity => "pd_gravity",
-        ComputedTorque => "computed_torque",
-    };
-    kind.to_owned()
 }

@@ -1,62 +1,110 @@
-//! `nerve supervisor CELL.toml`: subscribes to everything, evaluates the reference itself from
-//! the config (it must not trust the controller's), checks the bounds, publishes a verdict per
-//! state (its heartbeat), records timing histograms and every sample, and writes the run
-//! directory: summary.json, *.hlog, recording.mcap, flight-recorder.mcap on a safe stop.
-//!
-//! The loop thread only copies samples, does arithmetic and hands records to a writer thread
-//! through a bounded queue (`try_send`: a full queue counts a recording gap, it never blocks);
-//! files are written by that thread, and the interval logs once a second.
+//! `nerve supervisor CELL.toml`: wiring only. The loop thread moves samples from the ports
+//! into nerve-supervisor's `Supervision` state machine, publishes the verdicts it returns,
+//! and hands every sample, each second's interval histograms and a progress snapshot to
+//! the recorder thread through bounded queues (`try_send`: the loop never blocks on it in
+//! realtime). The recorder thread, under normal scheduling, writes recording.mcap, the
+//! interval logs and the progress line, and keeps the flight recorder. After the loop:
+//! summary.json, the time series and plots, latency.png.
 
 use std::collections::VecDeque;
 use std::path::Path;
 use std::process::ExitCode;
-use std::sync::mpsc::{Receiver, SyncSender, TrySendError, sync_channel};
+use std::sync::mpsc::{Receiver, SyncSender, TryRecvError, TrySendError, sync_channel};
 
-use nalgebra::DVector;
-use nerve_config::{CellConfig, LoopMode, Space};
-use nerve_control::ErrorEvaluator;
-use nerve_ipc::{
-    Ports, Role, StateSample, StopReason, TelemetrySample, TorqueSample, VerdictSample, flags,
-};
-use nerve_report::metrics::MetricsAccumulator;
+use nerve_config::{CellConfig, LoopMode};
+use nerve_ipc::json::to_json;
+use nerve_ipc::{Fields, Ports, Role, StateSample, TelemetrySample, TorqueSample, VerdictSample};
 use nerve_report::plots::{self, LatencyCurve};
 use nerve_report::recording::McapRecorder;
-use nerve_report::{SafeStop, SampleCounts, Summary, create_run_dir};
-use nerve_rt::now_ns;
-use nerve_supervisor::checks::{BoundChecker, BoundKind};
-use nerve_supervisor::histograms::{IntervalLogs, TimingHistograms};
-use serde_json::json;
+use nerve_report::{PlantHealth, Summary, create_run_dir};
+use nerve_rt::{now_ns, spawn_normal_thread};
+use nerve_supervisor::histograms::{IntervalLogs, IntervalSet};
+use nerve_supervisor::supervision::{HISTOGRAMS, Progress, StateOutcome, Supervision};
+use serde::Serialize;
 
-use crate::common::{CellArgs, Wait, allocations, setup_rt, stop_flag, stopped};
-use crate::sim::controller_name;
+use crate::common::{
+    AllocationCounter, CellArgs, WARMUP_CYCLES, Wait, identity, plant_timeout_ns, secs_to_ns,
+    setup_rt, stop_flag, stopped, write_json,
+};
 
-/// Each histogram's whole-run percentile distribution, for latency.png.
-type LatencyCurves = Vec<(&'static str, Vec<(f64, u64)>)>;
+/// How many seconds of samples the recorder queues hold: it drains them every few
+/// milliseconds, so this only covers a slow disk or a stalled recorder.
+const RECORDER_BUFFER_S: f64 = 1.0;
+/// The recorder's stack: JSON, MCAP and deflate in an unoptimised build need more than the
+/// default helper stack (locked in full under mlockall, so not more than that).
+const RECORDER_STACK_BYTES: usize = 1 << 20;
 
-const HISTOGRAMS: [&str; 4] = [
-    "wake_latency",
-    "cycle_period",
-    "roundtrip",
-    "controller_compute",
-];
-const WAKE: usize = 0;
-const PERIOD: usize = 1;
-const ROUNDTRIP: usize = 2;
-const COMPUTE: usize = 3;
-/// Without a state for this long after the run started, the plant is gone.
-const PLANT_SILENT_NS: u64 = 2_000_000_000;
-
-/// What the loop hands the writer thread. Unboxed on purpose: the queue's slots are
-/// allocated once, boxing would allocate per sample.
-#[allow(clippy::large_enum_variant)]
-#[derive(Clone, Copy)]
-enum Record {
-    State(StateSample),
-    Torque(TorqueSample),
-    Telemetry(TelemetrySample),
-    Verdict(VerdictSample),
+/// The recorder thread's inputs: one bounded queue per stream (sized by the stream's own
+/// sample, not the largest), the interval handover, and the flight-recorder trigger.
+struct Queues {
+    states: SyncSender<StateSample>,
+    torques: SyncSender<TorqueSample>,
+    telemetry: SyncSender<TelemetrySample>,
+    verdicts: SyncSender<VerdictSample>,
+    intervals: SyncSender<Interval>,
+    /// Empty interval sets coming back.
+    returned: Receiver<IntervalSet>,
     /// Save the flight recorder now.
-    SafeStop,
+    flight: SyncSender<()>,
+}
+
+struct Inbox {
+    states: Receiver<StateSample>,
+    torques: Receiver<TorqueSample>,
+    telemetry: Receiver<TelemetrySample>,
+    verdicts: Receiver<VerdictSample>,
+    intervals: Receiver<Interval>,
+    returned: SyncSender<IntervalSet>,
+    flight: Receiver<()>,
+}
+
+/// One interval's histograms and the progress at its end.
+struct Interval {
+    set: IntervalSet,
+    index: u64,
+    progress: Progress,
+}
+
+fn queues(cell: &CellConfig) -> (Queues, Inbox) {
+    let samples = ((cell.timing.rate_hz * RECORDER_BUFFER_S).ceil() as usize).max(64);
+    let (states, states_rx) = sync_channel(samples);
+    let (torques, torques_rx) = sync_channel(samples);
+    let (telemetry, telemetry_rx) = sync_channel(samples);
+    let (verdicts, verdicts_rx) = sync_channel(samples);
+    // Two interval sets circulate (one recording, one spare): these never fill.
+    let (intervals, intervals_rx) = sync_channel(2);
+    let (returned_tx, returned) = sync_channel(2);
+    let (flight, flight_rx) = sync_channel(1);
+    (
+        Queues {
+            states,
+            torques,
+            telemetry,
+            verdicts,
+            intervals,
+            returned,
+            flight,
+        },
+        Inbox {
+            states: states_rx,
+            torques: torques_rx,
+            telemetry: telemetry_rx,
+            verdicts: verdicts_rx,
+            intervals: intervals_rx,
+            returned: returned_tx,
+            flight: flight_rx,
+        },
+    )
+}
+
+/// supervisor-status.json.
+#[derive(Debug, Serialize)]
+struct SupervisorStatus {
+    /// Heap allocations on the loop thread from the tenth state to the end of the loop (must
+    /// be 0; null for a run shorter than that).
+    cycle_allocations: Option<u64>,
+    /// Samples the recorder queues had no room for (the recording misses them).
+    recording_gaps: u64,
 }
 
 pub fn run(args: &CellArgs, out: Option<&Path>) -> Result<ExitCode, String> {
@@ -67,34 +115,45 @@ pub fn run(args: &CellArgs, out: Option<&Path>) -> Result<ExitCode, String> {
     let ports = Ports::open(
         &ns,
         Role::Supervisor,
+        &identity(&cell),
         crate::common::peer_blocks(&cell, Role::Controller),
         crate::common::peer_blocks(&cell, Role::Plant),
     )
     .map_err(|e| e.to_string())?;
-    let _rt = setup_rt(&cell, "supervisor", &cell.timing.supervisor)?;
-    let stop = stop_flag()?;
     std::fs::copy(&args.cell, dir.join("cell.toml"))
         .map_err(|e| format!("cannot copy the config: {e}"))?;
+    let start_unix = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_secs_f64())
+        .unwrap_or(0.0);
+    let logs = IntervalLogs::create(&dir, &HISTOGRAMS, start_unix)
+        .map_err(|e| format!("cannot create the interval logs: {e}"))?;
+    let mut supervision = Supervision::new(&cell);
+    let spare = supervision.histograms().spare_intervals();
+    let (queues, inbox) = queues(&cell);
 
-    let (sender, receiver) = sync_channel::<Record>(1 << 16);
-    let writer_dir = dir.clone();
-    let flight_ns = (cell.supervisor.flight_recorder_s * 1e9) as u64;
-    let writer = std::thread::Builder::new()
-        .name("recorder".into())
-        .stack_size(512 * 1024)
-        .spawn(move || write_recordings(&writer_dir, receiver, flight_ns))
-        .map_err(|e| format!("cannot start the recorder thread: {e}"))?;
+    let _rt = setup_rt(&cell, "supervisor", &cell.timing.supervisor)?;
+    let stop = stop_flag()?;
+    // Spawned after the real-time set-up, so it must drop to normal scheduling itself.
+    let recorder = {
+        let (dir, cell) = (dir.clone(), cell.clone());
+        spawn_normal_thread("recorder", RECORDER_STACK_BYTES, move || {
+            record(&dir, &cell, inbox, logs)
+        })
+        .map_err(|e| format!("cannot start the recorder thread: {e}"))?
+    };
 
     eprintln!(
         "nerve supervisor: namespace {ns}, run directory {}",
         dir.display()
     );
-    let outcome = supervise(&cell, &ports, &dir, &sender, &stop);
-    drop(sender);
-    let recording = writer
+    let outcome = supervise(&cell, &ports, &mut supervision, queues, spare, &stop);
+    let recording = recorder
         .join()
         .map_err(|_| "the recorder thread panicked".to_string())?;
-    let (mut summary, cycle_allocations, curves) = outcome?;
+
+    supervision.finish();
+    let mut summary = summarise(&cell, &supervision, &outcome);
     if let Err(e) = recording {
         summary.error.get_or_insert(format!("recording: {e}"));
     }
@@ -102,6 +161,14 @@ pub fn run(args: &CellArgs, out: Option<&Path>) -> Result<ExitCode, String> {
     if let Err(e) = crate::outputs::write_trace_outputs(&cell, &dir) {
         eprintln!("nerve supervisor: no time series or plots: {e}");
     }
+    let realtime = cell.timing.mode == LoopMode::Realtime;
+    let hists = supervision.histograms();
+    let curves: Vec<(&str, Vec<(f64, u64)>)> = HISTOGRAMS
+        .iter()
+        .enumerate()
+        .filter(|(_, name)| realtime || !matches!(**name, "wake_latency" | "cycle_period"))
+        .map(|(i, name)| (*name, hists.percentile_curve(i)))
+        .collect();
     let latency: Vec<LatencyCurve> = curves
         .iter()
         .map(|(name, points)| LatencyCurve { name, points })
@@ -112,8 +179,14 @@ pub fn run(args: &CellArgs, out: Option<&Path>) -> Result<ExitCode, String> {
     let path = dir.join("summary.json");
     std::fs::write(&path, summary.to_json())
         .map_err(|e| format!("cannot write {}: {e}", path.display()))?;
-    let status = json!({ "cycle_allocations": cycle_allocations });
-    let _ = std::fs::write(dir.join("supervisor-status.json"), status.to_string());
+    write_json(
+        &dir,
+        "supervisor-status.json",
+        &SupervisorStatus {
+            cycle_allocations: outcome.cycle_allocations,
+            recording_gaps: outcome.recording_gaps,
+        },
+    )?;
     eprintln!("nerve supervisor: summary written to {}", path.display());
     Ok(if summary.safe_stop.is_some() {
         ExitCode::from(2)
@@ -124,394 +197,371 @@ pub fn run(args: &CellArgs, out: Option<&Path>) -> Result<ExitCode, String> {
     })
 }
 
-/// The loop. Returns the summary and the allocations its per-sample work made.
+/// How the loop ended, as facts.
+struct LoopOutcome {
+    cycle_allocations: Option<u64>,
+    recording_gaps: u64,
+    end: End,
+}
+
+enum End {
+    /// The plant's last sample arrived.
+    PlantEnded,
+    Signal,
+    /// No state at all within the start timeout.
+    NoPlant,
+    /// No state for the plant timeout once running (recorded as a stop).
+    PlantSilent,
+}
+
+/// Queues a sample for the recorder; a full queue is a recording gap. In lockstep, where
+/// nothing waits on the clock, the loop waits for room instead, so the recording is whole.
+fn enqueue<T>(queue: &SyncSender<T>, mut sample: T, lockstep: bool, gaps: &mut u64) {
+    loop {
+        match queue.try_send(sample) {
+            Ok(()) | Err(TrySendError::Disconnected(_)) => return,
+            Err(TrySendError::Full(back)) if lockstep => {
+                sample = back;
+                std::thread::yield_now();
+            }
+            Err(TrySendError::Full(_)) => {
+                *gaps += 1;
+                return;
+            }
+        }
+    }
+}
+
 fn supervise(
     cell: &CellConfig,
     ports: &Ports,
-    dir: &Path,
-    sender: &SyncSender<Record>,
+    sup: &mut Supervision,
+    queues: Queues,
+    spare: IntervalSet,
     stop: &std::sync::atomic::AtomicBool,
-) -> Result<(Summary, u64, LatencyCurves), String> {
-    let n = cell.joints();
-    let rate = cell.timing.rate_hz;
-    let robot = cell.plant_robot();
-    let mut evaluator = ErrorEvaluator::new(cell);
-    let mut metrics =
-        MetricsAccumulator::new(n, cell.timing.duration_s, cell.output.settle_tolerance);
-    let mut checker = BoundChecker::from_config(cell);
-    let mut hists = TimingHistograms::new(&HISTOGRAMS);
-    let start_unix = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map(|d| d.as_secs_f64())
-        .unwrap_or(0.0);
-    let mut logs = IntervalLogs::create(dir, &HISTOGRAMS, start_unix)
-        .map_err(|e| format!("cannot create the interval logs: {e}"))?;
-    let interval_ns = (cell.supervisor.histogram_interval_s * 1e9) as u64;
+) -> LoopOutcome {
+    let lockstep = cell.timing.mode == LoopMode::Lockstep;
     let wait = Wait::for_process(cell, &cell.timing.supervisor);
-    let realtime = cell.timing.mode == LoopMode::Realtime;
-    let (mut q, mut dq) = (DVector::zeros(n), DVector::zeros(n));
-
-    let mut pending: Option<(f64, f64)> = None;
-    let mut expected_seq = 0u64;
-    let (mut received, mut lost, mut published, mut recording_gaps) = (0u64, 0u64, 0u64, 0u64);
-    let mut last_wake: Option<(u64, u64)> = None;
-    let mut misses = 0u64;
-    let mut safe_stop: Option<SafeStop> = None;
+    let interval_ns = secs_to_ns(cell.supervisor.histogram_interval_s);
+    let start_timeout_ns = secs_to_ns(cell.timing.start_timeout_s);
+    let plant_timeout_ns = plant_timeout_ns(cell);
+    let mut allocations = AllocationCounter::new();
+    let mut gaps = 0u64;
+    let mut spare = Some(spare);
     let mut flight_saved = false;
-    let mut ended = false;
-    let mut error = None;
-    let mut allocs = 0u64;
-    let mut processed = 0u64;
     let started_ns = now_ns();
-    let (mut last_state_ns, mut next_interval_ns, mut interval_index) =
-        (0u64, started_ns + interval_ns, 0u64);
-    let mut last_e = 0.0;
-    let send = |r: Record, gaps: &mut u64| {
-        if let Err(TrySendError::Full(_)) = sender.try_send(r) {
-            *gaps += 1;
-        }
-    };
-
-    while !ended {
+    let (mut last_state_ns, mut next_interval_ns, mut interval) =
+        (None::<u64>, started_ns + interval_ns, 0u64);
+    let end = loop {
         if stopped(stop) {
-            error = Some("stopped by a signal before the plant ended the run".to_string());
-            break;
+            break End::Signal;
         }
         let now = now_ns();
-        let silent_since = if last_state_ns == 0 {
-            started_ns
-        } else {
-            last_state_ns
-        };
-        let patience = if last_state_ns == 0 {
-            (cell.timing.start_timeout_s * 1e9) as u64
-        } else {
-            PLANT_SILENT_NS
-        };
-        if now.saturating_sub(silent_since) > patience {
-            error = Some(format!(
-                "no state from the plant for {:.1} s: the plant is gone",
-                patience as f64 / 1e9
-            ));
-            break;
+        match last_state_ns {
+            None if now.saturating_sub(started_ns) > start_timeout_ns => break End::NoPlant,
+            Some(at) if now.saturating_sub(at) > plant_timeout_ns => {
+                sup.plant_silent(plant_timeout_ns as f64 / 1e6);
+                let _ = queues.flight.try_send(());
+                break End::PlantSilent;
+            }
+            _ => {}
         }
         if now >= next_interval_ns {
-            let _ = logs.write_interval(
-                &mut hists,
-                interval_index as f64 * cell.supervisor.histogram_interval_s,
-                cell.supervisor.histogram_interval_s,
-            );
-            interval_index += 1;
+            hand_over_interval(sup, &queues, &mut spare, interval);
+            interval += 1;
             next_interval_ns += interval_ns;
-            eprintln!(
-                "nerve supervisor: t = {:5.1} s  {:>7} cycles  {} misses  |e| = {:.3e} {}{}",
-                expected_seq as f64 / rate,
-                expected_seq,
-                misses,
-                last_e,
-                if cell.controller.space == Space::Task {
-                    "m"
-                } else {
-                    "rad"
-                },
-                if safe_stop.is_some() {
-                    "  SAFE STOP"
-                } else {
-                    ""
-                }
-            );
         }
+        let mut ended = false;
         // The poll does all the work; the result only ends the wait early.
         let _ = wait.until(
             now_ns() + 5_000_000,
             || {
-                // Connections are set up lazily on the first receives: count from cycle 10 on,
-                // decided before this batch so a first batch of many states is not counted.
-                let counting = processed > 10;
-                let before = allocations();
                 let mut any = false;
                 while let Ok(Some(t)) = ports.receive_torque() {
                     any = true;
-                    hists.record(COMPUTE, t.compute_ns);
-                    send(Record::Torque(t), &mut recording_gaps);
+                    if sup.on_torque(&t) {
+                        enqueue(&queues.torques, t, lockstep, &mut gaps);
+                    }
                 }
                 while let Ok(Some(t)) = ports.receive_telemetry() {
                     any = true;
-                    send(Record::Telemetry(t), &mut recording_gaps);
+                    if sup.on_telemetry(&t) {
+                        enqueue(&queues.telemetry, t, lockstep, &mut gaps);
+                    }
                 }
                 while let Ok(Some(s)) = ports.receive_state() {
                     any = true;
-                    last_state_ns = now_ns();
-                    received += 1;
-                    if s.seq > expected_seq {
-                        lost += s.seq - expected_seq;
+                    last_state_ns = Some(now_ns());
+                    let outcome = sup.on_state(&s);
+                    if outcome != StateOutcome::Rejected {
+                        enqueue(&queues.states, s, lockstep, &mut gaps);
                     }
-                    expected_seq = s.seq + 1;
-                    published = s.seq + 1;
-                    misses = s.misses;
-                    send(Record::State(s), &mut recording_gaps);
-                    // The tick before this one is complete now: its torque is in this sample.
-                    if let Some((t, e)) = pending.take() {
-                        metrics.push(t, e, &s.tau_applied[..n]);
+                    if sup.stopped() && !flight_saved {
+                        flight_saved = queues.flight.try_send(()).is_ok();
                     }
-                    if realtime && s.wake_ns != 0 {
-                        hists.record(WAKE, s.wake_ns.saturating_sub(s.scheduled_ns));
-                        if let Some((seq, wake)) = last_wake
-                            && seq + 1 == s.seq
-                        {
-                            hists.record(PERIOD, s.wake_ns.saturating_sub(wake));
+                    match outcome {
+                        StateOutcome::Verdict(mut v) => {
+                            v.t_ns = now_ns();
+                            if ports.publish_verdict(&v).is_err() {
+                                gaps += 1;
+                            }
+                            enqueue(&queues.verdicts, v, lockstep, &mut gaps);
                         }
-                        last_wake = Some((s.seq, s.wake_ns));
+                        StateOutcome::Ended => {
+                            ended = true;
+                            break;
+                        }
+                        StateOutcome::Rejected => {}
                     }
-                    if s.roundtrip_ns != 0 {
-                        hists.record(ROUNDTRIP, s.roundtrip_ns);
-                    }
-                    if s.flags & flags::SAFE_STOP != 0 && safe_stop.is_none() {
-                        let reason = StopReason::from_wire(s.stop_reason);
-                        let detail = match checker.latched() {
-                            Some(v) if v.seq == s.stop_seq => v.describe(),
-                            _ => format!("latched by the plant: {}", reason.name()),
-                        };
-                        safe_stop = Some(SafeStop {
-                            reason: reason.name().into(),
-                            seq: s.stop_seq,
-                            t_s: s.stop_seq as f64 / rate,
-                            detail,
-                        });
-                    }
-                    if safe_stop.is_some() && !flight_saved {
-                        send(Record::SafeStop, &mut recording_gaps);
-                        flight_saved = true;
-                    }
-                    if s.flags & flags::END != 0 {
-                        ended = true;
-                        break;
-                    }
-                    let t = s.seq as f64 / rate;
-                    q.as_mut_slice().copy_from_slice(&s.q[..n]);
-                    dq.as_mut_slice().copy_from_slice(&s.dq[..n]);
-                    let e = evaluator.evaluate(t, &robot, &q, &dq);
-                    last_e = e;
-                    pending = Some((t, e));
-                    let violation = checker
-                        .check(s.seq, t, e, &s.q[..n], &s.dq[..n], &s.tau_applied[..n])
-                        .copied();
-                    let mut verdict = VerdictSample {
-                        seq: s.seq,
-                        t_ns: now_ns(),
-                        ..Default::default()
-                    };
-                    if let Some(v) = violation {
-                        verdict.stop_reason = match v.kind {
-                            BoundKind::TrackingError => StopReason::TrackingError,
-                            BoundKind::JointPosition => StopReason::JointPosition,
-                            BoundKind::JointVelocity => StopReason::JointVelocity,
-                            BoundKind::Torque => StopReason::Torque,
-                        } as u32;
-                        verdict.index = v.index as u32;
-                        verdict.stop_seq = v.seq;
-                        verdict.value = v.value;
-                        verdict.bound = v.bound;
-                    }
-                    if ports.publish_verdict(&verdict).is_err() {
-                        recording_gaps += 1;
-                    }
-                    send(Record::Verdict(verdict), &mut recording_gaps);
-                    processed += 1;
-                }
-                if counting {
-                    allocs += allocations() - before;
                 }
                 any.then_some(())
             },
             |_| {},
         );
-    }
-    // The last tick's torque comes with the END sample; a run cut short keeps its last error.
-    if let Some((t, e)) = pending.take() {
-        metrics.push(t, e, &[0.0; nerve_ipc::MAX_JOINTS][..n]);
-    }
-    let _ = logs.write_interval(
-        &mut hists,
-        interval_index as f64 * cell.supervisor.histogram_interval_s,
-        cell.supervisor.histogram_interval_s,
-    );
-    let _ = logs.flush();
-
-    let space = match cell.controller.space {
-        Space::Task => "task",
-        Space::Joint => "joint",
+        // iceoryx2 connects lazily on the first samples: count from the tenth state on.
+        if sup.states_received() > WARMUP_CYCLES {
+            allocations.start();
+        }
+        if ended {
+            break End::PlantEnded;
+        }
     };
-    let mut timing = hists.summary();
+    let cycle_allocations = allocations.count();
+    hand_over_interval(sup, &queues, &mut spare, interval);
+    LoopOutcome {
+        cycle_allocations,
+        recording_gaps: gaps,
+        end,
+    }
+}
+
+/// Ends an interval: its histograms go to the recorder and the loop records on into the
+/// empty spare. Without a spare (the recorder has not returned the last one) the interval
+/// goes on, and the next one written covers both. Moves and swaps only: no allocation.
+fn hand_over_interval(
+    sup: &mut Supervision,
+    queues: &Queues,
+    spare: &mut Option<IntervalSet>,
+    index: u64,
+) {
+    if spare.is_none() {
+        *spare = queues.returned.try_recv().ok();
+    }
+    let Some(mut set) = spare.take() else {
+        return;
+    };
+    sup.histograms().swap_intervals(&mut set);
+    let sent = queues.intervals.try_send(Interval {
+        set,
+        index,
+        progress: sup.progress(),
+    });
+    if let Err(TrySendError::Full(back) | TrySendError::Disconnected(back)) = sent {
+        let mut set = back.set;
+        sup.histograms().swap_intervals(&mut set);
+        *spare = Some(set);
+    }
+}
+
+fn summarise(cell: &CellConfig, sup: &Supervision, o: &LoopOutcome) -> Summary {
+    let realtime = cell.timing.mode == LoopMode::Realtime;
+    let mut timing = sup.histogram_summary();
     if !realtime {
         timing.remove("wake_latency");
         timing.remove("cycle_period");
     }
-    if recording_gaps > 0 {
+    let last = sup.last_state();
+    let mut error = match o.end {
+        End::PlantEnded | End::PlantSilent => None,
+        End::Signal => Some("stopped by a signal before the plant ended the run".to_string()),
+        End::NoPlant => Some(format!(
+            "no plant in namespace {} after {} s (loop.start_timeout_s)",
+            cell.namespace(),
+            cell.timing.start_timeout_s
+        )),
+    };
+    if o.recording_gaps > 0 {
         error.get_or_insert(format!(
-            "the recording lost {recording_gaps} samples (writer queue full)"
+            "the recording lost {} samples (recorder queue full)",
+            o.recording_gaps
         ));
     }
-    let summary = Summary {
+    let metrics = sup.metrics();
+    Summary {
         cell: cell.name.clone(),
-        mode: if realtime { "realtime" } else { "lockstep" }.into(),
-        rate_hz: rate,
+        mode: cell.timing.mode.name().into(),
+        rate_hz: cell.timing.rate_hz,
         duration_s: cell.timing.duration_s,
         cycles: metrics.ticks() as u64,
-        controller: controller_name(cell),
-        tracking: metrics.tracking(space),
+        controller: cell.controller.kind.name().into(),
+        tracking: metrics.tracking(cell.controller.space.name()),
         torque: metrics.torque(),
         timing: Some(timing),
-        deadline_misses: Some(misses),
-        samples: Some(SampleCounts {
-            published,
-            received,
-            lost,
+        deadline_misses: Some(last.map_or(0, |s| s.misses)),
+        overruns: Some(last.map_or(0, |s| s.overruns)),
+        samples: Some(sup.samples()),
+        plant_health: last.map(|s| PlantHealth {
+            status: nerve_ipc::Codes::Health
+                .name(s.health)
+                .unwrap_or("unknown")
+                .into(),
+            incomplete_measurements: s.incomplete_measurements,
+            transport_errors: s.transport_errors,
         }),
-        safe_stop,
+        safe_stop: sup.safe_stop(),
         error,
-    };
-    // Percentile curves for latency.png (allocates: the loop is over).
-    let curves = HISTOGRAMS
-        .iter()
-        .enumerate()
-        .filter(|(_, name)| realtime || !matches!(**name, "wake_latency" | "cycle_period"))
-        .map(|(i, name)| (*name, hists.percentile_curve(i)))
-        .collect();
-    Ok((summary, allocs, curves))
+    }
 }
 
-fn slice(v: &[f64], n: usize) -> &[f64] {
-    &v[..n.min(v.len())]
-}
-
-fn to_json(r: &Record) -> Option<(&'static str, u64, u64, serde_json::Value)> {
-    Some(match r {
-        Record::State(s) => {
-            let n = s.joints as usize;
-            (
-                "/state",
-                s.t_ns,
-                s.seq,
-                json!({
-                    "seq": s.seq, "t_ns": s.t_ns, "scheduled_ns": s.scheduled_ns, "wake_ns": s.wake_ns,
-                    "roundtrip_ns": s.roundtrip_ns, "misses": s.misses, "flags": s.flags,
-                    "stop_reason": StopReason::from_wire(s.stop_reason).name(), "stop_seq": s.stop_seq,
-                    "q": slice(&s.q, n), "dq": slice(&s.dq, n), "tau_applied": slice(&s.tau_applied, n),
-                }),
-            )
-        }
-        Record::Torque(t) => {
-            let n = t.joints as usize;
-            (
-                "/torque",
-                t.t_ns,
-                t.seq,
-                json!({
-                    "seq": t.seq, "t_ns": t.t_ns, "state_received_ns": t.state_received_ns,
-                    "compute_ns": t.compute_ns, "tau": slice(&t.tau, n),
-                }),
-            )
-        }
-        Record::Telemetry(t) => {
-            let m = t.dim as usize;
-            (
-                "/telemetry",
-                t.t_ns,
-                t.seq,
-                json!({
-                    "seq": t.seq, "e": slice(&t.e, m), "r": slice(&t.r, m),
-                    "m_hat": slice(&t.m_hat, m * m), "c_hat": slice(&t.c_hat, m * m), "g_hat": slice(&t.g_hat, m),
-                    "weight_norms": t.weight_norms,
-                }),
-            )
-        }
-        Record::Verdict(v) => (
-            "/verdict",
-            v.t_ns,
-            v.seq,
-            json!({
-                "seq": v.seq, "stop_reason": StopReason::from_wire(v.stop_reason).name(), "index": v.index,
-                "stop_seq": v.stop_seq, "value": v.value, "bound": v.bound,
-            }),
-        ),
-        Record::SafeStop => return None,
-    })
-}
-
-struct Channels {
+/// One MCAP file with a channel per stream.
+struct Recording {
     recorder: McapRecorder,
     ids: [u16; 4],
 }
 
-fn open_recording(path: &Path) -> Result<Channels, String> {
-    let mut recorder = McapRecorder::create(path).map_err(|e| e.to_string())?;
-    let schema = json!({ "type": "object" });
-    let mut ids = [0u16; 4];
-    for (i, (topic, name)) in [
-        ("/state", "nerve.State"),
-        ("/torque", "nerve.Torque"),
-        ("/telemetry", "nerve.Telemetry"),
-        ("/verdict", "nerve.Verdict"),
-    ]
-    .iter()
-    .enumerate()
-    {
-        ids[i] = recorder
-            .add_channel(topic, name, &schema)
-            .map_err(|e| e.to_string())?;
-    }
-    Ok(Channels { recorder, ids })
-}
+const TOPICS: [(&str, &str); 4] = [
+    (StateSample::TOPIC, StateSample::SCHEMA),
+    (TorqueSample::TOPIC, TorqueSample::SCHEMA),
+    (TelemetrySample::TOPIC, TelemetrySample::SCHEMA),
+    (VerdictSample::TOPIC, VerdictSample::SCHEMA),
+];
 
-fn channel_index(topic: &str) -> usize {
-    match topic {
-        "/state" => 0,
-        "/torque" => 1,
-        "/telemetry" => 2,
-        _ => 3,
+impl Recording {
+    fn create(path: &Path) -> Result<Self, String> {
+        let mut recorder = McapRecorder::create(path).map_err(|e| e.to_string())?;
+        let schema = serde_json::json!({ "type": "object" });
+        let mut ids = [0u16; 4];
+        for (i, (topic, name)) in TOPICS.iter().enumerate() {
+            ids[i] = recorder
+                .add_channel(topic, name, &schema)
+                .map_err(|e| e.to_string())?;
+        }
+        Ok(Self { recorder, ids })
+    }
+
+    fn write(&mut self, r: &Recorded) -> Result<(), String> {
+        self.recorder
+            .write(self.ids[r.channel], r.t_ns, r.seq as u32, &r.value)
+            .map_err(|e| e.to_string())
     }
 }
 
-/// The writer thread: every record into recording.mcap, the last `flight_ns` of them kept in
-/// memory and saved to flight-recorder.mcap when a safe stop is announced.
-fn write_recordings(dir: &Path, records: Receiver<Record>, flight_ns: u64) -> Result<(), String> {
-    let mut main = open_recording(&dir.join("recording.mcap"))?;
-    let mut flight: VecDeque<(&'static str, u64, u64, serde_json::Value)> = VecDeque::new();
+/// A sample as recorded: its channel, time, seq and JSON.
+struct Recorded {
+    channel: usize,
+    t_ns: u64,
+    seq: u64,
+    value: serde_json::Value,
+}
+
+fn recorded<T: Fields>(channel: usize, t_ns: u64, seq: u64, sample: &T) -> Recorded {
+    Recorded {
+        channel,
+        t_ns,
+        seq,
+        value: to_json(sample),
+    }
+}
+
+/// The recorder thread: every sample into recording.mcap, the last
+/// `supervisor.flight_recorder_s` of them kept in memory and saved to flight-recorder.mcap
+/// when a stop is announced, the interval logs and the progress line once an interval.
+fn record(
+    dir: &Path,
+    cell: &CellConfig,
+    inbox: Inbox,
+    mut logs: IntervalLogs,
+) -> Result<(), String> {
+    let flight_ns = secs_to_ns(cell.supervisor.flight_recorder_s);
+    let interval_s = cell.supervisor.histogram_interval_s;
+    let unit = match cell.controller.space {
+        nerve_config::Space::Task => "m",
+        nerve_config::Space::Joint => "rad",
+    };
+    let mut main = Recording::create(&dir.join("recording.mcap"))?;
+    let mut flight: VecDeque<Recorded> = VecDeque::new();
+    let mut result = Ok(());
+    let mut keep = |r: Recorded, main: &mut Recording, flight: &mut VecDeque<Recorded>| {
+        if result.is_ok() {
+            result = main.write(&r);
+        }
+        while flight
+            .front()
+            .is_some_and(|f| r.t_ns.saturating_sub(f.t_ns) > flight_ns)
+        {
+            flight.pop_front();
+        }
+        flight.push_back(r);
+    };
     // Polls rather than blocks so the loop's try_send never has a sleeping receiver to wake
     // (a futex syscall in the control cycle).
-    loop {
-        match records.try_recv() {
-            Ok(Record::SafeStop) => {
-                let mut box_ = open_recording(&dir.join("flight-recorder.mcap"))?;
-                for (topic, t, seq, value) in &flight {
-                    let id = box_.ids[channel_index(topic)];
-                    box_.recorder
-                        .write(id, *t, *seq as u32, value)
-                        .map_err(|e| e.to_string())?;
-                }
-                box_.recorder.finish().map_err(|e| e.to_string())?;
-            }
-            Ok(r) => {
-                if let Some((topic, t, seq, value)) = to_json(&r) {
-                    let id = main.ids[channel_index(topic)];
-                    main.recorder
-                        .write(id, t, seq as u32, &value)
-                        .map_err(|e| e.to_string())?;
-                    while flight
-                        .front()
-                        .is_some_and(|(_, t0, _, _)| t.saturating_sub(*t0) > flight_ns)
-                    {
-                        flight.pop_front();
+    let mut open = true;
+    while open {
+        let mut idle = true;
+        let mut disconnected = 0;
+        macro_rules! drain {
+            ($rx:expr, $channel:expr) => {
+                loop {
+                    match $rx.try_recv() {
+                        Ok(s) => {
+                            idle = false;
+                            keep(
+                                recorded($channel, s.t_ns, s.seq, &s),
+                                &mut main,
+                                &mut flight,
+                            );
+                        }
+                        Err(TryRecvError::Empty) => break,
+                        Err(TryRecvError::Disconnected) => {
+                            disconnected += 1;
+                            break;
+                        }
                     }
-                    flight.push_back((topic, t, seq, value));
                 }
+            };
+        }
+        drain!(inbox.states, 0);
+        drain!(inbox.torques, 1);
+        drain!(inbox.telemetry, 2);
+        drain!(inbox.verdicts, 3);
+        while let Ok(mut iv) = inbox.intervals.try_recv() {
+            idle = false;
+            let start = iv.index as f64 * interval_s;
+            if let Err(e) = logs.write_interval(&mut iv.set, start, interval_s) {
+                eprintln!("nerve supervisor: interval log: {e}");
             }
-            Err(std::sync::mpsc::TryRecvError::Empty) => {
-                std::thread::sleep(std::time::Duration::from_millis(2))
+            let p = iv.progress;
+            eprintln!(
+                "nerve supervisor: t = {:5.1} s  {:>7} cycles  {} misses  {} overruns  |e| = {:.3e} {unit} (worst {:.3e}){}",
+                p.cycles as f64 / cell.timing.rate_hz,
+                p.cycles,
+                p.misses,
+                p.overruns,
+                p.last_error,
+                p.worst_error,
+                if p.stopped { "  SAFE STOP" } else { "" }
+            );
+            let _ = inbox.returned.try_send(iv.set);
+        }
+        if inbox.flight.try_recv().is_ok() {
+            idle = false;
+            let mut box_ = Recording::create(&dir.join("flight-recorder.mcap"))?;
+            for r in &flight {
+                box_.write(r)?;
             }
-            Err(std::sync::mpsc::TryRecvError::Disconnected) => break,
+            box_.recorder.finish().map_err(|e| e.to_string())?;
+        }
+        if disconnected == 4 {
+            open = false;
+        } else if idle {
+            std::thread::sleep(std::time::Duration::from_millis(2));
         }
     }
+    // The loop's last interval may have arrived with the disconnect.
+    while let Ok(mut iv) = inbox.intervals.try_recv() {
+        let _ = logs.write_interval(&mut iv.set, iv.index as f64 * interval_s, interval_s);
+    }
+    logs.flush().map_err(|e| e.to_string())?;
+    result?;
     main.recorder.finish().map_err(|e| e.to_string())
 }

@@ -16,5 +16,5 @@ mod summary;
 mod trace;
 
 pub use run_dir::create_run_dir;
-pub use summary::{SafeStop, SampleCounts, Summary, TimingSummary};
+pub use summary::{PlantHealth, SafeStop, SampleCounts, StreamCounts, Summary, TimingSummary};
 pub use trace::{Field, RowMut, Trace};

@@ -1,11 +1,11 @@
 //! The run metrics of shared/MODEL.md, with one definition for every mode.
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::trace::{Field, Trace};
 
 /// Tracking quality over a run.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct TrackingMetrics {
     /// "task" or "joint": the space e is measured in (m or rad).
     pub space: String,
@@ -20,7 +20,7 @@ pub struct TrackingMetrics {
 }
 
 /// Torque extremes and chattering.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct TorqueMetrics {
     pub max_nm: Vec<f64>,
     pub min_nm: Vec<f64>,

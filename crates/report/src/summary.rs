@@ -2,11 +2,11 @@
 
 use std::collections::BTreeMap;
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::metrics::{TorqueMetrics, TrackingMetrics};
 
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Summary {
     pub cell: String,
     /// "offline", "lockstep" or "realtime".
@@ -18,19 +18,26 @@ pub struct Summary {
     pub tracking: TrackingMetrics,
     pub torque: TorqueMetrics,
     /// Timing histograms by name (absent offline, where there is no clock to measure).
-    #[serde(skip_serializing_if = "Option::is_none")]
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub timing: Option<BTreeMap<String, TimingSummary>>,
-    #[serde(skip_serializing_if = "Option::is_none")]
+    /// Missing or late torques (realtime and lockstep).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub deadline_misses: Option<u64>,
-    #[serde(skip_serializing_if = "Option::is_none")]
+    /// Overruns of the plant's own clock: it woke more than a period late (realtime).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub overruns: Option<u64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub samples: Option<SampleCounts>,
+    /// The plant adapter's health as its last state reported it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub plant_health: Option<PlantHealth>,
     pub safe_stop: Option<SafeStop>,
     /// Why the run ended before its duration, if it did for a reason other than a safe stop.
-    #[serde(skip_serializing_if = "Option::is_none")]
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub error: Option<String>,
 }
 
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct TimingSummary {
     pub count: u64,
     pub p50_ns: u64,
@@ -40,14 +47,33 @@ pub struct TimingSummary {
     pub max_ns: u64,
 }
 
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct SampleCounts {
+    pub state: StreamCounts,
+    pub torque: StreamCounts,
+    pub telemetry: StreamCounts,
+}
+
+/// One stream at the supervisor: `published` is the publisher's own count (carried in each
+/// sample), so `lost` includes samples dropped before they reached the supervisor.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct StreamCounts {
     pub published: u64,
     pub received: u64,
     pub lost: u64,
+    /// Samples dropped for not fitting the cell (another joint count).
+    pub rejected: u64,
 }
 
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PlantHealth {
+    /// "ok", "degraded" or "faulted".
+    pub status: String,
+    pub incomplete_measurements: u64,
+    pub transport_errors: u64,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct SafeStop {
     pub reason: String,
     pub seq: u64,
@@ -58,5 +84,10 @@ pub struct SafeStop {
 impl Summary {
     pub fn to_json(&self) -> String {
         serde_json::to_string_pretty(self).expect("summary serialises")
+    }
+
+    /// Reads a summary.json back (what `nerve run` prints from).
+    pub fn from_json(text: &str) -> Result<Self, serde_json::Error> {
+        serde_json::from_str(text)
     }
 }

@@ -9,7 +9,7 @@
 
 use std::process::ExitCode;
 
-use nerve_rt::{DEFAULT_RT_STACK_BYTES, PeriodicClock, RtRequest, apply, spawn_rt_thread};
+use nerve_rt::{DEFAULT_STACK_BYTES, PeriodicClock, RtRequest, apply, spawn_normal_thread};
 
 struct Args {
     priority: u8,
@@ -67,7 +67,7 @@ fn main() -> ExitCode {
         cpu: args.cpu,
         ..Default::default()
     };
-    let worker = spawn_rt_thread("rt-report", DEFAULT_RT_STACK_BYTES, move || {
+    let worker = spawn_normal_thread("rt-report", DEFAULT_STACK_BYTES, move || {
         let (thread, _) = apply(&thread_req);
         (thread, measure(args.cycles, args.period_ns))
     });

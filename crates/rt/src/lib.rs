@@ -5,8 +5,9 @@
 //! * **Time**: [`now_ns`] reads `CLOCK_MONOTONIC` in nanoseconds. It is the
 //!   one timebase shared by every process on the machine (timestamps cross
 //!   IPC), read through the vDSO: no syscall, no allocation.
-//! * **Set-up**: [`apply`] takes an [`RtRequest`] (SCHED_FIFO priority, CPU
-//!   pin, `mlockall`, `/dev/cpu_dma_latency`) and returns an [`RtReport`]
+//! * **Set-up**: [`apply`] takes an [`RtRequest`] (SCHED_FIFO priority, set
+//!   with the thread-priority crate, CPU pin, `mlockall`,
+//!   `/dev/cpu_dma_latency`) and returns an [`RtReport`]
 //!   plus an [`RtGuard`]. It never panics and never aborts half-way: each item
 //!   ends up [`Outcome::Applied`], [`Outcome::NotRequested`] or
 //!   [`Outcome::Failed`] with the errno text and what to change (rlimit,
@@ -23,7 +24,7 @@
 //!
 //! Everything meant for the cycle itself ([`now_ns`], [`PeriodicClock::wait`],
 //! [`WaitStrategy::wait_until`]) makes no heap allocation; a test with a
-//! counting global allocator checks this. [`apply`] and [`spawn_rt_thread`]
+//! counting global allocator checks this. [`apply`] and [`spawn_normal_thread`]
 //! allocate and belong in set-up.
 //!
 //! # Scope of each setting
@@ -35,34 +36,33 @@
 //! | `lock_memory` | whole process, including future mappings  | process lifetime          |
 //! | `dma_latency` | whole machine                             | while the `RtGuard` lives |
 //!
-//! A typical process locks memory and holds the latency request from `main`
-//! *before* spawning threads, then each loop thread is started with
-//! [`spawn_rt_thread`] (small stack: `MCL_FUTURE` locks every stack in full)
-//! and calls [`apply`] with its own priority and CPU:
+//! A nerve process runs its loop on its main thread: it calls [`apply`] with
+//! the loop's priority and CPU, memory lock and latency request, and starts
+//! every other thread (a recorder, a reporter) with [`spawn_normal_thread`],
+//! which drops the new thread to normal scheduling (it would inherit
+//! SCHED_FIFO) and gives it a small stack (`MCL_FUTURE` locks every stack in
+//! full):
 //!
 //! ```no_run
-//! use nerve_rt::{DEFAULT_RT_STACK_BYTES, PeriodicClock, RtRequest, apply, spawn_rt_thread};
+//! use nerve_rt::{DEFAULT_STACK_BYTES, PeriodicClock, RtRequest, apply, spawn_normal_thread};
 //!
-//! let process = RtRequest { lock_memory: true, dma_latency: true, ..Default::default() };
-//! let (report, _guard) = apply(&process);
+//! let request = RtRequest { priority: Some(80), cpu: Some(1), lock_memory: true, dma_latency: true };
+//! let (report, _guard) = apply(&request);
 //! eprintln!("{report}");
-//! let control = spawn_rt_thread("control", DEFAULT_RT_STACK_BYTES, || {
-//!     let thread = RtRequest { priority: Some(80), cpu: Some(1), ..Default::default() };
-//!     let (report, _) = apply(&thread);
-//!     assert!(report.all_applied(), "{report}");
-//!     let mut clock = PeriodicClock::starting_now(1_000_000);
-//!     for _ in 0..1000 {
-//!         let wake = clock.wait();
-//!         // ... one control cycle; wake.latency_ns() feeds the jitter histogram
-//!     }
+//! let writer = spawn_normal_thread("writer", DEFAULT_STACK_BYTES, || {
+//!     // ... file output, off the loop thread and below its priority
 //! })?;
-//! control.join().unwrap();
+//! let mut clock = PeriodicClock::starting_now(1_000_000);
+//! for _ in 0..1000 {
+//!     let wake = clock.wait();
+//!     // ... one control cycle; wake.latency_ns() feeds the jitter histogram
+//! }
+//! writer.join().unwrap();
 //! # Ok::<(), std::io::Error>(())
 //! ```
 //!
 //! Keep the guard in a named binding (`_guard`): `let (report, _) = ...` drops
-//! it at once and releases the latency request (fine in the thread above,
-//! which requests no latency).
+//! it at once and releases the latency request.
 //!
 //! # Limits
 //!
@@ -87,5 +87,5 @@ mod wait;
 
 pub use clock::{PeriodicClock, Wake, now_ns};
 pub use setup::{Outcome, RtGuard, RtReport, RtRequest, apply};
-pub use thread::{DEFAULT_RT_STACK_BYTES, spawn_rt_thread};
+pub use thread::{DEFAULT_STACK_BYTES, spawn_normal_thread};
 pub use wait::WaitStrategy;

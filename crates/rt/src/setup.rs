@@ -152,36 +152,42 @@ fn requested(wanted: bool, f: impl FnOnce() -> Outcome) -> Outcome {
 // ---- scheduling -----------------------------------------------------------
 
 fn set_fifo(priority: u8) -> Outcome {
-    let prio = i32::from(priority);
-    // SAFETY: plain queries with a valid policy constant.
-    let (min, max) = unsafe {
-        (
-            libc::sched_get_priority_min(libc::SCHED_FIFO),
-            libc::sched_get_priority_max(libc::SCHED_FIFO),
-        )
+    use thread_priority::{
+        Error, RealtimeThreadSchedulePolicy, ThreadPriority, ThreadPriorityValue,
+        ThreadSchedulePolicy, set_thread_priority_and_policy, thread_native_id,
     };
-    if !(min..=max).contains(&prio) {
-        return Outcome::Failed(format!(
-            "SCHED_FIFO priority {priority} is out of range (valid: {min}..={max})"
-        ));
+    let policy = ThreadSchedulePolicy::Realtime(RealtimeThreadSchedulePolicy::Fifo);
+    let out_of_range = |range: std::ops::RangeInclusive<i32>| {
+        Outcome::Failed(format!(
+            "SCHED_FIFO priority {priority} is out of range (valid: {}..={})",
+            range.start(),
+            range.end()
+        ))
+    };
+    // For the real-time policies the crate's cross-platform value is the POSIX priority
+    // itself, checked against sched_get_priority_min/max.
+    let value = match ThreadPriorityValue::try_from(priority) {
+        Ok(v) if priority > 0 => v,
+        _ => return out_of_range(1..=99),
+    };
+    // Per thread (pthread_setschedparam on the calling thread), which is what we mean.
+    match set_thread_priority_and_policy(
+        thread_native_id(),
+        ThreadPriority::Crossplatform(value),
+        policy,
+    ) {
+        Ok(()) => Outcome::Applied(format!("SCHED_FIFO priority {priority}")),
+        Err(Error::PriorityNotInRange(range)) => out_of_range(range),
+        Err(Error::OS(code)) => {
+            let err = Errno::from_raw(code);
+            Outcome::Failed(format!(
+                "SCHED_FIFO priority {priority} failed: {} ({})",
+                errno_text(err),
+                fifo_hint(err)
+            ))
+        }
+        Err(e) => Outcome::Failed(format!("SCHED_FIFO priority {priority} failed: {e}")),
     }
-    // pthread_setschedparam rather than sched_setscheduler: it is explicitly
-    // per-thread, which is what we mean (POSIX says sched_setscheduler is
-    // per-process; Linux happens to apply it per-thread).
-    // SAFETY: zeroed is a valid sched_param (some libcs add padding fields).
-    let mut param: libc::sched_param = unsafe { std::mem::zeroed() };
-    param.sched_priority = prio;
-    // SAFETY: pthread_self() is the calling thread; `param` is valid.
-    let rc = unsafe { libc::pthread_setschedparam(libc::pthread_self(), libc::SCHED_FIFO, &param) };
-    if rc == 0 {
-        return Outcome::Applied(format!("SCHED_FIFO priority {priority}"));
-    }
-    let err = Errno::from_raw(rc);
-    Outcome::Failed(format!(
-        "pthread_setschedparam(SCHED_FIFO, {priority}) failed: {} ({})",
-        errno_text(err),
-        fifo_hint(err)
-    ))
 }
 
 fn fifo_hint(err: Errno) -> String {

@@ -89,8 +89,7 @@ fn fifo_priority_10_applies_as_root() {
         (report, current_policy())
     });
     println!("{report}");
-    if !Uid::effective().is_root() {
-        println!("note: not root, so SCHED_FIFO may be refused; skipping the assertion");
+    if !nerve_testkit::precondition(Uid::effective().is_root(), "root, for SCHED_FIFO") {
         return;
     }
     assert_eq!(
@@ -100,6 +99,31 @@ fn fifo_priority_10_applies_as_root() {
     );
     assert_eq!(policy, (libc::SCHED_FIFO, 10));
     assert!(report.all_applied());
+}
+
+#[test]
+fn a_helper_thread_spawned_by_a_fifo_thread_runs_under_normal_scheduling() {
+    if !nerve_testkit::precondition(Uid::effective().is_root(), "root, for SCHED_FIFO") {
+        return;
+    }
+    let (parent, child) = in_thread(|| {
+        let (report, _guard) = apply(&RtRequest {
+            priority: Some(10),
+            ..Default::default()
+        });
+        assert!(report.all_applied(), "{report}");
+        let helper = nerve_rt::spawn_normal_thread("helper", nerve_rt::DEFAULT_STACK_BYTES, || {
+            current_policy()
+        })
+        .unwrap();
+        (current_policy(), helper.join().unwrap())
+    });
+    assert_eq!(parent, (libc::SCHED_FIFO, 10));
+    assert_eq!(
+        child,
+        (libc::SCHED_OTHER, 0),
+        "it would inherit FIFO 10 otherwise"
+    );
 }
 
 #[test]
@@ -125,6 +149,12 @@ fn dma_latency_is_held_by_the_guard() {
     });
     println!("{report}");
     let present = std::path::Path::new("/dev/cpu_dma_latency").exists();
+    if !nerve_testkit::precondition(
+        present && Uid::effective().is_root(),
+        "root and /dev/cpu_dma_latency",
+    ) {
+        return;
+    }
     match (&report.dma_latency, present && Uid::effective().is_root()) {
         (Outcome::Applied(_), _) => assert!(guard.holds_dma_latency()),
         (Outcome::Failed(why), false) => {

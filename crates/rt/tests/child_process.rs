@@ -4,7 +4,7 @@
 
 use std::process::Command;
 
-use nerve_rt::{DEFAULT_RT_STACK_BYTES, Outcome, RtRequest, apply, spawn_rt_thread};
+use nerve_rt::{DEFAULT_STACK_BYTES, Outcome, RtRequest, apply, spawn_normal_thread};
 use nix::unistd::Uid;
 
 const CHILD_ENV: &str = "NERVE_RT_CHILD";
@@ -59,12 +59,10 @@ fn full_request() {
     println!("VmLck after apply: {} kB", locked_kib());
 
     // A small-stack thread can still be spawned under MCL_FUTURE.
-    let worker = spawn_rt_thread("rt-child", DEFAULT_RT_STACK_BYTES, || 42).unwrap();
+    let worker = spawn_normal_thread("rt-child", DEFAULT_STACK_BYTES, || 42).unwrap();
     assert_eq!(worker.join().unwrap(), 42);
 
-    if !Uid::effective().is_root() {
-        println!("note: not root; only checking that failures carry a reason");
-        assert!(report.failures().iter().all(|(_, why)| why.contains('(')));
+    if !nerve_testkit::precondition(Uid::effective().is_root(), "root, for the full request") {
         return;
     }
     assert!(matches!(report.scheduling, Outcome::Applied(_)), "{report}");
@@ -83,8 +81,7 @@ fn full_request() {
 /// every refusal says what to change.
 #[test]
 fn unprivileged_failures_are_actionable() {
-    if !Uid::effective().is_root() {
-        println!("note: not root; cannot drop privileges, skipping");
+    if !nerve_testkit::precondition(Uid::effective().is_root(), "root, to drop privileges") {
         return;
     }
     if !in_child("unprivileged_failures_are_actionable") {

@@ -12,7 +12,7 @@ use criterion::{Criterion, criterion_group, criterion_main};
 use nalgebra::DVector;
 use nerve_config::CellConfig;
 use nerve_control::Controller;
-use nerve_sim::{Plant, SimPlant, run_offline};
+use nerve_sim::{SimPlant, run_offline};
 
 fn config(name: &str) -> CellConfig {
     let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))

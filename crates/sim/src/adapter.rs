@@ -1,124 +1,124 @@
-//! The plant-adapter contract and the simulator behind it.
-//!
-//! An adapter is built from the cell config, `start` brings it to operation (for drives:
-//! NMT, SDO set-up, enable; for the simulator: nothing), then once per cycle `cycle` applies
-//! the torque for this period and yields the next measured state. `safe_stop` latches the stop
-//! and every later cycle executes it, whatever torque it is given: the stop must work with the
-//! controller dead. Everything a cycle needs is allocated by `start`.
+//! The simulator behind the plant-adapter contract (nerve-plant).
 
 use nalgebra::DVector;
 use nerve_config::CellConfig;
+use nerve_plant::{
+    FaultKind, Health, HealthStatus, Measurement, PlantAdapter, PlantFault, StartError,
+};
 
-use crate::plant::{Plant, PlantError, SimPlant};
-
-/// How the adapter is doing.
-#[derive(Debug, Clone, PartialEq)]
-pub enum Health {
-    Ok,
-    /// Working, with something to count (e.g. dropped frames).
-    Degraded {
-        detail: String,
-    },
-    Faulted {
-        reason: String,
-    },
-}
-
-pub trait PlantAdapter {
-    fn joints(&self) -> usize;
-    /// Brings the plant to operation; may take seconds on hardware.
-    fn start(&mut self) -> Result<(), PlantError>;
-    /// The measured state at the current tick.
-    fn state(&self) -> (&DVector<f64>, &DVector<f64>);
-    /// Applies `tau` (already clamped by the caller) over one period, or executes the stop
-    /// once one is latched; returns the torque actually applied.
-    fn cycle(&mut self, tau: &DVector<f64>) -> Result<&DVector<f64>, PlantError>;
-    /// Latches a safe stop.
-    fn safe_stop(&mut self);
-    fn is_stopped(&self) -> bool;
-    /// Whether the stop has completed (joints at rest and held).
-    fn at_rest(&self) -> bool;
-    fn health(&self) -> Health;
-}
+use crate::plant::{PlantError, SimPlant};
 
 /// The simulator as a plant adapter. Its safe stop is a brake: every joint decelerates at
-/// `plant.brake_deceleration` (the brake's saturated torque, whatever gravity and the arm's
-/// own motion do) until it stands, then the joints are held where they are.
+/// `plant.sim.brake_deceleration` (the brake's saturated torque, whatever gravity and the
+/// arm's own motion do) until it stands, then the joints are held where they are.
 pub struct SimAdapter {
     plant: SimPlant,
     deceleration: f64,
-    stopped: bool,
+    stopping: bool,
     locked: bool,
-    applied: DVector<f64>,
-    fault: Option<String>,
+    /// The command as a vector for the integrator, allocated once.
+    commanded: DVector<f64>,
+    fault: Option<PlantFault>,
 }
 
 impl SimAdapter {
     pub fn from_config(cell: &CellConfig) -> Self {
         Self {
             plant: SimPlant::from_config(cell),
-            deceleration: cell.plant.brake_deceleration,
-            stopped: false,
+            deceleration: cell.sim().brake_deceleration,
+            stopping: false,
             locked: false,
-            applied: DVector::zeros(cell.joints()),
+            commanded: DVector::zeros(cell.joints()),
             fault: None,
         }
     }
+}
 
-    pub fn plant(&self) -> &SimPlant {
-        &self.plant
+fn fault(e: PlantError) -> PlantFault {
+    let (kind, t_s) = match e {
+        PlantError::NonFiniteState { t_s } => (FaultKind::NonFiniteState, t_s),
+        PlantError::SingularInertia { t_s } => (FaultKind::SingularInertia, t_s),
+    };
+    PlantFault {
+        kind,
+        joint: None,
+        code: None,
+        t_s,
     }
 }
 
 impl PlantAdapter for SimAdapter {
+    fn kind(&self) -> &'static str {
+        nerve_config::AdapterKind::Sim.name()
+    }
+
     fn joints(&self) -> usize {
         self.plant.joints()
     }
 
-    fn start(&mut self) -> Result<(), PlantError> {
+    fn supports_lockstep(&self) -> bool {
+        true
+    }
+
+    fn start(&mut self) -> Result<(), StartError> {
         Ok(())
     }
 
-    fn state(&self) -> (&DVector<f64>, &DVector<f64>) {
-        self.plant.state()
+    fn measure(&mut self, _deadline_ns: u64) -> Result<Measurement, PlantFault> {
+        // The integrator ended the last period at this tick's state.
+        Ok(Measurement::Complete)
     }
 
-    fn cycle(&mut self, tau: &DVector<f64>) -> Result<&DVector<f64>, PlantError> {
+    fn state(&self) -> (&[f64], &[f64]) {
+        let (q, dq) = self.plant.state();
+        (q.as_slice(), dq.as_slice())
+    }
+
+    fn apply(&mut self, tau: &[f64]) -> Result<&[f64], PlantFault> {
+        if let Some(f) = self.fault {
+            return Err(f);
+        }
         if self.locked {
-            self.applied.fill(0.0);
             self.plant.hold();
-            return Ok(&self.applied);
+        } else if self.stopping {
+            self.locked = self.plant.brake_step(self.deceleration);
+        } else {
+            self.commanded.as_mut_slice().copy_from_slice(tau);
+            if let Err(e) = self.plant.step(&self.commanded) {
+                let f = fault(e);
+                self.fault = Some(f);
+                return Err(f);
+            }
         }
-        if self.stopped {
-            self.locked = self.plant.brake_step(self.deceleration, &mut self.applied);
-            return Ok(&self.applied);
-        }
-        self.applied.copy_from(tau);
-        if let Err(e) = self.plant.step(&self.applied) {
-            self.fault = Some(e.to_string());
-            return Err(e);
-        }
-        Ok(&self.applied)
+        Ok(self.plant.applied().as_slice())
     }
 
     fn safe_stop(&mut self) {
-        self.stopped = true;
+        self.stopping = true;
     }
 
-    fn is_stopped(&self) -> bool {
-        self.stopped
+    fn is_stopping(&self) -> bool {
+        self.stopping
     }
 
     fn at_rest(&self) -> bool {
         self.locked
     }
 
+    fn stop(&mut self) -> Result<(), PlantFault> {
+        // Nothing to disable: the simulated arm stays where it is.
+        Ok(())
+    }
+
     fn health(&self) -> Health {
-        match &self.fault {
-            Some(reason) => Health::Faulted {
-                reason: reason.clone(),
+        Health {
+            status: if self.fault.is_some() {
+                HealthStatus::Faulted
+            } else {
+                HealthStatus::Ok
             },
-            None => Health::Ok,
+            fault: self.fault,
+            ..Health::default()
         }
     }
 }

@@ -1,24 +1,17 @@
 //! The simulated plant: the true robot integrated with fixed-step RK4 under a zero-order-hold
-//! torque, plus the scenario (friction, disturbance torques, payload changes).
+//! torque, plus the scenario (friction, disturbance torques, payload changes) and the
+//! actuation delay of the drives it stands in for.
 //!
 //! Per control period T the applied torque is held constant and the state is advanced in
 //! `substeps` RK4 steps of T / substeps. Disturbances are functions of continuous time, so
 //! the integrator sees them inside the period; payload changes are discrete and take effect
-//! at the first tick at or after their time (shared/MODEL.md's discretisation).
+//! at the first tick at or after their time (shared/MODEL.md's discretisation). With an
+//! actuation delay of d periods, the torque commanded at t_k acts over [t_k+d, t_k+d+1], as a
+//! drive in cyclic synchronous mode applies its target at the next SYNC (shared/CAN.md).
 
 use nalgebra::{DMatrix, DVector};
 use nerve_config::{CellConfig, DisturbanceKind};
 use nerve_model::{Manipulator, Robot, cholesky_solve_in_place};
-
-/// The interface every plant offers the loop: the simulator here, drive adapters later.
-pub trait Plant {
-    /// Number of joints.
-    fn joints(&self) -> usize;
-    /// Measured joint angles and rates at the current tick.
-    fn state(&self) -> (&DVector<f64>, &DVector<f64>);
-    /// Applies `tau` over one period and advances to the next tick.
-    fn step(&mut self, tau: &DVector<f64>) -> Result<(), PlantError>;
-}
 
 /// Why the plant cannot go on.
 #[derive(Debug, Clone, PartialEq)]
@@ -97,6 +90,75 @@ pub struct PayloadChange {
     pub mass: f64,
 }
 
+/// The cell's payload changes in time order, applied to a robot as time passes: what the
+/// simulator does, and what rebuilding a run's true model from its recording does.
+#[derive(Debug, Clone, Default)]
+pub struct PayloadSchedule {
+    changes: Vec<PayloadChange>,
+    next: usize,
+}
+
+impl PayloadSchedule {
+    pub fn from_config(cell: &CellConfig) -> Self {
+        let mut changes: Vec<_> = cell
+            .sim()
+            .payload
+            .iter()
+            .map(|c| PayloadChange {
+                at_s: c.at_s,
+                link: c.link - 1,
+                mass: c.mass,
+            })
+            .collect();
+        changes.sort_by(|a, b| a.at_s.total_cmp(&b.at_s));
+        Self { changes, next: 0 }
+    }
+
+    /// Applies to `robot` every change due by `t_s` not applied yet.
+    pub fn apply_due(&mut self, t_s: f64, robot: &mut Robot) {
+        while let Some(change) = self.changes.get(self.next) {
+            if change.at_s > t_s {
+                break;
+            }
+            robot.set_link_mass(change.link, change.mass);
+            self.next += 1;
+        }
+    }
+}
+
+/// The torques commanded but not yet acting: a ring of d periods, allocated once.
+#[derive(Debug, Clone)]
+struct DelayLine {
+    slots: Vec<DVector<f64>>,
+    next: usize,
+}
+
+impl DelayLine {
+    fn new(periods: usize, joints: usize) -> Self {
+        Self {
+            slots: vec![DVector::zeros(joints); periods],
+            next: 0,
+        }
+    }
+
+    /// The torque that acts over the coming period if `commanded` is sent now.
+    fn due<'a>(&'a self, commanded: &'a DVector<f64>) -> &'a DVector<f64> {
+        self.slots.get(self.next).unwrap_or(commanded)
+    }
+
+    /// Sends `commanded`; writes the torque acting over the coming period into `acting`.
+    fn push(&mut self, commanded: &DVector<f64>, acting: &mut DVector<f64>) {
+        match self.slots.get_mut(self.next) {
+            None => acting.copy_from(commanded),
+            Some(slot) => {
+                acting.copy_from(slot);
+                slot.copy_from(commanded);
+                self.next = (self.next + 1) % self.slots.len();
+            }
+        }
+    }
+}
+
 #[derive(Debug, Clone)]
 pub struct SimPlant {
     robot: Robot,
@@ -108,9 +170,10 @@ pub struct SimPlant {
     viscous: Vec<f64>,
     coulomb: Vec<f64>,
     disturbances: Vec<Disturbance>,
-    /// Sorted by time; `next_payload` indexes the first not yet applied.
-    payloads: Vec<PayloadChange>,
-    next_payload: usize,
+    payloads: PayloadSchedule,
+    delay: DelayLine,
+    /// The torque that acted over the last period.
+    applied: DVector<f64>,
     scratch: Rk4Scratch,
 }
 
@@ -128,16 +191,16 @@ impl SimPlant {
     /// The plant of a validated cell config, at its initial state (t = 0).
     pub fn from_config(cell: &CellConfig) -> Self {
         let n = cell.joints();
-        let p = &cell.plant;
+        let sim = cell.sim();
         let friction =
             |pick: fn(&nerve_config::FrictionConfig) -> &Option<nerve_config::PerAxis>| {
-                p.friction
+                sim.friction
                     .as_ref()
                     .and_then(|f| pick(f).as_ref())
                     .map(|v| v.resolve(n))
                     .unwrap_or_else(|| vec![0.0; n])
             };
-        let disturbances = p
+        let disturbances = sim
             .disturbance
             .iter()
             .map(|d| {
@@ -161,16 +224,6 @@ impl SimPlant {
                 }
             })
             .collect();
-        let mut payloads: Vec<_> = p
-            .payload
-            .iter()
-            .map(|c| PayloadChange {
-                at_s: c.at_s,
-                link: c.link - 1,
-                mass: c.mass,
-            })
-            .collect();
-        payloads.sort_by(|a, b| a.at_s.total_cmp(&b.at_s));
         let q0 = DVector::from_column_slice(&cell.robot.q0);
         let dq0 = cell
             .robot
@@ -178,11 +231,18 @@ impl SimPlant {
             .as_deref()
             .map(DVector::from_column_slice)
             .unwrap_or_else(|| DVector::zeros(n));
-        let mut plant = Self::new(cell.plant_robot(), q0, dq0, cell.timing.rate_hz, p.substeps);
+        let mut plant = Self::new(
+            cell.plant_robot(),
+            q0,
+            dq0,
+            cell.timing.rate_hz,
+            sim.substeps,
+        );
         plant.viscous = friction(|f| &f.viscous);
         plant.coulomb = friction(|f| &f.coulomb);
         plant.disturbances = disturbances;
-        plant.payloads = payloads;
+        plant.payloads = PayloadSchedule::from_config(cell);
+        plant.delay = DelayLine::new(sim.actuation_delay_cycles as usize, n);
         plant.apply_due_payloads();
         plant
     }
@@ -207,8 +267,9 @@ impl SimPlant {
             viscous: vec![0.0; n],
             coulomb: vec![0.0; n],
             disturbances: Vec::new(),
-            payloads: Vec::new(),
-            next_payload: 0,
+            payloads: PayloadSchedule::default(),
+            delay: DelayLine::new(0, n),
+            applied: v(),
             scratch: Rk4Scratch {
                 kq: [v(), v(), v(), v()],
                 kdq: [v(), v(), v(), v()],
@@ -236,9 +297,10 @@ impl SimPlant {
 
     /// One period of braking: every joint's rate moves towards zero by at most
     /// `deceleration * T` (a brake's saturated torque), the angle follows the trapezoid of the
-    /// rates. Writes the torque that produces this motion (inverse dynamics) into `tau`.
-    /// Returns true once every joint stands.
-    pub fn brake_step(&mut self, deceleration: f64, tau: &mut DVector<f64>) -> bool {
+    /// rates. The torque that produces this motion (inverse dynamics) becomes
+    /// [`applied`](Self::applied). Returns true once every joint stands.
+    pub fn brake_step(&mut self, deceleration: f64) -> bool {
+        let tau = &mut self.applied;
         let period = 1.0 / self.rate_hz;
         let step = deceleration * period;
         let s = &mut self.scratch;
@@ -258,22 +320,30 @@ impl SimPlant {
         self.dq.iter().all(|v| *v == 0.0)
     }
 
-    /// One period with the joints locked (a brake holding them): the arm does not move.
+    /// One period with the joints locked (a brake holding them): the arm does not move and
+    /// the motors apply nothing.
     pub fn hold(&mut self) {
         self.dq.fill(0.0);
+        self.applied.fill(0.0);
         self.tick += 1;
         self.apply_due_payloads();
     }
 
     fn apply_due_payloads(&mut self) {
         let now = self.time_s();
-        while let Some(change) = self.payloads.get(self.next_payload) {
-            if change.at_s > now {
-                break;
-            }
-            self.robot.set_link_mass(change.link, change.mass);
-            self.next_payload += 1;
-        }
+        self.payloads.apply_due(now, &mut self.robot);
+    }
+
+    /// The torque that will act over the coming period when `commanded` is sent now: the
+    /// command itself, or with an actuation delay the one sent d periods ago.
+    pub fn due_torque<'a>(&'a self, commanded: &'a DVector<f64>) -> &'a DVector<f64> {
+        self.delay.due(commanded)
+    }
+
+    /// The torque that acted over the last period (after the delay; the brake's while
+    /// braking).
+    pub fn applied(&self) -> &DVector<f64> {
+        &self.applied
     }
 
     /// ddq = M^-1 (tau + d(t) - friction(dq) - C dq - G) at (t, q, dq), into `ddq`.
@@ -311,16 +381,20 @@ impl SimPlant {
     }
 }
 
-impl Plant for SimPlant {
-    fn joints(&self) -> usize {
+impl SimPlant {
+    pub fn joints(&self) -> usize {
         self.robot.dof()
     }
 
-    fn state(&self) -> (&DVector<f64>, &DVector<f64>) {
+    /// Joint angles and rates at the current tick.
+    pub fn state(&self) -> (&DVector<f64>, &DVector<f64>) {
         (&self.q, &self.dq)
     }
 
-    fn step(&mut self, tau: &DVector<f64>) -> Result<(), PlantError> {
+    /// Sends `commanded` and advances one period under the torque that acts now (see
+    /// [`due_torque`](Self::due_torque)), held constant over the period.
+    pub fn step(&mut self, commanded: &DVector<f64>) -> Result<(), PlantError> {
+        self.delay.push(commanded, &mut self.applied);
         let t0 = self.time_s();
         let h = 1.0 / (self.rate_hz * self.substeps as f64);
         let Self {
@@ -330,9 +404,11 @@ impl Plant for SimPlant {
             viscous,
             coulomb,
             disturbances,
+            applied: tau,
             scratch: s,
             ..
         } = self;
+        let tau = &*tau;
         for sub in 0..self.substeps {
             let t = t0 + sub as f64 * h;
             // Stage i evaluates at (t + c_i h, y + a_i h k_{i-1}) with c = a = (0, 1/2, 1/2, 1).

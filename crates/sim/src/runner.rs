@@ -1,6 +1,7 @@
 //! The offline runner: controller and simulated plant coupled in one process, tick by tick,
 //! with the same discretisation the real-time processes use (state s_k at t_k = k T, torque
-//! tau_k computed from it, held over [t_k, t_k+1]).
+//! tau_k computed from it, clamped to `robot.torque_limit` as the real-time plant does, and
+//! held over [t_k+d, t_k+d+1] for an actuation delay of d periods).
 
 use nalgebra::{DMatrix, DVector};
 use nerve_config::{CellConfig, Space};
@@ -8,7 +9,9 @@ use nerve_control::{Controller, ErrorEvaluator, Telemetry};
 use nerve_model::{Manipulator, task_space_dynamics};
 use nerve_report::{Field, Trace};
 
-use crate::plant::{Plant, PlantError, SimPlant};
+use nerve_plant::TorqueLimit;
+
+use crate::plant::{PlantError, SimPlant};
 
 /// Why an offline run stopped early.
 #[derive(Debug, Clone, PartialEq)]
@@ -46,7 +49,7 @@ pub struct OfflineRun {
     pub error: Option<RunError>,
 }
 
-/// The measured state of tick k and the torque answering it.
+/// The measured state of tick k and the torque acting over [t_k, t_k+1].
 #[derive(Clone, Copy)]
 pub struct Tick<'a> {
     pub t: f64,
@@ -152,6 +155,7 @@ pub fn run_offline(
     let mut plant = SimPlant::from_config(cell);
     let mut controller = Controller::from_config(cell);
     let mut recorder = TickRecorder::new(cell);
+    let limit = TorqueLimit::from_cell(cell);
     let mut trace = Trace::with_capacity(cell.joints(), cell.space_dim(), cycles as usize);
     let mut tau = DVector::zeros(cell.joints());
     let mut error = None;
@@ -163,6 +167,7 @@ pub fn run_offline(
             error = Some(RunError::NonFiniteTorque { t_s: t, joint });
             break;
         }
+        limit.clamp(tau.as_mut_slice());
         recorder.record(
             &mut trace,
             plant.robot(),
@@ -170,7 +175,7 @@ pub fn run_offline(
                 t,
                 q,
                 dq,
-                tau: &tau,
+                tau: plant.due_torque(&tau),
             },
             controller.telemetry(),
         );

@@ -8,7 +8,7 @@ use nalgebra::DVector;
 use nerve_config::CellConfig;
 use nerve_control::Controller;
 use nerve_report::Trace;
-use nerve_sim::{Plant, SimPlant, Tick, TickRecorder};
+use nerve_sim::{SimPlant, Tick, TickRecorder};
 
 #[global_allocator]
 static GLOBAL: CountingAllocator = CountingAllocator;

@@ -6,7 +6,7 @@ use nalgebra::{DMatrix, DVector};
 use nerve_config::CellConfig;
 use nerve_model::{LinkShape, Manipulator, PlanarChain, PlanarLink, Robot, TwoLinkArm};
 use nerve_report::{Field, Trace, metrics};
-use nerve_sim::{Plant, SimPlant, run_offline};
+use nerve_sim::{SimPlant, run_offline};
 
 fn config(name: &str) -> CellConfig {
     let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
@@ -74,9 +74,12 @@ fn energy_is_conserved_without_torque_or_friction() {
 #[test]
 fn viscous_friction_dissipates_energy() {
     let mut cell = config("paper-two-link.toml");
-    cell.plant.friction = Some(nerve_config::FrictionConfig {
-        viscous: Some(nerve_config::PerAxis::All(2.0)),
-        coulomb: Some(nerve_config::PerAxis::All(0.5)),
+    cell.plant.sim = Some(nerve_config::SimConfig {
+        friction: Some(nerve_config::FrictionConfig {
+            viscous: Some(nerve_config::PerAxis::All(2.0)),
+            coulomb: Some(nerve_config::PerAxis::All(0.5)),
+        }),
+        ..cell.sim().clone()
     });
     cell.robot.gravity = 0.0;
     cell.robot.dq0 = Some(vec![2.0, -1.0]);
@@ -173,9 +176,65 @@ fn offline_runs_are_deterministic() {
 #[test]
 fn an_unstable_loop_ends_with_an_error_and_keeps_its_trace() {
     let mut cell = config("paper-two-link-pd.toml");
-    // A derivative gain far beyond the discrete-time limit at 1 kHz.
+    // A derivative gain far beyond the discrete-time limit at 1 kHz, and no torque limit to
+    // keep the arm within reach.
     cell.controller.kd = Some(nerve_config::PerAxis::All(1e6));
+    cell.robot.torque_limit = None;
     let run = run_offline(&cell, 0, |_, _| {});
     assert!(run.error.is_some());
     assert!(run.trace.rows() > 0 && (run.trace.rows() as u64) < cell.timing.cycles());
+}
+
+#[test]
+fn the_offline_runner_applies_the_torque_limit() {
+    let mut cell = config("paper-two-link.toml");
+    cell.robot.torque_limit = Some(nerve_config::PerAxis::Each(vec![60.0, 20.0]));
+    let run = run_offline(&cell, 0, |_, _| {});
+    assert!(run.error.is_none(), "{:?}", run.error);
+    let torque = metrics::torque(&run.trace);
+    // The paper cell asks for 251 N m on joint 1 at t = 0.037 s: the limit holds it at 60.
+    assert_eq!(torque.max_nm[0], 60.0);
+    assert!(
+        torque.max_nm[1] <= 20.0 && torque.min_nm[1] >= -20.0,
+        "{torque:?}"
+    );
+}
+
+#[test]
+fn an_actuation_delay_applies_each_torque_periods_later() {
+    let mut cell = config("paper-two-link.toml");
+    cell.plant.sim = Some(nerve_config::SimConfig {
+        actuation_delay_cycles: 2,
+        ..cell.sim().clone()
+    });
+    let mut plant = SimPlant::from_config(&cell);
+    let commands: Vec<DVector<f64>> = (1..=5)
+        .map(|i| DVector::from_vec(vec![i as f64, -(i as f64)]))
+        .collect();
+    let mut acted = Vec::new();
+    for c in &commands {
+        let due = plant.due_torque(c).clone();
+        plant.step(c).unwrap();
+        assert_eq!(
+            plant.applied(),
+            &due,
+            "due_torque foretells what step applies"
+        );
+        acted.push(plant.applied()[0]);
+    }
+    // Nothing acts before the first command has waited two periods.
+    assert_eq!(acted, [0.0, 0.0, 1.0, 2.0, 3.0]);
+}
+
+#[test]
+fn the_paper_cell_still_converges_with_one_period_of_actuation_delay() {
+    let mut cell = config("paper-two-link.toml");
+    cell.plant.sim = Some(nerve_config::SimConfig {
+        actuation_delay_cycles: 1,
+        ..cell.sim().clone()
+    });
+    let run = run_offline(&cell, 0, |_, _| {});
+    assert!(run.error.is_none(), "{:?}", run.error);
+    let worst = max_error_second_half(&cell, &run.trace);
+    assert!(worst < 1e-3, "max error over the second half {worst:e} m");
 }

@@ -198,6 +198,30 @@ impl TimingHistograms {
     pub fn names(&self) -> &[&'static str] {
         &self.names
     }
+
+    /// An empty set of interval histograms shaped like these, to trade with
+    /// [`swap_intervals`](Self::swap_intervals). Allocates: make it at set-up.
+    pub fn spare_intervals(&self) -> IntervalSet {
+        IntervalSet {
+            names: self.names.clone(),
+            hists: self.names.iter().map(|_| fixed_histogram()).collect(),
+        }
+    }
+
+    /// Hands this interval's histograms over in `spare` and goes on recording into the
+    /// (reset) ones it held: pointer swaps, no allocation, so the loop thread can end an
+    /// interval and leave the writing to another thread.
+    pub fn swap_intervals(&mut self, spare: &mut IntervalSet) {
+        for (timing, h) in self.timings.iter_mut().zip(&mut spare.hists) {
+            std::mem::swap(&mut timing.interval, h);
+        }
+    }
+}
+
+/// One interval's histograms, on their way to the interval logs.
+pub struct IntervalSet {
+    names: Vec<&'static str>,
+    hists: Vec<Histogram<u64>>,
 }
 
 /// One HdrHistogram interval log file per histogram, `<dir>/<name>.hlog`. See the
@@ -241,25 +265,26 @@ impl IntervalLogs {
     }
 
     /// Appends the interval `[interval_start_s, interval_start_s + duration_s]` (seconds since
-    /// the start time) from each of `hists`' interval histograms to its file, then resets the
-    /// interval histograms. `hists` must have the names these logs were created with.
+    /// the start time) from each histogram of `set` (handed over by
+    /// [`TimingHistograms::swap_intervals`]) to its file, then resets them, ready to be traded
+    /// back. `set` must have the names these logs were created with.
     ///
-    /// The interval histograms are reset even if a write fails, so that the next interval
+    /// The histograms are reset even if a write fails, so that the next interval
     /// holds only its own values; the first error is returned, naming its file.
     pub fn write_interval(
         &mut self,
-        hists: &mut TimingHistograms,
+        set: &mut IntervalSet,
         interval_start_s: f64,
         duration_s: f64,
     ) -> io::Result<()> {
         let our_names = self.files.iter().map(|f| f.name);
-        if !our_names.eq(hists.names.iter().copied()) {
+        if !our_names.eq(set.names.iter().copied()) {
             return Err(io::Error::new(
                 io::ErrorKind::InvalidInput,
                 format!(
                     "interval logs are for {:?} but the histograms are {:?}",
                     self.files.iter().map(|f| f.name).collect::<Vec<_>>(),
-                    hists.names
+                    set.names
                 ),
             ));
         }
@@ -267,24 +292,21 @@ impl IntervalLogs {
         let duration = seconds_to_duration("interval duration", duration_s)?;
 
         let mut result = Ok(());
-        for (file, timing) in self.files.iter_mut().zip(&mut hists.timings) {
+        for (file, h) in self.files.iter_mut().zip(&mut set.hists) {
             if result.is_ok() {
-                // A builder with nothing configured writes no header lines: it only gives
-                // access to the interval-line formatting, which borrows the file per call.
                 result = IntervalLogWriterBuilder::new()
                     .begin_log_with(&mut file.out, &mut self.serializer)
                     .and_then(|mut log| {
-                        log.write_histogram(&timing.interval, start, duration, None)
+                        log.write_histogram(h, start, duration, None)
                             .map_err(log_writer_error)
                     })
                     .map_err(|e| in_file(&file.path, e));
             }
-            timing.interval.reset();
+            h.reset();
         }
         result
     }
 
-    /// Flushes every file's buffered lines to the OS. (Dropping also flushes, but silently.)
     pub fn flush(&mut self) -> io::Result<()> {
         for file in &mut self.files {
             file.out.flush().map_err(|e| in_file(&file.path, e))?;

@@ -263,6 +263,7 @@ fn three_intervals_read_back_per_file() {
     let start_time_s = 1_700_000_000.25;
     let mut hists = TimingHistograms::new(&names);
     let mut logs = IntervalLogs::create(&dir, &names, start_time_s).unwrap();
+    let mut spare = hists.spare_intervals();
 
     // Interval k has 1000·(k+1) wake latencies around 10 µs·(k+1) and, to show empty intervals
     // are written too, cycle periods only in interval 1.
@@ -275,7 +276,9 @@ fn three_intervals_read_back_per_file() {
                 hists.record(1, 1_000_000);
             }
         }
-        logs.write_interval(&mut hists, k as f64, 1.0).unwrap();
+        // As the supervisor does it: swap on the loop thread, write elsewhere.
+        hists.swap_intervals(&mut spare);
+        logs.write_interval(&mut spare, k as f64, 1.0).unwrap();
     }
     logs.flush().unwrap();
     drop(logs);
@@ -362,14 +365,14 @@ fn bad_times_and_mismatched_histograms_are_rejected() {
     assert!(IntervalLogs::create(&dir, &NAMES, -1.0).is_err());
 
     let mut logs = IntervalLogs::create(&dir, &NAMES, 1_700_000_000.0).unwrap();
-    let mut other = TimingHistograms::new(&["wake_latency"]);
+    let mut other = TimingHistograms::new(&["wake_latency"]).spare_intervals();
     let err = logs.write_interval(&mut other, 0.0, 1.0).unwrap_err();
     assert_eq!(err.kind(), std::io::ErrorKind::InvalidInput);
 
-    let mut hists = TimingHistograms::new(&NAMES);
-    let err = logs.write_interval(&mut hists, -1.0, 1.0).unwrap_err();
+    let mut set = TimingHistograms::new(&NAMES).spare_intervals();
+    let err = logs.write_interval(&mut set, -1.0, 1.0).unwrap_err();
     assert_eq!(err.kind(), std::io::ErrorKind::InvalidInput);
-    logs.write_interval(&mut hists, 0.0, 1.0).unwrap();
+    logs.write_interval(&mut set, 0.0, 1.0).unwrap();
     logs.flush().unwrap();
     fs::remove_dir_all(&dir).unwrap();
 }

@@ -57,6 +57,11 @@ fn record_never_allocates() {
     });
     assert_eq!(n, 0, "record() allocated {n} times");
 
+    // Ending an interval on the loop thread is a swap, not a copy.
+    let mut spare = hists.spare_intervals();
+    let swapped = allocations_in(|| hists.swap_intervals(&mut spare));
+    assert_eq!(swapped, 0);
+
     let summary = hists.summary();
     let total: u64 = summary.values().map(|s| s.count).sum();
     assert_eq!(total, 80_000, "every in-range record was counted");

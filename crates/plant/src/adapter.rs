@@ -1,0 +1,202 @@
+//! The plant-adapter contract.
+
+use std::fmt;
+
+/// What drives the joints: the simulator, or drives on a bus.
+///
+/// Lifecycle: built from the cell config (allocation allowed), [`start`](Self::start) (may
+/// take seconds; everything the cycle needs is allocated by its end), then once per tick
+/// [`measure`](Self::measure) and [`apply`](Self::apply), neither of which may allocate,
+/// log or block beyond the deadline it is given; finally [`stop`](Self::stop).
+pub trait PlantAdapter {
+    /// The config's name for this adapter ("sim", "cia402").
+    fn kind(&self) -> &'static str;
+
+    fn joints(&self) -> usize;
+
+    /// Whether the adapter can run without a clock (lockstep). Only a simulator can: drives
+    /// move in real time whatever the loop does.
+    fn supports_lockstep(&self) -> bool;
+
+    /// Brings the plant to operation (drives: NMT, SDO set-up, enable).
+    fn start(&mut self) -> Result<(), StartError>;
+
+    /// Samples this tick's state, waiting at most until `deadline_ns` (CLOCK_MONOTONIC) for
+    /// it (drives: SYNC and their TPDOs; the simulator has it at once). A joint that did
+    /// not answer keeps its last value and is reported, so the policy can count the miss.
+    fn measure(&mut self, deadline_ns: u64) -> Result<Measurement, PlantFault>;
+
+    /// Joint angles and rates of the last measurement (rad, rad/s).
+    fn state(&self) -> (&[f64], &[f64]);
+
+    /// Commands `tau` (N m per joint, already clamped) for the coming period, or, once a
+    /// safe stop is latched, executes the stop whatever `tau` is. Returns the torque that
+    /// acts over the period (the simulator's delayed or braking torque, the drives' target).
+    fn apply(&mut self, tau: &[f64]) -> Result<&[f64], PlantFault>;
+
+    /// Latches the adapter's own safe stop (a brake, a drive's quick stop): every later
+    /// `apply` executes it, so the stop works with the controller dead.
+    fn safe_stop(&mut self);
+
+    fn is_stopping(&self) -> bool;
+
+    /// Whether the stop has completed: every joint at rest and held.
+    fn at_rest(&self) -> bool;
+
+    /// Disables the plant at the end of a run (drives: disable voltage).
+    fn stop(&mut self) -> Result<(), PlantFault>;
+
+    /// How the adapter is doing, read every cycle and published with the state.
+    fn health(&self) -> Health;
+}
+
+/// The outcome of one [`PlantAdapter::measure`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Measurement {
+    /// Every joint answered for this tick.
+    Complete,
+    /// This joint (from 0; the first of several) did not answer in time: its values are the
+    /// last ones it sent.
+    Missing { joint: usize },
+}
+
+/// What went wrong in a plant, in terms a simulator and a drive share.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u32)]
+pub enum FaultKind {
+    /// The simulated state became non-finite (the loop went unstable).
+    NonFiniteState = 1,
+    /// The simulated inertia matrix lost positive definiteness.
+    SingularInertia = 2,
+    /// A drive reports a fault in its statusword.
+    DriveFault = 3,
+    /// A drive sent an emergency message (EMCY).
+    Emergency = 4,
+    /// The bus failed (bus-off, error-passive, a transmit queue that stays full).
+    Bus = 5,
+}
+
+impl FaultKind {
+    pub const ALL: [FaultKind; 5] = [
+        FaultKind::NonFiniteState,
+        FaultKind::SingularInertia,
+        FaultKind::DriveFault,
+        FaultKind::Emergency,
+        FaultKind::Bus,
+    ];
+
+    pub fn code(self) -> u32 {
+        self as u32
+    }
+
+    pub fn from_code(code: u32) -> Option<Self> {
+        Self::ALL.into_iter().find(|k| k.code() == code)
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            FaultKind::NonFiniteState => "non_finite_state",
+            FaultKind::SingularInertia => "singular_inertia",
+            FaultKind::DriveFault => "drive_fault",
+            FaultKind::Emergency => "emergency",
+            FaultKind::Bus => "bus",
+        }
+    }
+}
+
+/// A plant fault: `Copy`, so latching it on the loop thread allocates nothing.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PlantFault {
+    pub kind: FaultKind,
+    /// The joint it concerns (from 0), if one.
+    pub joint: Option<usize>,
+    /// The device's own code, if any (EMCY error code, an error register).
+    pub code: Option<u32>,
+    /// Plant time, s.
+    pub t_s: f64,
+}
+
+impl fmt::Display for PlantFault {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let what = match self.kind {
+            FaultKind::NonFiniteState => {
+                "the simulated state became non-finite (the loop went unstable)"
+            }
+            FaultKind::SingularInertia => "the simulated inertia matrix is not positive definite",
+            FaultKind::DriveFault => "the drive reports a fault",
+            FaultKind::Emergency => "the drive sent an emergency message",
+            FaultKind::Bus => "the bus failed",
+        };
+        write!(f, "{what}")?;
+        if let Some(j) = self.joint {
+            write!(f, " (joint {})", j + 1)?;
+        }
+        if let Some(code) = self.code {
+            write!(f, ", code 0x{code:04X}")?;
+        }
+        write!(f, " at t = {:.4} s", self.t_s)
+    }
+}
+
+impl std::error::Error for PlantFault {}
+
+/// Why `start` failed: set-up runs once, so the message may be as rich as it needs to be.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct StartError {
+    /// The joint (from 0) it concerns, if one.
+    pub joint: Option<usize>,
+    pub message: String,
+}
+
+impl fmt::Display for StartError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self.joint {
+            Some(j) => write!(f, "joint {}: {}", j + 1, self.message),
+            None => f.write_str(&self.message),
+        }
+    }
+}
+
+impl std::error::Error for StartError {}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[repr(u32)]
+pub enum HealthStatus {
+    #[default]
+    Ok = 0,
+    /// Working, with something counted (a drive that missed a tick, a full transmit queue).
+    Degraded = 1,
+    /// Cannot go on: `Health::fault` says why.
+    Faulted = 2,
+}
+
+impl HealthStatus {
+    pub fn name(self) -> &'static str {
+        match self {
+            HealthStatus::Ok => "ok",
+            HealthStatus::Degraded => "degraded",
+            HealthStatus::Faulted => "faulted",
+        }
+    }
+
+    pub fn from_code(code: u32) -> Option<Self> {
+        [
+            HealthStatus::Ok,
+            HealthStatus::Degraded,
+            HealthStatus::Faulted,
+        ]
+        .into_iter()
+        .find(|s| *s as u32 == code)
+    }
+}
+
+/// An adapter's health: `Copy`, read every cycle.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Health {
+    pub status: HealthStatus,
+    /// Ticks whose measurement was incomplete so far.
+    pub incomplete_measurements: u64,
+    /// Transport errors so far (frames that could not be sent, error frames).
+    pub transport_errors: u64,
+    pub fault: Option<PlantFault>,
+}

@@ -1,0 +1,363 @@
+//! The supervisor's per-sample logic as a state machine: the process loop hands it every
+//! sample it receives and publishes the verdicts it returns; everything the supervisor
+//! decides and counts is here, testable with scripted samples.
+//!
+//! Per state k it evaluates the tracking error from the true kinematics and its own copy of
+//! the reference (never the controller's), checks the bounds, and answers with a verdict
+//! (its heartbeat; a latched stop rides on every later one). The torque that acted over
+//! [t_k, t_k+1] arrives in state k+1, so tick k enters the metrics then: the metrics are of
+//! what really happened, equal to the offline runner's in lockstep. It counts what each
+//! stream lost from the publishers' own sample numbers, and records the timing histograms.
+//!
+//! Nothing here allocates after [`Supervision::new`], formats or reads a clock: the stop is
+//! kept as facts and described by [`Supervision::safe_stop`] after the loop.
+
+use nalgebra::DVector;
+use nerve_config::{CellConfig, LoopMode};
+use nerve_control::ErrorEvaluator;
+use nerve_ipc::{MAX_JOINTS, StateSample, TelemetrySample, TorqueSample, VerdictSample, flags};
+use nerve_model::Robot;
+use nerve_plant::StopReason;
+use nerve_report::metrics::MetricsAccumulator;
+use nerve_report::{SafeStop, SampleCounts, StreamCounts};
+
+use crate::checks::{BoundChecker, BoundKind, Violation};
+use crate::histograms::TimingHistograms;
+
+/// The timing histograms the supervisor keeps, in this order.
+pub const HISTOGRAMS: [&str; 4] = [
+    "wake_latency",
+    "cycle_period",
+    "roundtrip",
+    "controller_compute",
+];
+const WAKE: usize = 0;
+const PERIOD: usize = 1;
+const ROUNDTRIP: usize = 2;
+const COMPUTE: usize = 3;
+
+impl BoundKind {
+    pub fn stop_reason(self) -> StopReason {
+        match self {
+            BoundKind::TrackingError => StopReason::TrackingError,
+            BoundKind::JointPosition => StopReason::JointPosition,
+            BoundKind::JointVelocity => StopReason::JointVelocity,
+            BoundKind::Torque => StopReason::Torque,
+        }
+    }
+}
+
+/// One stream's bookkeeping: what arrived, and what the publisher's own sample numbers say
+/// it sent.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct StreamCounter {
+    received: u64,
+    /// The publisher's number of the newest sample received, plus one.
+    published: u64,
+    /// Samples whose count did not fit the cell (wrong joints or dimension).
+    rejected: u64,
+}
+
+impl StreamCounter {
+    fn arrived(&mut self, index: u64) {
+        self.received += 1;
+        self.published = self.published.max(index + 1);
+    }
+
+    pub fn counts(&self) -> StreamCounts {
+        StreamCounts {
+            published: self.published,
+            received: self.received,
+            lost: self.published.saturating_sub(self.received),
+            rejected: self.rejected,
+        }
+    }
+}
+
+/// The stop the supervisor saw, as facts.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum SeenStop {
+    /// The plant latched it (its flag in a state); `Some` if it was the supervisor's own.
+    Plant {
+        reason: Option<StopReason>,
+        code: u32,
+        seq: u64,
+        own: Option<Violation>,
+    },
+    /// No state came for the plant timeout after `last_seq`.
+    PlantSilent {
+        last_seq: Option<u64>,
+        after_ms: f64,
+    },
+}
+
+/// What the loop does after a state.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum StateOutcome {
+    /// Publish this verdict.
+    Verdict(VerdictSample),
+    /// The plant's last sample: the run is over.
+    Ended,
+    /// Not a state of this cell (wrong joint count): dropped, counted.
+    Rejected,
+}
+
+/// Progress for the live line and status: plain numbers.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Progress {
+    pub cycles: u64,
+    pub misses: u64,
+    pub overruns: u64,
+    pub last_error: f64,
+    pub worst_error: f64,
+    pub stopped: bool,
+}
+
+pub struct Supervision {
+    joints: usize,
+    dim: usize,
+    rate: f64,
+    realtime: bool,
+    robot: Robot,
+    evaluator: ErrorEvaluator,
+    metrics: MetricsAccumulator,
+    checker: BoundChecker,
+    hists: TimingHistograms,
+    q: DVector<f64>,
+    dq: DVector<f64>,
+    /// Tick k's (t, e), waiting for the torque that acted over it (in state k+1).
+    pending: Option<(f64, f64)>,
+    states: StreamCounter,
+    torques: StreamCounter,
+    telemetry: StreamCounter,
+    last_wake: Option<(u64, u64)>,
+    last_state: Option<StateSample>,
+    stop: Option<SeenStop>,
+    worst_error: f64,
+    last_error: f64,
+}
+
+impl Supervision {
+    pub fn new(cell: &CellConfig) -> Self {
+        let n = cell.joints();
+        Self {
+            joints: n,
+            dim: cell.space_dim(),
+            rate: cell.timing.rate_hz,
+            realtime: cell.timing.mode == LoopMode::Realtime,
+            robot: cell.plant_robot(),
+            evaluator: ErrorEvaluator::new(cell),
+            metrics: MetricsAccumulator::new(
+                n,
+                cell.timing.duration_s,
+                cell.output.settle_tolerance,
+            ),
+            checker: BoundChecker::from_config(cell),
+            hists: TimingHistograms::new(&HISTOGRAMS),
+            q: DVector::zeros(n),
+            dq: DVector::zeros(n),
+            pending: None,
+            states: StreamCounter::default(),
+            torques: StreamCounter::default(),
+            telemetry: StreamCounter::default(),
+            last_wake: None,
+            last_state: None,
+            stop: None,
+            worst_error: 0.0,
+            last_error: 0.0,
+        }
+    }
+
+    pub fn on_torque(&mut self, t: &TorqueSample) -> bool {
+        if t.joints as usize != self.joints {
+            self.torques.rejected += 1;
+            return false;
+        }
+        self.torques.arrived(t.index);
+        self.hists.record(COMPUTE, t.compute_ns);
+        true
+    }
+
+    pub fn on_telemetry(&mut self, t: &TelemetrySample) -> bool {
+        if t.dim as usize != self.dim {
+            self.telemetry.rejected += 1;
+            return false;
+        }
+        self.telemetry.arrived(t.index);
+        true
+    }
+
+    pub fn on_state(&mut self, s: &StateSample) -> StateOutcome {
+        let n = self.joints;
+        if s.joints as usize != n {
+            self.states.rejected += 1;
+            return StateOutcome::Rejected;
+        }
+        self.states.arrived(s.index);
+        self.last_state = Some(*s);
+        // The tick before this one is complete now: its torque is in this sample.
+        if let Some((t, e)) = self.pending.take() {
+            self.metrics.push(t, e, &s.tau_applied[..n]);
+        }
+        if self.realtime && s.wake_ns != 0 {
+            self.hists
+                .record(WAKE, s.wake_ns.saturating_sub(s.scheduled_ns));
+            if let Some((seq, wake)) = self.last_wake
+                && seq + 1 == s.seq
+            {
+                self.hists.record(PERIOD, s.wake_ns.saturating_sub(wake));
+            }
+            self.last_wake = Some((s.seq, s.wake_ns));
+        }
+        if s.roundtrip_ns != 0 {
+            self.hists.record(ROUNDTRIP, s.roundtrip_ns);
+        }
+        if s.flags & flags::SAFE_STOP != 0 && self.stop.is_none() {
+            let own = self
+                .checker
+                .latched()
+                .copied()
+                .filter(|v| v.seq == s.stop_seq);
+            self.stop = Some(SeenStop::Plant {
+                reason: StopReason::from_code(s.stop_reason),
+                code: s.stop_reason,
+                seq: s.stop_seq,
+                own,
+            });
+        }
+        if s.flags & flags::END != 0 {
+            return StateOutcome::Ended;
+        }
+        let t = s.seq as f64 / self.rate;
+        self.q.as_mut_slice().copy_from_slice(&s.q[..n]);
+        self.dq.as_mut_slice().copy_from_slice(&s.dq[..n]);
+        let e = self.evaluator.evaluate(t, &self.robot, &self.q, &self.dq);
+        self.last_error = e;
+        self.worst_error = self.worst_error.max(e);
+        self.pending = Some((t, e));
+        let mut verdict = VerdictSample {
+            seq: s.seq,
+            ..Default::default()
+        };
+        if let Some(v) = self
+            .checker
+            .check(s.seq, t, e, &s.q[..n], &s.dq[..n], &s.tau_applied[..n])
+        {
+            verdict.stop_reason = v.kind.stop_reason().code();
+            verdict.index = v.index as u32;
+            verdict.stop_seq = v.seq;
+            verdict.value = v.value;
+            verdict.bound = v.bound;
+        }
+        StateOutcome::Verdict(verdict)
+    }
+
+    /// No state came for `after_ms` once the run was going: the plant is gone.
+    pub fn plant_silent(&mut self, after_ms: f64) {
+        if self.stop.is_none() {
+            self.stop = Some(SeenStop::PlantSilent {
+                last_seq: self.last_state.map(|s| s.seq),
+                after_ms,
+            });
+        }
+    }
+
+    /// Whether a stop has been seen (the plant's, or a silent plant).
+    pub fn stopped(&self) -> bool {
+        self.stop.is_some()
+    }
+
+    pub fn plant_is_silent(&self) -> bool {
+        matches!(self.stop, Some(SeenStop::PlantSilent { .. }))
+    }
+
+    pub fn states_received(&self) -> u64 {
+        self.states.received
+    }
+
+    pub fn histograms(&mut self) -> &mut TimingHistograms {
+        &mut self.hists
+    }
+
+    /// The whole run's timing, per histogram (allocates: after the loop).
+    pub fn histogram_summary(
+        &self,
+    ) -> std::collections::BTreeMap<String, nerve_report::TimingSummary> {
+        self.hists.summary()
+    }
+
+    pub fn progress(&self) -> Progress {
+        let last = self.last_state;
+        Progress {
+            cycles: last.map_or(0, |s| s.seq + 1),
+            misses: last.map_or(0, |s| s.misses),
+            overruns: last.map_or(0, |s| s.overruns),
+            last_error: self.last_error,
+            worst_error: self.worst_error,
+            stopped: self.stop.is_some(),
+        }
+    }
+
+    // ---- after the loop ---------------------------------------------------------------
+
+    /// Ends the metrics: a run cut short keeps its last tick's error (with no torque after
+    /// it). Call once, after the loop.
+    pub fn finish(&mut self) {
+        if let Some((t, e)) = self.pending.take() {
+            self.metrics.push(t, e, &[0.0; MAX_JOINTS][..self.joints]);
+        }
+    }
+
+    pub fn metrics(&self) -> &MetricsAccumulator {
+        &self.metrics
+    }
+
+    pub fn samples(&self) -> SampleCounts {
+        SampleCounts {
+            state: self.states.counts(),
+            torque: self.torques.counts(),
+            telemetry: self.telemetry.counts(),
+        }
+    }
+
+    /// The plant's last report: misses, overruns and the adapter's health counters.
+    pub fn last_state(&self) -> Option<&StateSample> {
+        self.last_state.as_ref()
+    }
+
+    /// The stop the run ended in, described (allocates: after the loop).
+    pub fn safe_stop(&self) -> Option<SafeStop> {
+        let rate = self.rate;
+        Some(match self.stop? {
+            SeenStop::Plant {
+                reason,
+                code,
+                seq,
+                own,
+            } => SafeStop {
+                reason: reason
+                    .map_or_else(|| format!("unknown stop code {code}"), |r| r.name().into()),
+                seq,
+                t_s: seq as f64 / rate,
+                detail: match own {
+                    Some(v) => v.describe(),
+                    None => format!(
+                        "latched by the plant: {}",
+                        reason.map_or("an unknown reason", StopReason::name)
+                    ),
+                },
+            },
+            SeenStop::PlantSilent { last_seq, after_ms } => SafeStop {
+                reason: StopReason::PlantSilent.name().into(),
+                seq: last_seq.unwrap_or(0),
+                t_s: last_seq.unwrap_or(0) as f64 / rate,
+                detail: match last_seq {
+                    Some(seq) => format!(
+                        "no state from the plant for {after_ms:.0} ms after seq {seq}: the plant process is gone"
+                    ),
+                    None => format!("no state from the plant for {after_ms:.0} ms"),
+                },
+            },
+        })
+    }
+}

@@ -1,0 +1,205 @@
+//! The supervisor's state machine driven with scripted samples: verdicts, the metrics'
+//! pairing of a tick with the torque that acted over it, stream counters, the stop it saw.
+
+use nerve_alloc_count::allocations_in;
+use nerve_config::CellConfig;
+use nerve_ipc::{StateSample, TelemetrySample, TorqueSample, flags};
+use nerve_plant::StopReason;
+use nerve_supervisor::supervision::{StateOutcome, Supervision};
+
+#[global_allocator]
+static ALLOCATOR: nerve_alloc_count::CountingAllocator = nerve_alloc_count::CountingAllocator;
+
+const PAPER: &str = include_str!("../../../configs/paper-two-link.toml");
+
+fn supervision(extra: &str) -> Supervision {
+    Supervision::new(&CellConfig::parse(&format!("{PAPER}\n{extra}"), "test").unwrap())
+}
+
+/// State k of an arm resting at the initial pose, `tau` applied over the tick before.
+fn state(seq: u64, index: u64, tau: f64) -> StateSample {
+    let mut s = StateSample {
+        seq,
+        index,
+        joints: 2,
+        ..Default::default()
+    };
+    s.q[..2].copy_from_slice(&[0.0, std::f64::consts::FRAC_PI_2]);
+    s.tau_applied[..2].copy_from_slice(&[tau, -tau]);
+    s
+}
+
+fn verdict(outcome: StateOutcome) -> nerve_ipc::VerdictSample {
+    match outcome {
+        StateOutcome::Verdict(v) => v,
+        other => panic!("expected a verdict, got {other:?}"),
+    }
+}
+
+#[test]
+fn every_state_gets_a_verdict_for_its_seq_and_a_bound_stop_rides_on_it() {
+    let mut sup = supervision(
+        "[supervisor]\nmax_tracking_error = 0.05\ngrace_s = 0.0\ndebounce_cycles = 2\n",
+    );
+    // The arm rests 0.1 m off the circle's start: over the bound from the first tick.
+    let v0 = verdict(sup.on_state(&state(0, 0, 0.0)));
+    assert_eq!((v0.seq, v0.stop_reason), (0, 0));
+    let v1 = verdict(sup.on_state(&state(1, 1, 0.0)));
+    assert_eq!(v1.seq, 1);
+    assert_eq!(v1.stop_reason, StopReason::TrackingError.code());
+    assert_eq!((v1.stop_seq, v1.bound), (1, 0.05));
+    // Latched: later verdicts carry the same stop.
+    let v2 = verdict(sup.on_state(&state(2, 2, 0.0)));
+    assert_eq!((v2.stop_reason, v2.stop_seq), (v1.stop_reason, 1));
+}
+
+#[test]
+fn a_tick_enters_the_metrics_with_the_torque_that_acted_over_it() {
+    let mut sup = supervision("");
+    for k in 0..5 {
+        // State k carries the torque applied over tick k - 1: 10 (k - 1) N m.
+        sup.on_state(&state(k, k, 10.0 * k.saturating_sub(1) as f64));
+    }
+    let mut end = state(5, 5, 40.0);
+    end.flags = flags::END;
+    assert_eq!(sup.on_state(&end), StateOutcome::Ended);
+    sup.finish();
+    let torque = sup.metrics().torque();
+    assert_eq!(sup.metrics().ticks(), 5);
+    assert_eq!(
+        torque.max_nm[0], 40.0,
+        "tick 4's torque came with the END sample"
+    );
+    assert_eq!(torque.min_nm[1], -40.0);
+}
+
+#[test]
+fn losses_are_counted_from_the_publishers_own_numbers() {
+    let mut sup = supervision("");
+    // States 0..10 published, 3 and 4 never arrive; the last arrives with index 9.
+    for k in (0..10).filter(|k| *k != 3 && *k != 4) {
+        sup.on_state(&state(k, k, 0.0));
+    }
+    // Torques: index counts what the controller sent, whatever seq they answer.
+    for (seq, index) in [(0, 0), (2, 1), (5, 4)] {
+        let t = TorqueSample {
+            seq,
+            index,
+            joints: 2,
+            ..Default::default()
+        };
+        assert!(sup.on_torque(&t));
+    }
+    let samples = sup.samples();
+    assert_eq!(
+        (
+            samples.state.published,
+            samples.state.received,
+            samples.state.lost
+        ),
+        (10, 8, 2)
+    );
+    assert_eq!(
+        (
+            samples.torque.published,
+            samples.torque.received,
+            samples.torque.lost
+        ),
+        (5, 3, 2)
+    );
+}
+
+#[test]
+fn samples_of_another_joint_count_are_rejected_and_counted() {
+    let mut sup = supervision("");
+    let mut three = state(0, 0, 0.0);
+    three.joints = 3;
+    assert_eq!(sup.on_state(&three), StateOutcome::Rejected);
+    assert!(!sup.on_torque(&TorqueSample {
+        joints: 6,
+        ..Default::default()
+    }));
+    assert!(!sup.on_telemetry(&TelemetrySample {
+        dim: 6,
+        ..Default::default()
+    }));
+    let s = sup.samples();
+    assert_eq!((s.state.rejected, s.state.received), (1, 0));
+    assert_eq!((s.torque.rejected, s.telemetry.rejected), (1, 1));
+}
+
+#[test]
+fn the_plants_stop_is_recorded_with_its_reason_and_the_supervisors_own_detail() {
+    let mut sup = supervision("");
+    sup.on_state(&state(0, 0, 0.0));
+    let mut stopped = state(1, 1, 0.0);
+    stopped.flags = flags::SAFE_STOP;
+    stopped.stop_reason = StopReason::DeadlineMiss.code();
+    stopped.stop_seq = 1;
+    sup.on_state(&stopped);
+    assert!(sup.stopped());
+    let stop = sup.safe_stop().unwrap();
+    assert_eq!((stop.reason.as_str(), stop.seq), ("deadline_miss", 1));
+    assert!(stop.detail.contains("latched by the plant"), "{stop:?}");
+
+    // An unknown code stays visible.
+    let mut sup = supervision("");
+    let mut odd = state(0, 0, 0.0);
+    odd.flags = flags::SAFE_STOP;
+    odd.stop_reason = 4242;
+    sup.on_state(&odd);
+    assert_eq!(sup.safe_stop().unwrap().reason, "unknown stop code 4242");
+}
+
+#[test]
+fn a_silent_plant_is_recorded_with_the_last_seq_it_sent() {
+    let mut sup = supervision("");
+    for k in 0..7 {
+        sup.on_state(&state(k, k, 0.0));
+    }
+    sup.plant_silent(250.0);
+    let stop = sup.safe_stop().unwrap();
+    assert_eq!((stop.reason.as_str(), stop.seq), ("plant_silent", 6));
+    assert!(stop.detail.contains("250 ms after seq 6"), "{stop:?}");
+    assert!(sup.plant_is_silent());
+}
+
+#[test]
+fn the_per_sample_work_is_allocation_free_a_stop_included() {
+    let mut sup = supervision("[supervisor]\nmax_tracking_error = 0.05\ngrace_s = 0.5\n");
+    let mut spare = sup.histograms().spare_intervals();
+    let ((), allocations) = allocations_in(|| {
+        for k in 0..2000u64 {
+            let mut s = state(k, k, 1.0);
+            s.wake_ns = 1_000 + k * 1_000_000;
+            s.scheduled_ns = k * 1_000_000;
+            s.roundtrip_ns = 40_000;
+            if k >= 1500 {
+                s.flags = flags::SAFE_STOP;
+                s.stop_reason = StopReason::TrackingError.code();
+                s.stop_seq = 1500;
+            }
+            let _ = sup.on_state(&s);
+            let _ = sup.on_torque(&TorqueSample {
+                seq: k,
+                index: k,
+                joints: 2,
+                compute_ns: 2_000,
+                ..Default::default()
+            });
+            let _ = sup.on_telemetry(&TelemetrySample {
+                seq: k,
+                index: k,
+                dim: 2,
+                ..Default::default()
+            });
+            if k % 1000 == 999 {
+                sup.histograms().swap_intervals(&mut spare);
+            }
+            let _ = sup.progress();
+        }
+        sup.plant_silent(250.0);
+    });
+    assert!(sup.stopped());
+    assert_eq!(allocations, 0);
+}
