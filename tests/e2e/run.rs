@@ -147,6 +147,23 @@ fn a_realtime_run_loses_no_sample_ends_normally_and_never_allocates_in_its_cycle
         stdout.contains("wake_latency") && stdout.contains("roundtrip"),
         "{stdout}"
     );
+    // Every line of the children arrives whole, prefixed with its process; nerve run's own
+    // status comes as plain lines (stderr is not a terminal here), once a second.
+    let stderr = text(&run.stderr);
+    for line in stderr.lines() {
+        assert!(
+            ["run", "plant", "controller", "supervisor"]
+                .iter()
+                .any(|p| line.starts_with(&format!("nerve {p}: "))),
+            "a line without its process: {line:?}\n{stderr}"
+        );
+    }
+    assert!(
+        stderr
+            .lines()
+            .any(|l| l.starts_with("nerve run: ") && l.contains(" / 3 s ") && l.contains("cycles")),
+        "{stderr}"
+    );
 
     let summary = json(&out.join("summary.json"));
     assert_eq!(summary["mode"], "realtime");

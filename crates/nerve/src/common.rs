@@ -12,6 +12,8 @@ use nerve_config::{CellConfig, ConfigError, LoopMode, ProcessLoopConfig, WaitKin
 use nerve_ipc::CellIdentity;
 use nerve_rt::{RtGuard, RtRequest, WaitStrategy, now_ns};
 
+use crate::log::say;
+
 pub use nerve_alloc_count::{AllocationCounter, CountingAllocator};
 
 /// Cycles before a process starts counting its loop's allocations: iceoryx2 sets up its
@@ -95,7 +97,7 @@ pub fn setup_rt(
         dma_latency: cell.timing.dma_latency,
     };
     let (report, guard) = nerve_rt::apply(&request);
-    eprintln!("nerve {process}: real-time set-up\n{report}");
+    say!(process, "real-time set-up\n{report}");
     if cell.timing.require_rt && !report.all_applied() {
         let failed: Vec<String> = report
             .failures()

@@ -15,6 +15,7 @@ use crate::common::{
     AllocationCounter, CellArgs, WARMUP_CYCLES, Wait, identity, plant_timeout_ns, secs_to_ns,
     setup_rt, stop_flag, stopped, write_json,
 };
+use crate::log::say;
 
 /// The longest single wait, so a signal is noticed promptly.
 const WAIT_SLICE_NS: u64 = 50_000_000;
@@ -62,7 +63,7 @@ pub fn run(args: &CellArgs, out: Option<&std::path::Path>) -> Result<ExitCode, S
     let mut last_state: Option<(u64, u64)> = None;
     let started_ns = now_ns();
     let mut gone = None;
-    eprintln!("nerve controller: namespace {ns}, waiting for the plant");
+    say!("controller", "namespace {ns}, waiting for the plant");
     loop {
         if stopped(&stop) {
             break;
@@ -160,8 +161,9 @@ pub fn run(args: &CellArgs, out: Option<&std::path::Path>) -> Result<ExitCode, S
             plant_timeout_ns / 1_000_000
         ),
     });
-    eprintln!(
-        "nerve controller: answered {answered} states, {} allocations after the first {WARMUP_CYCLES}",
+    say!(
+        "controller",
+        "answered {answered} states, {} allocations after the first {WARMUP_CYCLES}",
         cycle_allocations.map_or("no count of".into(), |a| a.to_string())
     );
     let status = ControllerStatus {

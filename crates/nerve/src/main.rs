@@ -4,8 +4,10 @@
 mod adapters;
 mod common;
 mod controller;
+mod log;
 mod outputs;
 mod plant;
+mod progress;
 mod report_table;
 mod run;
 mod sim;
@@ -85,6 +87,13 @@ enum Command {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    // The process subcommands prefix what they print with their name, errors included.
+    let role = match &cli.command {
+        Command::Plant { .. } => Some("plant"),
+        Command::Controller { .. } => Some("controller"),
+        Command::Supervisor { .. } => Some("supervisor"),
+        _ => None,
+    };
     let result = match cli.command {
         Command::Sim {
             cell,
@@ -104,7 +113,10 @@ fn main() -> ExitCode {
     match result {
         Ok(code) => code,
         Err(e) => {
-            eprintln!("error: {e}");
+            match role {
+                Some(role) => log::line(role, format_args!("error: {e}")),
+                None => eprintln!("error: {e}"),
+            }
             ExitCode::from(1)
         }
     }

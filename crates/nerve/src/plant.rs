@@ -17,6 +17,7 @@ use crate::common::{
     AllocationCounter, CellArgs, WARMUP_CYCLES, Wait, identity, secs_to_ns, setup_rt, stop_flag,
     stopped, write_json,
 };
+use crate::log::say;
 
 /// What the plant reports at the end (plant-status.json in the run directory).
 #[derive(Debug, Serialize, Deserialize)]
@@ -81,7 +82,10 @@ pub fn run(args: &CellArgs, out: Option<&PathBuf>) -> Result<ExitCode, String> {
     // Every peer must be there before the clock starts: a controller that is still starting
     // is not a deadline miss.
     let give_up = now_ns() + secs_to_ns(cell.timing.start_timeout_s);
-    eprintln!("nerve plant: namespace {ns}, waiting for the controller and the supervisor");
+    say!(
+        "plant",
+        "namespace {ns}, waiting for the controller and the supervisor"
+    );
     loop {
         let (controller, supervisor) = ports.peers_of_plant_present();
         if controller && supervisor {
@@ -112,8 +116,9 @@ pub fn run(args: &CellArgs, out: Option<&PathBuf>) -> Result<ExitCode, String> {
     let outcome = cycle_loop(&cell, &ports, adapter.as_mut(), &stop);
     let disabled = adapter.stop();
     let status = status_of(&cell, &outcome, adapter.as_ref());
-    eprintln!(
-        "nerve plant: {} cycles, {} deadline misses, {} overruns{}",
+    say!(
+        "plant",
+        "{} cycles, {} deadline misses, {} overruns{}",
         status.cycles,
         status.deadline_misses,
         status.overruns,

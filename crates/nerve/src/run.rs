@@ -6,10 +6,14 @@
 //! after a grace period is terminated, then killed. Exit 0 for a normal end, 2 for a safe
 //! stop, 1 for errors.
 
+use std::io::{BufRead, BufReader, IsTerminal, Read, Write};
 use std::os::unix::process::CommandExt;
 use std::path::Path;
 use std::process::{Child, Command, ExitCode, Stdio};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
+
+use indicatif::{ProgressBar, ProgressStyle};
 
 use nerve_report::{Summary, create_run_dir};
 use nix::sys::signal::{Signal, kill};
@@ -69,6 +73,7 @@ pub fn run(args: &CellArgs, out: Option<&Path>) -> Result<ExitCode, String> {
     let stop = stop_flag()?;
     let exe =
         std::env::current_exe().map_err(|e| format!("cannot find the nerve executable: {e}"))?;
+    let console = Console::new(&cell);
     let spawn = |name: &'static str, with_out: bool| -> Result<Guarded, String> {
         let mut cmd = Command::new(&exe);
         cmd.arg(name)
@@ -81,38 +86,47 @@ pub fn run(args: &CellArgs, out: Option<&Path>) -> Result<ExitCode, String> {
         if with_out {
             cmd.arg("--out").arg(&dir);
         }
-        cmd.stdin(Stdio::null());
+        cmd.stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped());
         // A group of its own: Ctrl-C in the terminal reaches nerve run only, which ends the
         // run through the plant; the others must not stop before the plant's last sample.
         cmd.process_group(0);
-        let child = cmd
+        let mut child = cmd
             .spawn()
             .map_err(|e| format!("cannot start nerve {name}: {e}"))?;
+        console.forward(name, child.stdout.take());
+        console.forward(name, child.stderr.take());
         Ok(Guarded {
             name,
             child,
             status: None,
         })
     };
-    eprintln!(
+    console.line(&format!(
         "nerve run: {} ({}, {} s at {} Hz), namespace {ns}, run directory {}",
         cell.name,
         cell.timing.mode,
         cell.timing.duration_s,
         cell.timing.rate_hz,
         dir.display()
-    );
+    ));
     let mut supervisor = spawn("supervisor", true)?;
     let mut controller = spawn("controller", true)?;
     let mut plant = spawn("plant", true)?;
 
     // Watch: the plant ends the run; a signal is forwarded to it.
     let mut forwarded = false;
+    let mut next_status = Instant::now();
     while !plant.poll() {
         if stopped(&stop) && !forwarded {
-            eprintln!("nerve run: stopping (signal forwarded to the plant)");
+            console.line("nerve run: stopping (signal forwarded to the plant)");
             plant.signal(Signal::SIGTERM);
             forwarded = true;
+        }
+        if Instant::now() >= next_status {
+            console.status(crate::progress::read(&dir));
+            next_status += Duration::from_secs(1);
         }
         // Peers that die are the plant's business: it safe-stops (or times out at start).
         std::thread::sleep(Duration::from_millis(20));
@@ -128,7 +142,10 @@ pub fn run(args: &CellArgs, out: Option<&Path>) -> Result<ExitCode, String> {
     };
     for child in [&mut supervisor, &mut controller] {
         if !child.wait_for(patience) {
-            eprintln!("nerve run: {} did not end; terminating it", child.name);
+            console.line(&format!(
+                "nerve run: {} did not end; terminating it",
+                child.name
+            ));
             child.signal(Signal::SIGTERM);
             if !child.wait_for(Duration::from_secs(2)) {
                 let _ = child.child.kill();
@@ -137,6 +154,8 @@ pub fn run(args: &CellArgs, out: Option<&Path>) -> Result<ExitCode, String> {
         }
     }
 
+    // Every child has ended: their last lines are through once their pipes close.
+    console.finish();
     let summary: Option<Summary> = std::fs::read_to_string(dir.join("summary.json"))
         .ok()
         .and_then(|s| Summary::from_json(&s).ok());
@@ -249,4 +268,118 @@ fn print_run_summary(s: &Summary, dir: &Path) {
         println!("  error           {e}");
     }
     println!("  run directory   {}", dir.display());
+}
+
+/// What `nerve run` prints while the run goes on: its children's lines, whole and prefixed
+/// with their name, and one status line, redrawn in place on a terminal and printed once a
+/// second otherwise.
+#[derive(Clone)]
+struct Console {
+    bar: Option<ProgressBar>,
+    /// Run length (s), for the status line; `None` when it runs until stopped.
+    total_s: f64,
+    unit: &'static str,
+    bound: Option<f64>,
+    readers: Arc<std::sync::Mutex<Vec<std::thread::JoinHandle<()>>>>,
+}
+
+impl Console {
+    fn new(cell: &nerve_config::CellConfig) -> Self {
+        let bar = std::io::stderr().is_terminal().then(|| {
+            let bar = ProgressBar::new_spinner();
+            bar.set_style(
+                ProgressStyle::with_template("{spinner} {msg}").expect("a valid template"),
+            );
+            bar.enable_steady_tick(Duration::from_millis(250));
+            bar
+        });
+        Self {
+            bar,
+            total_s: cell.timing.duration_s,
+            unit: match cell.controller.space {
+                nerve_config::Space::Task => "m",
+                nerve_config::Space::Joint => "rad",
+            },
+            bound: cell.supervisor.max_tracking_error,
+            readers: Arc::default(),
+        }
+    }
+
+    /// One whole line to stderr (above the status line on a terminal).
+    fn line(&self, text: &str) {
+        match &self.bar {
+            Some(bar) => bar.println(text),
+            None => {
+                let _ = std::io::stderr()
+                    .lock()
+                    .write_all(format!("{text}\n").as_bytes());
+            }
+        }
+    }
+
+    /// Forwards a child's pipe line by line, each prefixed with `nerve <name>: ` unless it
+    /// already is; the supervisor's own progress lines give way to the status line.
+    fn forward(&self, name: &'static str, pipe: Option<impl Read + Send + 'static>) {
+        let Some(pipe) = pipe else {
+            return;
+        };
+        let console = self.clone();
+        let reader = std::thread::spawn(move || {
+            let prefix = format!("nerve {name}: ");
+            let progress = format!("{prefix}{}", crate::supervisor::PROGRESS);
+            let mut lines = BufReader::new(pipe);
+            let mut buf = Vec::new();
+            while lines.read_until(b'\n', &mut buf).is_ok_and(|n| n > 0) {
+                let text = String::from_utf8_lossy(&buf);
+                let text = text.trim_end_matches(['\n', '\r']);
+                if !text.starts_with(&progress) {
+                    if text.starts_with(&prefix) {
+                        console.line(text);
+                    } else {
+                        console.line(&format!("{prefix}{text}"));
+                    }
+                }
+                buf.clear();
+            }
+        });
+        self.readers.lock().expect("not poisoned").push(reader);
+    }
+
+    /// The status line from the supervisor's latest progress.
+    fn status(&self, live: Option<crate::progress::Live>) {
+        let Some(p) = live else {
+            return;
+        };
+        let text = format!(
+            "{:6.1} / {} s  {} cycles  {} misses  {} overruns  |e| {:.3e} {u} (worst {:.3e}{}){}",
+            p.t_s,
+            self.total_s,
+            p.cycles,
+            p.deadline_misses,
+            p.overruns,
+            p.error,
+            p.worst_error,
+            self.bound
+                .map(|b| format!(", bound {b:.3e} {}", self.unit))
+                .unwrap_or_default(),
+            if p.safe_stop { "  SAFE STOP" } else { "" },
+            u = self.unit,
+        );
+        match &self.bar {
+            Some(bar) => bar.set_message(text),
+            None => self.line(&format!("nerve run: {text}")),
+        }
+    }
+
+    /// Waits for the children's pipes to close (their last lines printed) and removes the
+    /// status line.
+    fn finish(&self) {
+        let readers = std::mem::take(&mut *self.readers.lock().expect("not poisoned"));
+        for r in readers {
+            let _ = r.join();
+        }
+        if let Some(bar) = &self.bar {
+            bar.finish_and_clear();
+        }
+    }
 }

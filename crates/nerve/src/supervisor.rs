@@ -26,6 +26,11 @@ use crate::common::{
     AllocationCounter, CellArgs, WARMUP_CYCLES, Wait, identity, plant_timeout_ns, secs_to_ns,
     setup_rt, stop_flag, stopped, write_json,
 };
+use crate::log::say;
+
+/// How the supervisor's once-an-interval progress line starts (`nerve run` shows its own
+/// status line instead of forwarding these).
+pub const PROGRESS: &str = "progress ";
 
 /// How many seconds of samples the recorder queues hold: it drains them every few
 /// milliseconds, so this only covers a slow disk or a stalled recorder.
@@ -143,8 +148,9 @@ pub fn run(args: &CellArgs, out: Option<&Path>) -> Result<ExitCode, String> {
         .map_err(|e| format!("cannot start the recorder thread: {e}"))?
     };
 
-    eprintln!(
-        "nerve supervisor: namespace {ns}, run directory {}",
+    say!(
+        "supervisor",
+        "namespace {ns}, run directory {}",
         dir.display()
     );
     let outcome = supervise(&cell, &ports, &mut supervision, queues, spare, &stop);
@@ -159,7 +165,7 @@ pub fn run(args: &CellArgs, out: Option<&Path>) -> Result<ExitCode, String> {
     }
     // The time series and plots `nerve sim` leaves, from the recording, now that the loop is over.
     if let Err(e) = crate::outputs::write_trace_outputs(&cell, &dir) {
-        eprintln!("nerve supervisor: no time series or plots: {e}");
+        say!("supervisor", "no time series or plots: {e}");
     }
     let realtime = cell.timing.mode == LoopMode::Realtime;
     let hists = supervision.histograms();
@@ -174,7 +180,7 @@ pub fn run(args: &CellArgs, out: Option<&Path>) -> Result<ExitCode, String> {
         .map(|(name, points)| LatencyCurve { name, points })
         .collect();
     if let Err(e) = plots::write_latency_plot(&latency, &cell.name, &dir) {
-        eprintln!("nerve supervisor: no latency plot: {e}");
+        say!("supervisor", "no latency plot: {e}");
     }
     let path = dir.join("summary.json");
     std::fs::write(&path, summary.to_json())
@@ -187,7 +193,7 @@ pub fn run(args: &CellArgs, out: Option<&Path>) -> Result<ExitCode, String> {
             recording_gaps: outcome.recording_gaps,
         },
     )?;
-    eprintln!("nerve supervisor: summary written to {}", path.display());
+    say!("supervisor", "summary written to {}", path.display());
     Ok(if summary.safe_stop.is_some() {
         ExitCode::from(2)
     } else if summary.error.is_some() {
@@ -528,11 +534,24 @@ fn record(
             idle = false;
             let start = iv.index as f64 * interval_s;
             if let Err(e) = logs.write_interval(&mut iv.set, start, interval_s) {
-                eprintln!("nerve supervisor: interval log: {e}");
+                say!("supervisor", "interval log: {e}");
             }
             let p = iv.progress;
-            eprintln!(
-                "nerve supervisor: t = {:5.1} s  {:>7} cycles  {} misses  {} overruns  |e| = {:.3e} {unit} (worst {:.3e}){}",
+            let live = crate::progress::Live {
+                t_s: p.cycles as f64 / cell.timing.rate_hz,
+                cycles: p.cycles,
+                deadline_misses: p.misses,
+                overruns: p.overruns,
+                error: p.last_error,
+                worst_error: p.worst_error,
+                safe_stop: p.stopped,
+            };
+            if let Err(e) = crate::progress::write(dir, &live) {
+                say!("supervisor", "cannot write progress.json: {e}");
+            }
+            say!(
+                "supervisor",
+                "{PROGRESS}t = {:5.1} s  {:>7} cycles  {} misses  {} overruns  |e| = {:.3e} {unit} (worst {:.3e}){}",
                 p.cycles as f64 / cell.timing.rate_hz,
                 p.cycles,
                 p.misses,
