@@ -4,6 +4,7 @@
 use std::path::Path;
 use std::time::Duration;
 
+use nerve_ipc::{StateSample, TorqueSample, VerdictSample, cdr};
 use nerve_report::recording::read_messages;
 
 use crate::harness::{
@@ -20,7 +21,22 @@ fn seqs(recording: &Path, topic: &str) -> Vec<u64> {
         .unwrap()
         .into_iter()
         .filter(|m| m.topic == topic)
-        .map(|m| m.message["seq"].as_u64().unwrap())
+        .map(|m| match topic {
+            "/state" => cdr::decode::<StateSample>(&m.data).unwrap().seq,
+            "/torque" => cdr::decode::<TorqueSample>(&m.data).unwrap().seq,
+            "/verdict" => cdr::decode::<VerdictSample>(&m.data).unwrap().seq,
+            other => panic!("no decoder for {other}"),
+        })
+        .collect()
+}
+
+/// The states of a recording, decoded.
+fn states(recording: &Path) -> Vec<StateSample> {
+    read_messages(recording)
+        .unwrap()
+        .into_iter()
+        .filter(|m| m.topic == "/state")
+        .map(|m| cdr::decode::<StateSample>(&m.data).unwrap())
         .collect()
 }
 
@@ -284,16 +300,12 @@ fn killing_the_controller_safe_stops_the_plant_within_the_missed_cycle_budget() 
     assert_eq!(summary["safe_stop"]["reason"], "deadline_miss");
     assert_eq!(summary["safe_stop"]["seq"], stop_seq);
     // The recording shows the brake: the last states are at rest, flagged as stopped.
-    let messages = read_messages(&out.join("recording.mcap")).unwrap();
-    let last_state = messages.iter().rev().find(|m| m.topic == "/state").unwrap();
-    assert!(
-        last_state.message["dq"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .all(|v| v.as_f64() == Some(0.0))
+    let last_state = *states(&out.join("recording.mcap")).last().unwrap();
+    assert_eq!(&last_state.dq[..2], &[0.0, 0.0]);
+    assert_eq!(
+        nerve_plant::StopReason::from_code(last_state.stop_reason),
+        Some(nerve_plant::StopReason::DeadlineMiss)
     );
-    assert_eq!(last_state.message["stop_reason"], "deadline_miss");
     assert!(out.join("flight-recorder.mcap").exists());
     assert!(
         !read_messages(&out.join("flight-recorder.mcap"))

@@ -15,11 +15,11 @@
 //! starts without manual clean-up. iceoryx2 creates its shared memory with owner-only
 //! permissions: another user can neither read nor publish into a cell.
 //!
-//! Each sample lists its fields once ([`Fields`]); [`json`] turns samples into the
-//! recording's JSON and back through that list.
+//! Each sample lists its fields once ([`Fields`]); [`cdr`] turns samples into the
+//! recording's ROS 2 messages (a `ros2msg` schema and CDR bytes) and back through that list.
 
+pub mod cdr;
 mod error;
-pub mod json;
 mod ports;
 mod wire;
 

@@ -7,8 +7,7 @@ use std::path::Path;
 use nalgebra::DVector;
 use nerve_config::CellConfig;
 use nerve_control::Telemetry;
-use nerve_ipc::json::from_json;
-use nerve_ipc::{Fields, StateSample, TelemetrySample, flags};
+use nerve_ipc::{Fields, StateSample, TelemetrySample, cdr, flags};
 use nerve_report::recording::{RecordedMessage, read_messages};
 use nerve_report::{Trace, plots};
 use nerve_sim::{PayloadSchedule, Tick, TickRecorder};
@@ -21,7 +20,7 @@ fn samples<T: Fields>(messages: &[RecordedMessage]) -> Result<Vec<T>, String> {
     messages
         .iter()
         .filter(|m| m.topic == T::TOPIC)
-        .map(|m| from_json::<T>(&m.message).map_err(|e| format!("{}: {e}", T::TOPIC)))
+        .map(|m| cdr::decode::<T>(&m.data).map_err(|e| format!("{}: {e}", T::TOPIC)))
         .collect()
 }
 

@@ -12,10 +12,11 @@ use std::process::ExitCode;
 use std::sync::mpsc::{Receiver, SyncSender, TryRecvError, TrySendError, sync_channel};
 
 use nerve_config::{CellConfig, LoopMode};
-use nerve_ipc::json::to_json;
-use nerve_ipc::{Fields, Ports, Role, StateSample, TelemetrySample, TorqueSample, VerdictSample};
+use nerve_ipc::{
+    Fields, Ports, Role, StateSample, TelemetrySample, TorqueSample, VerdictSample, cdr,
+};
 use nerve_report::plots::{self, LatencyCurve};
-use nerve_report::recording::McapRecorder;
+use nerve_report::recording::{McapRecorder, Schema};
 use nerve_report::{PlantHealth, Summary, create_run_dir};
 use nerve_rt::{now_ns, spawn_normal_thread};
 use nerve_supervisor::histograms::{IntervalLogs, IntervalSet};
@@ -419,27 +420,46 @@ fn summarise(cell: &CellConfig, sup: &Supervision, o: &LoopOutcome) -> Summary {
     }
 }
 
-/// One MCAP file with a channel per stream.
+/// One MCAP file with a channel per stream, each a `ros2msg` schema with CDR messages.
 struct Recording {
     recorder: McapRecorder,
     ids: [u16; 4],
 }
 
-const TOPICS: [(&str, &str); 4] = [
-    (StateSample::TOPIC, StateSample::SCHEMA),
-    (TorqueSample::TOPIC, TorqueSample::SCHEMA),
-    (TelemetrySample::TOPIC, TelemetrySample::SCHEMA),
-    (VerdictSample::TOPIC, VerdictSample::SCHEMA),
-];
-
 impl Recording {
     fn create(path: &Path) -> Result<Self, String> {
         let mut recorder = McapRecorder::create(path).map_err(|e| e.to_string())?;
-        let schema = serde_json::json!({ "type": "object" });
+        let schemas = [
+            (
+                StateSample::TOPIC,
+                StateSample::SCHEMA,
+                cdr::schema::<StateSample>(),
+            ),
+            (
+                TorqueSample::TOPIC,
+                TorqueSample::SCHEMA,
+                cdr::schema::<TorqueSample>(),
+            ),
+            (
+                TelemetrySample::TOPIC,
+                TelemetrySample::SCHEMA,
+                cdr::schema::<TelemetrySample>(),
+            ),
+            (
+                VerdictSample::TOPIC,
+                VerdictSample::SCHEMA,
+                cdr::schema::<VerdictSample>(),
+            ),
+        ];
         let mut ids = [0u16; 4];
-        for (i, (topic, name)) in TOPICS.iter().enumerate() {
+        for (i, (topic, name, text)) in schemas.iter().enumerate() {
+            let schema = Schema {
+                name,
+                encoding: "ros2msg",
+                data: text.as_bytes(),
+            };
             ids[i] = recorder
-                .add_channel(topic, name, &schema)
+                .add_channel(topic, schema, "cdr")
                 .map_err(|e| e.to_string())?;
         }
         Ok(Self { recorder, ids })
@@ -447,25 +467,27 @@ impl Recording {
 
     fn write(&mut self, r: &Recorded) -> Result<(), String> {
         self.recorder
-            .write(self.ids[r.channel], r.t_ns, r.seq as u32, &r.value)
+            .write(self.ids[r.channel], r.t_ns, r.seq as u32, &r.data)
             .map_err(|e| e.to_string())
     }
 }
 
-/// A sample as recorded: its channel, time, seq and JSON.
+/// A sample as recorded: its channel, time, seq and CDR bytes.
 struct Recorded {
     channel: usize,
     t_ns: u64,
     seq: u64,
-    value: serde_json::Value,
+    data: Vec<u8>,
 }
 
 fn recorded<T: Fields>(channel: usize, t_ns: u64, seq: u64, sample: &T) -> Recorded {
+    let mut data = Vec::with_capacity(256);
+    cdr::encode(sample, &mut data);
     Recorded {
         channel,
         t_ns,
         seq,
-        value: to_json(sample),
+        data,
     }
 }
 

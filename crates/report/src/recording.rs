@@ -2,30 +2,31 @@
 //! afterwards.
 //!
 //! [`McapRecorder`] writes one MCAP file. Each topic (`/state`, `/torque`, `/telemetry`,
-//! `/verdict`, ...) is a channel registered once with [`McapRecorder::add_channel`], with
-//! message encoding `json` and a schema of encoding `jsonschema`: the two well-known MCAP
-//! encodings Foxglove Studio decodes without any plugin, and ones that need nothing but serde on
-//! our side. Each message is the sample serialised with serde_json, stamped with the sample's own
-//! CLOCK_MONOTONIC time as both log time and publish time, and with its wire sequence number.
+//! `/verdict`, ...) is a channel registered once with [`McapRecorder::add_channel`], with its
+//! schema (name, schema encoding, schema text) and message encoding; the recorder itself does
+//! not care what the bytes are. nerve's processes record `ros2msg` schemas with `cdr`
+//! messages (nerve-ipc's `cdr` module): an encoding Foxglove Studio and the MCAP tools decode
+//! without a plugin, a quarter the size of JSON text. Each message is stamped with the
+//! sample's own CLOCK_MONOTONIC time as both log time and publish time, and with its wire
+//! sequence number.
 //!
 //! # File layout
 //!
-//! The `mcap` crate is built without compression (no zstd/lz4, to keep C code out of the
-//! build), so messages go into *uncompressed* chunks of about 1 MiB. Chunking is kept because
-//! the chunk and message indexes in the summary section are what let Foxglove seek in a long
-//! recording instead of scanning it. [`McapRecorder::finish`] writes that summary section and
-//! the footer; a recorder dropped without `finish` still gets them (the `mcap` writer finishes
-//! on drop) but any error is then lost, so call `finish`.
+//! Messages go into zstd-compressed chunks of about 4 MiB (the `mcap` crate's zstd, a C
+//! library built by the crate), without per-message index records. The chunk indexes in the
+//! summary section (each chunk's time range) are what let Foxglove seek in a long recording
+//! instead of scanning it. [`McapRecorder::finish`]
+//! writes that summary section and the footer; a recorder dropped without `finish` still gets
+//! them (the `mcap` writer finishes on drop) but any error is then lost, so call `finish`.
 //!
 //! # Cost
 //!
-//! Writing a message serialises into a buffer reused from message to message and appends to a
-//! buffered file; it is meant for a recording thread fed from the control loop, not for the
-//! control cycle itself (the `mcap` writer may allocate when it starts a chunk or grows its
-//! indexes).
+//! Writing a message appends it to the open chunk; a full chunk is compressed and written. It
+//! is meant for a recording thread fed from the control loop, not for the control cycle
+//! itself (the `mcap` writer allocates when it starts a chunk or grows its indexes).
 //!
 //! [`read_messages`] reads a whole file back, checking chunk CRCs, for tests and for `nerve` to
-//! verify a recording.
+//! rebuild a run's time series.
 
 use std::collections::BTreeMap;
 use std::fs::File;
@@ -33,13 +34,23 @@ use std::io::{self, BufWriter};
 use std::path::{Path, PathBuf};
 
 use mcap::records::MessageHeader;
-use mcap::{McapError, WriteOptions, Writer};
-use serde::Serialize;
+use mcap::{Compression, McapError, WriteOptions, Writer};
 
-/// MCAP message encoding of every channel: JSON text (serde_json).
-pub const MESSAGE_ENCODING: &str = "json";
-/// MCAP schema encoding of every channel: a JSON Schema document.
-pub const SCHEMA_ENCODING: &str = "jsonschema";
+/// zstd level 9: measured on the paper cell (10 s lockstep), 2.40 MB against 3.05 MB at the
+/// default level 3, at a cost the recorder thread carries easily at 1 kHz; 19 saves another
+/// 10 % but takes five times the CPU.
+const ZSTD_LEVEL: u32 = 9;
+/// Larger chunks compress better and mean fewer chunk records; Foxglove reads them whole.
+const CHUNK_BYTES: u64 = 4 << 20;
+
+/// A channel's schema: its name, the schema encoding (`ros2msg`, `jsonschema`, ...) and the
+/// schema text itself.
+#[derive(Debug, Clone, Copy)]
+pub struct Schema<'a> {
+    pub name: &'a str,
+    pub encoding: &'a str,
+    pub data: &'a [u8],
+}
 
 /// What went wrong with a recording; the message names the file and the step that failed.
 #[derive(Debug, thiserror::Error)]
@@ -63,25 +74,6 @@ pub enum RecordingError {
 
     #[error("{}: channel {topic:?} is already registered", .path.display())]
     DuplicateTopic { path: PathBuf, topic: String },
-
-    /// serde_json failed while doing `what` ("cannot serialise message 7 on \"/state\"").
-    #[error("{}: {what}: {source}", .path.display())]
-    Json {
-        path: PathBuf,
-        what: String,
-        source: serde_json::Error,
-    },
-
-    #[error(
-        "{}: message {sequence} on {topic:?} has message encoding {encoding:?}, not \"json\"",
-        .path.display()
-    )]
-    NotJson {
-        path: PathBuf,
-        topic: String,
-        sequence: u32,
-        encoding: String,
-    },
 }
 
 /// `error: its source: its source's source ...`: `McapError::Io`'s own message does not say
@@ -103,8 +95,6 @@ pub struct McapRecorder {
     writer: Writer<BufWriter<File>>,
     /// Topic by channel id, to name the channel in errors.
     topics: BTreeMap<u16, String>,
-    /// Reused for every message so that serialising does not allocate once it has grown.
-    buffer: Vec<u8>,
 }
 
 impl McapRecorder {
@@ -115,9 +105,12 @@ impl McapRecorder {
             source,
         })?;
         let options = WriteOptions::new()
-            // Without the zstd/lz4 features this is already the default; say it anyway, as the
-            // crate's default changes with its features.
-            .compression(None)
+            .compression(Some(Compression::Zstd))
+            .compression_level(ZSTD_LEVEL)
+            // Per-message index records (16 bytes each, uncompressed) would be a fifth of the
+            // file; readers find messages through the chunk indexes and decompress the chunk.
+            .emit_message_indexes(false)
+            .chunk_size(Some(CHUNK_BYTES))
             .library(format!(
                 "nerve-report {} / {}",
                 env!("CARGO_PKG_VERSION"),
@@ -135,18 +128,17 @@ impl McapRecorder {
             path: path.to_owned(),
             writer,
             topics: BTreeMap::new(),
-            buffer: Vec::with_capacity(4096),
         })
     }
 
-    /// Registers the channel `topic`, with JSON messages described by `json_schema` (a JSON
-    /// Schema document) under the name `schema_name` (e.g. `"nerve.State"`), and returns the
-    /// channel id to pass to [`write`](Self::write). Each topic may be registered once.
+    /// Registers the channel `topic` with `schema` and `message_encoding` (e.g. `"cdr"`), and
+    /// returns the channel id to pass to [`write`](Self::write). Each topic may be registered
+    /// once; identical schemas are stored once.
     pub fn add_channel(
         &mut self,
         topic: &str,
-        schema_name: &str,
-        json_schema: &serde_json::Value,
+        schema: Schema<'_>,
+        message_encoding: &str,
     ) -> Result<u16, RecordingError> {
         if self.topics.values().any(|t| t == topic) {
             return Err(RecordingError::DuplicateTopic {
@@ -154,35 +146,29 @@ impl McapRecorder {
                 topic: topic.to_owned(),
             });
         }
-        let schema = serde_json::to_vec(json_schema).map_err(|source| RecordingError::Json {
-            path: self.path.clone(),
-            what: format!("cannot serialise the schema {schema_name:?}"),
-            source,
-        })?;
-        // Identical schemas are stored once by the writer, so channels may share one freely.
         let schema_id = self
             .writer
-            .add_schema(schema_name, SCHEMA_ENCODING, &schema)
+            .add_schema(schema.name, schema.encoding, schema.data)
             .map_err(|source| {
-                self.mcap_error(format!("cannot add schema {schema_name:?}"), source)
+                self.mcap_error(format!("cannot add schema {:?}", schema.name), source)
             })?;
         let id = self
             .writer
-            .add_channel(schema_id, topic, MESSAGE_ENCODING, &BTreeMap::new())
+            .add_channel(schema_id, topic, message_encoding, &BTreeMap::new())
             .map_err(|source| self.mcap_error(format!("cannot add channel {topic:?}"), source))?;
         self.topics.insert(id, topic.to_owned());
         Ok(id)
     }
 
-    /// Writes `message` as JSON to `channel` (an id from [`add_channel`](Self::add_channel)),
-    /// with `log_time_ns` (the sample's CLOCK_MONOTONIC time) as log and publish time and `seq`
-    /// as its sequence number.
-    pub fn write<T: Serialize>(
+    /// Writes `data` (a message in the channel's encoding) to `channel` (an id from
+    /// [`add_channel`](Self::add_channel)), with `log_time_ns` (the sample's CLOCK_MONOTONIC
+    /// time) as log and publish time and `seq` as its sequence number.
+    pub fn write(
         &mut self,
         channel: u16,
         log_time_ns: u64,
         seq: u32,
-        message: &T,
+        data: &[u8],
     ) -> Result<(), RecordingError> {
         let Some(topic) = self.topics.get(&channel) else {
             return Err(self.mcap_error(
@@ -190,21 +176,13 @@ impl McapRecorder {
                 McapError::UnknownChannel(seq, channel),
             ));
         };
-        self.buffer.clear();
-        if let Err(source) = serde_json::to_writer(&mut self.buffer, message) {
-            return Err(RecordingError::Json {
-                path: self.path.clone(),
-                what: format!("cannot serialise message {seq} on {topic:?}"),
-                source,
-            });
-        }
         let header = MessageHeader {
             channel_id: channel,
             sequence: seq,
             log_time: log_time_ns,
             publish_time: log_time_ns,
         };
-        if let Err(source) = self.writer.write_to_known_channel(&header, &self.buffer) {
+        if let Err(source) = self.writer.write_to_known_channel(&header, data) {
             let what = format!("cannot write message {seq} on {topic:?}");
             return Err(self.mcap_error(what, source));
         }
@@ -243,17 +221,15 @@ impl McapRecorder {
 #[derive(Debug, Clone, PartialEq)]
 pub struct RecordedMessage {
     pub topic: String,
+    pub schema_name: String,
+    pub message_encoding: String,
     pub log_time_ns: u64,
     pub sequence: u32,
-    pub message: serde_json::Value,
+    pub data: Vec<u8>,
 }
 
 /// Reads every message of the MCAP file at `path`, in file order (the order they were
-/// written), checking chunk CRCs. Every channel must have JSON messages.
-///
-/// The file holds serde_json's shortest round-trip text for every f64, but parsing it back
-/// with serde_json's default (fast) float parser can be one ulp off for some values; compare
-/// floats with a tolerance, or enable serde_json's `float_roundtrip` feature for exact values.
+/// written), checking chunk CRCs.
 pub fn read_messages(path: &Path) -> Result<Vec<RecordedMessage>, RecordingError> {
     let bytes = std::fs::read(path).map_err(|source| RecordingError::Read {
         path: path.to_owned(),
@@ -275,28 +251,17 @@ pub fn read_messages(path: &Path) -> Result<Vec<RecordedMessage>, RecordingError
         let message = message
             .map_err(|e| mcap_error(&format!("cannot read message {}", messages.len() + 1), e))?;
         let channel = &message.channel;
-        if channel.message_encoding != MESSAGE_ENCODING {
-            return Err(RecordingError::NotJson {
-                path: path.to_owned(),
-                topic: channel.topic.clone(),
-                sequence: message.sequence,
-                encoding: channel.message_encoding.clone(),
-            });
-        }
-        let value =
-            serde_json::from_slice(&message.data).map_err(|source| RecordingError::Json {
-                path: path.to_owned(),
-                what: format!(
-                    "message {} on {:?} is not valid JSON",
-                    message.sequence, channel.topic
-                ),
-                source,
-            })?;
         messages.push(RecordedMessage {
             topic: channel.topic.clone(),
+            schema_name: channel
+                .schema
+                .as_ref()
+                .map(|s| s.name.clone())
+                .unwrap_or_default(),
+            message_encoding: channel.message_encoding.clone(),
             log_time_ns: message.log_time,
             sequence: message.sequence,
-            message: value,
+            data: message.data.into_owned(),
         });
     }
     Ok(messages)
