@@ -83,6 +83,7 @@ pub fn summarise(cell: &CellConfig, run: &OfflineRun) -> Summary {
             cell.output.settle_tolerance,
         ),
         torque: metrics::torque(&run.trace),
+        model_error: metrics::model_error(&run.trace, cell.timing.duration_s),
         timing: None,
         deadline_misses: None,
         samples: None,
@@ -98,43 +99,20 @@ pub fn compare(cells: &[std::path::PathBuf]) -> Result<ExitCode, Box<dyn Error>>
         .iter()
         .map(|p| CellConfig::load(p))
         .collect::<Result<Vec<_>, _>>()?;
-    println!(
-        "| cell | controller | rms | rms, 2nd half | settled at | torque max / min per joint (N m) | chatter (N m/tick) |"
-    );
-    println!("|---|---|---|---|---|---|---|");
+    let header = ["cell", "controller"]
+        .into_iter()
+        .chain(METRIC_COLUMNS)
+        .collect::<Vec<_>>();
+    print!("{}", markdown_header(&header));
     let mut failed = false;
     for cell in &configs {
         let run = run_offline(cell, 0, |_, _| {});
         let s = summarise(cell, &run);
-        let unit = if s.tracking.space == "task" {
-            "m"
-        } else {
-            "rad"
-        };
-        let torques: Vec<String> = s
-            .torque
-            .max_nm
-            .iter()
-            .zip(&s.torque.min_nm)
-            .map(|(max, min)| format!("{max:.1} / {min:.1}"))
+        let row: Vec<String> = [s.cell.clone(), s.controller.clone()]
+            .into_iter()
+            .chain(metric_cells(&s))
             .collect();
-        let settled = s
-            .tracking
-            .settle_s
-            .map(|t| format!("{t:.2} s"))
-            .unwrap_or_else(|| "never".into());
-        println!(
-            "| {} | {} | {:.2e} {unit} | {} | {settled} | {} | {:.3} |",
-            s.cell,
-            s.controller,
-            s.tracking.rms,
-            s.tracking
-                .rms_second_half
-                .map(|v| format!("{v:.2e} {unit}"))
-                .unwrap_or_else(|| "n/a".into()),
-            torques.join(", "),
-            s.torque.chatter_nm
-        );
+        println!("{}", markdown_row(&row));
         if let Some(e) = &s.error {
             eprintln!("error: {}: {e}", s.cell);
             failed = true;
@@ -145,6 +123,97 @@ pub fn compare(cells: &[std::path::PathBuf]) -> Result<ExitCode, Box<dyn Error>>
     } else {
         ExitCode::SUCCESS
     })
+}
+
+/// The metric columns of `nerve compare` (and `nerve sweep`), in order.
+pub const METRIC_COLUMNS: [&str; 6] = [
+    "rms",
+    "rms, 2nd half",
+    "settled at",
+    "torque max / min per joint (N m)",
+    "chatter (N m/tick)",
+    "model error M, C, G (2nd half, % of truth)",
+];
+
+/// A run's values for [`METRIC_COLUMNS`].
+pub fn metric_cells(s: &Summary) -> Vec<String> {
+    let unit = if s.tracking.space == "task" {
+        "m"
+    } else {
+        "rad"
+    };
+    let torques: Vec<String> = s
+        .torque
+        .max_nm
+        .iter()
+        .zip(&s.torque.min_nm)
+        .map(|(max, min)| format!("{max:.1} / {min:.1}"))
+        .collect();
+    let settled = s
+        .tracking
+        .settle_s
+        .map(|t| format!("{t:.2} s"))
+        .unwrap_or_else(|| "never".into());
+    let model = match &s.model_error {
+        None => "n/a".to_owned(),
+        Some(m) => [m.m_rms, m.c_rms, m.g_rms]
+            .into_iter()
+            .zip(m.relative())
+            .map(|(abs, rel)| match rel {
+                Some(rel) => format!("{} ({})", significant(abs), percent(rel)),
+                None => significant(abs),
+            })
+            .collect::<Vec<_>>()
+            .join(", "),
+    };
+    vec![
+        format!("{:.2e} {unit}", s.tracking.rms),
+        s.tracking
+            .rms_second_half
+            .map(|v| format!("{v:.2e} {unit}"))
+            .unwrap_or_else(|| "n/a".into()),
+        settled,
+        torques.join(", "),
+        format!("{:.3}", s.torque.chatter_nm),
+        model,
+    ]
+}
+
+/// Three significant digits, plain where that stays short: 0.572, 13.8, 1020, 4.51e-6.
+fn significant(v: f64) -> String {
+    let magnitude = v.abs();
+    if v == 0.0 {
+        "0".into()
+    } else if (1e-2..1e4).contains(&magnitude) {
+        let decimals = (2 - magnitude.log10().floor() as i32).max(0) as usize;
+        format!("{v:.decimals$}")
+    } else {
+        format!("{v:.2e}")
+    }
+}
+
+/// 0.0042 -> "0.4 %", 0.42 -> "42 %".
+fn percent(fraction: f64) -> String {
+    let p = 100.0 * fraction;
+    if p < 10.0 {
+        format!("{p:.1} %")
+    } else {
+        format!("{p:.0} %")
+    }
+}
+
+/// A markdown table's header and separator lines.
+pub fn markdown_header(columns: &[&str]) -> String {
+    format!(
+        "{}\n|{}\n",
+        markdown_row(columns),
+        "---|".repeat(columns.len())
+    )
+}
+
+pub fn markdown_row(cells: &[impl AsRef<str>]) -> String {
+    let cells: Vec<&str> = cells.iter().map(AsRef::as_ref).collect();
+    format!("| {} |", cells.join(" | "))
 }
 
 pub fn controller_name(cell: &CellConfig) -> String {

@@ -361,6 +361,7 @@ fn supervise(
         controller: controller_name(cell),
         tracking: metrics.tracking(space),
         torque: metrics.torque(),
+        model_error: None,
         timing: Some(timing),
         deadline_misses: Some(misses),
         samples: Some(SampleCounts {

@@ -129,6 +129,111 @@ impl MetricsAccumulator {
     }
 }
 
+/// What the networks learned: how far the controller's model terms were from the plant's true
+/// ones in the controller's space, over the second half of the run (t_k >= duration / 2).
+///
+/// Each error is the rms over those ticks of the Frobenius norm of the difference (Euclidean
+/// for G): sqrt(mean_k |M_hat_k - M_k|_F^2). The `*_true_rms` fields are the same rms of the
+/// truth itself, the scale to read an error against (an error equal to it is no better than a
+/// zero estimate). Units are those of the space: kg, kg/s, N in task space; kg m^2, kg m^2/s,
+/// N m in joint space.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ModelErrorMetrics {
+    pub m_rms: f64,
+    pub c_rms: f64,
+    pub g_rms: f64,
+    pub m_true_rms: f64,
+    pub c_true_rms: f64,
+    pub g_true_rms: f64,
+}
+
+impl ModelErrorMetrics {
+    /// Each error as a fraction of its truth's rms (M, C, G); None where the truth is zero.
+    pub fn relative(&self) -> [Option<f64>; 3] {
+        let ratio = |e: f64, t: f64| (t > 0.0).then(|| e / t);
+        [
+            ratio(self.m_rms, self.m_true_rms),
+            ratio(self.c_rms, self.c_true_rms),
+            ratio(self.g_rms, self.g_true_rms),
+        ]
+    }
+}
+
+/// The terms of one tick for [`ModelErrorAccumulator::push`], each as (estimate, truth) with
+/// the same row-major layout: M and C of m x m entries, G of m.
+pub type ModelTerms<'a> = [(&'a [f64], &'a [f64]); 3];
+
+/// Streaming form of [`ModelErrorMetrics`], fed one tick at a time without allocating, like
+/// [`MetricsAccumulator`]: the offline runner feeds it from the trace, the real-time
+/// supervisor can feed it from telemetry samples and its own evaluation of the true model.
+#[derive(Debug, Clone)]
+pub struct ModelErrorAccumulator {
+    half_s: f64,
+    /// Sums of squared error norms and squared truth norms over the second half: M, C, G.
+    error_sq: [f64; 3],
+    truth_sq: [f64; 3],
+    n_half: usize,
+}
+
+impl ModelErrorAccumulator {
+    pub fn new(duration_s: f64) -> Self {
+        Self {
+            half_s: 0.5 * duration_s,
+            error_sq: [0.0; 3],
+            truth_sq: [0.0; 3],
+            n_half: 0,
+        }
+    }
+
+    /// One tick at time `t`: the estimates the law used and the truth, in M, C, G order.
+    pub fn push(&mut self, t: f64, terms: ModelTerms<'_>) {
+        if t < self.half_s {
+            return;
+        }
+        for (i, (estimate, truth)) in terms.into_iter().enumerate() {
+            debug_assert_eq!(estimate.len(), truth.len(), "term {i}: shapes differ");
+            for (e, v) in estimate.iter().zip(truth) {
+                self.error_sq[i] += (e - v) * (e - v);
+                self.truth_sq[i] += v * v;
+            }
+        }
+        self.n_half += 1;
+    }
+
+    /// The metrics, or None when the run ended before its second half.
+    pub fn metrics(&self) -> Option<ModelErrorMetrics> {
+        if self.n_half == 0 {
+            return None;
+        }
+        let rms = |sq: f64| (sq / self.n_half as f64).sqrt();
+        Some(ModelErrorMetrics {
+            m_rms: rms(self.error_sq[0]),
+            c_rms: rms(self.error_sq[1]),
+            g_rms: rms(self.error_sq[2]),
+            m_true_rms: rms(self.truth_sq[0]),
+            c_true_rms: rms(self.truth_sq[1]),
+            g_true_rms: rms(self.truth_sq[2]),
+        })
+    }
+}
+
+/// The model errors of a recorded trace (its MHat/MTrue, CHat/CTrue, GHat/GTrue fields).
+pub fn model_error(trace: &Trace, duration_s: f64) -> Option<ModelErrorMetrics> {
+    let mut acc = ModelErrorAccumulator::new(duration_s);
+    for row in 0..trace.rows() {
+        let get = |f| trace.get(row, f);
+        acc.push(
+            get(Field::T)[0],
+            [
+                (get(Field::MHat), get(Field::MTrue)),
+                (get(Field::CHat), get(Field::CTrue)),
+                (get(Field::GHat), get(Field::GTrue)),
+            ],
+        );
+    }
+    acc.metrics()
+}
+
 /// The metrics of a recorded trace.
 pub fn of_trace(trace: &Trace, duration_s: f64, settle_tolerance: f64) -> MetricsAccumulator {
     let mut acc = MetricsAccumulator::new(trace.joints(), duration_s, settle_tolerance);

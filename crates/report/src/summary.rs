@@ -4,7 +4,7 @@ use std::collections::BTreeMap;
 
 use serde::Serialize;
 
-use crate::metrics::{TorqueMetrics, TrackingMetrics};
+use crate::metrics::{ModelErrorMetrics, TorqueMetrics, TrackingMetrics};
 
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Summary {
@@ -17,6 +17,9 @@ pub struct Summary {
     pub controller: String,
     pub tracking: TrackingMetrics,
     pub torque: TorqueMetrics,
+    /// How far the controller's M, C, G were from the plant's over the second half; null when
+    /// the run stopped before it or when the run's mode does not measure it.
+    pub model_error: Option<ModelErrorMetrics>,
     /// Timing histograms by name (absent offline, where there is no clock to measure).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub timing: Option<BTreeMap<String, TimingSummary>>,
