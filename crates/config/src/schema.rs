@@ -292,20 +292,51 @@ pub enum NetworkInputs {
     Joint,
 }
 
+/// Where the Gaussians of the networks sit and how wide they are.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Placement {
+    /// The textbook's: `position_centres` / `velocity_centres` spread evenly, one value per
+    /// node shared by every coordinate (the centres lie on the diagonal of the input box), one
+    /// width `width` for all.
+    #[default]
+    Fixed,
+    /// From the task: each input coordinate's box is the range the reference trajectory covers
+    /// over the run, widened by `margin` of itself on both sides; the centres fill the box as a
+    /// lattice (every coordinate still takes `nodes` evenly spaced values, but in a different
+    /// order per coordinate, so the centres spread over the box instead of its diagonal), and
+    /// each coordinate's width is `width_per_spacing` times the centres' spacing along it.
+    /// `position_centres`, `velocity_centres` and `width` are not used (a cell that extends
+    /// a fixed-placement cell inherits them).
+    Auto,
+}
+
 /// The three networks of the GL-matrix form: Mx_hat (theta), Cx_hat (alpha), Gx_hat (beta).
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RbfConfig {
     /// Hidden nodes per network.
     pub nodes: usize,
-    /// Basis width b in h(v) = exp(-|v - c|^2 / b^2).
-    pub width: f64,
+    #[serde(default)]
+    pub placement: Placement,
+    /// Basis width b in h(v) = exp(-|v - c|^2 / b^2) (placement = "fixed").
+    #[serde(default)]
+    pub width: Option<f64>,
     pub inputs: NetworkInputs,
     /// Centres of the position inputs spread evenly over [from, to], one value per node,
-    /// shared by every position coordinate.
-    pub position_centres: [f64; 2],
-    /// The same for the velocity inputs of the C network.
-    pub velocity_centres: [f64; 2],
+    /// shared by every position coordinate (placement = "fixed").
+    #[serde(default)]
+    pub position_centres: Option<[f64; 2]>,
+    /// The same for the velocity inputs of the C network (placement = "fixed").
+    #[serde(default)]
+    pub velocity_centres: Option<[f64; 2]>,
+    /// placement = "auto": each input's range is widened by this fraction of itself on both
+    /// sides, so the start and the transients off the reference stay covered (default 0.25).
+    #[serde(default)]
+    pub margin: Option<f64>,
+    /// placement = "auto": each width as a multiple of the centre spacing (default 1).
+    #[serde(default)]
+    pub width_per_spacing: Option<f64>,
     /// Adaptation gain Gamma of the M network.
     pub gain_m: f64,
     /// Adaptation gain Q of the C network.
@@ -319,7 +350,20 @@ pub struct RbfConfig {
     /// norm when they exceed it (absent = off).
     #[serde(default)]
     pub max_weight_norm: Option<f64>,
+    /// [lo, hi]: keep M_hat symmetric and between lo and hi times the nominal inertia (the
+    /// controller's model of M in its space: `[robot]` with `[controller.nominal]`), so it
+    /// stays a mass matrix: the M network adapts symmetrically, and whenever M_hat leaves the
+    /// band its weights are projected back (nerve-control's `rbf` docs give the reasoning).
+    /// 0 < lo < hi; lo <= 1 <= hi unless the nominal model is known to be off. Absent = off,
+    /// as in the paper.
+    #[serde(default)]
+    pub inertia_bounds: Option<[f64; 2]>,
 }
+
+/// Default of `[controller.rbf] margin`.
+pub const DEFAULT_PLACEMENT_MARGIN: f64 = 0.25;
+/// Default of `[controller.rbf] width_per_spacing`.
+pub const DEFAULT_WIDTH_PER_SPACING: f64 = 1.0;
 
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]

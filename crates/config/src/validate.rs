@@ -351,23 +351,55 @@ fn rbf_section(c: &mut Checker, rbf: &RbfConfig, space: Space) {
             format!("must be 1 to 1000, got {}", rbf.nodes),
         );
     }
-    c.positive("controller.rbf.width", rbf.width);
-    c.each(
-        "controller.rbf.position_centres",
-        &rbf.position_centres,
-        Checker::finite,
-    );
-    c.each(
-        "controller.rbf.velocity_centres",
-        &rbf.velocity_centres,
-        Checker::finite,
-    );
+    match rbf.placement {
+        Placement::Fixed => {
+            let why = "with placement = \"fixed\"";
+            if let Some(w) = c.required("controller.rbf.width", &rbf.width, why) {
+                c.positive("controller.rbf.width", *w);
+            }
+            for (key, range) in [
+                ("controller.rbf.position_centres", &rbf.position_centres),
+                ("controller.rbf.velocity_centres", &rbf.velocity_centres),
+            ] {
+                if let Some(range) = c.required(key, range, why) {
+                    c.each(key, range, Checker::finite);
+                }
+            }
+            c.unused("controller.rbf.margin", &rbf.margin, why);
+            c.unused(
+                "controller.rbf.width_per_spacing",
+                &rbf.width_per_spacing,
+                why,
+            );
+        }
+        Placement::Auto => {
+            // The box comes from the reference, which lives in the controller's space.
+            if space == Space::Task && rbf.inputs == NetworkInputs::Joint {
+                c.fail(
+                    "controller.rbf.placement",
+                    "\"auto\" places centres over the reference, which is in task space here; use inputs = \"task\" or placement = \"fixed\"",
+                );
+            }
+            if let Some(m) = rbf.margin {
+                c.non_negative("controller.rbf.margin", m);
+            }
+            if let Some(w) = rbf.width_per_spacing {
+                c.positive("controller.rbf.width_per_spacing", w);
+            }
+        }
+    }
     c.non_negative("controller.rbf.gain_m", rbf.gain_m);
     c.non_negative("controller.rbf.gain_c", rbf.gain_c);
     c.non_negative("controller.rbf.gain_g", rbf.gain_g);
     c.non_negative("controller.rbf.leakage", rbf.leakage);
     if let Some(w) = rbf.max_weight_norm {
         c.positive("controller.rbf.max_weight_norm", w);
+    }
+    if let Some([lo, hi]) = rbf.inertia_bounds {
+        let key = "controller.rbf.inertia_bounds";
+        if c.each(key, &[lo, hi], Checker::positive) && lo >= hi {
+            c.fail(key, format!("needs lo < hi, got [{lo}, {hi}]"));
+        }
     }
 }
 

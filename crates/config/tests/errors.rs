@@ -3,7 +3,7 @@
 
 use std::path::{Path, PathBuf};
 
-use nerve_config::{CellConfig, ConfigError};
+use nerve_config::{CellConfig, ConfigError, Placement};
 
 const PAPER: &str = include_str!("../../../configs/paper-two-link.toml");
 
@@ -316,4 +316,116 @@ fn extends_merges_tables_and_a_new_kind_replaces_its_table() {
         "{message}"
     );
     std::fs::remove_dir_all(&dir).unwrap();
+}
+
+// The [controller.rbf] keys beyond the paper: placement and inertia bounds.
+
+const SIX_LINK: &str = include_str!("../../../configs/planar-six-link.toml");
+
+/// `base` with `extra` lines added to its `[controller.rbf]` section.
+fn with_rbf(base: &str, extra: &str) -> String {
+    assert!(base.contains("[controller.rbf]\n"));
+    base.replacen(
+        "[controller.rbf]\n",
+        &format!("[controller.rbf]\n{extra}\n"),
+        1,
+    )
+}
+
+#[test]
+fn the_paper_cell_keeps_the_textbook_placement_and_no_bounds() {
+    let cell = CellConfig::parse(PAPER, "paper").unwrap();
+    let rbf = cell.controller.rbf.unwrap();
+    assert_eq!(rbf.placement, Placement::Fixed);
+    assert_eq!(rbf.width, Some(10.0));
+    assert_eq!(rbf.inertia_bounds, None);
+}
+
+#[test]
+fn auto_placement_and_inertia_bounds_are_accepted() {
+    let text = with_rbf(
+        PAPER,
+        "placement = \"auto\"\nmargin = 0.1\nwidth_per_spacing = 2.0\ninertia_bounds = [0.5, 2.0]",
+    );
+    let rbf = CellConfig::parse(&text, "auto")
+        .unwrap()
+        .controller
+        .rbf
+        .unwrap();
+    assert_eq!(rbf.placement, Placement::Auto);
+    assert_eq!((rbf.margin, rbf.width_per_spacing), (Some(0.1), Some(2.0)));
+    assert_eq!(rbf.inertia_bounds, Some([0.5, 2.0]));
+    // Joint space with joint inputs: the reference is where the inputs are.
+    CellConfig::parse(&with_rbf(SIX_LINK, "placement = \"auto\""), "six").unwrap();
+}
+
+#[test]
+fn auto_placement_needs_the_inputs_in_the_reference_space() {
+    let text = with_rbf(
+        &PAPER.replace("inputs = \"task\"", "inputs = \"joint\""),
+        "placement = \"auto\"",
+    );
+    assert_problem(&text, "controller.rbf.placement", "task space");
+    assert_problem(
+        &with_rbf(PAPER, "placement = \"everywhere\""),
+        "controller.rbf.placement",
+        "unknown variant",
+    );
+}
+
+#[test]
+fn auto_keys_are_checked_and_unused_with_fixed_placement() {
+    assert_problem(
+        &with_rbf(PAPER, "placement = \"auto\"\nmargin = -0.1"),
+        "controller.rbf.margin",
+        "must be >= 0",
+    );
+    assert_problem(
+        &with_rbf(PAPER, "placement = \"auto\"\nwidth_per_spacing = 0.0"),
+        "controller.rbf.width_per_spacing",
+        "must be > 0",
+    );
+    assert_problem(
+        &with_rbf(PAPER, "margin = 0.1"),
+        "controller.rbf.margin",
+        "not used with placement = \"fixed\"",
+    );
+}
+
+#[test]
+fn fixed_placement_needs_its_centres_and_width() {
+    assert_problem(
+        &PAPER.replace("width = 10.0", ""),
+        "controller.rbf.width",
+        "missing: required with placement = \"fixed\"",
+    );
+    assert_problem(
+        &PAPER.replace("velocity_centres = [-1.5, 1.5]", ""),
+        "controller.rbf.velocity_centres",
+        "missing",
+    );
+    assert_problem(
+        &PAPER.replace("width = 10.0", "width = 0.0"),
+        "controller.rbf.width",
+        "must be > 0",
+    );
+}
+
+#[test]
+fn inertia_bounds_must_be_positive_and_ordered() {
+    assert_problem(
+        &with_rbf(PAPER, "inertia_bounds = [2.0, 0.5]"),
+        "controller.rbf.inertia_bounds",
+        "needs lo < hi, got [2, 0.5]",
+    );
+    assert_problem(
+        &with_rbf(PAPER, "inertia_bounds = [0.0, 2.0]"),
+        "controller.rbf.inertia_bounds[0]",
+        "must be > 0",
+    );
+    assert_problem(
+        &with_rbf(PAPER, "inertia_bounds = [0.5]"),
+        "controller.rbf.inertia_bounds",
+        "invalid length 1",
+    );
 }

@@ -16,9 +16,10 @@
 //! never allocates.
 
 use nalgebra::{DMatrix, DVector};
-use nerve_config::{CellConfig, ControllerKind, NetworkInputs, RobustKind, Space};
+use nerve_config::{CellConfig, ControllerKind, NetworkInputs, Placement, RobustKind, Space};
 use nerve_model::{Manipulator, Robot, task_space_dynamics};
 
+use crate::placement::Layout;
 use crate::rbf::RbfNetworks;
 use crate::trajectory::Trajectory;
 
@@ -109,6 +110,8 @@ struct Workspace {
     g: DVector<f64>,
     j: DMatrix<f64>,
     dj: DMatrix<f64>,
+    /// The nominal inertia in the controller's space (rbf with inertia bounds only).
+    m_space: DMatrix<f64>,
 }
 
 #[derive(Debug, Clone)]
@@ -159,12 +162,19 @@ impl Controller {
             NetworkInputs::Task => 2,
             NetworkInputs::Joint => n,
         };
-        let networks = match ctl.kind {
-            ControllerKind::Rbf => Some(RbfNetworks::new(
-                ctl.rbf.as_ref().expect("validated"),
-                dim,
-                s_dim,
-            )),
+        let reference = Trajectory::from_config(cell);
+        let networks = match (ctl.kind, &ctl.rbf) {
+            (ControllerKind::Rbf, Some(rbf)) => {
+                let layout = match rbf.placement {
+                    Placement::Fixed => Layout::fixed(rbf, s_dim),
+                    // Validation allows auto only where the inputs are the reference's space.
+                    Placement::Auto => Layout::auto(
+                        rbf,
+                        &reference.coverage(cell.timing.duration_s, cell.timing.period_s()),
+                    ),
+                };
+                Some(RbfNetworks::new(rbf, dim, layout))
+            }
             _ => None,
         };
         Self {
@@ -172,7 +182,7 @@ impl Controller {
             space: ctl.space,
             inputs,
             period_s: cell.timing.period_s(),
-            reference: Trajectory::from_config(cell),
+            reference,
             nominal: cell.nominal_robot(),
             lambda: gains(&ctl.lambda),
             k: gains(&ctl.k),
@@ -192,6 +202,7 @@ impl Controller {
                 g: DVector::zeros(n),
                 j: DMatrix::zeros(2, n),
                 dj: DMatrix::zeros(2, n),
+                m_space: DMatrix::zeros(dim, dim),
             },
             telemetry: Telemetry::new(dim),
         }
@@ -217,6 +228,11 @@ impl Controller {
 
     pub fn reference(&self) -> &Trajectory {
         &self.reference
+    }
+
+    /// The RBF networks (kind = "rbf" only).
+    pub fn networks(&self) -> Option<&RbfNetworks> {
+        self.networks.as_ref()
     }
 
     /// What the last step computed.
@@ -274,7 +290,36 @@ impl Controller {
                     z[sd + i] = vel[i];
                 }
                 let nets = self.networks.as_mut().expect("rbf controller has networks");
-                nets.evaluate(s, z, &mut tm.m_hat, &mut tm.c_hat, &mut tm.g_hat);
+                let nominal_inertia = if nets.needs_nominal_inertia() {
+                    self.nominal.mass_matrix(q, &mut ws.m);
+                    match self.space {
+                        Space::Joint => ws.m_space.copy_from(&ws.m),
+                        // Only Mx is used: C and G may hold anything. At a singular pose the
+                        // last Mx stands.
+                        Space::Task => {
+                            if let Some(task) =
+                                task_space_dynamics(&ws.m, &ws.c, &ws.g, &ws.j, &ws.dj)
+                            {
+                                for a in 0..2 {
+                                    for b in 0..2 {
+                                        ws.m_space[(a, b)] = task.mx[(a, b)];
+                                    }
+                                }
+                            }
+                        }
+                    }
+                    Some(&ws.m_space)
+                } else {
+                    None
+                };
+                nets.evaluate(
+                    s,
+                    z,
+                    nominal_inertia,
+                    &mut tm.m_hat,
+                    &mut tm.c_hat,
+                    &mut tm.g_hat,
+                );
             }
             ControllerKind::ComputedTorque | ControllerKind::PdGravity => {
                 self.nominal.gravity(q, &mut ws.g);

@@ -2,9 +2,9 @@
 //!
 //!   Mx_hat[k][j] = theta_kj . xi(s),  Cx_hat[k][j] = alpha_kj . zeta(z),  Gx_hat[k] = beta_k . eta(s)
 //!
-//! with Gaussian bases h_i(v) = exp(-|v - c_i|^2 / b^2). Every element of a matrix shares one
-//! basis vector (same inputs, same centres), so a tick evaluates two bases of `nodes` Gaussians:
-//! xi = eta over s, zeta over z. Weights start at zero and adapt by forward Euler:
+//! with Gaussian bases ([`crate::placement`]). Every element of a matrix shares one basis vector
+//! (same inputs, same centres), so a tick evaluates two bases of `nodes` Gaussians: xi = eta
+//! over s, zeta over z. Weights start at zero and adapt by forward Euler:
 //!
 //!   theta_kj += T Gamma (xi ddxr_j r_k - sigma theta_kj)
 //!   alpha_kj += T Q     (zeta dxr_j r_k - sigma alpha_kj)
@@ -12,19 +12,83 @@
 //!
 //! (sigma = leakage, 0 by default), optionally followed by a projection of each network's
 //! weights onto a ball of radius `max_weight_norm`.
+//!
+//! # Keeping M_hat a mass matrix (`inertia_bounds = [lo, hi]`)
+//!
+//! The paper's law feeds M_hat ddxr forward, and ddxr = ddpd + Lambda (dpd - dp) contains
+//! -Lambda dp: M_hat acts on the arm as a velocity gain Lambda M_hat, and the closed loop's
+//! velocity dynamics are ddq ~ -M^-1 (Lambda M_hat + K) dq. An M_hat with a negative
+//! eigenvalue is negative damping along its eigenvector; one far above the true inertia along
+//! some direction is a damping the 1 kHz loop cannot realise (the discrete loop needs about
+//! T lambda_max(M^-1 (Lambda M_hat + K)) < 2). Either destroys the loop, and the paper's
+//! continuous-time Lyapunov argument says nothing about either: it bounds the weight error,
+//! not what M_hat looks like meanwhile. On the six-link arm with the three-link cell's
+//! Gamma = 2, M_hat turns indefinite within a second and the loop diverges. Because the
+//! arm's inertia spans three and a half decades there (eigenvalues 0.004 to 32 kg m^2),
+//! bounds on M_hat's eigenvalues alone do not help: an estimate of 1 kg m^2 along the tip's
+//! direction is positive and still 250 times the tip's inertia. What keeps the loop is
+//! M_hat between two multiples of the inertia, lo M_nom(s) <= M_hat <= hi M_nom(s) in the
+//! order of symmetric matrices, with M_nom the nominal model's inertia in the controller's
+//! space (`[robot]` with `[controller.nominal]`): a nominal inertia as the yardstick, the
+//! networks learning freely inside the band. Two changes keep M_hat there, each a projection
+//! in the sense of adaptive control (Ioannou and Sun, Robust Adaptive Control, sec. 4.6):
+//!
+//! 1. **Symmetric adaptation.** The true M is symmetric, so the weights may be too: theta_kj
+//!    and theta_jk adapt with the symmetric part of the drive, (ddxr_j r_k + ddxr_k r_j) / 2,
+//!    and stay equal bit for bit, making M_hat(s) symmetric everywhere. In the Lyapunov
+//!    function V = r^T M r / 2 + sum tr(W~^T W~) / (2 gain), the weight error of a symmetric
+//!    estimate of a symmetric truth is symmetric, and only the symmetric part of the drive
+//!    contributes to dV/dt, so V decreases exactly as with the paper's law.
+//! 2. **Projection at the point of use.** Every tick, before the law uses it, M_hat(s_k) =
+//!    Theta xi is checked against the band (with M_nom = L L^T: the eigenvalues of
+//!    L^-1 M_hat L^-T within [lo, hi], two Cholesky tests). Outside it, the law uses the
+//!    nearest matrix inside (in the kinetic-energy metric of M_nom: the same generalised
+//!    eigenvectors, eigenvalues clamped), and the weights move by the smallest change that
+//!    produces it, theta_kj += Delta_kj xi / |xi|^2, so the adaptation does not wind up
+//!    against the bound. For a fixed xi the weights with M_hat in the band form a convex set,
+//!    which contains the weights of the true M when lo <= 1 <= hi and the nominal model is
+//!    right; projecting onto a convex set that contains the true weights does not move the
+//!    estimate away from them in the metric of the projection (here M_nom's, which is the
+//!    Frobenius metric of V only when M_nom is a multiple of the identity, so V's
+//!    non-increase is exact there and approximate otherwise). Where the basis is nearly zero
+//!    (|xi|^2 < 1e-6: far from every centre) the weights cannot express a mass matrix at
+//!    all; there the weight step is capped, and the law still uses the clamped matrix.
+//!
+//! Choosing [lo, hi]: lo < 1 < hi by the trust in the nominal model: [0.5, 1.5] for a model
+//! good to some tens of percent, wider for a rough one. The band also caps the start-up
+//! transient: with zero initial weights M_hat is lifted to lo M_nom at once instead of
+//! growing through the paper's 251 N m overshoot. The cost: the controller needs a nominal
+//! inertia (it has one anyway in task space for J), and one M_nom evaluation, a Cholesky
+//! factorisation and two triangular solves per tick (plus a Jacobi decomposition on ticks
+//! where M_hat is outside the band).
+//!
+//! # Keeping the weights bounded
+//!
+//! Disturbances the networks cannot represent (a force varying with time, not with s or z)
+//! make the weights drift along directions the tracking error does not see. `leakage`
+//! (sigma-modification) pulls every weight towards zero at a rate proportional to it: bounded
+//! always, at the cost of a bias (the estimate settles short of the truth, more so with a
+//! larger sigma); use it small (sigma about 0.01 to 0.1 of the adaptation rate) under
+//! persistent disturbances. `max_weight_norm` leaves the weights alone until their norm
+//! reaches the bound and then scales them back: no bias inside, but a bound has to be known
+//! (a few times the norm a clean run reaches, read from `w_norm` in timeseries.csv). Use the
+//! projection when the scale of the weights is known, the leakage when it is not.
 
 use nalgebra::{DMatrix, DVector};
 use nerve_config::RbfConfig;
+
+use crate::placement::Layout;
+use crate::spd::InertiaBounds;
+
+/// Below this |xi|^2 the weight step of the M projection is capped (see the module docs).
+const MIN_BASIS_NORM_SQ: f64 = 1e-6;
 
 #[derive(Debug, Clone)]
 pub struct RbfNetworks {
     /// Output dimension m (matrices are m x m).
     dim: usize,
     nodes: usize,
-    inv_width_sq: f64,
-    /// Node centres, one row per node: s has `s_dim` coordinates, z has 2 `s_dim`.
-    centres_s: DMatrix<f64>,
-    centres_z: DMatrix<f64>,
+    layout: Layout,
     /// Weights, node index fastest: theta[(k * m + j) * nodes + i].
     theta: Vec<f64>,
     alpha: Vec<f64>,
@@ -37,37 +101,26 @@ pub struct RbfNetworks {
     gain_g: f64,
     leakage: f64,
     max_weight_norm: Option<f64>,
+    /// Symmetric adaptation and the eigenvalue projection of M_hat, when configured.
+    inertia: Option<InertiaProjection>,
 }
 
-/// Node i's centre value on an evenly spread [from, to].
-fn spread(range: [f64; 2], i: usize, nodes: usize) -> f64 {
-    if nodes == 1 {
-        0.5 * (range[0] + range[1])
-    } else {
-        range[0] + (range[1] - range[0]) * i as f64 / (nodes - 1) as f64
-    }
+#[derive(Debug, Clone)]
+struct InertiaProjection {
+    bounds: InertiaBounds,
+    delta: DMatrix<f64>,
+    /// Ticks at which M_hat had to be projected.
+    projections: u64,
 }
 
 impl RbfNetworks {
-    /// Networks with `dim` outputs over inputs s of `s_dim` coordinates (z = [s; ds]).
-    pub fn new(cfg: &RbfConfig, dim: usize, s_dim: usize) -> Self {
+    /// Networks with `dim` outputs over the bases of `layout`.
+    pub fn new(cfg: &RbfConfig, dim: usize, layout: Layout) -> Self {
         let nodes = cfg.nodes;
-        let centres_s =
-            DMatrix::from_fn(nodes, s_dim, |i, _| spread(cfg.position_centres, i, nodes));
-        let centres_z = DMatrix::from_fn(nodes, 2 * s_dim, |i, c| {
-            let range = if c < s_dim {
-                cfg.position_centres
-            } else {
-                cfg.velocity_centres
-            };
-            spread(range, i, nodes)
-        });
         Self {
             dim,
             nodes,
-            inv_width_sq: 1.0 / (cfg.width * cfg.width),
-            centres_s,
-            centres_z,
+            layout,
             theta: vec![0.0; dim * dim * nodes],
             alpha: vec![0.0; dim * dim * nodes],
             beta: vec![0.0; dim * nodes],
@@ -78,31 +131,44 @@ impl RbfNetworks {
             gain_g: cfg.gain_g,
             leakage: cfg.leakage,
             max_weight_norm: cfg.max_weight_norm,
+            inertia: cfg.inertia_bounds.map(|b| InertiaProjection {
+                bounds: InertiaBounds::new(dim, b),
+                delta: DMatrix::zeros(dim, dim),
+                projections: 0,
+            }),
         }
     }
 
-    fn basis(centres: &DMatrix<f64>, v: &[f64], inv_width_sq: f64, out: &mut DVector<f64>) {
-        for i in 0..centres.nrows() {
-            let mut d2 = 0.0;
-            for (c, &vc) in v.iter().enumerate() {
-                let d = vc - centres[(i, c)];
-                d2 += d * d;
-            }
-            out[i] = (-d2 * inv_width_sq).exp();
-        }
+    /// The bases: where the centres are and how wide.
+    pub fn layout(&self) -> &Layout {
+        &self.layout
+    }
+
+    /// How many ticks M_hat left `inertia_bounds` and was projected back (0 without bounds).
+    pub fn inertia_projections(&self) -> u64 {
+        self.inertia.as_ref().map_or(0, |p| p.projections)
+    }
+
+    /// Whether M_hat is held between `inertia_bounds` times a nominal inertia, which
+    /// [`RbfNetworks::evaluate`] then needs.
+    pub fn needs_nominal_inertia(&self) -> bool {
+        self.inertia.is_some()
     }
 
     /// Evaluates the bases at s and z = [s; ds] and writes the estimates M_hat, C_hat, G_hat.
+    /// With `inertia_bounds`, M_hat is projected between lo and hi times `nominal_inertia`
+    /// (the nominal model's M in the same space at this state; required then).
     pub fn evaluate(
         &mut self,
         s: &[f64],
         z: &[f64],
+        nominal_inertia: Option<&DMatrix<f64>>,
         m_hat: &mut DMatrix<f64>,
         c_hat: &mut DMatrix<f64>,
         g_hat: &mut DVector<f64>,
     ) {
-        Self::basis(&self.centres_s, s, self.inv_width_sq, &mut self.xi);
-        Self::basis(&self.centres_z, z, self.inv_width_sq, &mut self.zeta);
+        self.layout.s.evaluate(s, &mut self.xi);
+        self.layout.z.evaluate(z, &mut self.zeta);
         let (m, nodes) = (self.dim, self.nodes);
         let dot =
             |w: &[f64], h: &DVector<f64>| w.iter().zip(h.iter()).map(|(a, b)| a * b).sum::<f64>();
@@ -114,16 +180,39 @@ impl RbfNetworks {
             }
             g_hat[k] = dot(&self.beta[k * nodes..(k + 1) * nodes], &self.xi);
         }
+        if let Some(p) = self.inertia.as_mut()
+            && let Some(nominal) = nominal_inertia
+            && p.bounds.correction(m_hat, nominal, &mut p.delta).is_some()
+        {
+            p.projections += 1;
+            let xi_sq = self.xi.norm_squared().max(MIN_BASIS_NORM_SQ);
+            for k in 0..m {
+                for j in 0..m {
+                    let at = (k * m + j) * nodes;
+                    let step = p.delta[(k, j)] / xi_sq;
+                    for i in 0..nodes {
+                        self.theta[at + i] += step * self.xi[i];
+                    }
+                    m_hat[(k, j)] += p.delta[(k, j)];
+                }
+            }
+        }
     }
 
     /// One forward-Euler step of the adaptation laws over `dt`, with the bases of the last
     /// `evaluate`.
     pub fn adapt(&mut self, dt: f64, r: &DVector<f64>, dxr: &DVector<f64>, ddxr: &DVector<f64>) {
         let (m, nodes, sigma) = (self.dim, self.nodes, self.leakage);
+        let symmetric = self.inertia.is_some();
         for k in 0..m {
             for j in 0..m {
                 let at = (k * m + j) * nodes;
-                let drive_m = ddxr[j] * r[k];
+                let drive_m = if symmetric {
+                    // The same for (k, j) and (j, k), bit for bit: the weights stay symmetric.
+                    0.5 * (ddxr[j] * r[k] + ddxr[k] * r[j])
+                } else {
+                    ddxr[j] * r[k]
+                };
                 let drive_c = dxr[j] * r[k];
                 for i in 0..nodes {
                     let th = &mut self.theta[at + i];

@@ -5,6 +5,8 @@ use std::f64::consts::TAU;
 use nalgebra::DVector;
 use nerve_config::{CellConfig, TrajectoryKind};
 
+use crate::placement::Coverage;
+
 /// A desired motion in the controller's space (task or joint).
 #[derive(Debug, Clone, PartialEq)]
 pub enum Trajectory {
@@ -74,6 +76,31 @@ impl Trajectory {
             Trajectory::JointSine { offset, .. } => offset.len(),
             Trajectory::MinJerk { start, .. } => start.len(),
         }
+    }
+
+    /// The range the trajectory covers over [0, duration_s], sampled every `step_s` (the control
+    /// period: what the controller will see of it).
+    pub fn coverage(&self, duration_s: f64, step_s: f64) -> Coverage {
+        let n = self.dim();
+        let (mut p, mut v, mut a) = (DVector::zeros(n), DVector::zeros(n), DVector::zeros(n));
+        let mut coverage = Coverage {
+            position: vec![[f64::INFINITY, f64::NEG_INFINITY]; n],
+            velocity: vec![[f64::INFINITY, f64::NEG_INFINITY]; n],
+        };
+        let samples = (duration_s / step_s).round().max(0.0) as u64;
+        for k in 0..=samples {
+            self.sample(k as f64 * step_s, &mut p, &mut v, &mut a);
+            for i in 0..n {
+                for (range, x) in [
+                    (&mut coverage.position[i], p[i]),
+                    (&mut coverage.velocity[i], v[i]),
+                ] {
+                    range[0] = range[0].min(x);
+                    range[1] = range[1].max(x);
+                }
+            }
+        }
+        coverage
     }
 
     /// Writes the desired position, velocity and acceleration at time `t`.
