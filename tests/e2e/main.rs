@@ -3,3 +3,4 @@
 mod harness;
 mod run;
 mod sim;
+mod sweep;

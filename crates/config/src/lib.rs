@@ -109,6 +109,31 @@ impl CellConfig {
         Self::finish(cell, &name).map_err(invalid)
     }
 
+    /// [`CellConfig::load`] with `overrides` set in the merged table before it is read:
+    /// (dotted key, value) pairs such as ("controller.k", 10), what `nerve sweep` varies. An
+    /// override is checked like the file itself, so a key that does not exist or a value of
+    /// the wrong type or out of range is a `file: key: problem` error.
+    pub fn load_with(
+        path: &Path,
+        overrides: &[(String, toml::Value)],
+    ) -> Result<Self, ConfigError> {
+        let name = path
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_else(|| "cell".into());
+        let invalid = |problems| ConfigError::Invalid {
+            file: path.to_owned(),
+            problems,
+        };
+        let mut merged = load_merged(path, &read(path)?, 0)?;
+        for (key, value) in overrides {
+            set_dotted(&mut merged, key, value.clone()).map_err(|p| invalid(vec![p]))?;
+        }
+        let cell: CellConfig = serde_path_to_error::deserialize(toml::Value::Table(merged))
+            .map_err(|e| invalid(vec![path_problem(e, None)]))?;
+        Self::finish(cell, &name).map_err(invalid)
+    }
+
     /// Parses and validates config text; `name` is the cell's name (the file stem on load).
     /// `extends` is only available through [`CellConfig::load`].
     pub fn parse(text: &str, name: &str) -> Result<Self, Vec<Problem>> {
@@ -195,6 +220,39 @@ fn merge(base: &mut toml::Table, over: toml::Table) {
             }
         }
     }
+}
+
+/// Sets `key` (dotted: `controller.rbf.nodes`) in `table`, creating the tables on the way.
+fn set_dotted(table: &mut toml::Table, key: &str, value: toml::Value) -> Result<(), Problem> {
+    let mut parts = key.split('.').peekable();
+    let mut at = table;
+    let mut path = String::new();
+    while let Some(part) = parts.next() {
+        if part.is_empty() {
+            return Err(Problem::new(key, "not a key: an empty part between dots"));
+        }
+        if !path.is_empty() {
+            path.push('.');
+        }
+        path.push_str(part);
+        if parts.peek().is_none() {
+            at.insert(part.to_owned(), value);
+            return Ok(());
+        }
+        let next = at
+            .entry(part.to_owned())
+            .or_insert_with(|| toml::Value::Table(toml::Table::new()));
+        at = match next {
+            toml::Value::Table(t) => t,
+            _ => {
+                return Err(Problem::new(
+                    path,
+                    "is a value, not a section, so it has no keys",
+                ));
+            }
+        };
+    }
+    Err(Problem::new(key, "not a key: empty"))
 }
 
 fn path_problem(e: serde_path_to_error::Error<toml::de::Error>, text: Option<&str>) -> Problem {

@@ -429,3 +429,67 @@ fn inertia_bounds_must_be_positive_and_ordered() {
         "invalid length 1",
     );
 }
+
+// CellConfig::load_with: a cell with keys overridden, as `nerve sweep` builds its variants.
+
+fn override_of(key: &str, value: toml::Value) -> Vec<(String, toml::Value)> {
+    vec![(key.to_owned(), value)]
+}
+
+#[test]
+fn overrides_replace_keys_through_the_extends_chain() {
+    let robust = configs_dir().join("paper-two-link-robust.toml");
+    let cell = CellConfig::load_with(
+        &robust,
+        &[
+            ("controller.k".to_owned(), toml::Value::Integer(12)),
+            (
+                "controller.rbf.placement".to_owned(),
+                toml::Value::String("auto".into()),
+            ),
+        ],
+    )
+    .unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(cell.name, "paper-two-link-robust");
+    assert_eq!(cell.controller.k, Some(nerve_config::PerAxis::All(12.0)));
+    assert_eq!(cell.controller.rbf.unwrap().placement, Placement::Auto);
+    // What the base file and the variant set is still there.
+    assert_eq!(cell.plant.payload.len(), 1);
+    assert_eq!(
+        cell.controller.lambda,
+        Some(nerve_config::PerAxis::All(15.0))
+    );
+    assert_eq!(
+        CellConfig::load_with(&robust, &[]).unwrap(),
+        CellConfig::load(&robust).unwrap()
+    );
+}
+
+#[test]
+fn bad_overrides_are_problems_of_the_file() {
+    let paper = configs_dir().join("paper-two-link.toml");
+    let problem = |key: &str, value: toml::Value| match CellConfig::load_with(
+        &paper,
+        &override_of(key, value),
+    ) {
+        Err(e @ ConfigError::Invalid { .. }) => e.to_string(),
+        other => panic!("{key}: {other:?}"),
+    };
+    let file = paper.display().to_string();
+    assert_eq!(
+        problem("controller.k", toml::Value::Float(-2.0)),
+        format!("{file}: controller.k[0]: must be >= 0, got -2")
+    );
+    assert!(
+        problem("controller.gain", toml::Value::Float(1.0))
+            .starts_with(&format!("{file}: controller.gain: unknown key `gain`"))
+    );
+    assert_eq!(
+        problem("robot.mass.first", toml::Value::Float(1.0)),
+        format!("{file}: robot.mass: is a value, not a section, so it has no keys")
+    );
+    assert!(
+        problem("controller.rbf.nodes", toml::Value::String("many".into()))
+            .contains("controller.rbf.nodes: invalid type: string \"many\"")
+    );
+}

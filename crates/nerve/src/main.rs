@@ -9,6 +9,7 @@ mod report_table;
 mod run;
 mod sim;
 mod supervisor;
+mod sweep;
 
 #[global_allocator]
 static ALLOCATOR: common::CountingAllocator = common::CountingAllocator;
@@ -80,6 +81,24 @@ enum Command {
         #[arg(required = true)]
         cells: Vec<PathBuf>,
     },
+    /// Run a grid of variants of a cell offline, in parallel, and tabulate their metrics.
+    Sweep {
+        /// The cell config (TOML) the variants start from.
+        cell: PathBuf,
+        /// KEY=V1,V2,...: a config key (dotted, e.g. controller.k) and its values; repeat for
+        /// a grid (every combination runs).
+        #[arg(long = "set", value_name = "KEY=VALUES", required = true)]
+        sets: Vec<String>,
+        /// The metric the rows are sorted by (ascending) and the heat map shows.
+        #[arg(long, value_enum, default_value = "rms-second-half")]
+        sort: sweep::SortMetric,
+        /// Directory for sweep.csv and heatmap.png (default: <output.dir>/<cell>-sweep-<UTC time>).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Parallel runs (default: one per core).
+        #[arg(long)]
+        jobs: Option<usize>,
+    },
 }
 
 fn main() -> ExitCode {
@@ -91,6 +110,19 @@ fn main() -> ExitCode {
             no_plots,
         } => sim::run(&cell, out.as_deref(), !no_plots),
         Command::Compare { cells } => sim::compare(&cells),
+        Command::Sweep {
+            cell,
+            sets,
+            sort,
+            out,
+            jobs,
+        } => sweep::run(sweep::SweepArgs {
+            cell: &cell,
+            sets: &sets,
+            sort,
+            out: out.as_deref(),
+            jobs,
+        }),
         Command::Run { cell, out } => run::run(&cell, out.as_deref()).map_err(Into::into),
         Command::Plant { cell, out } => plant::run(&cell, out.as_ref()).map_err(Into::into),
         Command::Controller { cell, out } => {

@@ -19,6 +19,10 @@
 //!   the percentile on a log scale of 1/(1 − p) so the tail from 90% to 99.999% gets most of the
 //!   width, and the latency in µs on a log axis; one line per measured quantity.
 //!
+//! [`write_heatmap`] draws one metric over a grid of two swept settings (`nerve sweep`): one
+//! cell per combination, coloured on a log scale when the values are positive, each labelled
+//! with its value, and a colour bar.
+//!
 //! Reference lines are dashed, actual lines solid, in the same colour per axis. Long traces are
 //! reduced to at most [`MAX_POINTS`] points per line before drawing, keeping each bucket's
 //! minimum and maximum so spikes survive. Text uses DejaVu Sans, embedded in the crate and
@@ -32,10 +36,12 @@ use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
 use plotters::coord::Shift;
+use plotters::coord::ranged1d::SegmentValue;
 use plotters::data::float::FloatPrettyPrinter;
 use plotters::element::DashedPathElement;
 use plotters::prelude::*;
 use plotters::style::register_font;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
 
 use crate::trace::{Field, Trace};
 
@@ -64,6 +70,12 @@ pub enum PlotError {
     TaskDim(usize),
     #[error("no latency curve has any points to plot")]
     NoLatencyData,
+    #[error("a heat map of {columns} x {rows} cells needs {} values, got {got}", columns * rows)]
+    HeatMapShape {
+        columns: usize,
+        rows: usize,
+        got: usize,
+    },
     #[error("the bundled font {FONT_FILE} could not be loaded")]
     Font,
     #[error("cannot write {}: {source}", .path.display())]
@@ -138,6 +150,40 @@ pub fn write_latency_plot(
     let path = dir.join("latency.png");
     render(&path, (1600, 800), title, |area| draw_latency(area, &lines))?;
     Ok(path)
+}
+
+/// One metric over the combinations of two settings, for [`write_heatmap`].
+pub struct HeatMap<'a> {
+    /// The setting along x (columns), e.g. `controller.k`, and its values as written.
+    pub x_label: &'a str,
+    pub x_values: &'a [String],
+    /// The setting along y (rows).
+    pub y_label: &'a str,
+    pub y_values: &'a [String],
+    /// Row-major, `values[row * x_values.len() + column]`; None where a run has no value
+    /// (it diverged): drawn grey.
+    pub values: &'a [Option<f64>],
+    /// What the colour shows, with its unit, e.g. `rms, 2nd half (m)`.
+    pub metric: &'a str,
+}
+
+/// Writes the heat map as a PNG at `path` (its directory must exist) and returns the path.
+/// The colour scale is logarithmic when every value is positive (metrics that span decades),
+/// linear otherwise; low values are dark.
+pub fn write_heatmap(map: &HeatMap<'_>, title: &str, path: &Path) -> Result<PathBuf, PlotError> {
+    let (columns, rows) = (map.x_values.len(), map.y_values.len());
+    if map.values.len() != columns * rows || columns == 0 || rows == 0 {
+        return Err(PlotError::HeatMapShape {
+            columns,
+            rows,
+            got: map.values.len(),
+        });
+    }
+    ensure_font()?;
+    let width = (300 + 160 * columns as u32).max(900);
+    let height = (260 + 90 * rows as u32).max(600);
+    render(path, (width, height), title, |area| draw_heatmap(area, map))?;
+    Ok(path.to_owned())
 }
 
 fn create_dir(dir: &Path) -> Result<(), PlotError> {
@@ -806,6 +852,135 @@ fn draw_estimates(area: &Area<'_>, data: &Data<'_>) -> DrawResult {
     Ok(())
 }
 
+/// The colour of a value's position `f` in 0..=1 on viridis (dark purple low, yellow high),
+/// interpolated between five of its stops.
+fn viridis(f: f64) -> RGBColor {
+    const STOPS: [(f64, f64, f64); 5] = [
+        (68.0, 1.0, 84.0),
+        (59.0, 82.0, 139.0),
+        (33.0, 145.0, 140.0),
+        (94.0, 201.0, 98.0),
+        (253.0, 231.0, 37.0),
+    ];
+    let x = f.clamp(0.0, 1.0) * (STOPS.len() - 1) as f64;
+    let i = (x.floor() as usize).min(STOPS.len() - 2);
+    let t = x - i as f64;
+    let (a, b) = (STOPS[i], STOPS[i + 1]);
+    let mix = |p: f64, q: f64| (p + (q - p) * t).round() as u8;
+    RGBColor(mix(a.0, b.0), mix(a.1, b.1), mix(a.2, b.2))
+}
+
+/// Maps values to 0..=1 for the colour scale: log when all are positive, else linear.
+struct ColourScale {
+    log: bool,
+    lo: f64,
+    hi: f64,
+}
+
+impl ColourScale {
+    fn new(values: impl Iterator<Item = f64> + Clone) -> Self {
+        let finite = values.filter(|v| v.is_finite());
+        let log = finite.clone().all(|v| v > 0.0);
+        let map = |v: f64| if log { v.log10() } else { v };
+        let (lo, hi) = finite.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
+            (lo.min(map(v)), hi.max(map(v)))
+        });
+        let (lo, hi) = if lo > hi { (0.0, 1.0) } else { (lo, hi) };
+        Self { log, lo, hi }
+    }
+
+    fn position(&self, v: f64) -> f64 {
+        let v = if self.log { v.log10() } else { v };
+        if self.hi > self.lo {
+            (v - self.lo) / (self.hi - self.lo)
+        } else {
+            0.5
+        }
+    }
+
+    fn value_at(&self, f: f64) -> f64 {
+        let v = self.lo + f * (self.hi - self.lo);
+        if self.log { 10f64.powf(v) } else { v }
+    }
+}
+
+/// The heat map: a grid of coloured, labelled cells, and a colour bar on the right.
+fn draw_heatmap(area: &Area<'_>, map: &HeatMap<'_>) -> DrawResult {
+    let (columns, rows) = (map.x_values.len(), map.y_values.len());
+    let scale = ColourScale::new(map.values.iter().flatten().copied());
+    let (w, _) = area.dim_in_pixel();
+    let (grid_area, bar_area) = area.split_horizontally(w.saturating_sub(190));
+
+    let label = |values: &[String], v: &SegmentValue<usize>| match v {
+        SegmentValue::CenterOf(i) => values.get(*i).cloned().unwrap_or_default(),
+        _ => String::new(),
+    };
+    // A segmented 0..n - 1 has one segment per value (plotters' integer ranges include their
+    // end).
+    let mut chart = builder(&grid_area).build_cartesian_2d(
+        (0..columns - 1).into_segmented(),
+        (0..rows - 1).into_segmented(),
+    )?;
+    chart
+        .configure_mesh()
+        .disable_mesh()
+        .x_labels(columns)
+        .y_labels(rows)
+        .x_desc(map.x_label)
+        .y_desc(map.y_label)
+        .x_label_formatter(&|v| label(map.x_values, v))
+        .y_label_formatter(&|v| label(map.y_values, v))
+        .label_style((FONT, LABEL_SIZE + 2))
+        .axis_desc_style((FONT, DESC_SIZE))
+        .draw()?;
+    let centred =
+        TextStyle::from((FONT, LEGEND_SIZE).into_font()).pos(Pos::new(HPos::Center, VPos::Center));
+    for row in 0..rows {
+        for column in 0..columns {
+            let value = map.values[row * columns + column].filter(|v| v.is_finite());
+            let (fill, text) = match value {
+                Some(v) => (viridis(scale.position(v)), format!("{v:.3e}")),
+                None => (RGBColor(190, 190, 190), "diverged".to_owned()),
+            };
+            let corner = |c: usize, r: usize| (SegmentValue::Exact(c), SegmentValue::Exact(r));
+            chart.draw_series(std::iter::once(Rectangle::new(
+                [corner(column, row), corner(column + 1, row + 1)],
+                fill.filled(),
+            )))?;
+            // Dark text on the light end of the scale and on grey, white on the dark end.
+            let light = value.is_none_or(|v| scale.position(v) > 0.6);
+            let style = centred.color(if light { &BLACK } else { &WHITE });
+            chart.draw_series(std::iter::once(Text::new(
+                text,
+                (SegmentValue::CenterOf(column), SegmentValue::CenterOf(row)),
+                style,
+            )))?;
+        }
+    }
+
+    // The colour bar: 100 bands from low to high, labelled at five values.
+    let bands = 100;
+    let mut bar = ChartBuilder::on(&bar_area)
+        .margin(MARGIN)
+        .margin_right(20)
+        .x_label_area_size(X_LABEL_AREA)
+        .y_label_area_size(90)
+        .caption(map.metric, (FONT, LABEL_SIZE))
+        .build_cartesian_2d(0.0..1.0, 0.0..1.0)?;
+    bar.configure_mesh()
+        .disable_mesh()
+        .disable_x_axis()
+        .y_labels(6)
+        .y_label_formatter(&|f| format!("{:.2e}", scale.value_at(*f)))
+        .label_style((FONT, LABEL_SIZE))
+        .draw()?;
+    bar.draw_series((0..bands).map(|i| {
+        let (f0, f1) = (i as f64 / bands as f64, (i + 1) as f64 / bands as f64);
+        Rectangle::new([(0.0, f0), (1.0, f1)], viridis(0.5 * (f0 + f1)).filled())
+    }))?;
+    Ok(())
+}
+
 /// The latency figure: percentile distributions on HdrHistogram's axes. The legend goes upper
 /// left, where the curves are lowest (the tails rise to the right), in room kept above them.
 fn draw_latency(area: &Area<'_>, lines: &[Line]) -> DrawResult {
@@ -973,6 +1148,23 @@ mod tests {
         let (bold, light) = log_ticks(&(0.999..1.001e6), false);
         assert_eq!(bold, [1.0, 10.0, 100.0, 1e3, 1e4, 1e5, 1e6]);
         assert!(light.is_empty());
+    }
+
+    #[test]
+    fn heat_map_colours_run_dark_to_light_on_a_log_scale() {
+        let scale = ColourScale::new([1e-6, 1e-4, 1e-2].into_iter());
+        assert!(scale.log);
+        assert!(
+            (scale.position(1e-4) - 0.5).abs() < 1e-12,
+            "a decade is a decade"
+        );
+        assert!((scale.value_at(1.0) / 1e-2 - 1.0).abs() < 1e-12);
+        let linear = ColourScale::new([-1.0, 0.0, 3.0].into_iter());
+        assert!(!linear.log && linear.position(0.0) == 0.25);
+        let brightness = |c: RGBColor| u32::from(c.0) + u32::from(c.1) + u32::from(c.2);
+        assert_eq!(viridis(0.0), RGBColor(68, 1, 84));
+        assert_eq!(viridis(1.0), RGBColor(253, 231, 37));
+        assert!(brightness(viridis(0.2)) < brightness(viridis(0.8)));
     }
 
     #[test]

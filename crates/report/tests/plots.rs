@@ -264,3 +264,45 @@ fn latency_figure_of_only_empty_curves_is_an_error() {
     }
     assert!(!dir.exists(), "nothing is written without data");
 }
+
+#[test]
+fn heat_map_of_a_sweep_grid() {
+    use nerve_report::plots::{HeatMap, write_heatmap};
+    let out = out_dir("heatmap");
+    fs::create_dir_all(&out.0).unwrap();
+    let (x, y) = (
+        ["5".to_owned(), "10".to_owned(), "15".to_owned()],
+        ["10".to_owned(), "20".to_owned()],
+    );
+    // Six cells spanning two decades, one diverged run.
+    let values = [
+        Some(7e-4),
+        Some(5.6e-4),
+        None,
+        Some(4.2e-4),
+        Some(3.3e-5),
+        Some(2.4e-6),
+    ];
+    let map = HeatMap {
+        x_label: "controller.lambda",
+        x_values: &x,
+        y_label: "controller.k",
+        y_values: &y,
+        values: &values,
+        metric: "rms, 2nd half (m)",
+    };
+    let path = write_heatmap(&map, "sweep", &out.0.join("heatmap.png")).unwrap();
+    assert_png_of_at_least(&path, (900, 600), 15_000);
+
+    let short = HeatMap {
+        values: &values[..5],
+        ..map
+    };
+    let err = write_heatmap(&short, "sweep", &out.0.join("bad.png")).unwrap_err();
+    assert!(
+        matches!(err, PlotError::HeatMapShape { got: 5, .. }),
+        "{err}"
+    );
+    assert!(!out.0.join("bad.png").exists());
+    finish(out);
+}
