@@ -43,9 +43,10 @@
 //!    Theta xi is checked against the band (with M_nom = L L^T: the eigenvalues of
 //!    L^-1 M_hat L^-T within [lo, hi], two Cholesky tests). Outside it, the law uses the
 //!    nearest matrix inside (in the kinetic-energy metric of M_nom: the same generalised
-//!    eigenvectors, eigenvalues clamped), and the weights move by the smallest change that
-//!    produces it, theta_kj += Delta_kj xi / |xi|^2, so the adaptation does not wind up
-//!    against the bound. For a fixed xi the weights with M_hat in the band form a convex set,
+//!    eigenvectors, the eigenvalues outside moved 1 % inside the band, so that the next
+//!    ticks' adaptation has room before it needs another projection), and the weights move
+//!    by the smallest change that produces it, theta_kj += Delta_kj xi / |xi|^2, so the
+//!    adaptation does not wind up against the bound. For a fixed xi the weights with M_hat in the band form a convex set,
 //!    which contains the weights of the true M when lo <= 1 <= hi and the nominal model is
 //!    right; projecting onto a convex set that contains the true weights does not move the
 //!    estimate away from them in the metric of the projection (here M_nom's, which is the

@@ -5,22 +5,35 @@
 //! With N = L L^T (Cholesky), the condition is that A = L^-1 M L^-T has its eigenvalues in
 //! [lo, hi]. [`InertiaBounds::correction`] checks that with two Cholesky factorisations
 //! (A - lo I and hi I - A must be positive definite: about n^3 / 3 flops each), and only when
-//! one fails decomposes A (cyclic Jacobi, exact to round-off for a manipulator's small
-//! matrices), clamps its eigenvalues and maps back: M' = L A' L^T is the nearest matrix within
-//! the bounds in the metric of N (|L^-1 (M' - M) L^-T|_F, the kinetic-energy metric).
+//! one fails decomposes A (cyclic Jacobi, warm-started from the last tick's eigenvectors: M_hat
+//! moves little from tick to tick, so V_prev^T A V_prev is nearly diagonal already and a few
+//! sweeps finish it), moves the eigenvalues outside [lo, hi] just inside it and maps back:
+//! M' = L A' L^T is the nearest such matrix in the metric of N (|L^-1 (M' - M) L^-T|_F, the
+//! kinetic-energy metric).
 
 use nalgebra::{DMatrix, DVector};
 use nerve_model::cholesky_solve_in_place;
+
+/// A projected matrix lands this fraction inside the band rather than on its edge, so that
+/// the adaptation, which tends to push it straight back out, has room for some ticks before
+/// the next projection (an M_hat pressed against the band would otherwise be decomposed
+/// every tick).
+const LANDING_MARGIN: f64 = 0.01;
 
 #[derive(Debug, Clone)]
 pub struct InertiaBounds {
     lo: f64,
     hi: f64,
+    /// Where projected eigenvalues land: [lo, hi] shrunk by LANDING_MARGIN.
+    land: [f64; 2],
     /// Lower triangle: the Cholesky factor L of the reference.
     l: DMatrix<f64>,
     /// A = L^-1 M L^-T, then its eigen-decomposition.
     a: DMatrix<f64>,
+    /// A's eigenvectors from the last decomposition (the warm start of the next).
     vectors: DMatrix<f64>,
+    /// The rotation that diagonalises V_prev^T A V_prev.
+    rotation: DMatrix<f64>,
     work: DMatrix<f64>,
     rhs: DVector<f64>,
 }
@@ -31,20 +44,29 @@ const MAX_SWEEPS: usize = 50;
 impl InertiaBounds {
     pub fn new(dim: usize, [lo, hi]: [f64; 2]) -> Self {
         let zeros = || DMatrix::zeros(dim, dim);
+        let (land_lo, land_hi) = (lo * (1.0 + LANDING_MARGIN), hi * (1.0 - LANDING_MARGIN));
+        let land = if land_lo < land_hi {
+            [land_lo, land_hi]
+        } else {
+            [lo, hi]
+        };
         Self {
             lo,
             hi,
+            land,
             l: zeros(),
             a: zeros(),
-            vectors: zeros(),
+            vectors: DMatrix::identity(dim, dim),
+            rotation: zeros(),
             work: zeros(),
             rhs: DVector::zeros(dim),
         }
     }
 
     /// For a symmetric `m` and the reference `nominal`: None when lo N < M < hi N; else writes
-    /// into `delta` the symmetric correction that moves M onto the bounds (`m + delta` is the
-    /// nearest matrix within them) and returns Some(()). Non-finite input, or a reference that
+    /// into `delta` the symmetric correction that moves the eigenvalues outside the band just
+    /// inside it (`m + delta` is the nearest matrix within the band shrunk by 1 %) and returns
+    /// Some(()). Non-finite input, or a reference that
     /// is not positive definite, gets None: there is nothing sensible to project onto, and the
     /// caller's non-finite checks catch the former.
     pub fn correction(
@@ -62,26 +84,33 @@ impl InertiaBounds {
         // work = L^-1 M, then a = L^-1 work^T = L^-1 M L^-T, symmetrised against round-off.
         solve_lower(&self.l, m, false, &mut self.work);
         solve_lower(&self.l, &self.work, true, &mut self.a);
-        for i in 0..n {
-            for j in (i + 1)..n {
-                let mean = 0.5 * (self.a[(i, j)] + self.a[(j, i)]);
-                self.a[(i, j)] = mean;
-                self.a[(j, i)] = mean;
-            }
-        }
+        symmetrise(&mut self.a);
         let (work, rhs) = (&mut self.work, &mut self.rhs);
         if definite(work, rhs, &self.a, self.lo, 1.0) && definite(work, rhs, &self.a, self.hi, -1.0)
         {
             return None;
         }
-        jacobi_eigen(&mut self.a, &mut self.vectors);
+        // Warm start: a = V^T A V, diagonalised by the rotation W; then V = V W, kept
+        // orthonormal against the round-off of many ticks.
+        // (nalgebra's dynamic matrix products allocate packing buffers: plain loops here.)
+        product(&self.vectors, true, &self.a, &mut self.work);
+        product(&self.work, false, &self.vectors, &mut self.a);
+        symmetrise(&mut self.a);
+        jacobi_eigen(&mut self.a, &mut self.rotation);
+        product(&self.vectors, false, &self.rotation, &mut self.work);
+        orthonormalise_columns(&mut self.work);
+        self.vectors.copy_from(&self.work);
         // work = V (clamp(lambda) - lambda) V^T, the correction of A.
         for p in 0..n {
             for q in p..n {
                 let mut d = 0.0;
                 for k in 0..n {
                     let lambda = self.a[(k, k)];
-                    let clamped = lambda.clamp(self.lo, self.hi);
+                    let clamped = if lambda < self.lo || lambda > self.hi {
+                        lambda.clamp(self.land[0], self.land[1])
+                    } else {
+                        lambda
+                    };
                     d += (clamped - lambda) * self.vectors[(p, k)] * self.vectors[(q, k)];
                 }
                 self.work[(p, q)] = d;
@@ -103,6 +132,50 @@ impl InertiaBounds {
             }
         }
         Some(())
+    }
+}
+
+/// out = A B, or A^T B with `transpose_a`, for square matrices of one size.
+fn product(a: &DMatrix<f64>, transpose_a: bool, b: &DMatrix<f64>, out: &mut DMatrix<f64>) {
+    let n = a.nrows();
+    for i in 0..n {
+        for j in 0..n {
+            out[(i, j)] = (0..n)
+                .map(|k| if transpose_a { a[(k, i)] } else { a[(i, k)] } * b[(k, j)])
+                .sum();
+        }
+    }
+}
+
+/// Averages a matrix that is symmetric up to round-off with its transpose.
+fn symmetrise(a: &mut DMatrix<f64>) {
+    let n = a.nrows();
+    for i in 0..n {
+        for j in (i + 1)..n {
+            let mean = 0.5 * (a[(i, j)] + a[(j, i)]);
+            a[(i, j)] = mean;
+            a[(j, i)] = mean;
+        }
+    }
+}
+
+/// Modified Gram-Schmidt on the columns of a nearly orthonormal matrix.
+fn orthonormalise_columns(v: &mut DMatrix<f64>) {
+    let n = v.ncols();
+    for j in 0..n {
+        for k in 0..j {
+            let dot: f64 = (0..v.nrows()).map(|i| v[(i, j)] * v[(i, k)]).sum();
+            for i in 0..v.nrows() {
+                v[(i, j)] -= dot * v[(i, k)];
+            }
+        }
+        let norm = (0..v.nrows())
+            .map(|i| v[(i, j)] * v[(i, j)])
+            .sum::<f64>()
+            .sqrt();
+        for i in 0..v.nrows() {
+            v[(i, j)] /= norm;
+        }
     }
 }
 
@@ -154,7 +227,8 @@ pub fn jacobi_eigen(a: &mut DMatrix<f64>, v: &mut DMatrix<f64>) {
                 off += a[(p, q)] * a[(p, q)];
             }
         }
-        if off <= 1e-30 * diag || off == 0.0 {
+        // Off-diagonal entries below 1e-12 of the diagonal's: far below what clamping needs.
+        if off <= 1e-24 * diag || off == 0.0 {
             return;
         }
         for p in 0..n {
