@@ -112,6 +112,11 @@ fn lockstep_reproduces_the_offline_simulation_exactly() {
         "torque metrics differ"
     );
     assert_eq!(lockstep["cycles"], offline["cycles"]);
+    assert_eq!(
+        lockstep["model_error"], offline["model_error"],
+        "model errors differ (the lockstep one is rebuilt from the recording)"
+    );
+    assert!(offline["model_error"]["m_rms"].is_f64(), "{offline}");
     assert_eq!(lockstep["deadline_misses"], 0);
     assert_eq!(lockstep["samples"]["state"]["lost"], 0);
     assert!(lockstep["safe_stop"].is_null());

@@ -3,7 +3,7 @@
 
 use std::path::{Path, PathBuf};
 
-use nerve_config::{CellConfig, ConfigError};
+use nerve_config::{CellConfig, ConfigError, Placement};
 
 const PAPER: &str = include_str!("../../../configs/paper-two-link.toml");
 
@@ -458,4 +458,183 @@ fn the_fingerprint_tells_cells_apart_by_what_the_loop_needs() {
     for other in [&faster, &lockstep, &three] {
         assert_ne!(paper.loop_fingerprint(), other.loop_fingerprint());
     }
+}
+
+// The [controller.rbf] keys beyond the paper: placement and inertia bounds.
+
+const SIX_LINK: &str = include_str!("../../../configs/planar-six-link.toml");
+
+/// `base` with `extra` lines added to its `[controller.rbf]` section.
+fn with_rbf(base: &str, extra: &str) -> String {
+    assert!(base.contains("[controller.rbf]\n"));
+    base.replacen(
+        "[controller.rbf]\n",
+        &format!("[controller.rbf]\n{extra}\n"),
+        1,
+    )
+}
+
+#[test]
+fn the_paper_cell_keeps_the_textbook_placement_and_no_bounds() {
+    let cell = CellConfig::parse(PAPER, "paper").unwrap();
+    let rbf = cell.controller.rbf.unwrap();
+    assert_eq!(rbf.placement, Placement::Fixed);
+    assert_eq!(rbf.width, Some(10.0));
+    assert_eq!(rbf.inertia_bounds, None);
+}
+
+#[test]
+fn auto_placement_and_inertia_bounds_are_accepted() {
+    let text = with_rbf(
+        PAPER,
+        "placement = \"auto\"\nmargin = 0.1\nwidth_per_spacing = 2.0\ninertia_bounds = [0.5, 2.0]",
+    );
+    let rbf = CellConfig::parse(&text, "auto")
+        .unwrap()
+        .controller
+        .rbf
+        .unwrap();
+    assert_eq!(rbf.placement, Placement::Auto);
+    assert_eq!((rbf.margin, rbf.width_per_spacing), (Some(0.1), Some(2.0)));
+    assert_eq!(rbf.inertia_bounds, Some([0.5, 2.0]));
+    // Joint space with joint inputs: the reference is where the inputs are.
+    CellConfig::parse(&with_rbf(SIX_LINK, "placement = \"auto\""), "six").unwrap();
+}
+
+#[test]
+fn auto_placement_needs_the_inputs_in_the_reference_space() {
+    let text = with_rbf(
+        &PAPER.replace("inputs = \"task\"", "inputs = \"joint\""),
+        "placement = \"auto\"",
+    );
+    assert_problem(&text, "controller.rbf.placement", "task space");
+    assert_problem(
+        &with_rbf(PAPER, "placement = \"everywhere\""),
+        "controller.rbf.placement",
+        "unknown variant",
+    );
+}
+
+#[test]
+fn auto_keys_are_checked_and_unused_with_fixed_placement() {
+    assert_problem(
+        &with_rbf(PAPER, "placement = \"auto\"\nmargin = -0.1"),
+        "controller.rbf.margin",
+        "must be >= 0",
+    );
+    assert_problem(
+        &with_rbf(PAPER, "placement = \"auto\"\nwidth_per_spacing = 0.0"),
+        "controller.rbf.width_per_spacing",
+        "must be > 0",
+    );
+    assert_problem(
+        &with_rbf(PAPER, "margin = 0.1"),
+        "controller.rbf.margin",
+        "not used with placement = \"fixed\"",
+    );
+}
+
+#[test]
+fn fixed_placement_needs_its_centres_and_width() {
+    assert_problem(
+        &PAPER.replace("width = 10.0", ""),
+        "controller.rbf.width",
+        "missing: required with placement = \"fixed\"",
+    );
+    assert_problem(
+        &PAPER.replace("velocity_centres = [-1.5, 1.5]", ""),
+        "controller.rbf.velocity_centres",
+        "missing",
+    );
+    assert_problem(
+        &PAPER.replace("width = 10.0", "width = 0.0"),
+        "controller.rbf.width",
+        "must be > 0",
+    );
+}
+
+#[test]
+fn inertia_bounds_must_be_positive_and_ordered() {
+    assert_problem(
+        &with_rbf(PAPER, "inertia_bounds = [2.0, 0.5]"),
+        "controller.rbf.inertia_bounds",
+        "needs lo < hi, got [2, 0.5]",
+    );
+    assert_problem(
+        &with_rbf(PAPER, "inertia_bounds = [0.0, 2.0]"),
+        "controller.rbf.inertia_bounds[0]",
+        "must be > 0",
+    );
+    assert_problem(
+        &with_rbf(PAPER, "inertia_bounds = [0.5]"),
+        "controller.rbf.inertia_bounds",
+        "invalid length 1",
+    );
+}
+
+// CellConfig::load_with: a cell with keys overridden, as `nerve sweep` builds its variants.
+
+fn override_of(key: &str, value: toml::Value) -> Vec<(String, toml::Value)> {
+    vec![(key.to_owned(), value)]
+}
+
+#[test]
+fn overrides_replace_keys_through_the_extends_chain() {
+    let robust = configs_dir().join("paper-two-link-robust.toml");
+    let cell = CellConfig::load_with(
+        &robust,
+        &[
+            ("controller.k".to_owned(), toml::Value::Integer(12)),
+            (
+                "controller.rbf.placement".to_owned(),
+                toml::Value::String("auto".into()),
+            ),
+        ],
+    )
+    .unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(cell.name, "paper-two-link-robust");
+    assert_eq!(cell.controller.k, Some(nerve_config::PerAxis::All(12.0)));
+    assert_eq!(
+        cell.controller.rbf.as_ref().unwrap().placement,
+        Placement::Auto
+    );
+    // What the base file and the variant set is still there.
+    assert_eq!(cell.sim().payload.len(), 1);
+    assert_eq!(
+        cell.controller.lambda,
+        Some(nerve_config::PerAxis::All(15.0))
+    );
+    assert_eq!(
+        CellConfig::load_with(&robust, &[]).unwrap(),
+        CellConfig::load(&robust).unwrap()
+    );
+}
+
+#[test]
+fn bad_overrides_are_problems_of_the_file() {
+    let paper = configs_dir().join("paper-two-link.toml");
+    let problem = |key: &str, value: toml::Value| match CellConfig::load_with(
+        &paper,
+        &override_of(key, value),
+    ) {
+        Err(e @ ConfigError::Invalid { .. }) => e.to_string(),
+        other => panic!("{key}: {other:?}"),
+    };
+    let file = paper.display().to_string();
+    assert_eq!(
+        problem("controller.k", toml::Value::Float(-2.0)),
+        format!("{file}: controller.k[0]: must be >= 0, got -2")
+    );
+    assert!(
+        problem("controller.gain", toml::Value::Float(1.0))
+            .starts_with(&format!("{file}: controller.gain: unknown key `gain`"))
+    );
+    assert_eq!(
+        problem("robot.mass.first", toml::Value::Float(1.0)),
+        format!("{file}: robot.mass: is a value, not a section, so it has no keys")
+    );
+    assert!(
+        problem("controller.rbf.nodes", toml::Value::String("many".into()))
+            .contains("controller.rbf.nodes: invalid type: string \"many\"")
+    );
 }

@@ -24,8 +24,9 @@ fn samples<T: Fields>(messages: &[RecordedMessage]) -> Result<Vec<T>, String> {
         .collect()
 }
 
-/// Writes timeseries.csv and the PNG plots of the run in `dir` from its recording.mcap.
-pub fn write_trace_outputs(cell: &CellConfig, dir: &Path) -> Result<(), String> {
+/// Writes timeseries.csv and the PNG plots of the run in `dir` from its recording.mcap, and
+/// returns the trace they were made from.
+pub fn write_trace_outputs(cell: &CellConfig, dir: &Path) -> Result<Trace, String> {
     let messages = read_messages(&dir.join("recording.mcap")).map_err(|e| e.to_string())?;
     let states: Vec<StateSample> = samples(&messages)?;
     if states.len() > MAX_ROWS {
@@ -88,5 +89,5 @@ pub fn write_trace_outputs(cell: &CellConfig, dir: &Path) -> Result<(), String> 
         plots::write_plots(&trace, cell.controller.space.name(), &cell.name, dir)
             .map_err(|e| e.to_string())?;
     }
-    Ok(())
+    Ok(trace)
 }

@@ -164,9 +164,13 @@ pub fn run(args: &CellArgs, out: Option<&Path>) -> Result<ExitCode, String> {
     if let Err(e) = recording {
         summary.error.get_or_insert(format!("recording: {e}"));
     }
-    // The time series and plots `nerve sim` leaves, from the recording, now that the loop is over.
-    if let Err(e) = crate::outputs::write_trace_outputs(&cell, &dir) {
-        say!("supervisor", "no time series or plots: {e}");
+    // The time series and plots `nerve sim` leaves, from the recording, now that the loop is
+    // over; the model error comes from the same trace (estimates and truth per tick).
+    match crate::outputs::write_trace_outputs(&cell, &dir) {
+        Ok(trace) => {
+            summary.model_error = nerve_report::metrics::model_error(&trace, cell.timing.duration_s)
+        }
+        Err(e) => say!("supervisor", "no time series, plots or model error: {e}"),
     }
     let realtime = cell.timing.mode == LoopMode::Realtime;
     let hists = supervision.histograms();
@@ -403,6 +407,7 @@ fn summarise(cell: &CellConfig, sup: &Supervision, o: &LoopOutcome) -> Summary {
         controller: cell.controller.kind.name().into(),
         tracking: metrics.tracking(cell.controller.space.name()),
         torque: metrics.torque(),
+        model_error: None,
         timing: Some(timing),
         deadline_misses: Some(last.map_or(0, |s| s.misses)),
         overruns: Some(last.map_or(0, |s| s.overruns)),

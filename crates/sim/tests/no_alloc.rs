@@ -65,15 +65,15 @@ fn the_counter_sees_allocations() {
 
 #[test]
 fn cycles_of_every_cell_are_allocation_free() {
-    for name in [
-        "paper-two-link.toml",
-        "paper-two-link-robust.toml",
-        "paper-two-link-boundary.toml",
-        "paper-two-link-computed-torque.toml",
-        "paper-two-link-pd.toml",
-        "paper-two-link-pd-gravity.toml",
-        "planar-three-link.toml",
-    ] {
+    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../configs");
+    let mut names: Vec<String> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|n| n.ends_with(".toml"))
+        .collect();
+    names.sort();
+    assert!(names.len() >= 20, "{names:?}");
+    for name in &names {
         let mut cell = config(name);
         // Long enough to cross the payload change at t = 5 s of the robust cell.
         let ticks = 6000;
