@@ -1,0 +1,982 @@
+//! A simulated CiA 402 drive node, sans-IO like the master: frames in
+//! ([`SimDrive::on_frame`]), timers ([`SimDrive::poll`]), frames out (a [`FrameSink`]).
+//!
+//! It implements what the master relies on, as drives do: NMT states and boot-up; an SDO
+//! server for exactly the objects of [`crate::objects`] (0x1000, 0x1001, 0x1006, 0x1016,
+//! 0x1017, the four RPDO and TPDO communication and mapping records, 0x6007, 0x6040,
+//! 0x6041, 0x6060, 0x6061, 0x6064, 0x606C, 0x6071, 0x6076, 0x6077), aborting with
+//! 0x06020000 for any other object, 0x06090011 for a missing sub-index, 0x06010002 for a
+//! write to a read-only object, 0x06070010 for a wrong length, 0x06090030 for a value out
+//! of range (only mode 10, CST, is supported) and 0x08000022 / 0x06040041 / 0x06040042 for
+//! PDO mapping changes CiA 301 forbids; PDO mapping as the master writes it; the CiA 402
+//! state machine driven by the controlword; heartbeat producer (0x1017) and consumer
+//! (0x1016) with the 0x6007 reaction when the master's heartbeat stops; EMCY on faults.
+//!
+//! PDOs are synchronous (transmission type 1). At each SYNC the drive first samples its
+//! inputs and sends its TPDOs, then applies what its RPDOs brought since the previous SYNC:
+//! a target torque received after SYNC k takes effect at SYNC k+1. A host that moves the
+//! arm one period per SYNC therefore, on every SYNC: integrates the arm over the period with
+//! each drive's [`SimDrive::actuation`], hands the result to [`SimDrive::set_measured`],
+//! then passes the SYNC to [`SimDrive::on_frame`]. Positions, velocities and torques are
+//! quantised to increments and per mille on the way.
+//!
+//! Fault hooks ([`DriveFaults`]): go silent at a time (as if its cable were pulled: it
+//! neither sends nor hears anything, so its own heartbeat consumer fires), an EMCY with a
+//! given code at a time (and the fault state), a fraction of SYNCs whose TPDOs are dropped
+//! (deterministic from a seed), and refusing mode 10.
+
+use nerve_can::Frame;
+
+use crate::codec::{
+    AbortCode, Address, DecodeError, Emcy, Expedited, Heartbeat, Message, Nmt, NmtCommand,
+    NmtState, NodeId, PdoData, SdoRequest, SdoResponse, cob,
+};
+use crate::objects::*;
+use crate::sink::FrameSink;
+use crate::state::{Command, DriveState, statusword};
+use crate::units::{JointGeometry, JointScaling, UnitError};
+
+/// Device type of a CiA 402 servo drive (profile 402, additional information 0x0002).
+pub const SERVO_DRIVE_DEVICE_TYPE: u32 = 0x0002_0192;
+
+/// EMCY codes the drive sends itself (CiA 301).
+pub mod emcy_code {
+    /// Heartbeat consumer timeout (life guard or heartbeat error).
+    pub const HEARTBEAT: u16 = 0x8130;
+    /// A PDO too short for its mapping.
+    pub const PDO_LENGTH: u16 = 0x8210;
+    /// Communication error: the master left (NMT state change, reset communication).
+    pub const COMMUNICATION: u16 = 0x8100;
+}
+
+/// An EMCY the drive raises by itself, with its fault.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct EmcyFault {
+    pub at_ns: u64,
+    pub code: u16,
+}
+
+/// What goes wrong with this drive, and when.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct DriveFaults {
+    pub silent_at_ns: Option<u64>,
+    pub emcy: Option<EmcyFault>,
+    /// Fraction (0 to 1) of SYNCs whose TPDOs this drive drops.
+    pub tpdo_drop_fraction: f64,
+    pub drop_seed: u64,
+    /// Abort the write of mode 10 to 0x6060 with 0x06090030.
+    pub reject_mode_cst: bool,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DriveConfig {
+    pub node: NodeId,
+    /// 0x1000; [`SERVO_DRIVE_DEVICE_TYPE`] unless testing a device that is not a drive.
+    pub device_type: u32,
+    /// 0x6076, mN m.
+    pub rated_torque_mnm: u32,
+    pub geometry: JointGeometry,
+    pub faults: DriveFaults,
+}
+
+impl DriveConfig {
+    /// A fault-free servo drive.
+    pub fn new(node: NodeId, geometry: JointGeometry, rated_torque_mnm: u32) -> Self {
+        Self {
+            node,
+            device_type: SERVO_DRIVE_DEVICE_TYPE,
+            rated_torque_mnm,
+            geometry,
+            faults: DriveFaults::default(),
+        }
+    }
+}
+
+/// The joint as the host's dynamics measured it at the SYNC instant.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct JointMeasurement {
+    pub position_rad: f64,
+    pub velocity_rad_s: f64,
+    /// The torque that acted on the joint over the last period.
+    pub torque_nm: f64,
+}
+
+/// What the drive does to its joint until the next SYNC.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Actuation {
+    /// Operation enabled in CST: this joint torque (quantised to per mille).
+    Torque(f64),
+    /// Any other state: the drive brakes the joint to standstill and holds it (its quick
+    /// stop ramp, then its holding brake).
+    Brake,
+}
+
+/// NMT state of the node.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum NodeState {
+    /// Not powered on yet.
+    Initialising,
+    PreOperational,
+    Operational,
+    Stopped,
+}
+
+/// Everything a host reports about one drive.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DriveStatus {
+    pub node: NodeId,
+    pub nmt: NodeState,
+    pub state: DriveState,
+    pub statusword: u16,
+    pub mode_display: i8,
+    /// When the heartbeat consumer last timed out (the master was lost).
+    pub heartbeat_consumer_fired_at_ns: Option<u64>,
+    /// The EMCY code of the current fault.
+    pub emergency: Option<u16>,
+    pub silent: bool,
+    pub tpdos_dropped: u64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Access {
+    ReadOnly,
+    ReadWrite,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Mappable {
+    No,
+    /// Into a TPDO (drive to master).
+    Transmit,
+    /// Into an RPDO (master to drive).
+    Receive,
+}
+
+#[derive(Debug, Clone, Copy)]
+struct ObjectInfo {
+    size: u8,
+    access: Access,
+    mappable: Mappable,
+}
+
+const fn info(size: u8, access: Access, mappable: Mappable) -> ObjectInfo {
+    ObjectInfo {
+        size,
+        access,
+        mappable,
+    }
+}
+
+/// Size, access and mapping of each object the drive has.
+fn object_info(at: Address) -> Result<ObjectInfo, AbortCode> {
+    use Access::*;
+    use Mappable::*;
+    let (index, sub) = (at.index, at.sub);
+    let record = pdo_record(index).map(|(_, part, _)| part);
+    Ok(match (index, sub) {
+        (0x1000, 0) => info(4, ReadOnly, No),
+        (0x1001, 0) => info(1, ReadOnly, No),
+        (0x1006, 0) => info(4, ReadWrite, No),
+        (0x1016, 0) => info(1, ReadOnly, No),
+        (0x1016, 1) => info(4, ReadWrite, No),
+        (0x1017, 0) => info(2, ReadWrite, No),
+        _ if record == Some(PdoPart::Communication) => match sub {
+            0 => info(1, ReadOnly, No),
+            1 => info(4, ReadWrite, No),
+            2 => info(1, ReadWrite, No),
+            _ => return Err(AbortCode::NO_SUB_INDEX),
+        },
+        _ if record == Some(PdoPart::Mapping) => match sub {
+            0 => info(1, ReadWrite, No),
+            1..=8 => info(4, ReadWrite, No),
+            _ => return Err(AbortCode::NO_SUB_INDEX),
+        },
+        (0x6007, 0) => info(2, ReadWrite, No),
+        (0x6040, 0) => info(2, ReadWrite, Receive),
+        (0x6041, 0) => info(2, ReadOnly, Transmit),
+        (0x6060, 0) => info(1, ReadWrite, No),
+        (0x6061, 0) => info(1, ReadOnly, No),
+        (0x6064, 0) => info(4, ReadOnly, Transmit),
+        (0x606C, 0) => info(4, ReadOnly, Transmit),
+        (0x6071, 0) => info(2, ReadWrite, Receive),
+        (0x6076, 0) => info(4, ReadOnly, No),
+        (0x6077, 0) => info(2, ReadOnly, Transmit),
+        (0x1000 | 0x1001 | 0x1006 | 0x1016 | 0x1017, _) => return Err(AbortCode::NO_SUB_INDEX),
+        (
+            0x6007 | 0x6040 | 0x6041 | 0x6060 | 0x6061 | 0x6064 | 0x606C | 0x6071 | 0x6076 | 0x6077,
+            _,
+        ) => {
+            return Err(AbortCode::NO_SUB_INDEX);
+        }
+        _ => return Err(AbortCode::NO_OBJECT),
+    })
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct PdoComm {
+    cob_id: u32,
+    transmission: u8,
+}
+
+impl PdoComm {
+    fn valid(&self) -> bool {
+        self.cob_id & PDO_DISABLED == 0
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct Pdo {
+    comm: PdoComm,
+    map: PdoMap,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum PdoPart {
+    Communication,
+    Mapping,
+}
+
+/// The PDO parameter record an index names: its direction, part and PDO number (0-3).
+fn pdo_record(index: u16) -> Option<(Mappable, PdoPart, usize)> {
+    [
+        (
+            RPDO_COMMUNICATION,
+            Mappable::Receive,
+            PdoPart::Communication,
+        ),
+        (RPDO_MAPPING, Mappable::Receive, PdoPart::Mapping),
+        (
+            TPDO_COMMUNICATION,
+            Mappable::Transmit,
+            PdoPart::Communication,
+        ),
+        (TPDO_MAPPING, Mappable::Transmit, PdoPart::Mapping),
+    ]
+    .into_iter()
+    .find_map(|(base, direction, part)| {
+        let n = usize::from(index.checked_sub(base)?);
+        (n < 4).then_some((direction, part, n))
+    })
+}
+
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+struct PdoMap {
+    count: u8,
+    entries: [u32; 8],
+}
+
+impl PdoMap {
+    fn active(&self) -> &[u32] {
+        &self.entries[..usize::from(self.count)]
+    }
+}
+
+/// Checks a mapping entry against the object dictionary.
+fn check_mapping(entry: u32, direction: Mappable) -> Result<u8, AbortCode> {
+    let (at, bits) = mapped(entry);
+    let info = object_info(at).map_err(|_| AbortCode::NOT_MAPPABLE)?;
+    if info.mappable != direction || u32::from(bits) != u32::from(info.size) * 8 {
+        return Err(AbortCode::NOT_MAPPABLE);
+    }
+    Ok(info.size)
+}
+
+/// The communication part of the object dictionary (0x1000-0x1FFF), reset by NMT reset
+/// communication.
+#[derive(Debug, Clone, Copy)]
+struct Communication {
+    cycle_period_us: u32,
+    producer_heartbeat_ms: u16,
+    consumer_heartbeat: u32,
+    /// RPDOs 1-4 (master to drive) and TPDOs 1-4.
+    rpdo: [Pdo; 4],
+    tpdo: [Pdo; 4],
+}
+
+impl Communication {
+    fn defaults(node: NodeId) -> Self {
+        let id = u32::from(node.get());
+        let pdo = |base: u16| Pdo {
+            comm: PdoComm {
+                cob_id: PDO_DISABLED | (u32::from(base) + id),
+                transmission: EVERY_SYNC,
+            },
+            map: PdoMap::default(),
+        };
+        Self {
+            cycle_period_us: 0,
+            producer_heartbeat_ms: 0,
+            consumer_heartbeat: 0,
+            rpdo: cob::RPDO.map(pdo),
+            tpdo: cob::TPDO.map(pdo),
+        }
+    }
+
+    fn pdos(&self, direction: Mappable) -> &[Pdo; 4] {
+        if direction == Mappable::Receive {
+            &self.rpdo
+        } else {
+            &self.tpdo
+        }
+    }
+
+    fn pdos_mut(&mut self, direction: Mappable) -> &mut [Pdo; 4] {
+        if direction == Mappable::Receive {
+            &mut self.rpdo
+        } else {
+            &mut self.tpdo
+        }
+    }
+
+    fn consumer(&self) -> Option<(u8, u64)> {
+        let node = (self.consumer_heartbeat >> 16) as u8;
+        let ms = u64::from(self.consumer_heartbeat & 0xFFFF);
+        (node != 0 && ms != 0).then_some((node, ms))
+    }
+}
+
+/// The drive's application objects (0x6000-), reset by NMT reset node.
+#[derive(Debug, Clone, Copy)]
+struct Application {
+    abort_connection: i16,
+    controlword: u16,
+    mode: i8,
+    mode_display: i8,
+    target_torque: i16,
+    position: i32,
+    velocity: i32,
+    torque_actual: i16,
+}
+
+impl Default for Application {
+    fn default() -> Self {
+        Self {
+            // CiA 402's default: a lost master is a fault.
+            abort_connection: 1,
+            controlword: 0,
+            mode: 0,
+            mode_display: 0,
+            target_torque: 0,
+            position: 0,
+            velocity: 0,
+            torque_actual: 0,
+        }
+    }
+}
+
+/// A simulated drive node; see the module documentation.
+pub struct SimDrive {
+    config: DriveConfig,
+    scaling: JointScaling,
+    nmt: NodeState,
+    comm: Communication,
+    app: Application,
+    state: DriveState,
+    error_register: u8,
+    emergency: Option<u16>,
+    /// RPDO payloads received since the last SYNC, applied at the next.
+    pending: [Option<PdoData>; 4],
+    fault_reset_bit: bool,
+    next_heartbeat_ns: Option<u64>,
+    master_seen_ns: Option<u64>,
+    consumer_fired_at_ns: Option<u64>,
+    silent: bool,
+    emcy_raised: bool,
+    rng: u64,
+    tpdos_dropped: u64,
+}
+
+impl SimDrive {
+    pub fn new(config: DriveConfig) -> Result<Self, UnitError> {
+        let scaling = JointScaling::new(config.geometry, config.rated_torque_mnm)?;
+        Ok(Self {
+            scaling,
+            nmt: NodeState::Initialising,
+            comm: Communication::defaults(config.node),
+            app: Application::default(),
+            state: DriveState::NotReadyToSwitchOn,
+            error_register: 0,
+            emergency: None,
+            pending: [None; 4],
+            fault_reset_bit: false,
+            next_heartbeat_ns: None,
+            master_seen_ns: None,
+            consumer_fired_at_ns: None,
+            silent: false,
+            emcy_raised: false,
+            rng: config.faults.drop_seed,
+            tpdos_dropped: 0,
+            config,
+        })
+    }
+
+    pub fn node(&self) -> NodeId {
+        self.config.node
+    }
+
+    pub fn scaling(&self) -> &JointScaling {
+        &self.scaling
+    }
+
+    /// Powers the node on: initialisation, boot-up message, pre-operational.
+    pub fn power_on(&mut self, now_ns: u64, tx: &mut impl FrameSink) {
+        self.app = Application::default();
+        self.state = DriveState::SwitchOnDisabled;
+        self.boot(now_ns, tx);
+    }
+
+    fn boot(&mut self, now_ns: u64, tx: &mut impl FrameSink) {
+        self.comm = Communication::defaults(self.config.node);
+        self.pending = [None; 4];
+        self.master_seen_ns = None;
+        self.next_heartbeat_ns = None;
+        self.nmt = NodeState::PreOperational;
+        self.send(
+            tx,
+            Heartbeat {
+                node: self.config.node,
+                state: NmtState::BootUp,
+            }
+            .encode(),
+        );
+        self.schedule_heartbeat(now_ns);
+    }
+
+    fn schedule_heartbeat(&mut self, now_ns: u64) {
+        self.next_heartbeat_ns = (self.comm.producer_heartbeat_ms > 0)
+            .then(|| now_ns + u64::from(self.comm.producer_heartbeat_ms) * 1_000_000);
+    }
+
+    fn send(&self, tx: &mut impl FrameSink, frame: Frame) {
+        if !self.silent {
+            tx.send(frame);
+        }
+    }
+
+    pub fn status(&self) -> DriveStatus {
+        DriveStatus {
+            node: self.config.node,
+            nmt: self.nmt,
+            state: self.state,
+            statusword: self.statusword(),
+            mode_display: self.app.mode_display,
+            heartbeat_consumer_fired_at_ns: self.consumer_fired_at_ns,
+            emergency: self.emergency,
+            silent: self.silent,
+            tpdos_dropped: self.tpdos_dropped,
+        }
+    }
+
+    pub fn statusword(&self) -> u16 {
+        let mut sw = self.state.statusword_bits() | statusword::REMOTE;
+        if self.state == DriveState::OperationEnabled && self.app.mode_display == MODE_CST {
+            sw |= statusword::FOLLOWS_COMMAND;
+        }
+        sw
+    }
+
+    /// What the drive does to the joint until the next SYNC.
+    pub fn actuation(&self) -> Actuation {
+        if self.state == DriveState::OperationEnabled && self.app.mode_display == MODE_CST {
+            Actuation::Torque(self.scaling.per_mille_to_torque(self.app.target_torque))
+        } else {
+            Actuation::Brake
+        }
+    }
+
+    /// The joint's measured state for the next TPDOs, quantised to the drive's units.
+    pub fn set_measured(&mut self, m: JointMeasurement) {
+        self.app.position = self.scaling.angle_to_increments(m.position_rad);
+        self.app.velocity = self.scaling.velocity_to_increments_per_s(m.velocity_rad_s);
+        self.app.torque_actual = self.scaling.torque_to_per_mille(m.torque_nm);
+    }
+
+    /// The fault hooks whose time has come; checked before anything the drive does.
+    fn fault_hooks(&mut self, now_ns: u64, tx: &mut impl FrameSink) {
+        if self.config.faults.silent_at_ns.is_some_and(|t| now_ns >= t) {
+            self.silent = true;
+        }
+        if let Some(emcy) = self.config.faults.emcy
+            && now_ns >= emcy.at_ns
+            && !self.emcy_raised
+        {
+            self.emcy_raised = true;
+            self.enter_fault(emcy.code, tx);
+        }
+    }
+
+    /// Timers: the fault hooks, the heartbeat producer and the heartbeat consumer.
+    pub fn poll(&mut self, now_ns: u64, tx: &mut impl FrameSink) {
+        if self.nmt == NodeState::Initialising {
+            return;
+        }
+        self.fault_hooks(now_ns, tx);
+        if let Some(due) = self.next_heartbeat_ns
+            && now_ns >= due
+        {
+            let state = match self.nmt {
+                NodeState::Operational => NmtState::Operational,
+                NodeState::Stopped => NmtState::Stopped,
+                _ => NmtState::PreOperational,
+            };
+            self.send(
+                tx,
+                Heartbeat {
+                    node: self.config.node,
+                    state,
+                }
+                .encode(),
+            );
+            self.schedule_heartbeat(now_ns);
+        }
+        if let (Some((_, ms)), Some(seen)) = (self.comm.consumer(), self.master_seen_ns)
+            && now_ns.saturating_sub(seen) > ms * 1_000_000
+        {
+            // Fires once per loss; the next heartbeat re-arms it.
+            self.master_seen_ns = None;
+            self.consumer_fired_at_ns = Some(now_ns);
+            // A heartbeat error is reported once: by the fault's EMCY, or on its own.
+            if !self.lose_connection(emcy_code::HEARTBEAT, tx) {
+                self.send(tx, self.emcy(emcy_code::HEARTBEAT).encode());
+            }
+        }
+    }
+
+    fn emcy(&self, code: u16) -> Emcy {
+        Emcy {
+            node: self.config.node,
+            code,
+            register: self.error_register | error_register_bits(code),
+            vendor: [0; 5],
+        }
+    }
+
+    fn enter_fault(&mut self, code: u16, tx: &mut impl FrameSink) {
+        self.error_register |= error_register_bits(code);
+        self.emergency = Some(code);
+        if self.state != DriveState::Fault {
+            self.state = DriveState::FaultReactionActive;
+        }
+        self.send(tx, self.emcy(code).encode());
+    }
+
+    /// The 0x6007 reaction: the master is gone (heartbeat lost, NMT left operational).
+    /// True when it faulted the drive (and so sent an EMCY).
+    fn lose_connection(&mut self, code: u16, tx: &mut impl FrameSink) -> bool {
+        let powered = matches!(
+            self.state,
+            DriveState::ReadyToSwitchOn
+                | DriveState::SwitchedOn
+                | DriveState::OperationEnabled
+                | DriveState::QuickStopActive
+        );
+        match self.app.abort_connection {
+            1 if powered => {
+                self.enter_fault(code, tx);
+                return true;
+            }
+            2 if powered => self.state = DriveState::SwitchOnDisabled,
+            3 if self.state == DriveState::OperationEnabled => {
+                self.state = DriveState::QuickStopActive
+            }
+            _ => {}
+        }
+        false
+    }
+
+    /// Takes one frame from the bus at `now_ns`.
+    pub fn on_frame(&mut self, now_ns: u64, frame: &Frame, tx: &mut impl FrameSink) {
+        if self.nmt == NodeState::Initialising {
+            return;
+        }
+        self.fault_hooks(now_ns, tx);
+        if self.silent {
+            return;
+        }
+        let Some(data) = frame.as_data() else {
+            return;
+        };
+        let id = data.id();
+        let operational = self.nmt == NodeState::Operational;
+        if !id.is_extended() && operational {
+            for n in 0..4 {
+                let comm = self.comm.rpdo[n].comm;
+                if comm.valid() && comm.cob_id & 0x7FF == id.raw() {
+                    self.pending[n] = Some(PdoData::new(data.data()));
+                    return;
+                }
+            }
+        }
+        let me = self.config.node;
+        match Message::decode(frame) {
+            Ok(Message::Nmt(nmt)) if nmt.addresses(me) => self.on_nmt(now_ns, nmt, tx),
+            Ok(Message::Sync(_)) if operational => self.on_sync(tx),
+            Ok(Message::SdoRequest { node, request })
+                if node == me && self.nmt != NodeState::Stopped =>
+            {
+                if let Some(response) = self.serve(now_ns, request, tx) {
+                    self.send(tx, response.encode(me));
+                }
+            }
+            Ok(Message::Heartbeat(h))
+                if self
+                    .comm
+                    .consumer()
+                    .is_some_and(|(node, _)| node == h.node.get()) =>
+            {
+                self.master_seen_ns = Some(now_ns);
+            }
+            Err(DecodeError::SdoCommand { index, sub, .. })
+                if id.raw() == u32::from(cob::SDO_REQUEST) + u32::from(me.get())
+                    && self.nmt != NodeState::Stopped =>
+            {
+                let response = SdoResponse::Abort {
+                    at: Address { index, sub },
+                    code: AbortCode::UNKNOWN_COMMAND,
+                };
+                self.send(tx, response.encode(me));
+            }
+            _ => {}
+        }
+    }
+
+    fn on_nmt(&mut self, now_ns: u64, nmt: Nmt, tx: &mut impl FrameSink) {
+        let leaving_operational = self.nmt == NodeState::Operational;
+        match nmt.command {
+            NmtCommand::Start => self.nmt = NodeState::Operational,
+            NmtCommand::Stop => self.nmt = NodeState::Stopped,
+            NmtCommand::EnterPreOperational => self.nmt = NodeState::PreOperational,
+            NmtCommand::ResetCommunication => {
+                let _ = self.lose_connection(emcy_code::COMMUNICATION, tx);
+                self.boot(now_ns, tx);
+            }
+            NmtCommand::ResetNode => {
+                self.app = Application::default();
+                self.state = DriveState::SwitchOnDisabled;
+                self.error_register = 0;
+                self.emergency = None;
+                self.boot(now_ns, tx);
+            }
+        }
+        if leaving_operational
+            && self.nmt != NodeState::Operational
+            && nmt.command != NmtCommand::ResetCommunication
+        {
+            let _ = self.lose_connection(emcy_code::COMMUNICATION, tx);
+        }
+    }
+
+    /// Draws whether this SYNC's TPDOs are dropped (splitmix64: deterministic per seed).
+    fn drop_this_sync(&mut self) -> bool {
+        let fraction = self.config.faults.tpdo_drop_fraction;
+        if fraction <= 0.0 {
+            return false;
+        }
+        self.rng = self.rng.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.rng;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^= z >> 31;
+        let uniform = (z >> 11) as f64 / (1u64 << 53) as f64;
+        uniform < fraction
+    }
+
+    fn on_sync(&mut self, tx: &mut impl FrameSink) {
+        // Inputs first: the TPDOs carry the state at this SYNC.
+        if self.drop_this_sync() {
+            self.tpdos_dropped += 1;
+        } else {
+            for n in 0..4 {
+                let comm = self.comm.tpdo[n].comm;
+                if comm.valid() && comm.transmission == EVERY_SYNC {
+                    let frame = self.pack_tpdo(n, comm.cob_id);
+                    self.send(tx, frame);
+                }
+            }
+        }
+        if self.state == DriveState::FaultReactionActive {
+            self.state = DriveState::Fault;
+        }
+        // Then the outputs received since the previous SYNC.
+        for n in 0..4 {
+            if let Some(data) = self.pending[n].take() {
+                self.apply_rpdo(n, data, tx);
+            }
+        }
+    }
+
+    fn pack_tpdo(&self, n: usize, cob_id: u32) -> Frame {
+        let mut bytes = [0u8; 8];
+        let mut len = 0;
+        for &entry in self.comm.tpdo[n].map.active() {
+            let (at, bits) = mapped(entry);
+            let size = usize::from(bits / 8);
+            let value = self.read(at).unwrap_or(0);
+            bytes[len..len + size].copy_from_slice(&value.to_le_bytes()[..size]);
+            len += size;
+        }
+        PdoData::new(&bytes[..len]).encode(cob_id as u16)
+    }
+
+    fn apply_rpdo(&mut self, n: usize, data: PdoData, tx: &mut impl FrameSink) {
+        let map = self.comm.rpdo[n].map;
+        let needed: usize = map
+            .active()
+            .iter()
+            .map(|&e| usize::from(mapped(e).1 / 8))
+            .sum();
+        let bytes = data.as_slice();
+        if bytes.len() < needed {
+            self.send(tx, self.emcy(emcy_code::PDO_LENGTH).encode());
+            return;
+        }
+        let mut offset = 0;
+        for &entry in map.active() {
+            let (at, bits) = mapped(entry);
+            let size = usize::from(bits / 8);
+            let mut value = [0u8; 4];
+            value[..size].copy_from_slice(&bytes[offset..offset + size]);
+            offset += size;
+            self.store(at, u32::from_le_bytes(value), tx);
+        }
+    }
+
+    /// The raw value of an object, little-endian bits in a u32.
+    fn read(&self, at: Address) -> Result<u32, AbortCode> {
+        object_info(at)?;
+        let c = &self.comm;
+        let a = &self.app;
+        Ok(match (at.index, at.sub) {
+            (0x1000, 0) => self.config.device_type,
+            (0x1001, 0) => u32::from(self.error_register),
+            (0x1006, 0) => c.cycle_period_us,
+            (0x1016, 0) => 1,
+            (0x1016, 1) => c.consumer_heartbeat,
+            (0x1017, 0) => u32::from(c.producer_heartbeat_ms),
+            (0x6007, 0) => a.abort_connection as u16 as u32,
+            (0x6040, 0) => u32::from(a.controlword),
+            (0x6041, 0) => u32::from(self.statusword()),
+            (0x6060, 0) => a.mode as u8 as u32,
+            (0x6061, 0) => a.mode_display as u8 as u32,
+            (0x6064, 0) => a.position as u32,
+            (0x606C, 0) => a.velocity as u32,
+            (0x6071, 0) => a.target_torque as u16 as u32,
+            (0x6076, 0) => self.config.rated_torque_mnm,
+            (0x6077, 0) => a.torque_actual as u16 as u32,
+            (_, sub) => {
+                let (direction, part, n) = pdo_record(at.index).ok_or(AbortCode::NO_OBJECT)?;
+                let pdo = &c.pdos(direction)[n];
+                match (part, sub) {
+                    (PdoPart::Communication, 0) => 2,
+                    (PdoPart::Communication, 1) => pdo.comm.cob_id,
+                    (PdoPart::Communication, 2) => u32::from(pdo.comm.transmission),
+                    (PdoPart::Mapping, 0) => u32::from(pdo.map.count),
+                    (PdoPart::Mapping, s @ 1..=8) => pdo.map.entries[usize::from(s) - 1],
+                    _ => return Err(AbortCode::NO_SUB_INDEX),
+                }
+            }
+        })
+    }
+
+    /// An SDO write, with CiA 301's checks.
+    fn write(
+        &mut self,
+        now_ns: u64,
+        at: Address,
+        value: u32,
+        tx: &mut impl FrameSink,
+    ) -> Result<(), AbortCode> {
+        let info = object_info(at)?;
+        if info.access == Access::ReadOnly {
+            return Err(AbortCode::READ_ONLY);
+        }
+        match (at.index, at.sub) {
+            (0x1006, 0) => self.comm.cycle_period_us = value,
+            (0x1016, 1) => {
+                if value >> 24 != 0 {
+                    return Err(AbortCode::VALUE_RANGE);
+                }
+                self.comm.consumer_heartbeat = value;
+                self.master_seen_ns = None;
+            }
+            (0x1017, 0) => {
+                self.comm.producer_heartbeat_ms = value as u16;
+                self.schedule_heartbeat(now_ns);
+            }
+            (0x6007, 0) => {
+                let option = value as u16 as i16;
+                if !(0..=3).contains(&option) {
+                    return Err(AbortCode::VALUE_RANGE);
+                }
+                self.app.abort_connection = option;
+            }
+            (0x6060, 0) => {
+                let mode = value as u8 as i8;
+                if mode != MODE_CST || self.config.faults.reject_mode_cst {
+                    return Err(AbortCode::VALUE_RANGE);
+                }
+                self.app.mode = mode;
+                self.app.mode_display = mode;
+            }
+            (0x6040, 0) | (0x6071, 0) => self.store(at, value, tx),
+            (_, sub) => {
+                let (direction, part, n) = pdo_record(at.index).ok_or(AbortCode::NO_OBJECT)?;
+                let pdo = &mut self.comm.pdos_mut(direction)[n];
+                match part {
+                    PdoPart::Communication => write_pdo_comm(pdo, sub, value)?,
+                    PdoPart::Mapping => write_pdo_map(pdo, direction, sub, value)?,
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Writes an object a PDO or an SDO may write without further checks.
+    fn store(&mut self, at: Address, value: u32, tx: &mut impl FrameSink) {
+        match (at.index, at.sub) {
+            (0x6040, 0) => self.on_controlword(value as u16, tx),
+            (0x6071, 0) => self.app.target_torque = value as u16 as i16,
+            _ => {}
+        }
+    }
+
+    fn on_controlword(&mut self, cw: u16, tx: &mut impl FrameSink) {
+        self.app.controlword = cw;
+        let command = Command::from_controlword(cw);
+        let rising = command == Command::FaultReset && !self.fault_reset_bit;
+        self.fault_reset_bit = command == Command::FaultReset;
+        match self.state {
+            DriveState::Fault if rising => {
+                self.state = DriveState::SwitchOnDisabled;
+                self.error_register = 0;
+                self.emergency = None;
+                // Code 0000: the error is gone.
+                self.send(tx, self.emcy(0).encode());
+            }
+            DriveState::Fault | DriveState::FaultReactionActive => {}
+            state => self.state = state.after(command),
+        }
+    }
+
+    fn serve(
+        &mut self,
+        now_ns: u64,
+        request: SdoRequest,
+        tx: &mut impl FrameSink,
+    ) -> Option<SdoResponse> {
+        Some(match request {
+            SdoRequest::Upload { at } => match (self.read(at), object_info(at)) {
+                (Ok(value), Ok(info)) => SdoResponse::Upload {
+                    at,
+                    data: Expedited::new(value, info.size),
+                },
+                (Err(code), _) | (_, Err(code)) => SdoResponse::Abort { at, code },
+            },
+            SdoRequest::Download {
+                at,
+                data,
+                size_indicated,
+            } => {
+                let result = object_info(at).and_then(|info| {
+                    if size_indicated && data.size() != info.size && info.access != Access::ReadOnly
+                    {
+                        Err(AbortCode::LENGTH_MISMATCH)
+                    } else {
+                        self.write(now_ns, at, data.value(), tx)
+                    }
+                });
+                match result {
+                    Ok(()) => SdoResponse::Download { at },
+                    Err(code) => SdoResponse::Abort { at, code },
+                }
+            }
+            // The client gave up on a transfer: nothing to answer.
+            SdoRequest::Abort { .. } => return None,
+        })
+    }
+}
+
+fn write_pdo_comm(pdo: &mut Pdo, sub: u8, value: u32) -> Result<(), AbortCode> {
+    let Pdo { comm, map } = pdo;
+    match sub {
+        1 => {
+            // 29-bit ids (bit 29) and ids beyond 11 bits are not supported.
+            if value & 0x2000_0000 != 0 || value & 0x1FFF_F800 != 0 {
+                return Err(AbortCode::VALUE_RANGE);
+            }
+            let new_valid = value & PDO_DISABLED == 0;
+            // CiA 301: the COB-ID of a valid PDO cannot change.
+            if comm.valid() && new_valid && (value & 0x7FF) != (comm.cob_id & 0x7FF) {
+                return Err(AbortCode::VALUE_RANGE);
+            }
+            if new_valid {
+                map_length(map)?;
+            }
+            comm.cob_id = value;
+        }
+        2 => {
+            if value != u32::from(EVERY_SYNC) {
+                return Err(AbortCode::VALUE_RANGE);
+            }
+            comm.transmission = value as u8;
+        }
+        _ => return Err(AbortCode::NO_SUB_INDEX),
+    }
+    Ok(())
+}
+
+fn map_length(map: &PdoMap) -> Result<usize, AbortCode> {
+    let bits: u32 = map.active().iter().map(|&e| u32::from(mapped(e).1)).sum();
+    if bits > 64 {
+        return Err(AbortCode::PDO_TOO_LONG);
+    }
+    Ok(bits as usize / 8)
+}
+
+fn write_pdo_map(pdo: &mut Pdo, direction: Mappable, sub: u8, value: u32) -> Result<(), AbortCode> {
+    let Pdo { comm, map } = pdo;
+    // CiA 301: the mapping changes only while the PDO is invalid.
+    if comm.valid() {
+        return Err(AbortCode::DEVICE_STATE);
+    }
+    match sub {
+        0 => {
+            if value > 8 {
+                return Err(AbortCode::VALUE_RANGE);
+            }
+            let candidate = PdoMap {
+                count: value as u8,
+                ..*map
+            };
+            for &entry in candidate.active() {
+                check_mapping(entry, direction)?;
+            }
+            map_length(&candidate)?;
+            *map = candidate;
+        }
+        1..=8 => {
+            // Entries change only while the mapping is switched off (count 0).
+            if map.count != 0 {
+                return Err(AbortCode::DEVICE_STATE);
+            }
+            check_mapping(value, direction)?;
+            map.entries[usize::from(sub) - 1] = value;
+        }
+        _ => return Err(AbortCode::NO_SUB_INDEX),
+    }
+    Ok(())
+}
+
+/// The error register (0x1001) bits an EMCY code sets: generic always, plus its class.
+fn error_register_bits(code: u16) -> u8 {
+    if code == 0 {
+        return 0;
+    }
+    0x01 | match code >> 12 {
+        0x2 => 0x02,
+        0x3 => 0x04,
+        0x4 => 0x08,
+        0x8 => 0x10,
+        _ => 0x00,
+    }
+}

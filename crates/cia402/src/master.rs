@@ -1,0 +1,1171 @@
+//! The CiA 402 master in cyclic synchronous torque mode, as a sans-IO state machine:
+//! frames in ([`Master::on_frame`]), frames out (a [`FrameSink`]), time passed in (ns of
+//! any monotonic clock). No sockets, threads or clocks of its own.
+//!
+//! Start ([`Master::poll_start`], called until it returns [`StartProgress::Done`]):
+//! NMT reset communication to each drive, wait for every boot-up, then per drive, one SDO
+//! at a time (the drives in parallel): check 0x1000 (low 16 bits 402), read 0x6076, map
+//! RPDO1 (controlword, target torque), TPDO1 (statusword, position, torque actual), TPDO2
+//! (velocity), disable the other PDOs, transmission type 1, set 0x1006, 0x1017, 0x1016 sub 1
+//! (the drive watches the master's heartbeat), 0x6007 = 3 (quick stop when the master is
+//! lost), 0x6060 = 10 and read 0x6061 until it shows 10. Only when every drive is
+//! configured: NMT start, then SYNC every period while each drive is walked to operation
+//! enabled (0x06, 0x07, 0x0F), each step confirmed in its statusword before the next.
+//! A failure anywhere names the node (and index, sub-index, abort code); no drive is
+//! enabled before all are configured, and a failure during the walk quick-stops them all.
+//!
+//! A cycle: [`Master::begin_cycle`] (SYNC, and the master's heartbeat when due), the
+//! TPDOs through [`Master::on_frame`] until [`Master::cycle_complete`] or the caller's
+//! deadline, [`Master::end_cycle`] (joint state, or the fault of this cycle), then
+//! [`Master::command`] (RPDO1 of every drive). [`Master::quick_stop`] and
+//! [`Master::disable`] change what every later `command` sends, whatever the torques.
+//! Nothing in a cycle allocates.
+
+use std::fmt;
+use std::time::Duration;
+
+use nerve_can::{ErrorFrame, Frame};
+
+use crate::codec::AbortCode;
+use crate::codec::{
+    Address, Emcy, Expedited, Heartbeat, Message, Nmt, NmtCommand, NmtState, NodeId, Rpdo1,
+    SdoRequest, SdoResponse, Sync, Tpdo1, Tpdo2, cob,
+};
+use crate::objects::*;
+use crate::sink::FrameSink;
+use crate::state::{DriveState, controlword};
+use crate::units::{JointGeometry, JointScaling, UnitError};
+
+/// One drive (one joint).
+#[derive(Debug, Clone, PartialEq)]
+pub struct DriveParams {
+    pub node: NodeId,
+    pub geometry: JointGeometry,
+    /// When set, start fails unless 0x6076 reads exactly this (mN m).
+    pub expected_rated_torque_mnm: Option<u32>,
+    /// When set, start fails unless it fits i16 per mille of the rated torque read.
+    pub torque_limit_nm: Option<f64>,
+}
+
+/// The master and its drives.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MasterParams {
+    /// The master's own node id: its heartbeat is 0x700 + this, and the drives watch it.
+    pub master_node: NodeId,
+    /// SYNC period, written to 0x1006.
+    pub cycle_period: Duration,
+    /// How often the master sends its heartbeat.
+    pub heartbeat_period: Duration,
+    /// How long a drive waits for the master's heartbeat before its 0x6007 reaction
+    /// (0x1016 sub 1, whole ms); must exceed `heartbeat_period`.
+    pub drive_consumer_timeout: Duration,
+    /// The drives' own heartbeat period (0x1017, whole ms).
+    pub drive_heartbeat_period: Duration,
+    pub sdo_timeout: Duration,
+    pub boot_timeout: Duration,
+    /// How long the walk to operation enabled may take.
+    pub enable_timeout: Duration,
+    /// A joint slower than this (rad/s) counts as at rest.
+    pub rest_velocity_rad_s: f64,
+    pub drives: Vec<DriveParams>,
+}
+
+impl MasterParams {
+    /// Defaults for everything but the drives: heartbeat every 20 ms, drives react after
+    /// 100 ms without one, drives' heartbeat 100 ms, SDO timeout 100 ms, 2 s for boot-up
+    /// and for the enable walk, at rest below 0.01 rad/s.
+    pub fn new(master_node: NodeId, cycle_period: Duration, drives: Vec<DriveParams>) -> Self {
+        Self {
+            master_node,
+            cycle_period,
+            heartbeat_period: Duration::from_millis(20),
+            drive_consumer_timeout: Duration::from_millis(100),
+            drive_heartbeat_period: Duration::from_millis(100),
+            sdo_timeout: Duration::from_millis(100),
+            boot_timeout: Duration::from_secs(2),
+            enable_timeout: Duration::from_secs(2),
+            rest_velocity_rad_s: 0.01,
+            drives,
+        }
+    }
+}
+
+/// Parameters the master refuses.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ParamsError {
+    #[error("a CiA 402 master needs at least one drive")]
+    NoDrives,
+    #[error("{0} drives: at most 64 per bus")]
+    TooManyDrives(usize),
+    #[error("node {0} is configured for two drives")]
+    DuplicateNode(NodeId),
+    #[error("the master's node id {0} is also a drive's")]
+    MasterNodeIsADrive(NodeId),
+    #[error("cycle period {0:?} must be between 1 us and 4294 s (0x1006 is u32 us)")]
+    CyclePeriod(Duration),
+    #[error("{what} {value:?} must be between 1 ms and 65535 ms")]
+    Milliseconds { what: &'static str, value: Duration },
+    #[error(
+        "the drives' heartbeat consumer timeout {consumer:?} must exceed the master's heartbeat \
+         period {heartbeat:?}, or the drives stop while the master is well"
+    )]
+    ConsumerTimeout {
+        consumer: Duration,
+        heartbeat: Duration,
+    },
+    #[error("drive {node}: {error}")]
+    Geometry { node: NodeId, error: UnitError },
+}
+
+/// Why start failed.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum StartError {
+    #[error("drive {node}: no boot-up within the boot timeout")]
+    NoBootUp { node: NodeId },
+    #[error("drive {node}: booted again during start")]
+    UnexpectedBootUp { node: NodeId },
+    #[error("drive {node}: SDO {} of {at} aborted: {code}", if *.write { "write" } else { "read" })]
+    SdoAbort {
+        node: NodeId,
+        at: Address,
+        write: bool,
+        code: AbortCode,
+    },
+    #[error("drive {node}: SDO {} of {at} timed out", if *.write { "write" } else { "read" })]
+    SdoTimeout {
+        node: NodeId,
+        at: Address,
+        write: bool,
+    },
+    #[error("drive {node}: unexpected SDO answer {response:?} to the transfer of {at}")]
+    UnexpectedSdoResponse {
+        node: NodeId,
+        at: Address,
+        response: SdoResponse,
+    },
+    #[error(
+        "drive {node}: device type {device_type:#010x} (0x1000) is profile {}, not a CiA 402 drive",
+        .device_type & 0xFFFF
+    )]
+    NotCia402 { node: NodeId, device_type: u32 },
+    #[error(
+        "drive {node}: motor rated torque (0x6076) is {actual} mN m, the cell expects {expected}"
+    )]
+    RatedTorqueMismatch {
+        node: NodeId,
+        expected: u32,
+        actual: u32,
+    },
+    #[error("drive {node}: {error}")]
+    Units { node: NodeId, error: UnitError },
+    #[error("drive {node}: modes of operation display (0x6061) shows {displayed}, not 10 (CST)")]
+    ModeNotConfirmed { node: NodeId, displayed: i8 },
+    #[error("drive {node}: emergency {code:#06x} (error register {register:#04x}) during start")]
+    Emergency {
+        node: NodeId,
+        code: u16,
+        register: u8,
+    },
+    #[error("drive {node}: fault during start (statusword {statusword:#06x})")]
+    DriveFault { node: NodeId, statusword: u16 },
+    #[error("drive {node}: not in operation enabled within the enable timeout ({})", describe_statusword(*.statusword))]
+    EnableTimeout {
+        node: NodeId,
+        statusword: Option<u16>,
+    },
+    #[error("CAN bus error during start: {0:?}")]
+    Bus(ErrorFrame),
+}
+
+fn describe_statusword(statusword: Option<u16>) -> String {
+    match statusword {
+        None => "no TPDO received".into(),
+        Some(sw) => match DriveState::from_statusword(sw) {
+            Some(state) => format!("statusword {sw:#06x}: {state}"),
+            None => format!("statusword {sw:#06x}"),
+        },
+    }
+}
+
+/// A set of nodes (by id).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct NodeSet(u128);
+
+impl NodeSet {
+    pub fn insert(&mut self, node: NodeId) {
+        self.0 |= 1 << node.get();
+    }
+
+    pub fn contains(&self, node: NodeId) -> bool {
+        self.0 & 1 << node.get() != 0
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.0 == 0
+    }
+
+    pub fn len(&self) -> usize {
+        self.0.count_ones() as usize
+    }
+
+    pub fn iter(&self) -> impl Iterator<Item = NodeId> + '_ {
+        (1..=127)
+            .filter_map(|n| NodeId::new(n).ok())
+            .filter(|n| self.contains(*n))
+    }
+}
+
+impl fmt::Display for NodeSet {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        for (i, node) in self.iter().enumerate() {
+            if i > 0 {
+                f.write_str(", ")?;
+            }
+            write!(f, "{node}")?;
+        }
+        Ok(())
+    }
+}
+
+/// What went wrong in a cycle. Events (an EMCY, a bus error, a drive leaving NMT
+/// operational) are reported in the cycle they arrive; conditions (a fault in the
+/// statusword, a drive no longer enabled, missing TPDOs) in every cycle they hold.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+pub enum CycleFault {
+    #[error("CAN bus error: {}", describe_bus_error(.0))]
+    Bus(ErrorFrame),
+    #[error("drive {node}: emergency {code:#06x} (error register {register:#04x})")]
+    Emergency {
+        node: NodeId,
+        code: u16,
+        register: u8,
+    },
+    #[error("drive {node}: fault (statusword {statusword:#06x}{})", .emcy_code.map(|c| format!(", last emergency {c:#06x}")).unwrap_or_default())]
+    DriveFault {
+        node: NodeId,
+        statusword: u16,
+        emcy_code: Option<u16>,
+    },
+    #[error("drive {node}: left NMT operational ({state:?})")]
+    NodeState { node: NodeId, state: NmtState },
+    #[error("drive {node}: no longer in operation enabled ({})", describe_statusword(Some(*.statusword)))]
+    NotEnabled { node: NodeId, statusword: u16 },
+    #[error("no TPDO this cycle from drive {0}")]
+    Missing(NodeSet),
+}
+
+fn describe_bus_error(frame: &ErrorFrame) -> String {
+    if frame.is_bus_off() {
+        "bus off".into()
+    } else if frame.is_error_passive() {
+        "controller error passive".into()
+    } else {
+        format!("error class {:#x}", frame.class())
+    }
+}
+
+/// Misuse of [`Master::command`] or a cycle method.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+pub enum CommandError {
+    #[error("the master has not completed start")]
+    NotStarted,
+    #[error("{got} torques for {expected} drives")]
+    WrongLength { expected: usize, got: usize },
+    #[error("torque of joint {joint} is not finite")]
+    NotFinite { joint: usize },
+}
+
+/// How start is going.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum StartProgress {
+    /// Call again by this time (ns), or earlier when a frame arrives.
+    Pending { next_poll_ns: u64 },
+    /// Every drive is in operation enabled; cycles may begin.
+    Done,
+}
+
+/// The measured state of every joint, in joint units, as of the last complete TPDOs.
+#[derive(Debug, Clone, PartialEq)]
+pub struct JointState {
+    pub position: Vec<f64>,
+    pub velocity: Vec<f64>,
+    pub torque: Vec<f64>,
+    pub statusword: Vec<u16>,
+    /// When this cycle's SYNC was sent.
+    pub sync_ns: u64,
+    /// Last TPDO's arrival minus the SYNC, when every drive answered.
+    pub tpdo_latency_ns: Option<u64>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Check {
+    DeviceType,
+    RatedTorque,
+    ModeDisplay,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Step {
+    Read { at: Address, check: Check },
+    Write { at: Address, value: u32, size: u8 },
+}
+
+impl Step {
+    fn at(&self) -> Address {
+        match *self {
+            Self::Read { at, .. } | Self::Write { at, .. } => at,
+        }
+    }
+
+    fn is_write(&self) -> bool {
+        matches!(self, Self::Write { .. })
+    }
+}
+
+/// How often 0x6061 is read back before start gives up on it.
+const MODE_DISPLAY_READS: u8 = 10;
+
+fn ms(d: Duration) -> u64 {
+    d.as_millis() as u64
+}
+
+fn ns(d: Duration) -> u64 {
+    d.as_nanos().min(u64::MAX as u128) as u64
+}
+
+/// The SDO transfers that set one drive up, in order.
+fn setup_script(node: NodeId, params: &MasterParams) -> Vec<Step> {
+    let id = u32::from(node.get());
+    let write = |index: u16, sub: u8, value: u32, size: u8| Step::Write {
+        at: Address { index, sub },
+        value,
+        size,
+    };
+    let mut steps = vec![
+        Step::Read {
+            at: DEVICE_TYPE,
+            check: Check::DeviceType,
+        },
+        Step::Read {
+            at: MOTOR_RATED_TORQUE,
+            check: Check::RatedTorque,
+        },
+    ];
+    let mut map = |communication: u16, mapping_index: u16, cob_id: u32, entries: &[u32]| {
+        steps.push(write(communication, 1, PDO_DISABLED | cob_id, 4));
+        steps.push(write(mapping_index, 0, 0, 1));
+        for (i, entry) in entries.iter().enumerate() {
+            steps.push(write(mapping_index, i as u8 + 1, *entry, 4));
+        }
+        steps.push(write(mapping_index, 0, entries.len() as u32, 1));
+        steps.push(write(communication, 2, u32::from(EVERY_SYNC), 1));
+        steps.push(write(communication, 1, cob_id, 4));
+    };
+    let rpdo = |n: usize| u32::from(cob::RPDO[n]) + id;
+    let tpdo = |n: usize| PDO_NO_RTR | (u32::from(cob::TPDO[n]) + id);
+    map(RPDO_COMMUNICATION, RPDO_MAPPING, rpdo(0), &RPDO1_MAPPING);
+    map(TPDO_COMMUNICATION, TPDO_MAPPING, tpdo(0), &TPDO1_MAPPING);
+    map(
+        TPDO_COMMUNICATION + 1,
+        TPDO_MAPPING + 1,
+        tpdo(1),
+        &TPDO2_MAPPING,
+    );
+    // The PDOs a drive may have enabled by default would only load the bus.
+    for n in 1..4 {
+        steps.push(write(
+            RPDO_COMMUNICATION + n as u16,
+            1,
+            PDO_DISABLED | rpdo(n),
+            4,
+        ));
+    }
+    for n in 2..4 {
+        steps.push(write(
+            TPDO_COMMUNICATION + n as u16,
+            1,
+            PDO_DISABLED | tpdo(n),
+            4,
+        ));
+    }
+    let at = |a: Address, value: u32, size: u8| Step::Write { at: a, value, size };
+    steps.extend([
+        at(CYCLE_PERIOD, params.cycle_period.as_micros() as u32, 4),
+        at(
+            PRODUCER_HEARTBEAT,
+            ms(params.drive_heartbeat_period) as u32,
+            2,
+        ),
+        at(
+            CONSUMER_HEARTBEAT,
+            u32::from(params.master_node.get()) << 16 | ms(params.drive_consumer_timeout) as u32,
+            4,
+        ),
+        at(
+            ABORT_CONNECTION_OPTION,
+            ABORT_CONNECTION_QUICK_STOP as u16 as u32,
+            2,
+        ),
+        at(MODES_OF_OPERATION, MODE_CST as u8 as u32, 1),
+        Step::Read {
+            at: MODES_OF_OPERATION_DISPLAY,
+            check: Check::ModeDisplay,
+        },
+    ]);
+    steps
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Outstanding {
+    step: Step,
+    sent_ns: u64,
+}
+
+struct Drive {
+    params: DriveParams,
+    script: Vec<Step>,
+    next_step: usize,
+    outstanding: Option<Outstanding>,
+    mode_reads: u8,
+    booted: bool,
+    failure: Option<StartError>,
+    scaling: Option<JointScaling>,
+    tpdo1: Option<(Tpdo1, u64)>,
+    tpdo2: Option<(Tpdo2, u64)>,
+    statusword: Option<u16>,
+    last_emcy: Option<u16>,
+}
+
+impl Drive {
+    fn node(&self) -> NodeId {
+        self.params.node
+    }
+
+    fn configured(&self) -> bool {
+        self.next_step == self.script.len() && self.outstanding.is_none()
+    }
+
+    fn state(&self) -> Option<DriveState> {
+        self.statusword.and_then(DriveState::from_statusword)
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Phase {
+    Idle,
+    Booting { since_ns: u64 },
+    Configuring,
+    Enabling { since_ns: u64, next_sync_ns: u64 },
+    Operational,
+    Failed,
+}
+
+/// What every later [`Master::command`] sends.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Intent {
+    Torque,
+    QuickStop,
+    Disable,
+}
+
+/// The CiA 402 master; see the module documentation.
+pub struct Master {
+    params: MasterParams,
+    drives: Vec<Drive>,
+    /// Drive index by node id.
+    index_of: [Option<u8>; 128],
+    phase: Phase,
+    intent: Intent,
+    failure: Option<StartError>,
+    next_heartbeat_ns: u64,
+    /// The first event of this cycle (EMCY, bus error, NMT state change).
+    event: Option<CycleFault>,
+    /// Drives whose TPDOs were all there at the last `end_cycle`.
+    fresh: NodeSet,
+    state: JointState,
+}
+
+impl Master {
+    pub fn new(params: MasterParams) -> Result<Self, ParamsError> {
+        validate(&params)?;
+        let mut index_of = [None; 128];
+        let drives: Vec<Drive> = params
+            .drives
+            .iter()
+            .enumerate()
+            .map(|(i, d)| {
+                index_of[usize::from(d.node.get())] = Some(i as u8);
+                Drive {
+                    params: d.clone(),
+                    script: setup_script(d.node, &params),
+                    next_step: 0,
+                    outstanding: None,
+                    mode_reads: 0,
+                    booted: false,
+                    failure: None,
+                    scaling: None,
+                    tpdo1: None,
+                    tpdo2: None,
+                    statusword: None,
+                    last_emcy: None,
+                }
+            })
+            .collect();
+        let n = drives.len();
+        Ok(Self {
+            params,
+            drives,
+            index_of,
+            phase: Phase::Idle,
+            intent: Intent::Torque,
+            failure: None,
+            next_heartbeat_ns: 0,
+            event: None,
+            fresh: NodeSet::default(),
+            state: JointState {
+                position: vec![0.0; n],
+                velocity: vec![0.0; n],
+                torque: vec![0.0; n],
+                statusword: vec![0; n],
+                sync_ns: 0,
+                tpdo_latency_ns: None,
+            },
+        })
+    }
+
+    pub fn params(&self) -> &MasterParams {
+        &self.params
+    }
+
+    /// The node of each joint, in joint order.
+    pub fn nodes(&self) -> impl Iterator<Item = NodeId> + '_ {
+        self.drives.iter().map(Drive::node)
+    }
+
+    /// A joint's conversions, known once its rated torque was read at start.
+    pub fn scaling(&self, joint: usize) -> Option<&JointScaling> {
+        self.drives.get(joint).and_then(|d| d.scaling.as_ref())
+    }
+
+    pub fn is_operational(&self) -> bool {
+        self.phase == Phase::Operational
+    }
+
+    /// Brings every drive to operation enabled; see the module documentation.
+    pub fn poll_start(
+        &mut self,
+        now_ns: u64,
+        tx: &mut impl FrameSink,
+    ) -> Result<StartProgress, StartError> {
+        if let Some(failure) = &self.failure {
+            return Err(failure.clone());
+        }
+        if let Some(failure) = self.drives.iter().find_map(|d| d.failure.clone()) {
+            return Err(self.fail(failure, tx));
+        }
+        match self.phase {
+            Phase::Idle => {
+                for d in &mut self.drives {
+                    d.booted = false;
+                    tx.send(
+                        Nmt {
+                            command: NmtCommand::ResetCommunication,
+                            node: Some(d.params.node),
+                        }
+                        .encode(),
+                    );
+                }
+                self.phase = Phase::Booting { since_ns: now_ns };
+                self.next_heartbeat_ns = now_ns;
+            }
+            Phase::Booting { since_ns } => {
+                if let Some(d) = self.drives.iter().find(|d| !d.booted) {
+                    if now_ns.saturating_sub(since_ns) > ns(self.params.boot_timeout) {
+                        let node = d.node();
+                        return Err(self.fail(StartError::NoBootUp { node }, tx));
+                    }
+                } else {
+                    self.phase = Phase::Configuring;
+                }
+            }
+            Phase::Configuring => {
+                if let Some(failure) = self.advance_scripts(now_ns, tx) {
+                    return Err(self.fail(failure, tx));
+                }
+                if self.drives.iter().all(Drive::configured) {
+                    for d in &self.drives {
+                        tx.send(
+                            Nmt {
+                                command: NmtCommand::Start,
+                                node: Some(d.node()),
+                            }
+                            .encode(),
+                        );
+                    }
+                    self.phase = Phase::Enabling {
+                        since_ns: now_ns,
+                        next_sync_ns: now_ns,
+                    };
+                }
+            }
+            Phase::Enabling {
+                since_ns,
+                next_sync_ns,
+            } => {
+                if now_ns >= next_sync_ns {
+                    if self.walk_step(tx)? {
+                        self.phase = Phase::Operational;
+                        self.intent = Intent::Torque;
+                        return Ok(StartProgress::Done);
+                    }
+                    if now_ns.saturating_sub(since_ns) > ns(self.params.enable_timeout) {
+                        let d = self
+                            .drives
+                            .iter()
+                            .find(|d| d.state() != Some(DriveState::OperationEnabled))
+                            .unwrap_or(&self.drives[0]);
+                        let failure = StartError::EnableTimeout {
+                            node: d.node(),
+                            statusword: d.statusword,
+                        };
+                        return Err(self.fail(failure, tx));
+                    }
+                    tx.send(Sync { counter: None }.encode());
+                    let period = ns(self.params.cycle_period);
+                    // After a stall, resume the period from now rather than burst SYNCs.
+                    let next = next_sync_ns + period;
+                    self.phase = Phase::Enabling {
+                        since_ns,
+                        next_sync_ns: if next <= now_ns {
+                            now_ns + period
+                        } else {
+                            next
+                        },
+                    };
+                }
+            }
+            Phase::Operational => return Ok(StartProgress::Done),
+            Phase::Failed => unreachable!("a failure is returned above"),
+        }
+        self.heartbeat_if_due(now_ns, tx);
+        Ok(StartProgress::Pending {
+            next_poll_ns: self.next_start_deadline(now_ns),
+        })
+    }
+
+    /// The earliest time `poll_start` has something to do without a frame arriving.
+    fn next_start_deadline(&self, now_ns: u64) -> u64 {
+        let mut next = self.next_heartbeat_ns;
+        match self.phase {
+            Phase::Booting { since_ns } => {
+                next = next.min(since_ns + ns(self.params.boot_timeout) + 1)
+            }
+            Phase::Configuring => {
+                for d in &self.drives {
+                    let sent = d.outstanding.map_or(now_ns, |o| o.sent_ns);
+                    next = next.min(sent + ns(self.params.sdo_timeout) + 1);
+                }
+            }
+            Phase::Enabling { next_sync_ns, .. } => next = next.min(next_sync_ns),
+            _ => {}
+        }
+        next.max(now_ns)
+    }
+
+    fn heartbeat_if_due(&mut self, now_ns: u64, tx: &mut impl FrameSink) {
+        if now_ns < self.next_heartbeat_ns {
+            return;
+        }
+        let state = match self.phase {
+            Phase::Enabling { .. } | Phase::Operational => NmtState::Operational,
+            _ => NmtState::PreOperational,
+        };
+        tx.send(
+            Heartbeat {
+                node: self.params.master_node,
+                state,
+            }
+            .encode(),
+        );
+        let period = ns(self.params.heartbeat_period);
+        self.next_heartbeat_ns += period;
+        if self.next_heartbeat_ns <= now_ns {
+            self.next_heartbeat_ns = now_ns + period;
+        }
+    }
+
+    /// Sends each idle drive's next SDO request; returns a timeout as a failure.
+    fn advance_scripts(&mut self, now_ns: u64, tx: &mut impl FrameSink) -> Option<StartError> {
+        let timeout = ns(self.params.sdo_timeout);
+        for d in &mut self.drives {
+            if let Some(out) = d.outstanding {
+                if now_ns.saturating_sub(out.sent_ns) > timeout {
+                    let at = out.step.at();
+                    let abort = SdoRequest::Abort {
+                        at,
+                        code: AbortCode::TIMEOUT,
+                    };
+                    tx.send(abort.encode(d.node()));
+                    return Some(StartError::SdoTimeout {
+                        node: d.node(),
+                        at,
+                        write: out.step.is_write(),
+                    });
+                }
+                continue;
+            }
+            let Some(&step) = d.script.get(d.next_step) else {
+                continue;
+            };
+            let request = match step {
+                Step::Read { at, .. } => SdoRequest::Upload { at },
+                Step::Write { at, value, size } => SdoRequest::Download {
+                    at,
+                    data: Expedited::new(value, size),
+                    size_indicated: true,
+                },
+            };
+            tx.send(request.encode(d.node()));
+            d.outstanding = Some(Outstanding {
+                step,
+                sent_ns: now_ns,
+            });
+        }
+        None
+    }
+
+    /// One SYNC period of the enable walk: each drive's next controlword from its last
+    /// statusword. True when every drive is in operation enabled.
+    fn walk_step(&mut self, tx: &mut impl FrameSink) -> Result<bool, StartError> {
+        let mut all_enabled = true;
+        for i in 0..self.drives.len() {
+            let d = &self.drives[i];
+            let Some(statusword) = d.statusword else {
+                all_enabled = false;
+                continue;
+            };
+            let cw = match DriveState::from_statusword(statusword) {
+                Some(DriveState::OperationEnabled) => controlword::ENABLE_OPERATION,
+                Some(DriveState::Fault | DriveState::FaultReactionActive) => {
+                    let failure = StartError::DriveFault {
+                        node: d.node(),
+                        statusword,
+                    };
+                    return Err(self.fail(failure, tx));
+                }
+                Some(DriveState::SwitchOnDisabled) => controlword::SHUTDOWN,
+                Some(DriveState::ReadyToSwitchOn) => controlword::SWITCH_ON,
+                Some(DriveState::SwitchedOn) => controlword::ENABLE_OPERATION,
+                // Quick stop active (a previous run's stop): back to switch on disabled first.
+                Some(DriveState::QuickStopActive) => controlword::DISABLE_VOLTAGE,
+                Some(DriveState::NotReadyToSwitchOn) | None => controlword::DISABLE_VOLTAGE,
+            };
+            all_enabled &= d.state() == Some(DriveState::OperationEnabled);
+            let rpdo = Rpdo1 {
+                controlword: cw,
+                target_torque: 0,
+            };
+            tx.send(rpdo.encode(d.node()));
+        }
+        Ok(all_enabled)
+    }
+
+    /// Latches a start failure; a failed walk quick-stops every drive.
+    fn fail(&mut self, failure: StartError, tx: &mut impl FrameSink) -> StartError {
+        if matches!(self.phase, Phase::Enabling { .. }) {
+            self.send_to_all(controlword::QUICK_STOP, tx);
+            tx.send(Sync { counter: None }.encode());
+        }
+        self.phase = Phase::Failed;
+        self.failure = Some(failure.clone());
+        failure
+    }
+
+    fn send_to_all(&self, controlword: u16, tx: &mut impl FrameSink) {
+        for d in &self.drives {
+            let rpdo = Rpdo1 {
+                controlword,
+                target_torque: 0,
+            };
+            tx.send(rpdo.encode(d.node()));
+        }
+    }
+
+    /// Takes one received frame, during start and during cycles. `received_ns` is its
+    /// receive time on the clock `now_ns` comes from.
+    pub fn on_frame(&mut self, received_ns: u64, frame: &Frame) {
+        if let Frame::Error(e) = frame {
+            if e.is_bus_off() || e.is_error_passive() {
+                self.on_bus_error(*e);
+            }
+            return;
+        }
+        let Ok(message) = Message::decode(frame) else {
+            return;
+        };
+        let node = match message {
+            Message::Tpdo { node, .. }
+            | Message::SdoResponse { node, .. }
+            | Message::Heartbeat(Heartbeat { node, .. })
+            | Message::Emcy(Emcy { node, .. }) => node,
+            _ => return,
+        };
+        let Some(i) = self.index_of[usize::from(node.get())] else {
+            return;
+        };
+        let i = usize::from(i);
+        match message {
+            Message::Tpdo {
+                number: 1, data, ..
+            } => {
+                if let Ok(t) = Tpdo1::from_data(data.as_slice()) {
+                    self.drives[i].tpdo1 = Some((t, received_ns));
+                    if self.phase != Phase::Operational {
+                        self.drives[i].statusword = Some(t.statusword);
+                    }
+                }
+            }
+            Message::Tpdo {
+                number: 2, data, ..
+            } => {
+                if let Ok(t) = Tpdo2::from_data(data.as_slice()) {
+                    self.drives[i].tpdo2 = Some((t, received_ns));
+                }
+            }
+            Message::SdoResponse { response, .. } => self.on_sdo_response(i, response),
+            Message::Heartbeat(h) => self.on_heartbeat(i, h),
+            Message::Emcy(e) => self.on_emcy(i, e),
+            _ => {}
+        }
+    }
+
+    fn on_bus_error(&mut self, e: ErrorFrame) {
+        match self.phase {
+            Phase::Operational => {
+                self.event.get_or_insert(CycleFault::Bus(e));
+            }
+            Phase::Failed => {}
+            _ => {
+                self.failure.get_or_insert(StartError::Bus(e));
+            }
+        }
+    }
+
+    fn on_heartbeat(&mut self, i: usize, h: Heartbeat) {
+        let d = &mut self.drives[i];
+        match (self.phase, h.state) {
+            (Phase::Booting { .. }, NmtState::BootUp) => d.booted = true,
+            (Phase::Configuring | Phase::Enabling { .. }, NmtState::BootUp) => {
+                d.failure
+                    .get_or_insert(StartError::UnexpectedBootUp { node: h.node });
+            }
+            (Phase::Operational, state) if state != NmtState::Operational => {
+                self.event.get_or_insert(CycleFault::NodeState {
+                    node: h.node,
+                    state,
+                });
+            }
+            _ => {}
+        }
+    }
+
+    fn on_emcy(&mut self, i: usize, e: Emcy) {
+        // Code 0000: "error reset or no error", a drive's all-clear.
+        if e.code == 0 {
+            return;
+        }
+        let d = &mut self.drives[i];
+        d.last_emcy = Some(e.code);
+        match self.phase {
+            Phase::Operational => {
+                self.event.get_or_insert(CycleFault::Emergency {
+                    node: e.node,
+                    code: e.code,
+                    register: e.register,
+                });
+            }
+            Phase::Idle | Phase::Failed => {}
+            _ => {
+                d.failure.get_or_insert(StartError::Emergency {
+                    node: e.node,
+                    code: e.code,
+                    register: e.register,
+                });
+            }
+        }
+    }
+
+    fn on_sdo_response(&mut self, i: usize, response: SdoResponse) {
+        let d = &mut self.drives[i];
+        let Some(out) = d.outstanding.take() else {
+            return;
+        };
+        let node = d.node();
+        let at = out.step.at();
+        let result = match (out.step, response) {
+            (_, SdoResponse::Abort { at: a, code }) if a == at => Err(StartError::SdoAbort {
+                node,
+                at,
+                write: out.step.is_write(),
+                code,
+            }),
+            (Step::Write { .. }, SdoResponse::Download { at: a }) if a == at => Ok(true),
+            (Step::Read { check, .. }, SdoResponse::Upload { at: a, data }) if a == at => {
+                check_value(d, check, data.value())
+            }
+            _ => Err(StartError::UnexpectedSdoResponse { node, at, response }),
+        };
+        match result {
+            Ok(true) => d.next_step += 1,
+            // Read again at the next poll.
+            Ok(false) => {}
+            Err(failure) => {
+                d.failure.get_or_insert(failure);
+            }
+        }
+    }
+
+    /// Emits SYNC (and the master's heartbeat when due) and opens a cycle.
+    pub fn begin_cycle(
+        &mut self,
+        now_ns: u64,
+        tx: &mut impl FrameSink,
+    ) -> Result<(), CommandError> {
+        if self.phase != Phase::Operational {
+            return Err(CommandError::NotStarted);
+        }
+        for d in &mut self.drives {
+            d.tpdo1 = None;
+            d.tpdo2 = None;
+        }
+        self.state.sync_ns = now_ns;
+        tx.send(Sync { counter: None }.encode());
+        self.heartbeat_if_due(now_ns, tx);
+        Ok(())
+    }
+
+    /// Whether every drive's TPDOs of this cycle have arrived.
+    pub fn cycle_complete(&self) -> bool {
+        self.drives
+            .iter()
+            .all(|d| d.tpdo1.is_some() && d.tpdo2.is_some())
+    }
+
+    /// Closes the cycle: the joint state from this cycle's TPDOs, or what went wrong (see
+    /// [`CycleFault`]). Joints whose TPDOs are missing keep their previous values in
+    /// [`Master::state`].
+    pub fn end_cycle(&mut self) -> Result<&JointState, CycleFault> {
+        let mut missing = NodeSet::default();
+        let mut fresh = NodeSet::default();
+        let mut last_ns = self.state.sync_ns;
+        for (i, d) in self.drives.iter_mut().enumerate() {
+            if let Some((t1, _)) = d.tpdo1 {
+                d.statusword = Some(t1.statusword);
+                self.state.statusword[i] = t1.statusword;
+            }
+            let (Some((t1, at1)), Some((t2, at2)), Some(scaling)) = (d.tpdo1, d.tpdo2, &d.scaling)
+            else {
+                missing.insert(d.params.node);
+                continue;
+            };
+            self.state.position[i] = scaling.increments_to_angle(t1.position);
+            self.state.torque[i] = scaling.per_mille_to_torque(t1.torque);
+            self.state.velocity[i] = scaling.increments_per_s_to_velocity(t2.velocity);
+            last_ns = last_ns.max(at1).max(at2);
+            fresh.insert(d.params.node);
+        }
+        self.fresh = fresh;
+        self.state.tpdo_latency_ns = missing
+            .is_empty()
+            .then(|| last_ns.saturating_sub(self.state.sync_ns));
+        if let Some(event) = self.event.take() {
+            return Err(event);
+        }
+        for d in &self.drives {
+            let (Some(statusword), Some(state)) = (d.statusword, d.state()) else {
+                continue;
+            };
+            if state.is_fault() {
+                return Err(CycleFault::DriveFault {
+                    node: d.node(),
+                    statusword,
+                    emcy_code: d.last_emcy,
+                });
+            }
+            if self.intent == Intent::Torque && state != DriveState::OperationEnabled {
+                return Err(CycleFault::NotEnabled {
+                    node: d.node(),
+                    statusword,
+                });
+            }
+        }
+        if !missing.is_empty() {
+            return Err(CycleFault::Missing(missing));
+        }
+        Ok(&self.state)
+    }
+
+    /// The joint state as of the last [`Master::end_cycle`].
+    pub fn state(&self) -> &JointState {
+        &self.state
+    }
+
+    /// Sends every drive's RPDO1: the torques (joint N m, in joint order) while running,
+    /// the quick stop or disable command once one was given.
+    pub fn command(
+        &mut self,
+        torques: &[f64],
+        tx: &mut impl FrameSink,
+    ) -> Result<(), CommandError> {
+        if self.phase != Phase::Operational {
+            return Err(CommandError::NotStarted);
+        }
+        match self.intent {
+            Intent::QuickStop => self.send_to_all(controlword::QUICK_STOP, tx),
+            Intent::Disable => self.send_to_all(controlword::DISABLE_VOLTAGE, tx),
+            Intent::Torque => {
+                if torques.len() != self.drives.len() {
+                    return Err(CommandError::WrongLength {
+                        expected: self.drives.len(),
+                        got: torques.len(),
+                    });
+                }
+                if let Some(joint) = torques.iter().position(|t| !t.is_finite()) {
+                    return Err(CommandError::NotFinite { joint });
+                }
+                for (d, &torque) in self.drives.iter().zip(torques) {
+                    let scaling = d.scaling.as_ref().ok_or(CommandError::NotStarted)?;
+                    let rpdo = Rpdo1 {
+                        controlword: controlword::ENABLE_OPERATION,
+                        target_torque: scaling.torque_to_per_mille(torque),
+                    };
+                    tx.send(rpdo.encode(d.node()));
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Quick stop to every drive, now and in every later [`Master::command`].
+    pub fn quick_stop(&mut self, tx: &mut impl FrameSink) {
+        self.intent = Intent::QuickStop;
+        self.send_to_all(controlword::QUICK_STOP, tx);
+    }
+
+    /// Disable voltage to every drive, now and in every later [`Master::command`].
+    pub fn disable(&mut self, tx: &mut impl FrameSink) {
+        self.intent = Intent::Disable;
+        self.send_to_all(controlword::DISABLE_VOLTAGE, tx);
+    }
+
+    /// Every drive answered the last cycle, none is producing torque (no longer operation
+    /// enabled nor in a fault reaction) and every joint is slower than the rest velocity.
+    pub fn at_rest(&self) -> bool {
+        self.drives.iter().enumerate().all(|(i, d)| {
+            self.fresh.contains(d.node())
+                && !matches!(
+                    d.state(),
+                    Some(DriveState::OperationEnabled | DriveState::FaultReactionActive) | None
+                )
+                && self.state.velocity[i].abs() <= self.params.rest_velocity_rad_s
+        })
+    }
+
+    /// Every drive shows switch on disabled (after [`Master::disable`]).
+    pub fn is_disabled(&self) -> bool {
+        self.drives
+            .iter()
+            .all(|d| d.state() == Some(DriveState::SwitchOnDisabled))
+    }
+}
+
+/// Applies a read value's check; `Ok(false)` asks for the read to be repeated.
+fn check_value(d: &mut Drive, check: Check, value: u32) -> Result<bool, StartError> {
+    let node = d.node();
+    match check {
+        Check::DeviceType => {
+            if value & 0xFFFF != PROFILE_402 {
+                return Err(StartError::NotCia402 {
+                    node,
+                    device_type: value,
+                });
+            }
+        }
+        Check::RatedTorque => {
+            if let Some(expected) = d.params.expected_rated_torque_mnm
+                && expected != value
+            {
+                return Err(StartError::RatedTorqueMismatch {
+                    node,
+                    expected,
+                    actual: value,
+                });
+            }
+            let units = |error| StartError::Units { node, error };
+            let scaling = JointScaling::new(d.params.geometry, value).map_err(units)?;
+            if let Some(limit) = d.params.torque_limit_nm {
+                scaling.check_torque_limit(limit).map_err(units)?;
+            }
+            d.scaling = Some(scaling);
+        }
+        Check::ModeDisplay => {
+            let displayed = value as u8 as i8;
+            if displayed != MODE_CST {
+                d.mode_reads += 1;
+                if d.mode_reads >= MODE_DISPLAY_READS {
+                    return Err(StartError::ModeNotConfirmed { node, displayed });
+                }
+                return Ok(false);
+            }
+        }
+    }
+    Ok(true)
+}
+
+fn validate(params: &MasterParams) -> Result<(), ParamsError> {
+    if params.drives.is_empty() {
+        return Err(ParamsError::NoDrives);
+    }
+    if params.drives.len() > 64 {
+        return Err(ParamsError::TooManyDrives(params.drives.len()));
+    }
+    let mut seen = NodeSet::default();
+    for d in &params.drives {
+        if seen.contains(d.node) {
+            return Err(ParamsError::DuplicateNode(d.node));
+        }
+        seen.insert(d.node);
+        d.geometry
+            .validate()
+            .map_err(|error| ParamsError::Geometry {
+                node: d.node,
+                error,
+            })?;
+    }
+    if seen.contains(params.master_node) {
+        return Err(ParamsError::MasterNodeIsADrive(params.master_node));
+    }
+    let us = params.cycle_period.as_micros();
+    if us == 0 || us > u128::from(u32::MAX) {
+        return Err(ParamsError::CyclePeriod(params.cycle_period));
+    }
+    for (what, value) in [
+        ("master heartbeat period", params.heartbeat_period),
+        (
+            "drive heartbeat consumer timeout",
+            params.drive_consumer_timeout,
+        ),
+        ("drive heartbeat period", params.drive_heartbeat_period),
+    ] {
+        if !(1..=u64::from(u16::MAX)).contains(&ms(value)) {
+            return Err(ParamsError::Milliseconds { what, value });
+        }
+    }
+    if ms(params.drive_consumer_timeout) <= ms(params.heartbeat_period) {
+        return Err(ParamsError::ConsumerTimeout {
+            consumer: params.drive_consumer_timeout,
+            heartbeat: params.heartbeat_period,
+        });
+    }
+    Ok(())
+}

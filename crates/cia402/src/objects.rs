@@ -1,0 +1,92 @@
+//! The object dictionary entries the master sets up and the simulated drive serves
+//! (CiA 301 communication objects, CiA 402 drive objects).
+
+use crate::codec::Address;
+
+const fn at(index: u16, sub: u8) -> Address {
+    Address { index, sub }
+}
+
+/// Device type (u32, ro): low 16 bits are the device profile, 402 for a drive.
+pub const DEVICE_TYPE: Address = at(0x1000, 0);
+/// Error register (u8, ro).
+pub const ERROR_REGISTER: Address = at(0x1001, 0);
+/// Communication cycle period (u32, us).
+pub const CYCLE_PERIOD: Address = at(0x1006, 0);
+/// Consumer heartbeat time, entry 1 (u32): `node << 16 | ms`.
+pub const CONSUMER_HEARTBEAT: Address = at(0x1016, 1);
+/// Producer heartbeat time (u16, ms).
+pub const PRODUCER_HEARTBEAT: Address = at(0x1017, 0);
+
+/// Communication parameter index of RPDO n (1-based) is `0x1400 + n - 1`, its mapping
+/// `0x1600 + n - 1`; TPDOs `0x1800` and `0x1A00`. Sub 1 of the communication parameter is
+/// the COB-ID (bit 31 set: PDO disabled), sub 2 the transmission type.
+pub const RPDO_COMMUNICATION: u16 = 0x1400;
+pub const RPDO_MAPPING: u16 = 0x1600;
+pub const TPDO_COMMUNICATION: u16 = 0x1800;
+pub const TPDO_MAPPING: u16 = 0x1A00;
+/// Bit 31 of a PDO COB-ID: the PDO is not valid (disabled).
+pub const PDO_DISABLED: u32 = 0x8000_0000;
+/// Bit 30 of a TPDO COB-ID: no remote transmission request allowed.
+pub const PDO_NO_RTR: u32 = 0x4000_0000;
+/// Transmission type: synchronous, every SYNC.
+pub const EVERY_SYNC: u8 = 1;
+
+/// Abort connection option code (i16): the reaction to losing the master.
+pub const ABORT_CONNECTION_OPTION: Address = at(0x6007, 0);
+pub const CONTROLWORD: Address = at(0x6040, 0);
+pub const STATUSWORD: Address = at(0x6041, 0);
+/// Modes of operation (i8) and its display.
+pub const MODES_OF_OPERATION: Address = at(0x6060, 0);
+pub const MODES_OF_OPERATION_DISPLAY: Address = at(0x6061, 0);
+/// Position actual value (i32, increments).
+pub const POSITION_ACTUAL: Address = at(0x6064, 0);
+/// Velocity actual value (i32, increments/s).
+pub const VELOCITY_ACTUAL: Address = at(0x606C, 0);
+/// Target torque (i16, per mille of the rated torque).
+pub const TARGET_TORQUE: Address = at(0x6071, 0);
+/// Motor rated torque (u32, mN m).
+pub const MOTOR_RATED_TORQUE: Address = at(0x6076, 0);
+/// Torque actual value (i16, per mille of the rated torque).
+pub const TORQUE_ACTUAL: Address = at(0x6077, 0);
+
+/// Cyclic synchronous torque mode.
+pub const MODE_CST: i8 = 10;
+/// 0x6007 value: quick stop when the connection to the master is lost.
+pub const ABORT_CONNECTION_QUICK_STOP: i16 = 3;
+/// The CiA 402 profile number in the low 16 bits of the device type.
+pub const PROFILE_402: u32 = 402;
+
+/// A PDO mapping entry: `index << 16 | sub << 8 | bits`.
+pub const fn mapping(object: Address, bits: u8) -> u32 {
+    (object.index as u32) << 16 | (object.sub as u32) << 8 | bits as u32
+}
+
+/// The object and length (bits) a mapping entry names.
+pub const fn mapped(entry: u32) -> (Address, u8) {
+    (at((entry >> 16) as u16, (entry >> 8) as u8), entry as u8)
+}
+
+/// RPDO1: controlword, target torque.
+pub const RPDO1_MAPPING: [u32; 2] = [mapping(CONTROLWORD, 16), mapping(TARGET_TORQUE, 16)];
+/// TPDO1: statusword, position actual, torque actual.
+pub const TPDO1_MAPPING: [u32; 3] = [
+    mapping(STATUSWORD, 16),
+    mapping(POSITION_ACTUAL, 32),
+    mapping(TORQUE_ACTUAL, 16),
+];
+/// TPDO2: velocity actual.
+pub const TPDO2_MAPPING: [u32; 1] = [mapping(VELOCITY_ACTUAL, 32)];
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn mapping_entries_are_those_of_can_md() {
+        assert_eq!(RPDO1_MAPPING, [0x6040_0010, 0x6071_0010]);
+        assert_eq!(TPDO1_MAPPING, [0x6041_0010, 0x6064_0020, 0x6077_0010]);
+        assert_eq!(TPDO2_MAPPING, [0x606C_0020]);
+        assert_eq!(mapped(0x6064_0020), (POSITION_ACTUAL, 32));
+    }
+}

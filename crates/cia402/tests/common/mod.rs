@@ -1,0 +1,240 @@
+//! A cell in one thread, on simulated time: a master and simulated drives on an in-process
+//! bus, each drive moving a joint of unit-free toy dynamics (inertia, a braking ramp) one
+//! period per SYNC, as `nerve drive-sim` moves the arm.
+
+#![allow(dead_code)]
+
+use std::time::Duration;
+
+use nerve_can::{CanBus, Frame, InProcessBus, InProcessEndpoint};
+use nerve_cia402::{
+    Actuation, BusSink, CycleFault, Direction, DriveConfig, DriveParams, JointGeometry,
+    JointMeasurement, JointState, Master, MasterParams, NodeId, SimDrive, StartError,
+    StartProgress,
+};
+
+pub const PERIOD: Duration = Duration::from_millis(1);
+/// Joint inertia, kg m^2, and the brake's deceleration, rad/s^2.
+pub const INERTIA: f64 = 0.5;
+pub const BRAKE: f64 = 20.0;
+pub const RATED_TORQUE_MNM: u32 = 2500;
+
+pub fn node(id: u8) -> NodeId {
+    NodeId::new(id).unwrap()
+}
+
+pub fn geometry() -> JointGeometry {
+    JointGeometry {
+        gear_ratio: 100.0,
+        increments_per_rev: 1 << 17,
+        direction: Direction::Positive,
+        offset_rad: 0.0,
+    }
+}
+
+pub fn drive_params(id: u8) -> DriveParams {
+    DriveParams {
+        node: node(id),
+        geometry: geometry(),
+        expected_rated_torque_mnm: Some(RATED_TORQUE_MNM),
+        torque_limit_nm: Some(300.0),
+    }
+}
+
+pub fn master_params(ids: &[u8]) -> MasterParams {
+    MasterParams::new(
+        node(127),
+        PERIOD,
+        ids.iter().map(|&i| drive_params(i)).collect(),
+    )
+}
+
+pub fn drive_config(id: u8) -> DriveConfig {
+    DriveConfig::new(node(id), geometry(), RATED_TORQUE_MNM)
+}
+
+/// One joint of the toy arm.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Joint {
+    pub position: f64,
+    pub velocity: f64,
+    pub applied: f64,
+}
+
+impl Joint {
+    /// One period under `actuation`.
+    fn step(&mut self, actuation: Actuation, dt: f64) {
+        match actuation {
+            Actuation::Torque(t) => {
+                self.velocity += t / INERTIA * dt;
+                self.applied = t;
+            }
+            Actuation::Brake => {
+                let dv = (BRAKE * dt).min(self.velocity.abs());
+                self.applied = -self.velocity.signum() * dv / dt * INERTIA;
+                self.velocity -= self.velocity.signum() * dv;
+            }
+        }
+        self.position += self.velocity * dt;
+    }
+}
+
+pub struct Node {
+    pub bus: InProcessEndpoint,
+    pub drive: SimDrive,
+    pub joint: Joint,
+}
+
+pub struct Cell {
+    pub now_ns: u64,
+    pub bus: InProcessBus,
+    master_bus: InProcessEndpoint,
+    pub master: Master,
+    pub nodes: Vec<Node>,
+    /// Frames for which this returns true never reach the master (a lost frame).
+    pub drop_to_master: fn(&Frame) -> bool,
+    /// Whether the master takes part (false: as if its process were gone).
+    pub master_alive: bool,
+}
+
+fn keep(_: &Frame) -> bool {
+    false
+}
+
+impl Cell {
+    pub fn new(params: MasterParams, drives: Vec<DriveConfig>) -> Self {
+        let bus = InProcessBus::new(256);
+        let master_bus = bus.endpoint();
+        let mut nodes: Vec<Node> = drives
+            .into_iter()
+            .map(|config| Node {
+                bus: bus.endpoint(),
+                drive: SimDrive::new(config).unwrap(),
+                joint: Joint::default(),
+            })
+            .collect();
+        for n in &mut nodes {
+            n.drive.power_on(0, &mut BusSink::new(&mut n.bus));
+        }
+        let mut cell = Self {
+            now_ns: 0,
+            bus,
+            master_bus,
+            master: Master::new(params).unwrap(),
+            nodes,
+            drop_to_master: keep,
+            master_alive: true,
+        };
+        cell.deliver();
+        cell
+    }
+
+    pub fn period_ns(&self) -> u64 {
+        self.master.params().cycle_period.as_nanos() as u64
+    }
+
+    /// Passes frames around until the bus is quiet; a drive seeing SYNC first moves its
+    /// joint one period and measures it.
+    pub fn deliver(&mut self) {
+        let dt = self.period_ns() as f64 * 1e-9;
+        loop {
+            let mut moved = false;
+            for n in &mut self.nodes {
+                while let Some(r) = n.bus.try_receive().unwrap() {
+                    if r.frame.as_data().is_some_and(|d| d.id().raw() == 0x080) {
+                        n.joint.step(n.drive.actuation(), dt);
+                        n.drive.set_measured(JointMeasurement {
+                            position_rad: n.joint.position,
+                            velocity_rad_s: n.joint.velocity,
+                            torque_nm: n.joint.applied,
+                        });
+                    }
+                    n.drive
+                        .on_frame(self.now_ns, &r.frame, &mut BusSink::new(&mut n.bus));
+                    moved = true;
+                }
+                n.drive.poll(self.now_ns, &mut BusSink::new(&mut n.bus));
+            }
+            while let Some(r) = self.master_bus.try_receive().unwrap() {
+                if self.master_alive && !(self.drop_to_master)(&r.frame) {
+                    self.master.on_frame(self.now_ns, &r.frame);
+                }
+                moved = true;
+            }
+            if !moved {
+                return;
+            }
+        }
+    }
+
+    /// Runs start, 100 us of simulated time per poll.
+    pub fn start(&mut self) -> Result<(), StartError> {
+        for _ in 0..100_000 {
+            let progress = self
+                .master
+                .poll_start(self.now_ns, &mut BusSink::new(&mut self.master_bus))?;
+            self.deliver();
+            if progress == StartProgress::Done {
+                return Ok(());
+            }
+            self.now_ns += 100_000;
+        }
+        panic!("start neither finished nor failed");
+    }
+
+    /// One cycle: SYNC, TPDOs, state, RPDOs with `torques`; then one period passes.
+    pub fn cycle(&mut self, torques: &[f64]) -> Result<JointState, CycleFault> {
+        self.cycle_in_place(torques).cloned()
+    }
+
+    /// [`Cell::cycle`] without copying the state out (allocation-free).
+    pub fn cycle_in_place(&mut self, torques: &[f64]) -> Result<&JointState, CycleFault> {
+        let mut sink = BusSink::new(&mut self.master_bus);
+        self.master.begin_cycle(self.now_ns, &mut sink).unwrap();
+        self.deliver();
+        let fault = self.master.end_cycle().err();
+        let mut sink = BusSink::new(&mut self.master_bus);
+        self.master.command(torques, &mut sink).unwrap();
+        self.deliver();
+        self.now_ns += self.period_ns();
+        match fault {
+            Some(f) => Err(f),
+            None => Ok(self.master.state()),
+        }
+    }
+
+    pub fn quick_stop(&mut self) {
+        self.master
+            .quick_stop(&mut BusSink::new(&mut self.master_bus));
+    }
+
+    pub fn disable(&mut self) {
+        self.master.disable(&mut BusSink::new(&mut self.master_bus));
+    }
+
+    /// Lets `duration` pass with the master doing nothing: the joints move on (a real arm
+    /// does not wait for SYNC) and the drives measure them every period.
+    pub fn idle(&mut self, duration: Duration) {
+        let end = self.now_ns + duration.as_nanos() as u64;
+        let dt = self.period_ns() as f64 * 1e-9;
+        while self.now_ns < end {
+            self.now_ns += self.period_ns();
+            for n in &mut self.nodes {
+                n.joint.step(n.drive.actuation(), dt);
+                n.drive.set_measured(JointMeasurement {
+                    position_rad: n.joint.position,
+                    velocity_rad_s: n.joint.velocity,
+                    torque_nm: n.joint.applied,
+                });
+            }
+            self.deliver();
+        }
+    }
+
+    /// Sends a frame onto the bus from a node outside the cell.
+    pub fn inject(&mut self, frame: Frame) {
+        let mut stranger = self.bus.endpoint();
+        stranger.send(&frame).unwrap();
+        self.deliver();
+    }
+}

@@ -1,0 +1,522 @@
+//! The master against simulated drives on the in-process bus, on simulated time.
+
+mod common;
+
+use std::time::Duration;
+
+use common::*;
+use nerve_can::{CanId, ErrorFrame, Frame, error_class};
+use nerve_cia402::codec::{Message, Nmt, NmtCommand, NmtState};
+use nerve_cia402::state::controlword;
+use nerve_cia402::{
+    AbortCode, Actuation, Address, CycleFault, DriveFaults, DriveState, EmcyFault, NodeSet,
+    NodeState, ParamsError, StartError, UnitError,
+};
+
+fn cell(ids: &[u8]) -> Cell {
+    Cell::new(
+        master_params(ids),
+        ids.iter().map(|&i| drive_config(i)).collect(),
+    )
+}
+
+fn started(ids: &[u8]) -> Cell {
+    let mut c = cell(ids);
+    c.start().unwrap();
+    c
+}
+
+#[test]
+fn start_brings_every_drive_to_operation_enabled_in_cst() {
+    let mut c = cell(&[1, 2, 3]);
+    c.start().unwrap();
+    assert!(c.master.is_operational());
+    for n in &c.nodes {
+        let s = n.drive.status();
+        assert_eq!(s.nmt, NodeState::Operational, "node {}", s.node);
+        assert_eq!(s.state, DriveState::OperationEnabled);
+        assert_eq!(s.mode_display, 10);
+        assert_eq!(s.statusword & 0x1000, 0x1000, "bit 12: follows the command");
+    }
+    assert_eq!(
+        c.master.scaling(0).unwrap().rated_torque_mnm(),
+        RATED_TORQUE_MNM
+    );
+    let state = c.cycle(&[0.0; 3]).unwrap();
+    assert_eq!(state.statusword.len(), 3);
+    assert!(state.statusword.iter().all(|&sw| sw & 0x6F == 0x27));
+}
+
+#[test]
+fn each_enable_step_waits_for_the_previous_one_in_the_statusword() {
+    let mut c = cell(&[1]);
+    let mut spy = c.bus.endpoint();
+    c.start().unwrap();
+    // The controlwords the master sent to node 1 and the statuswords node 1 answered, in
+    // bus order.
+    let mut last_state = None;
+    let mut commands = Vec::new();
+    while let Some(r) = nerve_can::CanBus::try_receive(&mut spy).unwrap() {
+        match Message::decode(&r.frame) {
+            Ok(Message::Rpdo {
+                number: 1, data, ..
+            }) => {
+                let cw = u16::from_le_bytes([data.as_slice()[0], data.as_slice()[1]]);
+                if commands.last() != Some(&cw) {
+                    commands.push(cw);
+                    // A command is only given once the state it starts from is confirmed.
+                    let expected = match cw {
+                        controlword::SHUTDOWN => Some(DriveState::SwitchOnDisabled),
+                        controlword::SWITCH_ON => Some(DriveState::ReadyToSwitchOn),
+                        controlword::ENABLE_OPERATION => Some(DriveState::SwitchedOn),
+                        _ => None,
+                    };
+                    assert_eq!(last_state, expected, "controlword {cw:#04x}");
+                }
+            }
+            Ok(Message::Tpdo {
+                number: 1, data, ..
+            }) => {
+                let sw = u16::from_le_bytes([data.as_slice()[0], data.as_slice()[1]]);
+                last_state = DriveState::from_statusword(sw);
+            }
+            _ => {}
+        }
+    }
+    assert_eq!(commands, [0x06, 0x07, 0x0F]);
+}
+
+#[test]
+fn torques_reach_the_drives_one_period_later_quantised_to_per_mille() {
+    let mut c = started(&[1, 2]);
+    c.cycle(&[0.0, 0.0]).unwrap();
+    let step = c.master.scaling(0).unwrap().torque_step_nm();
+    assert_eq!(step, 0.25);
+    let torques = [12.3, -4.56];
+    c.cycle(&torques).unwrap();
+    // Received after this SYNC, applied at the next one.
+    assert_eq!(c.nodes[0].drive.actuation(), Actuation::Torque(0.0));
+    let state = c.cycle(&[0.0, 0.0]).unwrap();
+    assert_eq!(c.nodes[0].drive.actuation(), Actuation::Torque(12.25));
+    assert_eq!(c.nodes[1].drive.actuation(), Actuation::Torque(-4.5));
+    // The TPDOs of this SYNC still report the torque of the period before.
+    assert_eq!(state.torque, [0.0, 0.0]);
+    let state = c.cycle(&[0.0, 0.0]).unwrap();
+    assert_eq!(state.torque, [12.25, -4.5]);
+    for (j, n) in c.nodes.iter().enumerate() {
+        let scaling = c.master.scaling(j).unwrap();
+        assert!((state.position[j] - n.joint.position).abs() <= scaling.angle_step_rad() / 2.0);
+        assert!((state.velocity[j] - n.joint.velocity).abs() <= scaling.angle_step_rad() / 2.0);
+        assert!(n.joint.velocity != 0.0, "the joint moved");
+    }
+    assert_eq!(
+        state.tpdo_latency_ns,
+        Some(0),
+        "simulated time stands still in a cycle"
+    );
+}
+
+#[test]
+fn a_drive_silent_from_power_on_fails_start_without_boot_up() {
+    let mut configs = vec![drive_config(1), drive_config(2)];
+    configs[1].faults.silent_at_ns = Some(0);
+    let mut c = Cell::new(master_params(&[1, 2]), configs);
+    let err = c.start().unwrap_err();
+    assert_eq!(err, StartError::NoBootUp { node: node(2) });
+    assert_eq!(
+        err.to_string(),
+        "drive 2: no boot-up within the boot timeout"
+    );
+}
+
+#[test]
+fn a_drive_going_silent_mid_run_is_reported_per_cycle_and_quick_stops_by_itself() {
+    let mut configs = vec![drive_config(1), drive_config(2)];
+    // Silent 50 ms after power-on: start takes less in simulated time.
+    configs[1].faults.silent_at_ns = Some(50_000_000);
+    let mut c = Cell::new(master_params(&[1, 2]), configs);
+    c.start().unwrap();
+    assert!(c.now_ns < 50_000_000, "start took {} ns", c.now_ns);
+    while c.now_ns < 50_000_000 {
+        c.cycle(&[1.0, 1.0]).unwrap();
+    }
+    for _ in 0..20 {
+        assert_eq!(
+            c.cycle(&[1.0, 1.0]),
+            Err(CycleFault::Missing({
+                let mut s = NodeSet::default();
+                s.insert(node(2));
+                s
+            }))
+        );
+    }
+    // The plant's answer: quick stop to every drive. The other drive obeys.
+    c.quick_stop();
+    for _ in 0..200 {
+        let _ = c.cycle(&[0.0, 0.0]);
+    }
+    assert_eq!(c.nodes[0].drive.status().state, DriveState::QuickStopActive);
+    // The silent drive hears no master either: its heartbeat consumer fired and it
+    // quick-stopped on its own.
+    let silent = c.nodes[1].drive.status();
+    assert!(silent.silent);
+    assert_eq!(silent.state, DriveState::QuickStopActive);
+    let fired = silent.heartbeat_consumer_fired_at_ns.unwrap();
+    let consumer = c.master.params().drive_consumer_timeout.as_nanos() as u64;
+    let heartbeat = c.master.params().heartbeat_period.as_nanos() as u64;
+    assert!(
+        fired >= 50_000_000 + consumer - heartbeat - c.period_ns(),
+        "{fired}"
+    );
+    assert!(fired <= 50_000_000 + consumer + c.period_ns(), "{fired}");
+    // at_rest needs every drive's answer; the silent one cannot confirm it.
+    assert!(!c.master.at_rest());
+}
+
+#[test]
+fn an_emergency_is_reported_with_node_and_code_then_the_fault_in_the_statusword() {
+    let mut configs = vec![drive_config(1), drive_config(2)];
+    configs[0].faults.emcy = Some(EmcyFault {
+        at_ns: 30_000_000,
+        code: 0x2310,
+    });
+    let mut c = Cell::new(master_params(&[1, 2]), configs);
+    c.start().unwrap();
+    while c.now_ns < 30_000_000 {
+        c.cycle(&[0.0, 0.0]).unwrap();
+    }
+    let err = c.cycle(&[0.0, 0.0]).unwrap_err();
+    assert_eq!(
+        err,
+        CycleFault::Emergency {
+            node: node(1),
+            code: 0x2310,
+            register: 0x03,
+        }
+    );
+    assert_eq!(
+        err.to_string(),
+        "drive 1: emergency 0x2310 (error register 0x03)"
+    );
+    let err = c.cycle(&[0.0, 0.0]).unwrap_err();
+    let CycleFault::DriveFault {
+        node: n,
+        statusword,
+        emcy_code,
+    } = err
+    else {
+        panic!("{err:?}")
+    };
+    assert_eq!((n, emcy_code), (node(1), Some(0x2310)));
+    assert!(DriveState::from_statusword(statusword).is_some_and(DriveState::is_fault));
+    assert!(err.to_string().contains("last emergency 0x2310"), "{err}");
+}
+
+#[test]
+fn a_fault_seen_only_in_the_statusword_is_reported() {
+    let mut configs = vec![drive_config(1)];
+    configs[0].faults.emcy = Some(EmcyFault {
+        at_ns: 30_000_000,
+        code: 0x4310,
+    });
+    let mut c = Cell::new(master_params(&[1]), configs);
+    // The EMCY frame gets lost on its way to the master.
+    c.drop_to_master = |f| f.as_data().is_some_and(|d| d.id().raw() == 0x081);
+    c.start().unwrap();
+    while c.now_ns < 30_000_000 {
+        c.cycle(&[0.0]).unwrap();
+    }
+    let faults: Vec<CycleFault> = (0..3).filter_map(|_| c.cycle(&[0.0]).err()).collect();
+    assert!(
+        faults.iter().any(|f| matches!(
+            f,
+            CycleFault::DriveFault {
+                emcy_code: None,
+                ..
+            }
+        )),
+        "{faults:?}"
+    );
+    assert!(
+        !faults
+            .iter()
+            .any(|f| matches!(f, CycleFault::Emergency { .. }))
+    );
+}
+
+#[test]
+fn a_drive_that_rejects_mode_10_fails_start_naming_node_object_and_abort_code() {
+    let mut configs = vec![drive_config(1), drive_config(2)];
+    configs[1].faults.reject_mode_cst = true;
+    let mut c = Cell::new(master_params(&[1, 2]), configs);
+    let err = c.start().unwrap_err();
+    assert_eq!(
+        err,
+        StartError::SdoAbort {
+            node: node(2),
+            at: Address {
+                index: 0x6060,
+                sub: 0
+            },
+            write: true,
+            code: AbortCode(0x0609_0030),
+        }
+    );
+    assert_eq!(
+        err.to_string(),
+        "drive 2: SDO write of 0x6060:00 aborted: 0x06090030 (value range of parameter exceeded)"
+    );
+    // Nothing was enabled, nothing even left pre-operational.
+    for n in &c.nodes {
+        let s = n.drive.status();
+        assert_eq!(s.state, DriveState::SwitchOnDisabled);
+        assert_eq!(s.nmt, NodeState::PreOperational);
+    }
+    // The failure is latched.
+    assert_eq!(c.start(), Err(err));
+}
+
+#[test]
+fn a_device_that_is_not_402_fails_start() {
+    let mut configs = vec![drive_config(1)];
+    configs[0].device_type = 0x0000_0191;
+    let mut c = Cell::new(master_params(&[1]), configs);
+    let err = c.start().unwrap_err();
+    assert_eq!(
+        err,
+        StartError::NotCia402 {
+            node: node(1),
+            device_type: 0x191
+        }
+    );
+    assert_eq!(
+        err.to_string(),
+        "drive 1: device type 0x00000191 (0x1000) is profile 401, not a CiA 402 drive"
+    );
+}
+
+#[test]
+fn a_wrong_rated_torque_or_a_torque_limit_beyond_i16_fails_start() {
+    let mut params = master_params(&[1]);
+    params.drives[0].expected_rated_torque_mnm = Some(3000);
+    let mut c = Cell::new(params, vec![drive_config(1)]);
+    assert_eq!(
+        c.start(),
+        Err(StartError::RatedTorqueMismatch {
+            node: node(1),
+            expected: 3000,
+            actual: RATED_TORQUE_MNM
+        })
+    );
+
+    let mut params = master_params(&[1]);
+    params.drives[0].torque_limit_nm = Some(9000.0);
+    let mut c = Cell::new(params, vec![drive_config(1)]);
+    let err = c.start().unwrap_err();
+    assert!(
+        matches!(
+            err,
+            StartError::Units {
+                error: UnitError::TorqueLimitDoesNotFit { .. },
+                ..
+            }
+        ),
+        "{err:?}"
+    );
+}
+
+#[test]
+fn sdo_timeouts_name_node_and_object() {
+    let mut c = cell(&[1]);
+    // The drive answers the reset with its boot-up, then its SDO answers are lost.
+    c.drop_to_master = |f| f.as_data().is_some_and(|d| d.id().raw() == 0x581);
+    let err = c.start().unwrap_err();
+    assert_eq!(
+        err,
+        StartError::SdoTimeout {
+            node: node(1),
+            at: Address {
+                index: 0x1000,
+                sub: 0
+            },
+            write: false,
+        }
+    );
+    assert_eq!(err.to_string(), "drive 1: SDO read of 0x1000:00 timed out");
+}
+
+#[test]
+fn when_the_master_goes_silent_each_drive_quick_stops_within_its_consumer_time() {
+    let mut c = started(&[1, 2]);
+    for _ in 0..50 {
+        c.cycle(&[20.0, -20.0]).unwrap();
+    }
+    let gone_at = c.now_ns;
+    c.master_alive = false;
+    c.idle(Duration::from_millis(800));
+    let consumer = c.master.params().drive_consumer_timeout.as_nanos() as u64;
+    let heartbeat = c.master.params().heartbeat_period.as_nanos() as u64;
+    for n in &c.nodes {
+        let s = n.drive.status();
+        assert_eq!(s.state, DriveState::QuickStopActive, "node {}", s.node);
+        let fired = s.heartbeat_consumer_fired_at_ns.unwrap();
+        // The last heartbeat came at most one heartbeat period before the master went.
+        assert!(fired > gone_at, "node {}", s.node);
+        assert!(
+            fired <= gone_at + consumer + 1_000_000,
+            "node {}: fired {} ms after the master went, consumer time {} ms",
+            s.node,
+            (fired - gone_at) / 1_000_000,
+            consumer / 1_000_000
+        );
+        // And not before the consumer time after the last heartbeat it heard.
+        assert!(fired >= gone_at + consumer - heartbeat - c.period_ns());
+        assert_eq!(n.drive.actuation(), Actuation::Brake);
+        assert_eq!(n.joint.velocity, 0.0, "braked to standstill");
+    }
+}
+
+#[test]
+fn quick_stop_brings_the_arm_to_rest_and_disable_switches_the_drives_off() {
+    let mut c = started(&[1, 2]);
+    for _ in 0..100 {
+        c.cycle(&[30.0, -30.0]).unwrap();
+    }
+    assert!(!c.master.at_rest());
+    c.quick_stop();
+    let mut cycles = 0;
+    while !c.master.at_rest() {
+        // The controller's torques are ignored once stopping.
+        c.cycle(&[30.0, -30.0]).unwrap();
+        cycles += 1;
+        assert!(cycles < 1000, "not at rest after {cycles} cycles");
+    }
+    for n in &c.nodes {
+        assert_eq!(n.drive.status().state, DriveState::QuickStopActive);
+        assert!(n.joint.velocity.abs() <= c.master.params().rest_velocity_rad_s);
+    }
+    c.disable();
+    for _ in 0..3 {
+        c.cycle(&[0.0, 0.0]).unwrap();
+    }
+    assert!(c.master.is_disabled());
+    assert!(c.master.at_rest());
+}
+
+#[test]
+fn dropped_tpdos_are_each_one_miss_of_that_drive() {
+    let mut configs = vec![drive_config(1), drive_config(2)];
+    configs[0].faults = DriveFaults {
+        tpdo_drop_fraction: 0.3,
+        drop_seed: 7,
+        ..Default::default()
+    };
+    let mut c = Cell::new(master_params(&[1, 2]), configs);
+    c.start().unwrap();
+    let dropped_at_start = c.nodes[0].drive.status().tpdos_dropped;
+    let mut misses = 0;
+    for _ in 0..500 {
+        match c.cycle(&[0.0, 0.0]) {
+            Ok(_) => {}
+            Err(CycleFault::Missing(set)) => {
+                assert!(set.contains(node(1)) && !set.contains(node(2)) && set.len() == 1);
+                misses += 1;
+            }
+            Err(other) => panic!("{other:?}"),
+        }
+    }
+    let dropped = c.nodes[0].drive.status().tpdos_dropped - dropped_at_start;
+    assert_eq!(misses, dropped);
+    assert!((100..200).contains(&misses), "{misses} of 500 at 30 %");
+}
+
+#[test]
+fn bus_off_is_reported() {
+    let mut c = started(&[1]);
+    c.cycle(&[0.0]).unwrap();
+    let bus_off = ErrorFrame::new(error_class::BUS_OFF, [0; 8]).unwrap();
+    c.inject(Frame::Error(bus_off));
+    let err = c.cycle(&[0.0]).unwrap_err();
+    assert_eq!(err, CycleFault::Bus(bus_off));
+    assert_eq!(err.to_string(), "CAN bus error: bus off");
+}
+
+#[test]
+fn a_drive_that_resets_during_the_run_is_reported() {
+    let mut c = started(&[1, 2]);
+    c.cycle(&[0.0, 0.0]).unwrap();
+    c.inject(
+        Nmt {
+            command: NmtCommand::ResetNode,
+            node: Some(node(2)),
+        }
+        .encode(),
+    );
+    assert_eq!(
+        c.cycle(&[0.0, 0.0]),
+        Err(CycleFault::NodeState {
+            node: node(2),
+            state: NmtState::BootUp
+        })
+    );
+    // From then on it is missing (no PDOs in pre-operational).
+    assert!(matches!(c.cycle(&[0.0, 0.0]), Err(CycleFault::Missing(_))));
+}
+
+#[test]
+fn frames_from_strangers_and_garbage_are_ignored() {
+    let mut c = started(&[1]);
+    c.inject(Frame::data(CanId::standard(0x123).unwrap(), &[1, 2, 3]).unwrap());
+    c.inject(Frame::data(CanId::standard(0x181).unwrap(), &[1]).unwrap());
+    c.inject(Frame::data(CanId::extended(0x181).unwrap(), &[0; 8]).unwrap());
+    c.cycle(&[0.0]).unwrap();
+}
+
+#[test]
+fn invalid_parameters_are_refused() {
+    let err = |params| nerve_cia402::Master::new(params).err().unwrap();
+    assert_eq!(err(master_params(&[])), ParamsError::NoDrives);
+    assert_eq!(
+        err(master_params(&[1, 1])),
+        ParamsError::DuplicateNode(node(1))
+    );
+    assert_eq!(
+        err(master_params(&[127])),
+        ParamsError::MasterNodeIsADrive(node(127))
+    );
+    let mut p = master_params(&[1]);
+    p.drive_consumer_timeout = p.heartbeat_period;
+    assert!(matches!(err(p), ParamsError::ConsumerTimeout { .. }));
+    let mut p = master_params(&[1]);
+    p.drives[0].geometry.gear_ratio = -1.0;
+    assert_eq!(
+        err(p).to_string(),
+        "drive 1: gear ratio -1 must be finite and positive"
+    );
+    let mut p = master_params(&[1]);
+    p.cycle_period = Duration::ZERO;
+    assert!(matches!(err(p), ParamsError::CyclePeriod(_)));
+}
+
+#[test]
+fn commands_are_checked() {
+    let mut c = cell(&[1, 2]);
+    let mut tx = Vec::new();
+    assert_eq!(
+        c.master.command(&[0.0, 0.0], &mut tx),
+        Err(nerve_cia402::CommandError::NotStarted)
+    );
+    c.start().unwrap();
+    assert_eq!(
+        c.master.command(&[0.0], &mut tx),
+        Err(nerve_cia402::CommandError::WrongLength {
+            expected: 2,
+            got: 1
+        })
+    );
+    assert_eq!(
+        c.master.command(&[0.0, f64::NAN], &mut tx),
+        Err(nerve_cia402::CommandError::NotFinite { joint: 1 })
+    );
+    assert!(tx.is_empty(), "nothing is sent for a refused command");
+}
