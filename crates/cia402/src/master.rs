@@ -122,7 +122,7 @@ pub enum ParamsError {
 pub enum StartError {
     #[error("drive {node}: no boot-up within the boot timeout")]
     NoBootUp { node: NodeId },
-    #[error("drive {node}: booted again during start")]
+    #[error("drive {node}: kept booting again during start")]
     UnexpectedBootUp { node: NodeId },
     #[error("drive {node}: SDO {} of {at} aborted: {code}", if *.write { "write" } else { "read" })]
     SdoAbort {
@@ -324,6 +324,8 @@ impl Step {
 
 /// How often 0x6061 is read back before start gives up on it.
 const MODE_DISPLAY_READS: u8 = 10;
+/// Boot-ups during set-up after which a drive's set-up starts over, before start fails.
+const MAX_REBOOTS: u8 = 2;
 
 fn ms(d: Duration) -> u64 {
     d.as_millis() as u64
@@ -428,6 +430,7 @@ struct Drive {
     outstanding: Option<Outstanding>,
     mode_reads: u8,
     booted: bool,
+    reboots: u8,
     failure: Option<StartError>,
     scaling: Option<JointScaling>,
     tpdo1: Option<(Tpdo1, u64)>,
@@ -502,6 +505,7 @@ impl Master {
                     outstanding: None,
                     mode_reads: 0,
                     booted: false,
+                    reboots: 0,
                     failure: None,
                     scaling: None,
                     tpdo1: None,
@@ -855,6 +859,15 @@ impl Master {
         let d = &mut self.drives[i];
         match (self.phase, h.state) {
             (Phase::Booting { .. }, NmtState::BootUp) => d.booted = true,
+            // A boot-up from before the reset can arrive after it, so the reset's own
+            // boot-up comes during set-up: the drive forgot what it was told, start over.
+            (Phase::Configuring, NmtState::BootUp) if d.reboots < MAX_REBOOTS => {
+                d.reboots += 1;
+                d.next_step = 0;
+                d.outstanding = None;
+                d.mode_reads = 0;
+                d.scaling = None;
+            }
             (Phase::Configuring | Phase::Enabling { .. }, NmtState::BootUp) => {
                 d.failure
                     .get_or_insert(StartError::UnexpectedBootUp { node: h.node });
@@ -897,20 +910,30 @@ impl Master {
 
     fn on_sdo_response(&mut self, i: usize, response: SdoResponse) {
         let d = &mut self.drives[i];
-        let Some(out) = d.outstanding.take() else {
+        let Some(out) = d.outstanding else {
             return;
         };
-        let node = d.node();
         let at = out.step.at();
+        let answered = match response {
+            SdoResponse::Download { at } | SdoResponse::Upload { at, .. } => at,
+            SdoResponse::Abort { at, .. } => at,
+        };
+        // An answer about another object is a stale one (to a request from before the
+        // drive's set-up restarted); the real answer, or the timeout, is still to come.
+        if answered != at {
+            return;
+        }
+        d.outstanding = None;
+        let node = d.node();
         let result = match (out.step, response) {
-            (_, SdoResponse::Abort { at: a, code }) if a == at => Err(StartError::SdoAbort {
+            (_, SdoResponse::Abort { code, .. }) => Err(StartError::SdoAbort {
                 node,
                 at,
                 write: out.step.is_write(),
                 code,
             }),
-            (Step::Write { .. }, SdoResponse::Download { at: a }) if a == at => Ok(true),
-            (Step::Read { check, .. }, SdoResponse::Upload { at: a, data }) if a == at => {
+            (Step::Write { .. }, SdoResponse::Download { .. }) => Ok(true),
+            (Step::Read { check, .. }, SdoResponse::Upload { data, .. }) => {
                 check_value(d, check, data.value())
             }
             _ => Err(StartError::UnexpectedSdoResponse { node, at, response }),

@@ -6,7 +6,7 @@ use std::time::Duration;
 
 use common::*;
 use nerve_can::{CanId, ErrorFrame, Frame, error_class};
-use nerve_cia402::codec::{Message, Nmt, NmtCommand, NmtState};
+use nerve_cia402::codec::{Heartbeat, Message, Nmt, NmtCommand, NmtState};
 use nerve_cia402::state::controlword;
 use nerve_cia402::{
     AbortCode, Actuation, Address, CycleFault, DriveFaults, DriveState, EmcyFault, NodeSet,
@@ -45,6 +45,36 @@ fn start_brings_every_drive_to_operation_enabled_in_cst() {
     let state = c.cycle(&[0.0; 3]).unwrap();
     assert_eq!(state.statusword.len(), 3);
     assert!(state.statusword.iter().all(|&sw| sw & 0x6F == 0x27));
+}
+
+#[test]
+fn a_late_boot_up_during_set_up_restarts_that_drives_set_up() {
+    let mut c = cell(&[1, 2]);
+    let boot_up = Heartbeat {
+        node: node(2),
+        state: NmtState::BootUp,
+    }
+    .encode();
+    // Reset sent, boot-ups in, the first SDO transfers under way.
+    for _ in 0..5 {
+        c.start_step().unwrap();
+    }
+    c.inject(boot_up);
+    c.start().unwrap();
+    assert!(c.master.is_operational());
+
+    // A drive that keeps booting fails start.
+    let mut c = cell(&[1, 2]);
+    for _ in 0..5 {
+        c.start_step().unwrap();
+    }
+    for _ in 0..3 {
+        c.inject(boot_up);
+    }
+    assert_eq!(
+        c.start(),
+        Err(StartError::UnexpectedBootUp { node: node(2) })
+    );
 }
 
 #[test]

@@ -63,7 +63,7 @@ pub struct Joint {
 
 impl Joint {
     /// One period under `actuation`.
-    fn step(&mut self, actuation: Actuation, dt: f64) {
+    pub fn step(&mut self, actuation: Actuation, dt: f64) {
         match actuation {
             Actuation::Torque(t) => {
                 self.velocity += t / INERTIA * dt;
@@ -167,17 +167,24 @@ impl Cell {
         }
     }
 
-    /// Runs start, 100 us of simulated time per poll.
+    /// One poll of start, the frames it caused, then 100 us of simulated time.
+    pub fn start_step(&mut self) -> Result<StartProgress, StartError> {
+        let progress = self
+            .master
+            .poll_start(self.now_ns, &mut BusSink::new(&mut self.master_bus))?;
+        self.deliver();
+        if progress != StartProgress::Done {
+            self.now_ns += 100_000;
+        }
+        Ok(progress)
+    }
+
+    /// Runs start to its end.
     pub fn start(&mut self) -> Result<(), StartError> {
         for _ in 0..100_000 {
-            let progress = self
-                .master
-                .poll_start(self.now_ns, &mut BusSink::new(&mut self.master_bus))?;
-            self.deliver();
-            if progress == StartProgress::Done {
+            if self.start_step()? == StartProgress::Done {
                 return Ok(());
             }
-            self.now_ns += 100_000;
         }
         panic!("start neither finished nor failed");
     }
