@@ -5,7 +5,7 @@
 //! the kernel's loopback delivers this socket's frames to other sockets on the host, never
 //! back to this one.
 
-use std::os::fd::AsFd;
+use std::os::fd::{AsFd, BorrowedFd};
 use std::time::Duration;
 
 use nix::errno::Errno;
@@ -74,6 +74,11 @@ impl SocketCanBus {
             socket,
             counters: BusCounters::default(),
         })
+    }
+
+    /// The socket, for a caller that waits on several sources at once.
+    pub fn fd(&self) -> BorrowedFd<'_> {
+        self.socket.as_fd()
     }
 }
 

@@ -8,7 +8,7 @@
 //! SocketCAN socket does not see its own frames.
 
 use std::net::{IpAddr, Ipv4Addr, Ipv6Addr, SocketAddr, UdpSocket};
-use std::os::fd::AsFd;
+use std::os::fd::{AsFd, BorrowedFd};
 use std::time::Duration;
 
 use nix::errno::Errno;
@@ -90,6 +90,11 @@ impl UdpMulticastBus {
     /// The group and port this endpoint joined.
     pub fn group(&self) -> SocketAddr {
         self.group
+    }
+
+    /// The receive socket, for a caller that waits on several sources at once.
+    pub fn receive_fd(&self) -> BorrowedFd<'_> {
+        self.receiver.as_fd()
     }
 
     fn open_group(group: SocketAddr, config: &UdpMulticastConfig) -> Result<Self, OpenError> {

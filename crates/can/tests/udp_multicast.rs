@@ -133,3 +133,29 @@ fn a_unicast_group_is_refused() {
         "udp_multicast bus: [::1]:1 is not a multicast address"
     );
 }
+
+#[test]
+fn without_any_multicast_network_both_groups_are_named_in_the_error() {
+    // An impossible hop limit fails on IPv6 and on IPv4 alike: the default group falls
+    // back to IPv4, and the error reports both attempts.
+    let err = UdpMulticastBus::open(&UdpMulticastConfig {
+        hop_limit: 1000,
+        ..config(None, unique_port())
+    })
+    .err()
+    .unwrap();
+    assert!(
+        matches!(err, OpenError::NoMulticastNetwork { .. }),
+        "{err:?}"
+    );
+    let message = err.to_string();
+    assert!(
+        message.contains("[ff15:7079:7468:6f6e:6465:6d6f:6d63:6173]"),
+        "{message}"
+    );
+    assert!(message.contains("239.74.163.2"), "{message}");
+    assert!(
+        message.contains("cannot set the hop limit and loopback"),
+        "{message}"
+    );
+}

@@ -157,6 +157,11 @@ impl Nmt {
     }
 }
 
+/// Whether `frame` is a SYNC: a drive host moves its arm one period before handing it on.
+pub fn is_sync(frame: &Frame) -> bool {
+    matches!(frame, Frame::Data(f) if f.id() == CanId::standard(cob::SYNC).expect("11-bit") && f.dlc() <= 1)
+}
+
 /// SYNC, with the optional counter (CiA 301: 1 to 240).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Sync {

@@ -4,7 +4,7 @@
 use nerve_can::{CanId, Frame};
 use nerve_cia402::codec::{
     Emcy, Expedited, Heartbeat, Message, Nmt, NmtCommand, NmtState, PdoData, Rpdo1, SdoRequest,
-    SdoResponse, Sync, Tpdo1, Tpdo2,
+    SdoResponse, Sync, Tpdo1, Tpdo2, is_sync,
 };
 use nerve_cia402::{AbortCode, Address, NodeId};
 use proptest::prelude::*;
@@ -65,6 +65,9 @@ fn sync_with_and_without_counter() {
     check(plain.encode(), 0x080, &[], Message::Sync(plain));
     let counted = Sync { counter: Some(3) };
     check(counted.encode(), 0x080, &[0x03], Message::Sync(counted));
+    assert!(is_sync(&plain.encode()) && is_sync(&counted.encode()));
+    let emcy_of_node_1 = Frame::data(CanId::standard(0x081).unwrap(), &[0; 8]).unwrap();
+    assert!(!is_sync(&emcy_of_node_1));
 }
 
 #[test]

@@ -404,6 +404,18 @@ fn when_the_master_goes_silent_each_drive_quick_stops_within_its_consumer_time()
         assert_eq!(n.drive.actuation(), Actuation::Brake);
         assert_eq!(n.joint.velocity, 0.0, "braked to standstill");
     }
+    // A master that comes back finds its drives no longer enabled.
+    c.master_alive = true;
+    let err = c.cycle(&[0.0, 0.0]).unwrap_err();
+    assert!(
+        matches!(err, CycleFault::NotEnabled { node: n, statusword } if n == node(1)
+            && DriveState::from_statusword(statusword) == Some(DriveState::QuickStopActive)),
+        "{err:?}"
+    );
+    assert_eq!(
+        err.to_string(),
+        "drive 1: no longer in operation enabled (statusword 0x0217: quick stop active)"
+    );
 }
 
 #[test]

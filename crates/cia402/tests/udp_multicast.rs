@@ -35,7 +35,7 @@ fn host_drives(mut bus: UdpMulticastBus, ids: Vec<u8>, stop: Arc<AtomicBool>) ->
     while !stop.load(Ordering::Relaxed) {
         bus.wait_readable(Duration::from_micros(500)).unwrap();
         while let Some(r) = bus.try_receive().unwrap() {
-            let sync = r.frame.as_data().is_some_and(|d| d.id().raw() == 0x080);
+            let sync = nerve_cia402::codec::is_sync(&r.frame);
             for (d, joint) in &mut drives {
                 if sync {
                     joint.step(d.actuation(), dt);

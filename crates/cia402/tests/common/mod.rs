@@ -141,7 +141,7 @@ impl Cell {
             let mut moved = false;
             for n in &mut self.nodes {
                 while let Some(r) = n.bus.try_receive().unwrap() {
-                    if r.frame.as_data().is_some_and(|d| d.id().raw() == 0x080) {
+                    if nerve_cia402::codec::is_sync(&r.frame) {
                         n.joint.step(n.drive.actuation(), dt);
                         n.drive.set_measured(JointMeasurement {
                             position_rad: n.joint.position,
