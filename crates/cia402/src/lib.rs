@@ -18,6 +18,67 @@
 //!
 //! Time is `u64` nanoseconds of one monotonic clock chosen by the host (CLOCK_MONOTONIC,
 //! or simulated time in tests); frame receive times must come from the same clock.
+//! Frames go out through a [`FrameSink`]: [`BusSink`] sends each on a nerve-can bus at
+//! once and keeps the first send error; a `Vec<Frame>` collects them in tests.
+//!
+//! A plant adapter drives the master like this (here on the in-process bus with one
+//! simulated drive hosted in the same loop; `nerve drive-sim` hosts them in a process of
+//! its own, moving the arm one period per SYNC before handing the SYNC on):
+//!
+//! ```
+//! use std::time::Duration;
+//! use nerve_can::{CanBus, InProcessBus};
+//! use nerve_cia402::*;
+//!
+//! let node = NodeId::new(1).unwrap();
+//! let geometry = JointGeometry {
+//!     gear_ratio: 100.0,
+//!     increments_per_rev: 1 << 17,
+//!     direction: Direction::Positive,
+//!     offset_rad: 0.0,
+//! };
+//! let drive_params = DriveParams {
+//!     node,
+//!     geometry,
+//!     expected_rated_torque_mnm: Some(2500),
+//!     torque_limit_nm: Some(300.0),
+//! };
+//! let params = MasterParams::new(NodeId::new(127).unwrap(), Duration::from_millis(1), vec![drive_params]);
+//! let mut master = Master::new(params).unwrap();
+//!
+//! let bus = InProcessBus::new(64);
+//! let (mut master_bus, mut drive_bus) = (bus.endpoint(), bus.endpoint());
+//! let mut drive = SimDrive::new(DriveConfig::new(node, geometry, 2500)).unwrap();
+//! drive.power_on(0, &mut BusSink::new(&mut drive_bus));
+//! // The drive's side: hand it every frame (a real host steps the arm on SYNC first).
+//! let serve = |drive: &mut SimDrive, drive_bus: &mut nerve_can::InProcessEndpoint, now| {
+//!     while let Some(r) = drive_bus.try_receive().unwrap() {
+//!         drive.on_frame(now, &r.frame, &mut BusSink::new(drive_bus));
+//!     }
+//!     drive.poll(now, &mut BusSink::new(drive_bus));
+//! };
+//!
+//! // Start: poll until done, feeding the master what arrives.
+//! let mut now = 0;
+//! while master.poll_start(now, &mut BusSink::new(&mut master_bus)).unwrap() != StartProgress::Done {
+//!     serve(&mut drive, &mut drive_bus, now);
+//!     while let Some(r) = master_bus.try_receive().unwrap() {
+//!         master.on_frame(now, &r.frame);
+//!     }
+//!     now += 100_000;
+//! }
+//!
+//! // One cycle.
+//! master.begin_cycle(now, &mut BusSink::new(&mut master_bus)).unwrap();
+//! serve(&mut drive, &mut drive_bus, now);
+//! while !master.cycle_complete() {
+//!     let r = master_bus.try_receive().unwrap().expect("the TPDOs");
+//!     master.on_frame(now, &r.frame);
+//! }
+//! let state = master.end_cycle().unwrap();
+//! assert_eq!(state.position, [0.0]);
+//! master.command(&[12.3], &mut BusSink::new(&mut master_bus)).unwrap();
+//! ```
 
 pub mod codec;
 mod drive;
