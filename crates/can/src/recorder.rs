@@ -118,10 +118,17 @@ impl Recorder {
             realtime_offset_ns: realtime_ns() as i128 - monotonic_ns() as i128,
         };
         let thread_stop = Arc::clone(&stop);
+        // start returns once the writer has left any real-time policy it inherited.
+        let (ready, running) = std::sync::mpsc::sync_channel(0);
         let handle = std::thread::Builder::new()
             .name("can-recorder".into())
-            .spawn(move || writer.run(consumer, &thread_stop))
+            .spawn(move || {
+                run_at_normal_scheduling();
+                let _ = ready.send(());
+                writer.run(consumer, &thread_stop)
+            })
             .map_err(RecorderError::Spawn)?;
+        let _ = running.recv();
         Ok((
             Recorder {
                 path,
@@ -189,7 +196,6 @@ struct Writer {
 
 impl Writer {
     fn run(mut self, mut queue: rtrb::Consumer<Entry>, stop: &AtomicBool) -> io::Result<u64> {
-        run_at_normal_scheduling();
         let mut written = 0;
         loop {
             // Read the flag before draining, so everything queued before it was set is written.
