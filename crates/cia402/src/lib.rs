@@ -1,0 +1,102 @@
+//! CANopen CiA 402 drives in cyclic synchronous torque mode (CST), sans-IO: every type
+//! here takes frames and the time as arguments and returns frames; none opens a socket,
+//! starts a thread or reads a clock. nerve-can carries the frames; the plant adapter owns
+//! the loop.
+//!
+//! - [`codec`]: the CiA 301 frames master and drives exchange (NMT, SYNC, expedited SDO
+//!   with abort codes, PDOs, EMCY, heartbeat), typed, with decoders that never panic.
+//! - [`objects`]: the object dictionary entries the master sets up (0x1000 ... 0x6077).
+//! - [`state`]: the CiA 402 state machine (statusword masks, controlword commands).
+//! - [`units`]: joint torque <-> per mille of the rated torque, joint angle <-> increments,
+//!   velocity, the torque-limit check and the bus-load check of CAN.md.
+//! - [`Master`]: start (NMT, SDO set-up, enable walk) and the per-cycle exchange (SYNC,
+//!   TPDOs in, joint state out, RPDOs), quick stop, disable, at rest; allocation-free per
+//!   cycle.
+//! - [`SimDrive`]: a simulated drive node speaking the same protocol (SDO server, PDO
+//!   mapping, state machine, heartbeat producer and consumer with the 0x6007 reaction,
+//!   EMCY, fault hooks), for tests and `nerve drive-sim`.
+//!
+//! Time is `u64` nanoseconds of one monotonic clock chosen by the host (CLOCK_MONOTONIC,
+//! or simulated time in tests); frame receive times must come from the same clock.
+//! Frames go out through a [`FrameSink`]: [`BusSink`] sends each on a nerve-can bus at
+//! once and keeps the first send error; a `Vec<Frame>` collects them in tests.
+//!
+//! A plant adapter drives the master like this (here on the in-process bus with one
+//! simulated drive hosted in the same loop; `nerve drive-sim` hosts them in a process of
+//! its own, moving the arm one period per SYNC before handing the SYNC on):
+//!
+//! ```
+//! use std::time::Duration;
+//! use nerve_can::{CanBus, InProcessBus};
+//! use nerve_cia402::*;
+//!
+//! let node = NodeId::new(1).unwrap();
+//! let geometry = JointGeometry {
+//!     gear_ratio: 100.0,
+//!     increments_per_rev: 1 << 17,
+//!     direction: Direction::Positive,
+//!     offset_rad: 0.0,
+//! };
+//! let drive_params = DriveParams {
+//!     node,
+//!     geometry,
+//!     expected_rated_torque_mnm: Some(2500),
+//!     torque_limit_nm: Some(300.0),
+//! };
+//! let params = MasterParams::new(NodeId::new(127).unwrap(), Duration::from_millis(1), vec![drive_params]);
+//! let mut master = Master::new(params).unwrap();
+//!
+//! let bus = InProcessBus::new(64);
+//! let (mut master_bus, mut drive_bus) = (bus.endpoint(), bus.endpoint());
+//! let mut drive = SimDrive::new(DriveConfig::new(node, geometry, 2500)).unwrap();
+//! drive.power_on(0, &mut BusSink::new(&mut drive_bus));
+//! // The drive's side: hand it every frame (a real host steps the arm on SYNC first).
+//! let serve = |drive: &mut SimDrive, drive_bus: &mut nerve_can::InProcessEndpoint, now| {
+//!     while let Some(r) = drive_bus.try_receive().unwrap() {
+//!         drive.on_frame(now, &r.frame, &mut BusSink::new(drive_bus));
+//!     }
+//!     drive.poll(now, &mut BusSink::new(drive_bus));
+//! };
+//!
+//! // Start: poll until done, feeding the master what arrives.
+//! let mut now = 0;
+//! while master.poll_start(now, &mut BusSink::new(&mut master_bus)).unwrap() != StartProgress::Done {
+//!     serve(&mut drive, &mut drive_bus, now);
+//!     while let Some(r) = master_bus.try_receive().unwrap() {
+//!         master.on_frame(now, &r.frame);
+//!     }
+//!     now += 100_000;
+//! }
+//!
+//! // One cycle.
+//! master.begin_cycle(now, &mut BusSink::new(&mut master_bus)).unwrap();
+//! serve(&mut drive, &mut drive_bus, now);
+//! while !master.cycle_complete() {
+//!     let r = master_bus.try_receive().unwrap().expect("the TPDOs");
+//!     master.on_frame(now, &r.frame);
+//! }
+//! let state = master.end_cycle().unwrap();
+//! assert_eq!(state.position, [0.0]);
+//! master.command(&[12.3], &mut BusSink::new(&mut master_bus)).unwrap();
+//! ```
+
+pub mod codec;
+mod drive;
+mod master;
+pub mod objects;
+mod sink;
+pub mod state;
+pub mod units;
+
+pub use codec::{AbortCode, Address, NodeId};
+pub use drive::{
+    Actuation, DriveConfig, DriveFaults, DriveStatus, EmcyFault, JointMeasurement, NodeState,
+    SERVO_DRIVE_DEVICE_TYPE, SimDrive, emcy_code,
+};
+pub use master::{
+    CommandError, CycleFault, DriveParams, JointState, Master, MasterParams, NodeSet, ParamsError,
+    StartError, StartProgress,
+};
+pub use sink::{BusSink, FrameSink};
+pub use state::DriveState;
+pub use units::{BusLoad, BusLoadError, Direction, JointGeometry, JointScaling, UnitError};
