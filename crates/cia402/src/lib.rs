@@ -1,6 +1,6 @@
-//! CANopen CiA 402 drives in cyclic synchronous torque mode (CST), sans-IO: every type
-//! here takes frames and the time as arguments and returns frames; none opens a socket,
-//! starts a thread or reads a clock. nerve-can carries the frames; the plant adapter owns
+//! CANopen CiA 402 drives in cyclic synchronous torque mode (CST). The protocol is sans-IO:
+//! every protocol type here takes frames and the time as arguments and returns frames; none
+//! opens a socket, starts a thread or reads a clock (the plant adapter does, on top). nerve-can carries the frames; the plant adapter owns
 //! the loop.
 //!
 //! - [`codec`]: the CiA 301 frames master and drives exchange (NMT, SYNC, expedited SDO
@@ -15,6 +15,11 @@
 //! - [`SimDrive`]: a simulated drive node speaking the same protocol (SDO server, PDO
 //!   mapping, state machine, heartbeat producer and consumer with the 0x6007 reaction,
 //!   EMCY, fault hooks), for tests and `nerve drive-sim`.
+//! - [`Cia402Adapter`]: the master behind nerve-plant's adapter contract, on the bus a
+//!   cell's `[plant.cia402]` names, recording every frame into `can.log`; [`cell`] maps the
+//!   cell config onto the master's and the simulated drives' parameters and runs the checks
+//!   only the protocol can make (bus load, torque limit in per mille). The adapter is the
+//!   one part of this crate that does I/O.
 //!
 //! Time is `u64` nanoseconds of one monotonic clock chosen by the host (CLOCK_MONOTONIC,
 //! or simulated time in tests); frame receive times must come from the same clock.
@@ -80,6 +85,8 @@
 //! master.command(&[12.3], &mut BusSink::new(&mut master_bus)).unwrap();
 //! ```
 
+mod adapter;
+pub mod cell;
 pub mod codec;
 mod drive;
 mod master;
@@ -88,6 +95,7 @@ mod sink;
 pub mod state;
 pub mod units;
 
+pub use adapter::Cia402Adapter;
 pub use codec::{AbortCode, Address, NodeId};
 pub use drive::{
     Actuation, DriveConfig, DriveFaults, DriveStatus, EmcyFault, JointMeasurement, NodeState,

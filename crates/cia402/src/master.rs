@@ -967,6 +967,13 @@ impl Master {
         Ok(())
     }
 
+    /// Sends the master's heartbeat when it is due, between cycles: while the plant waits for
+    /// its peers or for a first torque, the drives must still hear the master (or their
+    /// heartbeat consumer quick-stops them).
+    pub fn keep_alive(&mut self, now_ns: u64, tx: &mut impl FrameSink) {
+        self.heartbeat_if_due(now_ns, tx);
+    }
+
     /// Whether every drive's TPDOs of this cycle have arrived.
     pub fn cycle_complete(&self) -> bool {
         self.drives

@@ -69,7 +69,8 @@ macro_rules! named {
 named! {
     RobotModel ("robot model") { TwoLink => "two_link", PlanarChain => "planar_chain" }
     LinkShapeConfig ("link shape") { PointMass => "point_mass", Uniform => "uniform" }
-    AdapterKind ("plant adapter") { Sim => "sim" }
+    AdapterKind ("plant adapter") { Sim => "sim", Cia402 => "cia402" }
+    BusKind ("bus") { Socketcan => "socketcan", UdpMulticast => "udp_multicast" }
     DisturbanceKind ("disturbance kind") { Constant => "constant", Step => "step", Sine => "sine" }
     ControllerKind ("controller kind") {
         Rbf => "rbf",
@@ -117,6 +118,7 @@ mod tests {
         round_trips(RobotModel::ALL);
         round_trips(LinkShapeConfig::ALL);
         round_trips(AdapterKind::ALL);
+        round_trips(BusKind::ALL);
         round_trips(DisturbanceKind::ALL);
         round_trips(ControllerKind::ALL);
         round_trips(Space::ALL);

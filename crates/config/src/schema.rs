@@ -27,6 +27,9 @@ pub struct CellConfig {
     /// Fault injection, for tests and drills.
     #[serde(default)]
     pub faults: FaultsConfig,
+    /// Simulated drives (`nerve drive-sim`) for a CiA 402 cell.
+    #[serde(default)]
+    pub drive_sim: DriveSimConfig,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
@@ -83,6 +86,9 @@ pub enum AdapterKind {
     /// The built-in simulator, configured in `[plant.sim]`.
     #[default]
     Sim,
+    /// CANopen CiA 402 drives in cyclic synchronous torque mode, configured in
+    /// `[plant.cia402]`.
+    Cia402,
 }
 
 /// The plant process: which adapter drives the joints, and the loop-safety policy the plant
@@ -96,6 +102,9 @@ pub struct PlantConfig {
     /// the defaults of [`SimConfig`].
     #[serde(default)]
     pub sim: Option<SimConfig>,
+    /// The drives and their bus (adapter = "cia402").
+    #[serde(default)]
+    pub cia402: Option<Cia402Config>,
     /// Consecutive missing or late torques that latch a safe stop.
     #[serde(default = "default_max_missed")]
     pub max_missed_cycles: u32,
@@ -115,6 +124,7 @@ impl Default for PlantConfig {
         Self {
             adapter: AdapterKind::Sim,
             sim: None,
+            cia402: None,
             max_missed_cycles: default_max_missed(),
             deadline_fraction: default_deadline_fraction(),
             safe_stop_hold_s: default_safe_stop_hold(),
@@ -159,6 +169,129 @@ impl Default for SimConfig {
             actuation_delay_cycles: 0,
         }
     }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum BusKind {
+    /// A Linux SocketCAN interface (`interface`, e.g. "can0").
+    Socketcan,
+    /// python-can's virtual bus over UDP multicast (`group`, `port`), for simulated drives.
+    UdpMulticast,
+}
+
+/// The CiA 402 master: its bus and one drive per joint.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Cia402Config {
+    pub bus: BusKind,
+    /// SocketCAN interface.
+    #[serde(default)]
+    pub interface: Option<String>,
+    /// udp_multicast group (default python-can's IPv6 group, then its IPv4 one).
+    #[serde(default)]
+    pub group: Option<String>,
+    /// udp_multicast port (default python-can's 43113).
+    #[serde(default)]
+    pub port: Option<u16>,
+    /// The bus's bitrate, bit/s: the cell's bus load is checked against it.
+    #[serde(default = "default_bitrate")]
+    pub bitrate: u32,
+    /// The master's own node id (its heartbeat, which the drives watch).
+    #[serde(default = "default_master_node")]
+    pub master_node: u8,
+    /// How often the master sends its heartbeat, ms.
+    #[serde(default = "default_master_heartbeat")]
+    pub heartbeat_ms: u32,
+    /// How long a drive waits for the master's heartbeat before it quick-stops by itself
+    /// (0x1016), ms; must exceed `heartbeat_ms`.
+    #[serde(default = "default_drive_consumer")]
+    pub drive_consumer_ms: u32,
+    /// How long the master waits for an SDO answer, ms.
+    #[serde(default = "default_sdo_timeout")]
+    pub sdo_timeout_ms: u32,
+    pub drive: Vec<Cia402DriveConfig>,
+}
+
+/// One joint's drive.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Cia402DriveConfig {
+    /// Joint number, from 1.
+    pub joint: usize,
+    /// CANopen node id, 1 to 127.
+    pub node: u8,
+    /// Motor revolutions per joint revolution.
+    pub gear_ratio: f64,
+    /// Encoder increments per motor revolution.
+    pub increments_per_rev: u32,
+    /// +1 or -1: the sign between motor and joint.
+    #[serde(default = "default_direction")]
+    pub direction: i8,
+    /// Joint angle at increment 0, rad.
+    #[serde(default)]
+    pub offset_rad: f64,
+    /// The motor's rated torque (0x6076), mN m: start refuses a drive that reports another;
+    /// required for a simulated drive, which reports it.
+    #[serde(default)]
+    pub rated_torque_mnm: Option<u32>,
+}
+
+fn default_bitrate() -> u32 {
+    1_000_000
+}
+fn default_master_node() -> u8 {
+    127
+}
+fn default_master_heartbeat() -> u32 {
+    20
+}
+fn default_drive_consumer() -> u32 {
+    100
+}
+fn default_sdo_timeout() -> u32 {
+    100
+}
+fn default_direction() -> i8 {
+    1
+}
+
+/// `nerve drive-sim`: simulated CiA 402 drives for a cell with adapter = "cia402".
+#[derive(Debug, Clone, PartialEq, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DriveSimConfig {
+    /// `nerve run` starts the drive simulator as a fourth process.
+    #[serde(default)]
+    pub enabled: bool,
+    #[serde(default)]
+    pub faults: DriveSimFaults,
+}
+
+/// What goes wrong with the simulated drives, and when.
+#[derive(Debug, Clone, PartialEq, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DriveSimFaults {
+    /// This joint's drive stops answering at `silent_at_s`.
+    #[serde(default)]
+    pub silent_joint: Option<usize>,
+    #[serde(default)]
+    pub silent_at_s: Option<f64>,
+    /// This joint's drive faults with EMCY `emcy_code` at `emcy_at_s`.
+    #[serde(default)]
+    pub emcy_joint: Option<usize>,
+    #[serde(default)]
+    pub emcy_at_s: Option<f64>,
+    #[serde(default)]
+    pub emcy_code: Option<u16>,
+    /// Fraction (0 to 1) of SYNCs whose TPDOs every drive drops (deterministic).
+    #[serde(default)]
+    pub tpdo_drop_fraction: f64,
+    /// This joint's drive refuses mode 10 (cyclic synchronous torque).
+    #[serde(default)]
+    pub reject_mode_joint: Option<usize>,
+    /// This joint's device is not a CiA 402 drive (0x1000 reads an I/O module, 401).
+    #[serde(default)]
+    pub not_a_drive_joint: Option<usize>,
 }
 
 fn default_max_missed() -> u32 {

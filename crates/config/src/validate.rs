@@ -25,6 +25,7 @@ pub(crate) fn validate(cell: &CellConfig) -> Vec<Problem> {
     let n = cell.joints();
     robot(&mut c, &cell.robot);
     plant(&mut c, cell, n);
+    cia402(&mut c, cell, n);
     controller(&mut c, cell, n);
     trajectory(&mut c, cell);
     let l = &cell.timing;
@@ -706,4 +707,206 @@ pub(crate) fn realtime_plant(cell: &CellConfig) -> Vec<Problem> {
         );
     }
     c.problems
+}
+
+/// The drives of a CiA 402 cell and their simulator: what can be checked without the
+/// protocol crate (the bus load and the torque-fits-per-mille checks live with the protocol,
+/// nerve-cia402, and run when a process loads the cell).
+fn cia402(c: &mut Checker, cell: &CellConfig, n: usize) {
+    let adapter = cell.plant.adapter;
+    let drive_sim = &cell.drive_sim;
+    let Some(cfg) = &cell.plant.cia402 else {
+        if adapter == AdapterKind::Cia402 {
+            c.fail(
+                "plant.cia402",
+                "missing: required for adapter = \"cia402\" (the bus and one [[plant.cia402.drive]] per joint)",
+            );
+        }
+        if drive_sim.enabled {
+            c.fail(
+                "drive_sim.enabled",
+                "simulated drives need adapter = \"cia402\" and its [plant.cia402]",
+            );
+        }
+        return;
+    };
+    if adapter != AdapterKind::Cia402 {
+        c.fail(
+            "plant.cia402",
+            format!("not used with adapter = \"{adapter}\"; remove it or set adapter = \"cia402\""),
+        );
+    }
+    match cfg.bus {
+        BusKind::Socketcan => {
+            if cfg.interface.as_deref().is_none_or(str::is_empty) {
+                c.fail(
+                    "plant.cia402.interface",
+                    "missing: required for bus = \"socketcan\" (e.g. \"can0\")",
+                );
+            }
+            c.unused("plant.cia402.group", &cfg.group, "with bus = \"socketcan\"");
+            c.unused("plant.cia402.port", &cfg.port, "with bus = \"socketcan\"");
+        }
+        BusKind::UdpMulticast => {
+            c.unused(
+                "plant.cia402.interface",
+                &cfg.interface,
+                "with bus = \"udp_multicast\"",
+            );
+            if let Some(g) = &cfg.group {
+                match g.parse::<std::net::IpAddr>() {
+                    Ok(ip) if ip.is_multicast() => {}
+                    Ok(_) => {
+                        c.fail(
+                            "plant.cia402.group",
+                            format!("{g} is not a multicast address"),
+                        );
+                    }
+                    Err(_) => {
+                        c.fail("plant.cia402.group", format!("{g:?} is not an IP address"));
+                    }
+                }
+            }
+            if cfg.port == Some(0) {
+                c.fail("plant.cia402.port", "must be 1 to 65535, got 0");
+            }
+        }
+    }
+    c.count("plant.cia402.bitrate", cfg.bitrate, 10_000, 1_000_000);
+    c.count("plant.cia402.master_node", cfg.master_node as u32, 1, 127);
+    c.count("plant.cia402.heartbeat_ms", cfg.heartbeat_ms, 1, 60_000);
+    c.count("plant.cia402.sdo_timeout_ms", cfg.sdo_timeout_ms, 1, 60_000);
+    if c.count(
+        "plant.cia402.drive_consumer_ms",
+        cfg.drive_consumer_ms,
+        1,
+        65_535,
+    ) && cfg.drive_consumer_ms <= cfg.heartbeat_ms
+    {
+        c.fail(
+            "plant.cia402.drive_consumer_ms",
+            format!(
+                "must exceed heartbeat_ms ({}), or the drives stop while the master is alive; got {}",
+                cfg.heartbeat_ms, cfg.drive_consumer_ms
+            ),
+        );
+    }
+    let mut joints = vec![0usize; n];
+    let mut nodes = std::collections::BTreeSet::new();
+    for (i, d) in cfg.drive.iter().enumerate() {
+        let key = |f: &str| format!("plant.cia402.drive[{i}].{f}");
+        if d.joint == 0 || d.joint > n {
+            c.fail(
+                key("joint"),
+                format!("must name a joint 1 to {n}, got {}", d.joint),
+            );
+        } else {
+            joints[d.joint - 1] += 1;
+        }
+        if c.count(&key("node"), d.node as u32, 1, 127) {
+            if d.node == cfg.master_node {
+                c.fail(
+                    key("node"),
+                    format!(
+                        "{} is the master's own node id (plant.cia402.master_node)",
+                        d.node
+                    ),
+                );
+            } else if !nodes.insert(d.node) {
+                c.fail(
+                    key("node"),
+                    format!("node {} is used by another drive", d.node),
+                );
+            }
+        }
+        c.positive(&key("gear_ratio"), d.gear_ratio);
+        if d.increments_per_rev == 0 {
+            c.fail(key("increments_per_rev"), "must be at least 1");
+        }
+        if d.direction != 1 && d.direction != -1 {
+            c.fail(
+                key("direction"),
+                format!("must be 1 or -1, got {}", d.direction),
+            );
+        }
+        c.finite(&key("offset_rad"), d.offset_rad);
+        if d.rated_torque_mnm == Some(0) {
+            c.fail(key("rated_torque_mnm"), "must be > 0");
+        }
+        if drive_sim.enabled && d.rated_torque_mnm.is_none() {
+            c.fail(
+                key("rated_torque_mnm"),
+                "missing: required with [drive_sim] enabled (the simulated drive reports it in 0x6076)",
+            );
+        }
+    }
+    for (j, count) in joints.iter().enumerate() {
+        match count {
+            1 => {}
+            0 => {
+                c.fail(
+                    "plant.cia402.drive",
+                    format!("joint {} has no drive", j + 1),
+                );
+            }
+            _ => {
+                c.fail(
+                    "plant.cia402.drive",
+                    format!("joint {} has {count} drives", j + 1),
+                );
+            }
+        }
+    }
+    let f = &drive_sim.faults;
+    for (key, joint) in [
+        ("drive_sim.faults.silent_joint", f.silent_joint),
+        ("drive_sim.faults.emcy_joint", f.emcy_joint),
+        ("drive_sim.faults.reject_mode_joint", f.reject_mode_joint),
+        ("drive_sim.faults.not_a_drive_joint", f.not_a_drive_joint),
+    ] {
+        if let Some(j) = joint
+            && (j == 0 || j > n)
+        {
+            c.fail(key, format!("must name a joint 1 to {n}, got {j}"));
+        }
+    }
+    for (joint_key, joint, at_key, at) in [
+        (
+            "drive_sim.faults.silent_joint",
+            f.silent_joint,
+            "drive_sim.faults.silent_at_s",
+            f.silent_at_s,
+        ),
+        (
+            "drive_sim.faults.emcy_joint",
+            f.emcy_joint,
+            "drive_sim.faults.emcy_at_s",
+            f.emcy_at_s,
+        ),
+    ] {
+        match (joint, at) {
+            (Some(_), None) => {
+                c.fail(at_key, format!("missing: required with {joint_key}"));
+            }
+            (None, Some(_)) => {
+                c.fail(joint_key, format!("missing: required with {at_key}"));
+            }
+            (_, Some(t)) => {
+                c.in_range(at_key, t, 0.0, MAX_DURATION_S);
+            }
+            (None, None) => {}
+        }
+    }
+    if f.emcy_joint.is_some() && f.emcy_code.is_none() {
+        c.fail(
+            "drive_sim.faults.emcy_code",
+            "missing: required with drive_sim.faults.emcy_joint (e.g. 0x2310, over-current)",
+        );
+    }
+    c.in_range(
+        "drive_sim.faults.tpdo_drop_fraction",
+        f.tpdo_drop_fraction,
+        0.0,
+        1.0,
+    );
 }

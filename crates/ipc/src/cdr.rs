@@ -89,6 +89,9 @@ impl FieldVisitor for Schema {
     fn f64s(&mut self, name: &'static str, _: &mut [f64]) {
         self.line("float64[]", name);
     }
+    fn u32s(&mut self, name: &'static str, _: &mut [u32]) {
+        self.line("uint32[]", name);
+    }
     fn code(&mut self, name: &'static str, _: &mut u32, codes: Codes) {
         let names: Vec<String> = (0..64)
             .filter_map(|c| codes.name(c).map(|n| format!("{c} {n}")))
@@ -129,6 +132,13 @@ impl FieldVisitor for Encoder<'_> {
             self.0.extend_from_slice(&x.to_le_bytes());
         }
     }
+    fn u32s(&mut self, _: &'static str, v: &mut [u32]) {
+        self.align(4);
+        self.0.extend_from_slice(&(v.len() as u32).to_le_bytes());
+        for x in v.iter() {
+            self.0.extend_from_slice(&x.to_le_bytes());
+        }
+    }
     fn code(&mut self, name: &'static str, v: &mut u32, _: Codes) {
         self.u32(name, v);
     }
@@ -162,6 +172,23 @@ impl Decoder<'_> {
     }
 }
 
+impl Decoder<'_> {
+    /// An array's count, which must be the one the sample's own count field gives.
+    fn count(&mut self, name: &'static str, expected: usize) -> bool {
+        let Some(n) = self.take::<4>(name).map(u32::from_le_bytes) else {
+            return false;
+        };
+        if n as usize != expected {
+            self.error.get_or_insert(DecodeError {
+                field: name,
+                problem: format!("{n} values, but the sample's count says {expected}"),
+            });
+            return false;
+        }
+        true
+    }
+}
+
 impl FieldVisitor for Decoder<'_> {
     fn u64(&mut self, name: &'static str, v: &mut u64) {
         if let Some(b) = self.take::<8>(name) {
@@ -179,19 +206,23 @@ impl FieldVisitor for Decoder<'_> {
         }
     }
     fn f64s(&mut self, name: &'static str, v: &mut [f64]) {
-        let Some(n) = self.take::<4>(name).map(u32::from_le_bytes) else {
-            return;
-        };
-        if n as usize != v.len() {
-            self.error.get_or_insert(DecodeError {
-                field: name,
-                problem: format!("{n} values, but the sample's count says {}", v.len()),
-            });
+        if !self.count(name, v.len()) {
             return;
         }
         for x in v.iter_mut() {
             match self.take::<8>(name) {
                 Some(b) => *x = f64::from_le_bytes(b),
+                None => return,
+            }
+        }
+    }
+    fn u32s(&mut self, name: &'static str, v: &mut [u32]) {
+        if !self.count(name, v.len()) {
+            return;
+        }
+        for x in v.iter_mut() {
+            match self.take::<4>(name) {
+                Some(b) => *x = u32::from_le_bytes(b),
                 None => return,
             }
         }
@@ -223,8 +254,9 @@ mod tests {
             ..Default::default()
         };
         state.q[..2].copy_from_slice(&[0.1, -0.2]);
+        state.statusword[..2].copy_from_slice(&[0x1237, 0x0627]);
         let bytes = round_trip(state);
-        assert!(bytes < 260, "a two-joint state takes {bytes} bytes");
+        assert!(bytes < 290, "a two-joint state takes {bytes} bytes");
         let mut t = TorqueSample {
             joints: 6,
             ..Default::default()

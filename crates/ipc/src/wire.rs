@@ -44,6 +44,9 @@ pub struct StateSample {
     /// The adapter's health counters so far.
     pub incomplete_measurements: u64,
     pub transport_errors: u64,
+    /// How long this tick's measurement took (drives: SYNC to the last TPDO); 0 for the
+    /// simulator.
+    pub measure_ns: u64,
     pub joints: u32,
     pub flags: u32,
     /// `StopReason` code of the latched stop (0: none).
@@ -60,6 +63,8 @@ pub struct StateSample {
     pub dq: [f64; MAX_JOINTS],
     /// The torque applied over the previous period, [t_seq-1, t_seq] (after hold and clamp).
     pub tau_applied: [f64; MAX_JOINTS],
+    /// Each joint's device status (drives: the CiA 402 statusword); 0 for the simulator.
+    pub statusword: [u32; MAX_JOINTS],
 }
 
 /// Controller to plant (and supervisor): the torque answering state `seq`.
@@ -182,6 +187,7 @@ pub trait FieldVisitor {
     fn f64(&mut self, name: &'static str, v: &mut f64);
     /// An array field, as far as its count reaches.
     fn f64s(&mut self, name: &'static str, v: &mut [f64]);
+    fn u32s(&mut self, name: &'static str, v: &mut [u32]);
     /// A `u32` holding one of `codes`.
     fn code(&mut self, name: &'static str, v: &mut u32, codes: Codes);
 }
@@ -214,6 +220,7 @@ impl Fields for StateSample {
         v.u64("overruns", &mut self.overruns);
         v.u64("incomplete_measurements", &mut self.incomplete_measurements);
         v.u64("transport_errors", &mut self.transport_errors);
+        v.u64("measure_ns", &mut self.measure_ns);
         v.u32("joints", &mut self.joints);
         v.u32("flags", &mut self.flags);
         v.code("stop_reason", &mut self.stop_reason, Codes::StopReason);
@@ -226,6 +233,7 @@ impl Fields for StateSample {
         v.f64s("q", &mut self.q[..n]);
         v.f64s("dq", &mut self.dq[..n]);
         v.f64s("tau_applied", &mut self.tau_applied[..n]);
+        v.u32s("statusword", &mut self.statusword[..n]);
     }
 }
 

@@ -56,6 +56,10 @@ impl CellArgs {
                 ConfigError::invalid(&self.cell, problems)
             )
         })?;
+        let problems = crate::adapters::problems(&cell);
+        if !problems.is_empty() {
+            return Err(ConfigError::invalid(&self.cell, problems).to_string());
+        }
         Ok(cell)
     }
 

@@ -4,6 +4,7 @@
 mod adapters;
 mod common;
 mod controller;
+mod drive_sim;
 mod log;
 mod outputs;
 mod plant;
@@ -62,6 +63,14 @@ enum Command {
         #[arg(long)]
         out: Option<PathBuf>,
     },
+    /// Simulated CiA 402 drives on a cell's bus, moving the arm one period per SYNC.
+    DriveSim {
+        #[command(flatten)]
+        cell: common::CellArgs,
+        /// Where to write drive-sim-status.json.
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
     /// The controller process.
     Controller {
         #[command(flatten)]
@@ -110,6 +119,7 @@ fn main() -> ExitCode {
     let role = match &cli.command {
         Command::Plant { .. } => Some("plant"),
         Command::Controller { .. } => Some("controller"),
+        Command::DriveSim { .. } => Some("drive-sim"),
         Command::Supervisor { .. } => Some("supervisor"),
         _ => None,
     };
@@ -135,6 +145,9 @@ fn main() -> ExitCode {
         }),
         Command::Run { cell, out } => run::run(&cell, out.as_deref()).map_err(Into::into),
         Command::Plant { cell, out } => plant::run(&cell, out.as_ref()).map_err(Into::into),
+        Command::DriveSim { cell, out } => {
+            drive_sim::run(&cell, out.as_deref()).map_err(Into::into)
+        }
         Command::Controller { cell, out } => {
             controller::run(&cell, out.as_deref()).map_err(Into::into)
         }

@@ -57,7 +57,11 @@ pub struct HealthReport {
 pub fn run(args: &CellArgs, out: Option<&PathBuf>) -> Result<ExitCode, String> {
     let cell = args.load_for_plant()?;
     let ns = cell.namespace();
-    let mut adapter = crate::adapters::build(&cell);
+    if let Some(dir) = out {
+        std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    }
+    let mut adapter = crate::adapters::build(&cell, out.map(PathBuf::as_path))
+        .map_err(|e| format!("the plant adapter cannot be built: {e}"))?;
     if cell.timing.mode == LoopMode::Lockstep && !adapter.supports_lockstep() {
         return Err(format!(
             "plant.adapter = \"{}\" moves real joints, which follow the clock whatever the loop \
@@ -73,9 +77,6 @@ pub fn run(args: &CellArgs, out: Option<&PathBuf>) -> Result<ExitCode, String> {
         crate::common::peer_blocks(&cell, Role::Plant),
     )
     .map_err(|e| e.to_string())?;
-    adapter
-        .start()
-        .map_err(|e| format!("the plant adapter did not start: {e}"))?;
     let _rt = setup_rt(&cell, "plant", &cell.timing.plant)?;
     let stop = stop_flag()?;
 
@@ -112,6 +113,11 @@ pub fn run(args: &CellArgs, out: Option<&PathBuf>) -> Result<ExitCode, String> {
     // Drop anything left from an earlier run in this namespace.
     while let Ok(Some(_)) = ports.receive_torque() {}
     while let Ok(Some(_)) = ports.receive_verdict() {}
+    // The hardware is brought up once the peers are there, so drives are not enabled (and
+    // holding a zero torque) while a controller takes its time to start.
+    adapter
+        .start()
+        .map_err(|e| format!("the plant adapter did not start: {e}"))?;
 
     let outcome = cycle_loop(&cell, &ports, adapter.as_mut(), &stop);
     let disabled = adapter.stop();
@@ -228,6 +234,7 @@ fn cycle_loop(
             let answer = wait.until(
                 deadline,
                 || {
+                    adapter.keep_alive();
                     let mut taken = false;
                     while let Ok(Some(t)) = ports.receive_torque() {
                         taken |= policy.offer_torque(k, t.seq, t.joints as usize, &t.tau)
@@ -261,6 +268,7 @@ fn cycle_loop(
         if policy.waits_for_verdict(k) {
             let give_up = policy.verdict_deadline(k, now_ns());
             while !policy.has_verdict_for(k) && now_ns() < give_up {
+                adapter.keep_alive();
                 while let Ok(Some(v)) = ports.receive_verdict() {
                     policy.offer_verdict(k, verdict(&v));
                 }
@@ -338,6 +346,7 @@ fn state_sample(
         overruns: policy.overruns(),
         incomplete_measurements: health.incomplete_measurements,
         transport_errors: health.transport_errors,
+        measure_ns: adapter.measure_latency_ns(),
         joints: adapter.joints() as u32,
         flags: if end { flags::END } else { 0 },
         health: health.status as u32,
@@ -359,6 +368,9 @@ fn state_sample(
     let n = q.len();
     state.q[..n].copy_from_slice(q);
     state.dq[..n].copy_from_slice(dq);
+    for (w, s) in state.statusword.iter_mut().zip(adapter.statuswords()) {
+        *w = (*s).into();
+    }
     state.t_ns = now_ns();
     state
 }

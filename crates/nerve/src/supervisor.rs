@@ -172,13 +172,12 @@ pub fn run(args: &CellArgs, out: Option<&Path>) -> Result<ExitCode, String> {
         }
         Err(e) => say!("supervisor", "no time series, plots or model error: {e}"),
     }
-    let realtime = cell.timing.mode == LoopMode::Realtime;
     let hists = supervision.histograms();
     let curves: Vec<(&str, Vec<(f64, u64)>)> = HISTOGRAMS
         .iter()
         .enumerate()
-        .filter(|(_, name)| realtime || !matches!(**name, "wake_latency" | "cycle_period"))
         .map(|(i, name)| (*name, hists.percentile_curve(i)))
+        .filter(|(_, points)| !points.is_empty())
         .collect();
     let latency: Vec<LatencyCurve> = curves
         .iter()
@@ -375,12 +374,7 @@ fn hand_over_interval(
 }
 
 fn summarise(cell: &CellConfig, sup: &Supervision, o: &LoopOutcome) -> Summary {
-    let realtime = cell.timing.mode == LoopMode::Realtime;
-    let mut timing = sup.histogram_summary();
-    if !realtime {
-        timing.remove("wake_latency");
-        timing.remove("cycle_period");
-    }
+    let timing = sup.histogram_summary();
     let last = sup.last_state();
     let mut error = match o.end {
         End::PlantEnded | End::PlantSilent => None,

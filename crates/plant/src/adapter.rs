@@ -48,6 +48,23 @@ pub trait PlantAdapter {
 
     /// How the adapter is doing, read every cycle and published with the state.
     fn health(&self) -> Health;
+
+    /// Called while the plant waits between cycles (for its peers, for a torque): what the
+    /// hardware needs to hear from a living master meanwhile (drives: its heartbeat).
+    /// Allocation-free; a no-op for the simulator.
+    fn keep_alive(&mut self) {}
+
+    /// How long the last measurement took from its request to its last answer (drives:
+    /// SYNC to the last TPDO), ns; 0 where there is nothing to wait for (the simulator).
+    fn measure_latency_ns(&self) -> u64 {
+        0
+    }
+
+    /// Each joint's device status as the last measurement read it (drives: the CiA 402
+    /// statusword); empty where there is none.
+    fn statuswords(&self) -> &[u16] {
+        &[]
+    }
 }
 
 /// The outcome of one [`PlantAdapter::measure`].
@@ -91,6 +108,17 @@ impl FaultKind {
 
     pub fn from_code(code: u32) -> Option<Self> {
         Self::ALL.into_iter().find(|k| k.code() == code)
+    }
+
+    /// Whether the adapter can no longer act at all: a simulator gone unstable, a bus that
+    /// carries nothing. Then the run ends at once (there is nothing to brake with; real
+    /// drives stop by themselves when the master falls silent). After a drive's own fault
+    /// or EMCY the other drives can still be quick-stopped, so the stop runs its course.
+    pub fn is_fatal(self) -> bool {
+        matches!(
+            self,
+            FaultKind::NonFiniteState | FaultKind::SingularInertia | FaultKind::Bus
+        )
     }
 
     pub fn name(self) -> &'static str {

@@ -359,8 +359,9 @@ impl SafetyPolicy {
         }
     }
 
-    /// The adapter failed at tick `k`: it cannot execute a stop any more, so the run ends
-    /// with the next tick (see [`run_over`](Self::run_over)).
+    /// The adapter failed at tick `k`. A fatal fault (it cannot act any more) ends the run
+    /// with the next tick (see [`run_over`](Self::run_over)); after any other (a drive's
+    /// own fault) the stop runs its course like every other.
     pub fn plant_fault(&mut self, k: u64, fault: PlantFault) {
         self.latch(k, k, StopCause::PlantFault(fault));
     }
@@ -436,10 +437,10 @@ impl SafetyPolicy {
         self.latched.is_some()
     }
 
-    /// Whether the stop is the adapter's own failure (it is not to be driven any more).
+    /// Whether the stop is the adapter's own fatal failure (it is not to be driven any more).
     pub fn adapter_failed(&self) -> bool {
         self.latched
-            .is_some_and(|l| matches!(l.cause, StopCause::PlantFault(_)))
+            .is_some_and(|l| matches!(l.cause, StopCause::PlantFault(f) if f.kind.is_fatal()))
     }
 
     pub fn latched(&self) -> Option<&Latched> {

@@ -350,6 +350,23 @@ fn the_run_is_over_after_the_hold_time_and_at_once_after_a_plant_fault() {
     );
     assert_eq!(cause(&p), StopCause::PlantFault(fault));
     assert!(cause(&p).describe().contains("non-finite"));
+
+    // A drive's own fault leaves the others to quick-stop: the stop runs its hold time.
+    let mut p = started();
+    let emcy = PlantFault {
+        kind: FaultKind::Emergency,
+        joint: Some(1),
+        code: Some(0x2310),
+        t_s: 0.01,
+    };
+    p.plant_fault(10, emcy);
+    assert!(!p.adapter_failed());
+    assert!(!p.run_over(11) && p.run_over(1010));
+    assert!(
+        cause(&p).describe().contains("(joint 2), code 0x2310"),
+        "{}",
+        cause(&p).describe()
+    );
 }
 
 #[test]

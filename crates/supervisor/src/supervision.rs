@@ -25,16 +25,19 @@ use crate::checks::{BoundChecker, BoundKind, Violation};
 use crate::histograms::TimingHistograms;
 
 /// The timing histograms the supervisor keeps, in this order.
-pub const HISTOGRAMS: [&str; 4] = [
+pub const HISTOGRAMS: [&str; 5] = [
     "wake_latency",
     "cycle_period",
     "roundtrip",
     "controller_compute",
+    "measure_latency",
 ];
 const WAKE: usize = 0;
 const PERIOD: usize = 1;
 const ROUNDTRIP: usize = 2;
 const COMPUTE: usize = 3;
+/// The plant's measurement (drives: SYNC to the last TPDO); nothing for the simulator.
+const MEASURE: usize = 4;
 
 impl BoundKind {
     pub fn stop_reason(self) -> StopReason {
@@ -211,6 +214,9 @@ impl Supervision {
         }
         if s.roundtrip_ns != 0 {
             self.hists.record(ROUNDTRIP, s.roundtrip_ns);
+        }
+        if s.measure_ns != 0 {
+            self.hists.record(MEASURE, s.measure_ns);
         }
         if s.flags & flags::SAFE_STOP != 0 && self.stop.is_none() {
             let own = self

@@ -1,0 +1,288 @@
+//! The CiA 402 master behind nerve-plant's adapter contract: what `[plant] adapter =
+//! "cia402"` runs in the plant process.
+//!
+//! Per tick: `measure` sends SYNC and collects every drive's TPDOs until its deadline (a
+//! drive that does not answer is reported as missing, and the safety policy counts it like a
+//! missing torque); `apply` sends each drive its RPDO with the target torque, which the drive
+//! applies at the next SYNC. `safe_stop` sends quick stop to every drive (and every later
+//! `apply` repeats it); `stop` disables them. An EMCY or a drive fault is a `PlantFault`
+//! naming the joint and the code: the plant latches a stop, and the quick stop reaches the
+//! other drives. Every frame goes through the bus recorder into `can.log`.
+
+use std::path::Path;
+use std::time::Duration;
+
+use nerve_can::{AnyBus, CanBus, Recorder, RecordingBus};
+use nerve_config::CellConfig;
+use nerve_plant::{
+    FaultKind, Health, HealthStatus, Measurement, PlantAdapter, PlantFault, StartError,
+};
+
+use crate::cell;
+use crate::master::{CycleFault, Master, StartProgress};
+use crate::sink::BusSink;
+
+/// Queue of the bus recorder: about a second of a two-drive cell at 1 kHz (7 frames a cycle).
+const RECORDER_QUEUE: usize = 8192;
+
+pub struct Cia402Adapter {
+    master: Master,
+    bus: RecordingBus<AnyBus>,
+    recorder: Option<Recorder>,
+    lockstep: bool,
+    rate_hz: f64,
+    cycle: u64,
+    q: Vec<f64>,
+    dq: Vec<f64>,
+    applied: Vec<f64>,
+    statuswords: Vec<u16>,
+    latency_ns: u64,
+    stopping: bool,
+    incomplete: u64,
+    fault: Option<PlantFault>,
+}
+
+impl Cia402Adapter {
+    /// Opens the cell's bus and starts recording it into `can_log` (when given). Fails with
+    /// a message naming the interface when the bus cannot be opened (SocketCAN on a kernel
+    /// without AF_CAN, say).
+    pub fn from_config(cell: &CellConfig, can_log: Option<&Path>) -> Result<Self, StartError> {
+        let cfg = cell::section(cell).ok_or_else(|| StartError {
+            joint: None,
+            message: "the cell has no [plant.cia402] section".into(),
+        })?;
+        let start_error = |message: String| StartError {
+            joint: None,
+            message,
+        };
+        let master = Master::new(cell::master_params(cell, cfg))
+            .map_err(|e| start_error(format!("[plant.cia402]: {e}")))?;
+        let bus = AnyBus::open(&cell::bus_spec(cfg)).map_err(|e| start_error(e.to_string()))?;
+        let (recorder, bus) = match can_log {
+            Some(path) => {
+                let (recorder, tap) =
+                    Recorder::start(path, &cell::interface_name(cfg), RECORDER_QUEUE)
+                        .map_err(|e| start_error(format!("can.log: {e}")))?;
+                (Some(recorder), RecordingBus::new(bus, tap))
+            }
+            None => {
+                // No log wanted: a tap whose queue nobody reads would fill; record into a
+                // log that is thrown away instead of complicating the bus type.
+                let (recorder, tap) = Recorder::start("/dev/null", "can", RECORDER_QUEUE)
+                    .map_err(|e| start_error(e.to_string()))?;
+                (Some(recorder), RecordingBus::new(bus, tap))
+            }
+        };
+        let n = cell.joints();
+        Ok(Self {
+            master,
+            bus,
+            recorder,
+            lockstep: cell.drive_sim.enabled,
+            rate_hz: cell.timing.rate_hz,
+            cycle: 0,
+            q: cell.robot.q0.clone(),
+            dq: vec![0.0; n],
+            applied: vec![0.0; n],
+            statuswords: vec![0; n],
+            latency_ns: 0,
+            stopping: false,
+            incomplete: 0,
+            fault: None,
+        })
+    }
+
+    fn joint_of(&self, node: crate::NodeId) -> Option<usize> {
+        self.master.nodes().position(|n| n == node)
+    }
+
+    fn drain(&mut self) {
+        while let Ok(Some(r)) = self.bus.try_receive() {
+            self.master.on_frame(r.timestamp_ns, &r.frame);
+        }
+    }
+
+    fn fault_of(&self, f: CycleFault) -> PlantFault {
+        let t_s = self.cycle as f64 / self.rate_hz;
+        let (kind, joint, code) = match f {
+            CycleFault::Bus(e) => (FaultKind::Bus, None, Some(e.class())),
+            CycleFault::Emergency { node, code, .. } => {
+                (FaultKind::Emergency, self.joint_of(node), Some(code.into()))
+            }
+            CycleFault::DriveFault {
+                node,
+                statusword,
+                emcy_code,
+            } => (
+                FaultKind::DriveFault,
+                self.joint_of(node),
+                Some(emcy_code.map_or(statusword.into(), u32::from)),
+            ),
+            CycleFault::NodeState { node, .. } => {
+                (FaultKind::DriveFault, self.joint_of(node), None)
+            }
+            CycleFault::NotEnabled { node, statusword } => (
+                FaultKind::DriveFault,
+                self.joint_of(node),
+                Some(statusword.into()),
+            ),
+            CycleFault::Missing(_) => unreachable!("missing TPDOs are a measurement, not a fault"),
+        };
+        PlantFault {
+            kind,
+            joint,
+            code,
+            t_s,
+        }
+    }
+}
+
+impl PlantAdapter for Cia402Adapter {
+    fn kind(&self) -> &'static str {
+        nerve_config::AdapterKind::Cia402.name()
+    }
+
+    fn joints(&self) -> usize {
+        self.q.len()
+    }
+
+    /// Only simulated drives follow the master's SYNCs instead of the clock.
+    fn supports_lockstep(&self) -> bool {
+        self.lockstep
+    }
+
+    fn start(&mut self) -> Result<(), StartError> {
+        loop {
+            let now = nerve_can::monotonic_ns();
+            let progress = self
+                .master
+                .poll_start(now, &mut BusSink::new(&mut self.bus))
+                .map_err(|e| StartError {
+                    joint: None,
+                    message: e.to_string(),
+                })?;
+            let StartProgress::Pending { next_poll_ns } = progress else {
+                return Ok(());
+            };
+            let wait = next_poll_ns.saturating_sub(now).min(10_000_000);
+            let _ = self.bus.wait_readable(Duration::from_nanos(wait));
+            self.drain();
+        }
+    }
+
+    fn measure(&mut self, deadline_ns: u64) -> Result<Measurement, PlantFault> {
+        let now = nerve_can::monotonic_ns();
+        let mut sink = BusSink::new(&mut self.bus);
+        let _ = self.master.begin_cycle(now, &mut sink);
+        loop {
+            self.drain();
+            if self.master.cycle_complete() {
+                break;
+            }
+            let now = nerve_can::monotonic_ns();
+            if now >= deadline_ns {
+                break;
+            }
+            let _ = self
+                .bus
+                .wait_readable(Duration::from_nanos(deadline_ns - now));
+        }
+        let result = self.master.end_cycle().map(|_| ());
+        let state = self.master.state();
+        self.q.copy_from_slice(&state.position);
+        self.dq.copy_from_slice(&state.velocity);
+        self.statuswords.copy_from_slice(&state.statusword);
+        self.latency_ns = state.tpdo_latency_ns.unwrap_or(0);
+        self.cycle += 1;
+        match result {
+            Ok(()) => Ok(Measurement::Complete),
+            Err(CycleFault::Missing(nodes)) => {
+                self.incomplete += 1;
+                let first = nodes.iter().next().and_then(|n| self.joint_of(n));
+                Ok(Measurement::Missing {
+                    joint: first.unwrap_or(0),
+                })
+            }
+            Err(f) => {
+                let fault = self.fault_of(f);
+                self.fault.get_or_insert(fault);
+                Err(fault)
+            }
+        }
+    }
+
+    fn state(&self) -> (&[f64], &[f64]) {
+        (&self.q, &self.dq)
+    }
+
+    fn apply(&mut self, tau: &[f64]) -> Result<&[f64], PlantFault> {
+        let _ = self.master.command(tau, &mut BusSink::new(&mut self.bus));
+        if self.stopping {
+            // The drives brake by themselves: report what they measure.
+            self.applied.copy_from_slice(&self.master.state().torque);
+        } else {
+            for (j, (a, t)) in self.applied.iter_mut().zip(tau).enumerate() {
+                // What the drive will apply: the target as the per-mille RPDO carries it.
+                *a = self
+                    .master
+                    .scaling(j)
+                    .map_or(*t, |s| s.per_mille_to_torque(s.torque_to_per_mille(*t)));
+            }
+        }
+        Ok(&self.applied)
+    }
+
+    fn safe_stop(&mut self) {
+        self.stopping = true;
+        self.master.quick_stop(&mut BusSink::new(&mut self.bus));
+    }
+
+    fn is_stopping(&self) -> bool {
+        self.stopping
+    }
+
+    fn at_rest(&self) -> bool {
+        self.master.at_rest()
+    }
+
+    fn stop(&mut self) -> Result<(), PlantFault> {
+        self.master.disable(&mut BusSink::new(&mut self.bus));
+        if let Some(recorder) = self.recorder.take() {
+            let _ = recorder.finish();
+        }
+        Ok(())
+    }
+
+    fn health(&self) -> Health {
+        let c = self.bus.counters();
+        let transport_errors = c.tx_queue_full + c.error_frames + c.malformed;
+        Health {
+            status: if self.fault.is_some() {
+                HealthStatus::Faulted
+            } else if self.incomplete > 0 || transport_errors > 0 {
+                HealthStatus::Degraded
+            } else {
+                HealthStatus::Ok
+            },
+            incomplete_measurements: self.incomplete,
+            transport_errors,
+            fault: self.fault,
+        }
+    }
+
+    fn keep_alive(&mut self) {
+        let now = nerve_can::monotonic_ns();
+        self.master
+            .keep_alive(now, &mut BusSink::new(&mut self.bus));
+        // Answers in the meantime (heartbeats, a late TPDO) are the master's to see.
+        self.drain();
+    }
+
+    fn measure_latency_ns(&self) -> u64 {
+        self.latency_ns
+    }
+
+    fn statuswords(&self) -> &[u16] {
+        &self.statuswords
+    }
+}

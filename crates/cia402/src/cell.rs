@@ -1,0 +1,179 @@
+//! A cell config's `[plant.cia402]` and `[drive_sim]` turned into this crate's parameters,
+//! and the checks that need the protocol: the bus load at the cell's rate and bitrate, and
+//! the torque limit against i16 per mille of each drive's rated torque.
+
+use std::time::Duration;
+
+use nerve_can::{BusSpec, UdpMulticastConfig};
+use nerve_config::{BusKind, CellConfig, Cia402Config, Problem};
+
+use crate::codec::NodeId;
+use crate::drive::{DriveConfig, DriveFaults, EmcyFault};
+use crate::master::{DriveParams, MasterParams};
+use crate::units::{BusLoad, Direction, JointGeometry, JointScaling};
+
+/// The share of the bitrate a cell may use: CAN.md's margin for retransmissions and
+/// whatever else is on the bus.
+pub const MAX_BUS_LOAD: f64 = 0.8;
+
+/// Device type 0x1000 of a CiA 401 I/O module: what a "not a drive" fault reports.
+const IO_MODULE_DEVICE_TYPE: u32 = 0x0000_0191;
+
+/// The cell's `[plant.cia402]`; `None` unless the cell is a CiA 402 cell (validated).
+pub fn section(cell: &CellConfig) -> Option<&Cia402Config> {
+    cell.plant.cia402.as_ref()
+}
+
+/// The bus to open.
+pub fn bus_spec(cfg: &Cia402Config) -> BusSpec {
+    match cfg.bus {
+        BusKind::Socketcan => BusSpec::SocketCan {
+            interface: cfg.interface.clone().unwrap_or_default(),
+        },
+        BusKind::UdpMulticast => {
+            let default = UdpMulticastConfig::default();
+            BusSpec::UdpMulticast(UdpMulticastConfig {
+                group: cfg.group.as_deref().and_then(|g| g.parse().ok()),
+                port: cfg.port.unwrap_or(default.port),
+                ..default
+            })
+        }
+    }
+}
+
+/// The name the bus recorder writes in each candump line.
+pub fn interface_name(cfg: &Cia402Config) -> String {
+    match cfg.bus {
+        BusKind::Socketcan => cfg.interface.clone().unwrap_or_default(),
+        BusKind::UdpMulticast => "udp_multicast".into(),
+    }
+}
+
+fn node(id: u8) -> NodeId {
+    NodeId::new(id).expect("validated: 1 to 127")
+}
+
+fn geometry(d: &nerve_config::Cia402DriveConfig) -> JointGeometry {
+    JointGeometry {
+        gear_ratio: d.gear_ratio,
+        increments_per_rev: d.increments_per_rev,
+        direction: if d.direction < 0 {
+            Direction::Negative
+        } else {
+            Direction::Positive
+        },
+        offset_rad: d.offset_rad,
+    }
+}
+
+/// The drives' entries in joint order (validation checked one per joint).
+fn drives_by_joint(cfg: &Cia402Config) -> Vec<&nerve_config::Cia402DriveConfig> {
+    let mut drives: Vec<_> = cfg.drive.iter().collect();
+    drives.sort_by_key(|d| d.joint);
+    drives
+}
+
+/// The master's parameters: the cell's rate, its heartbeats and timeouts, one drive per
+/// joint. Drives may take as long as the cell's start timeout to boot: a drive simulator or
+/// a cabinet powered after the plant process still counts as a start.
+pub fn master_params(cell: &CellConfig, cfg: &Cia402Config) -> MasterParams {
+    let limits = cell
+        .robot
+        .torque_limit
+        .as_ref()
+        .map(|l| l.resolve(cell.joints()));
+    let drives = drives_by_joint(cfg)
+        .into_iter()
+        .map(|d| DriveParams {
+            node: node(d.node),
+            geometry: geometry(d),
+            expected_rated_torque_mnm: d.rated_torque_mnm,
+            torque_limit_nm: limits.as_ref().map(|l| l[d.joint - 1]),
+        })
+        .collect();
+    let period = Duration::from_secs_f64(1.0 / cell.timing.rate_hz);
+    let mut p = MasterParams::new(node(cfg.master_node), period, drives);
+    p.heartbeat_period = Duration::from_millis(cfg.heartbeat_ms.into());
+    p.drive_consumer_timeout = Duration::from_millis(cfg.drive_consumer_ms.into());
+    p.sdo_timeout = Duration::from_millis(cfg.sdo_timeout_ms.into());
+    p.boot_timeout = Duration::from_secs_f64(cell.timing.start_timeout_s);
+    p
+}
+
+/// The simulated drives of `[drive_sim]`, in joint order, with their faults.
+pub fn sim_drives(cell: &CellConfig, cfg: &Cia402Config) -> Vec<DriveConfig> {
+    let f = &cell.drive_sim.faults;
+    let ns = |s: f64| (s * 1e9).round() as u64;
+    drives_by_joint(cfg)
+        .into_iter()
+        .map(|d| {
+            let mut drive = DriveConfig::new(
+                node(d.node),
+                geometry(d),
+                d.rated_torque_mnm
+                    .expect("validated: required with [drive_sim]"),
+            );
+            let this = Some(d.joint);
+            drive.faults = DriveFaults {
+                silent_at_ns: (f.silent_joint == this)
+                    .then(|| f.silent_at_s.map(ns))
+                    .flatten(),
+                emcy: (f.emcy_joint == this)
+                    .then(|| {
+                        Some(EmcyFault {
+                            at_ns: ns(f.emcy_at_s?),
+                            code: f.emcy_code?,
+                        })
+                    })
+                    .flatten(),
+                tpdo_drop_fraction: f.tpdo_drop_fraction,
+                drop_seed: d.node as u64,
+                reject_mode_cst: f.reject_mode_joint == this,
+            };
+            if f.not_a_drive_joint == this {
+                drive.device_type = IO_MODULE_DEVICE_TYPE;
+            }
+            drive
+        })
+        .collect()
+}
+
+/// What only the protocol can check about a CiA 402 cell: the bus load at its rate and
+/// bitrate, and each drive's torque limit in i16 per mille of its rated torque (for drives
+/// whose rated torque the cell states). Empty for other cells.
+pub fn problems(cell: &CellConfig) -> Vec<Problem> {
+    let Some(cfg) = section(cell) else {
+        return Vec::new();
+    };
+    let mut problems = Vec::new();
+    if let Err(e) = BusLoad::check(
+        cfg.drive.len(),
+        cell.timing.rate_hz,
+        cfg.bitrate,
+        MAX_BUS_LOAD,
+    ) {
+        problems.push(Problem::new("plant.cia402.bitrate", e.to_string()));
+    }
+    let limits = cell
+        .robot
+        .torque_limit
+        .as_ref()
+        .map(|l| l.resolve(cell.joints()));
+    for (i, d) in cfg.drive.iter().enumerate() {
+        let (Some(rated), Some(limits)) = (d.rated_torque_mnm, &limits) else {
+            continue;
+        };
+        let Some(limit) = limits.get(d.joint.wrapping_sub(1)) else {
+            continue;
+        };
+        let check =
+            JointScaling::new(geometry(d), rated).and_then(|s| s.check_torque_limit(*limit));
+        if let Err(e) = check {
+            problems.push(Problem::new(
+                format!("plant.cia402.drive[{i}].rated_torque_mnm"),
+                format!("robot.torque_limit of joint {}: {e}", d.joint),
+            ));
+        }
+    }
+    problems
+}

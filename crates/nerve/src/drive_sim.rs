@@ -1,0 +1,240 @@
+//! `nerve drive-sim CELL.toml`: the cell's drives, simulated, on the cell's bus. Every drive
+//! is a nerve-cia402 `SimDrive` (NMT, SDO server, PDO mapping, the CiA 402 state machine,
+//! heartbeat producer and consumer, EMCY, the faults of `[drive_sim.faults]`); together
+//! they move the arm with the simulator's dynamics (`[plant.sim]`: substeps, friction,
+//! disturbances, payloads, brake), one period per SYNC, so the drives run in lockstep and in
+//! real time alike. On each SYNC the arm first moves over the period that ends (under the
+//! torques the drives latched at the SYNC before), the drives measure it, then they take the
+//! SYNC, answer with their TPDOs and latch the target they received since: a torque computed
+//! from s_k acts over [t_k+1, t_k+2], one period later than the simulator adapter applies it
+//! (its `actuation_delay_cycles` is ignored here: the drives make that delay themselves).
+//!
+//! When the SYNCs stop for longer than the drives' heartbeat consumer time (the master is
+//! gone), time goes on by the clock: the drives' own reaction (quick stop) brakes the arm
+//! to rest as it would on a real cell. On SIGINT/SIGTERM it writes drive-sim-status.json.
+
+use std::path::Path;
+use std::process::ExitCode;
+use std::time::Duration;
+
+use nalgebra::DVector;
+use nerve_can::{AnyBus, CanBus};
+use nerve_cia402::codec::is_sync;
+use nerve_cia402::{Actuation, BusSink, DriveStatus, JointMeasurement, NodeState, SimDrive, cell};
+use nerve_config::LoopMode;
+use nerve_rt::now_ns;
+use nerve_sim::SimPlant;
+use serde::Serialize;
+
+use crate::common::{CellArgs, setup_rt, stop_flag, stopped, write_json};
+use crate::log::say;
+
+/// drive-sim-status.json.
+#[derive(Debug, Serialize)]
+struct DriveSimStatus {
+    /// SYNCs the drives answered (periods the arm moved by them).
+    syncs: u64,
+    /// Periods the arm moved by the clock once the master was gone.
+    periods_after_master_lost: u64,
+    drives: Vec<DriveReport>,
+    /// Every joint at a standstill at the end.
+    at_rest: bool,
+    final_q: Vec<f64>,
+    final_dq: Vec<f64>,
+}
+
+#[derive(Debug, Serialize)]
+struct DriveReport {
+    joint: usize,
+    node: u8,
+    nmt: String,
+    state: String,
+    statusword: u16,
+    mode_display: i8,
+    /// When the drive's heartbeat consumer fired (the master was lost), s after start.
+    heartbeat_consumer_fired_s: Option<f64>,
+    emergency: Option<u16>,
+    silent: bool,
+    tpdos_dropped: u64,
+}
+
+fn report(joint: usize, s: &DriveStatus, started_ns: u64) -> DriveReport {
+    DriveReport {
+        joint: joint + 1,
+        node: s.node.get(),
+        nmt: match s.nmt {
+            NodeState::Initialising => "initialising",
+            NodeState::PreOperational => "pre_operational",
+            NodeState::Operational => "operational",
+            NodeState::Stopped => "stopped",
+        }
+        .into(),
+        state: s.state.to_string(),
+        statusword: s.statusword,
+        mode_display: s.mode_display,
+        heartbeat_consumer_fired_s: s
+            .heartbeat_consumer_fired_at_ns
+            .map(|t| t.saturating_sub(started_ns) as f64 / 1e9),
+        emergency: s.emergency,
+        silent: s.silent,
+        tpdos_dropped: s.tpdos_dropped,
+    }
+}
+
+/// The arm and the drives that move it.
+struct Cell {
+    drives: Vec<SimDrive>,
+    plant: SimPlant,
+    tau: DVector<f64>,
+    brake_deceleration: f64,
+}
+
+impl Cell {
+    /// One period: every drive's actuation, then every drive measures the result. Any drive
+    /// braking brakes the whole arm (the simulator brakes all joints together).
+    fn advance(&mut self) {
+        let mut braking = false;
+        for (j, d) in self.drives.iter().enumerate() {
+            match d.actuation() {
+                Actuation::Torque(t) => self.tau[j] = t,
+                Actuation::Brake => braking = true,
+            }
+        }
+        if braking {
+            self.plant.brake_step(self.brake_deceleration);
+        } else if self.plant.step(&self.tau).is_err() {
+            // The arm went unstable: the drives hold it (their brakes) from here on.
+            self.plant.hold();
+        }
+        let (q, dq) = self.plant.state();
+        let applied = self.plant.applied();
+        for (j, d) in self.drives.iter_mut().enumerate() {
+            d.set_measured(JointMeasurement {
+                position_rad: q[j],
+                velocity_rad_s: dq[j],
+                torque_nm: applied[j],
+            });
+        }
+    }
+
+    fn measure_initial(&mut self) {
+        let (q, dq) = self.plant.state();
+        for (j, d) in self.drives.iter_mut().enumerate() {
+            d.set_measured(JointMeasurement {
+                position_rad: q[j],
+                velocity_rad_s: dq[j],
+                torque_nm: 0.0,
+            });
+        }
+    }
+}
+
+pub fn run(args: &CellArgs, out: Option<&Path>) -> Result<ExitCode, String> {
+    let cell = args.load()?;
+    let cfg = cell::section(&cell).ok_or_else(|| {
+        format!(
+            "{}: nerve drive-sim simulates the drives of a cell with [plant] adapter = \"cia402\" and its [plant.cia402]",
+            args.cell.display()
+        )
+    })?;
+    let mut bus = AnyBus::open(&cell::bus_spec(cfg)).map_err(|e| e.to_string())?;
+    let drives = cell::sim_drives(&cell, cfg)
+        .into_iter()
+        .map(|d| SimDrive::new(d).map_err(|e| format!("[plant.cia402] drive: {e}")))
+        .collect::<Result<Vec<_>, _>>()?;
+    // The drives make the actuation delay themselves (transmission type 1).
+    let mut dynamics = cell.clone();
+    let mut sim = cell.sim().clone();
+    sim.actuation_delay_cycles = 0;
+    dynamics.plant.sim = Some(sim);
+    let n = cell.joints();
+    let mut arm = Cell {
+        drives,
+        plant: SimPlant::from_config(&dynamics),
+        tau: DVector::zeros(n),
+        brake_deceleration: cell.sim().brake_deceleration,
+    };
+    let _rt = setup_rt(&cell, "drive-sim", &cell.timing.plant)?;
+    let stop = stop_flag()?;
+    let realtime = cell.timing.mode == LoopMode::Realtime;
+    let period_ns = (1e9 / cell.timing.rate_hz).round() as u64;
+    let master_lost_ns = u64::from(cfg.drive_consumer_ms) * 1_000_000;
+
+    let started = now_ns();
+    arm.measure_initial();
+    for d in &mut arm.drives {
+        d.power_on(started, &mut BusSink::new(&mut bus));
+    }
+    say!(
+        "drive-sim",
+        "{} drives on {} (nodes {}), waiting for the master",
+        arm.drives.len(),
+        cell::interface_name(cfg),
+        arm.drives
+            .iter()
+            .map(|d| d.node().to_string())
+            .collect::<Vec<_>>()
+            .join(", ")
+    );
+    let (mut syncs, mut by_clock) = (0u64, 0u64);
+    let mut last_sync_ns: Option<u64> = None;
+    let mut next_clock_period: Option<u64> = None;
+    while !stopped(&stop) {
+        let _ = bus.wait_readable(Duration::from_micros(500));
+        let now = now_ns();
+        while let Ok(Some(r)) = bus.try_receive() {
+            if is_sync(&r.frame) {
+                // The period that ends at this SYNC (none before the first one).
+                if last_sync_ns.is_some() {
+                    arm.advance();
+                }
+                syncs += 1;
+                last_sync_ns = Some(now);
+                next_clock_period = None;
+            }
+            // Every drive sees every frame, as on a real bus.
+            for d in &mut arm.drives {
+                d.on_frame(now, &r.frame, &mut BusSink::new(&mut bus));
+            }
+        }
+        for d in &mut arm.drives {
+            d.poll(now, &mut BusSink::new(&mut bus));
+        }
+        // The master is gone: time goes on by the clock, and the drives' own reaction
+        // (quick stop after their heartbeat consumer time) brakes the arm.
+        if realtime
+            && let Some(last) = last_sync_ns
+            && now.saturating_sub(last) > master_lost_ns
+        {
+            let next = next_clock_period.get_or_insert(last + period_ns);
+            while *next <= now {
+                arm.advance();
+                by_clock += 1;
+                *next += period_ns;
+            }
+        }
+    }
+    let (q, dq) = arm.plant.state();
+    let status = DriveSimStatus {
+        syncs,
+        periods_after_master_lost: by_clock,
+        drives: arm
+            .drives
+            .iter()
+            .enumerate()
+            .map(|(j, d)| report(j, &d.status(), started))
+            .collect(),
+        at_rest: dq.iter().all(|v| *v == 0.0),
+        final_q: q.iter().copied().collect(),
+        final_dq: dq.iter().copied().collect(),
+    };
+    say!(
+        "drive-sim",
+        "{syncs} SYNCs answered, {by_clock} periods after the master was lost, arm {}",
+        if status.at_rest { "at rest" } else { "moving" }
+    );
+    if let Some(dir) = out {
+        write_json(dir, "drive-sim-status.json", &status)?;
+    }
+    Ok(ExitCode::SUCCESS)
+}
