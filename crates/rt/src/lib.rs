@@ -20,6 +20,9 @@
 //! * **Waiting for input**: [`WaitStrategy`] polls a closure until a deadline
 //!   by spinning, sleeping or yielding, always checking once more at the
 //!   deadline.
+//! * **systemd**: [`notify`] speaks sd_notify (`READY=1`, `STATUS=`,
+//!   `STOPPING=1`) and runs a watchdog thread that pings only while the loop's
+//!   progress counter moves; the loop itself only stores atomics.
 //!
 //! Everything meant for the cycle itself ([`now_ns`], [`PeriodicClock::wait`],
 //! [`WaitStrategy::wait_until`]) makes no heap allocation; a test with a
@@ -81,6 +84,7 @@
 //! * Linux only.
 
 mod clock;
+pub mod notify;
 mod setup;
 mod thread;
 mod wait;
