@@ -23,6 +23,9 @@
 //! * **systemd**: [`notify`] speaks sd_notify (`READY=1`, `STATUS=`,
 //!   `STOPPING=1`) and runs a watchdog thread that pings only while the loop's
 //!   progress counter moves; the loop itself only stores atomics.
+//! * **Can this machine run the cell?** [`probe::assess`] checks the kernel,
+//!   cgroups, CPUs, limits and shared memory read-only and measures wake-up
+//!   latency at the cell's priority and rate (`nerve doctor`).
 //!
 //! Everything meant for the cycle itself ([`now_ns`], [`PeriodicClock::wait`],
 //! [`WaitStrategy::wait_until`]) makes no heap allocation; a test with a
@@ -85,6 +88,7 @@
 
 mod clock;
 pub mod notify;
+pub mod probe;
 mod setup;
 mod thread;
 mod wait;

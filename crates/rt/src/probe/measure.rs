@@ -1,0 +1,291 @@
+//! The measurement: a thread at the clock process's priority and CPU wakes on the cell's
+//! period with the plant's absolute-time clock, and what its wake-up latencies predict for
+//! the cell's deadlines.
+//!
+//! # Estimation method
+//!
+//! Let T be the period and B = `deadline_fraction` x T the deadline budget.
+//!
+//! * The thread never drops its backlog (unlike the plant, which skips ticks after an
+//!   overrun): a stall of length S shows as a *run* of consecutive wake-ups later than B,
+//!   about (S - B) / T long, because the clock delivers every tick that fell due during
+//!   the stall at once. A late wake-up is a tick whose torque the controller could not have
+//!   sent by t_k + B had the same stall hit it.
+//! * The stall began somewhere in the period before the run's first tick, and with
+//!   probability B / T (= `deadline_fraction`) before the previous tick's deadline too, so
+//!   each run costs the controller one more miss with that probability.
+//!
+//!   expected misses = late wake-ups + runs x deadline_fraction, per 10 000 cycles.
+//! * `max_missed_cycles` = m consecutive misses latch a safe stop. A run of m or more late
+//!   wake-ups is such an event; a run of m - 1 is one with probability `deadline_fraction`.
+//!   Their rate r (events per second measured) is scaled to the cell's duration D assuming
+//!   stalls arrive independently (a Poisson process): N = r x D expected events, and
+//!   P(at least one safe stop) = 1 - exp(-N). A cell without a duration is judged per hour.
+//!
+//! The thread stands in for the controller: it assumes the controller's CPU stalls as the
+//! thread's did. A stall of the plant itself skips ticks rather than missing them.
+
+use serde::Serialize;
+
+use crate::{DEFAULT_RT_STACK_BYTES, Outcome, PeriodicClock, RtRequest, apply, spawn_rt_thread};
+
+use super::Request;
+
+/// Ticks measured before the figures start (thread start-up, first migration).
+const WARMUP_TICKS: usize = 10;
+
+/// What one measurement found, with the estimates derived from it.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Measurement {
+    pub seconds: f64,
+    pub cycles: u64,
+    /// How the thread ran, e.g. "SCHED_FIFO priority 80, CPU 1", or why it could not.
+    pub scheduling: String,
+    /// True when the thread got the requested priority and CPU.
+    pub as_configured: bool,
+    pub p50_ns: u64,
+    pub p99_ns: u64,
+    pub p999_ns: u64,
+    /// The longest wake-up latency: the longest stall the thread saw.
+    pub max_ns: u64,
+    /// The deadline budget B (`deadline_fraction` x period).
+    pub budget_ns: u64,
+    /// Wake-ups later than B.
+    pub late: u64,
+    /// Runs of consecutive late wake-ups, and the longest run.
+    pub late_runs: u64,
+    pub longest_run: u64,
+    /// A wake-up later than this means `max_missed_cycles` consecutive late ticks.
+    pub stall_limit_ns: u64,
+    /// Runs of at least `max_missed_cycles`, and of exactly one fewer.
+    pub runs_at_limit: u64,
+    pub runs_one_short: u64,
+    /// Late wake-ups per 10 000 cycles (the baseline figure, as cyclictest would count).
+    pub late_per_10k: f64,
+    /// Expected deadline misses of the cell per 10 000 cycles (see the method above).
+    pub expected_misses_per_10k: f64,
+    /// Expected safe-stop events per second of running.
+    pub safe_stops_per_s: f64,
+    /// The span the risk is judged over: the cell's duration, or an hour.
+    pub horizon_s: f64,
+    pub expected_safe_stops: f64,
+    /// P(at least one deadline_miss safe stop within the horizon).
+    pub safe_stop_probability: f64,
+}
+
+/// Measures for `seconds` on a spawned thread with the first process's priority and CPU
+/// (and the cell's cpu_dma_latency request while it runs). Errors only when the thread
+/// cannot be started; a priority that cannot be applied is measured without it and said so.
+pub fn measure(request: &Request, seconds: f64) -> Result<Measurement, String> {
+    if !(seconds.is_finite() && seconds > 0.0) {
+        return Err(format!(
+            "measurement length must be positive, got {seconds} s"
+        ));
+    }
+    let period_ns = request.period_ns();
+    let ticks = (seconds * 1e9 / period_ns as f64).ceil() as usize;
+    let clock = request.processes.first().cloned().unwrap_or_default();
+    let rt = RtRequest {
+        priority: clock.priority,
+        cpu: clock.cpu,
+        lock_memory: false,
+        dma_latency: request.dma_latency,
+    };
+    let thread = spawn_rt_thread("nerve-probe", DEFAULT_RT_STACK_BYTES, move || {
+        // Written here, before the clock starts, so no page fault lands in the measurement.
+        let mut latencies = vec![u64::MAX; ticks + WARMUP_TICKS];
+        let (report, _guard) = apply(&rt);
+        let mut clock = PeriodicClock::starting_now(period_ns);
+        for slot in latencies.iter_mut() {
+            *slot = clock.wait().latency_ns();
+        }
+        latencies.drain(..WARMUP_TICKS);
+        (report, latencies)
+    })
+    .map_err(|e| format!("cannot start the measuring thread: {e}"))?;
+    let (report, latencies) = thread
+        .join()
+        .map_err(|_| "the measuring thread panicked".to_owned())?;
+    let scheduling = match (&report.scheduling, &report.affinity) {
+        (Outcome::Failed(why), _) | (_, Outcome::Failed(why)) => {
+            format!("not as configured: {why}")
+        }
+        (sched, pin) => {
+            let sched = match sched {
+                Outcome::Applied(what) => what.clone(),
+                _ => "normal scheduling".into(),
+            };
+            match pin {
+                Outcome::Applied(_) => format!("{sched}, CPU {}", clock.cpu.unwrap_or(0)),
+                _ => format!("{sched}, any CPU"),
+            }
+        }
+    };
+    let as_configured = report.scheduling.is_ok() && report.affinity.is_ok();
+    Ok(analyse(
+        request,
+        &latencies,
+        seconds,
+        scheduling,
+        as_configured,
+    ))
+}
+
+/// The figures and estimates from a sequence of wake-up latencies (one per tick, in order).
+pub(crate) fn analyse(
+    request: &Request,
+    latencies: &[u64],
+    seconds: f64,
+    scheduling: String,
+    as_configured: bool,
+) -> Measurement {
+    let period_ns = request.period_ns();
+    let budget_ns = request.budget_ns();
+    let m = u64::from(request.max_missed_cycles.max(1));
+    let mut sorted = latencies.to_vec();
+    sorted.sort_unstable();
+    let percentile = |q: f64| -> u64 {
+        if sorted.is_empty() {
+            return 0;
+        }
+        let rank = (q * sorted.len() as f64).ceil() as usize;
+        sorted[rank.clamp(1, sorted.len()) - 1]
+    };
+
+    let (mut late, mut runs, mut longest, mut at_limit, mut one_short, mut run) =
+        (0u64, 0u64, 0u64, 0u64, 0u64, 0u64);
+    let mut close_run = |run: u64| {
+        if run == 0 {
+            return;
+        }
+        runs += 1;
+        longest = longest.max(run);
+        if run >= m {
+            at_limit += 1;
+        } else if run + 1 == m {
+            one_short += 1;
+        }
+    };
+    for &latency in latencies {
+        if latency > budget_ns {
+            late += 1;
+            run += 1;
+        } else {
+            close_run(run);
+            run = 0;
+        }
+    }
+    close_run(run);
+
+    let cycles = latencies.len() as u64;
+    let per_10k = |n: f64| {
+        if cycles == 0 {
+            0.0
+        } else {
+            n * 10_000.0 / cycles as f64
+        }
+    };
+    let f = request.deadline_fraction;
+    let events = at_limit as f64 + f * one_short as f64;
+    let safe_stops_per_s = if seconds > 0.0 { events / seconds } else { 0.0 };
+    let horizon_s = request.duration_s.unwrap_or(3600.0);
+    let expected_safe_stops = safe_stops_per_s * horizon_s;
+    Measurement {
+        seconds,
+        cycles,
+        scheduling,
+        as_configured,
+        p50_ns: percentile(0.50),
+        p99_ns: percentile(0.99),
+        p999_ns: percentile(0.999),
+        max_ns: sorted.last().copied().unwrap_or(0),
+        budget_ns,
+        late,
+        late_runs: runs,
+        longest_run: longest,
+        stall_limit_ns: budget_ns + (m - 1) * period_ns,
+        runs_at_limit: at_limit,
+        runs_one_short: one_short,
+        late_per_10k: per_10k(late as f64),
+        expected_misses_per_10k: per_10k(late as f64 + runs as f64 * f),
+        safe_stops_per_s,
+        horizon_s,
+        expected_safe_stops,
+        safe_stop_probability: 1.0 - (-expected_safe_stops).exp(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::probe::test_request;
+
+    /// The paper cell with a safe stop after 3 misses.
+    fn paper_like() -> Request {
+        Request {
+            max_missed_cycles: 3,
+            ..test_request()
+        }
+    }
+
+    const US: u64 = 1_000;
+
+    #[test]
+    fn a_quiet_machine_predicts_nothing() {
+        let lat = vec![20 * US; 10_000];
+        let m = analyse(&paper_like(), &lat, 10.0, String::new(), true);
+        assert_eq!((m.p50_ns, m.p99_ns, m.max_ns), (20 * US, 20 * US, 20 * US));
+        assert_eq!((m.late, m.late_runs), (0, 0));
+        assert_eq!(m.expected_misses_per_10k, 0.0);
+        assert_eq!(m.safe_stop_probability, 0.0);
+    }
+
+    #[test]
+    fn stalls_count_as_runs_of_late_ticks() {
+        let mut lat = vec![20 * US; 10_000];
+        // A 2.5 ms stall: the backlog comes out at 2.5, 1.5, 0.5 ms: two ticks past 800 us.
+        lat[100..103].copy_from_slice(&[2500 * US, 1500 * US, 500 * US]);
+        // A 5 ms stall: 5, 4, 3, 2, 1 ms late: five ticks.
+        lat[5000..5005].copy_from_slice(&[5000 * US, 4000 * US, 3000 * US, 2000 * US, 1000 * US]);
+        let m = analyse(&paper_like(), &lat, 10.0, String::new(), true);
+        assert_eq!((m.late, m.late_runs, m.longest_run), (7, 2, 5));
+        assert_eq!(m.max_ns, 5000 * US);
+        assert_eq!(m.stall_limit_ns, 2800 * US);
+        // 7 late + 2 runs x 0.8 over 10 000 cycles.
+        assert!((m.expected_misses_per_10k - 8.6).abs() < 1e-9);
+        // One run >= 3 and one run of exactly 2 (counted with probability 0.8), in 10 s,
+        // judged over the cell's 10 s.
+        assert_eq!((m.runs_at_limit, m.runs_one_short), (1, 1));
+        assert!((m.expected_safe_stops - 1.8).abs() < 1e-9);
+        assert!((m.safe_stop_probability - (1.0 - (-1.8f64).exp())).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_run_at_the_end_is_counted() {
+        let mut lat = vec![20 * US; 100];
+        lat[97..].copy_from_slice(&[3000 * US, 2000 * US, 1000 * US]);
+        let m = analyse(&paper_like(), &lat, 0.1, String::new(), true);
+        assert_eq!((m.late_runs, m.runs_at_limit), (1, 1));
+    }
+
+    #[test]
+    fn without_a_duration_the_risk_is_per_hour() {
+        let mut req = paper_like();
+        req.duration_s = None;
+        let mut lat = vec![20 * US; 1000];
+        lat[10..13].copy_from_slice(&[3000 * US, 2000 * US, 1000 * US]);
+        let m = analyse(&req, &lat, 1.0, String::new(), true);
+        assert_eq!(m.horizon_s, 3600.0);
+        assert!((m.expected_safe_stops - 3600.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn percentiles_take_the_upper_rank() {
+        let lat: Vec<u64> = (1..=1000).collect();
+        let m = analyse(&paper_like(), &lat, 1.0, String::new(), true);
+        assert_eq!(
+            (m.p50_ns, m.p99_ns, m.p999_ns, m.max_ns),
+            (500, 990, 999, 1000)
+        );
+    }
+}
