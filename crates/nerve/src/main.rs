@@ -3,6 +3,7 @@
 
 mod common;
 mod controller;
+mod doctor;
 mod outputs;
 mod plant;
 mod report_table;
@@ -80,6 +81,18 @@ enum Command {
         #[arg(required = true)]
         cells: Vec<PathBuf>,
     },
+    /// Can this machine run the cell? Read-only checks and a wake-up measurement; exit 0
+    /// when it can run as configured, 3 when it cannot.
+    Doctor {
+        /// The cell config (TOML); default: the paper cell (configs/paper-two-link.toml).
+        cell: Option<PathBuf>,
+        /// Print one JSON object instead of lines.
+        #[arg(long)]
+        json: bool,
+        /// Length of the measurement.
+        #[arg(long, default_value_t = 5.0)]
+        seconds: f64,
+    },
 }
 
 fn main() -> ExitCode {
@@ -91,6 +104,11 @@ fn main() -> ExitCode {
             no_plots,
         } => sim::run(&cell, out.as_deref(), !no_plots),
         Command::Compare { cells } => sim::compare(&cells),
+        Command::Doctor {
+            cell,
+            json,
+            seconds,
+        } => doctor::run(cell.as_deref(), json, seconds).map_err(Into::into),
         Command::Run { cell, out } => run::run(&cell, out.as_deref()).map_err(Into::into),
         Command::Plant { cell, out } => plant::run(&cell, out.as_ref()).map_err(Into::into),
         Command::Controller { cell, out } => {
