@@ -10,6 +10,7 @@ mod report_table;
 mod run;
 mod sim;
 mod supervisor;
+mod units;
 
 #[global_allocator]
 static ALLOCATOR: common::CountingAllocator = common::CountingAllocator;
@@ -93,6 +94,8 @@ enum Command {
         #[arg(long, default_value_t = 5.0)]
         seconds: f64,
     },
+    /// Write systemd units for the cell: one service per process and a target.
+    Units(units::UnitsArgs),
 }
 
 fn main() -> ExitCode {
@@ -109,6 +112,7 @@ fn main() -> ExitCode {
             json,
             seconds,
         } => doctor::run(cell.as_deref(), json, seconds).map_err(Into::into),
+        Command::Units(args) => units::run(&args).map_err(Into::into),
         Command::Run { cell, out } => run::run(&cell, out.as_deref()).map_err(Into::into),
         Command::Plant { cell, out } => plant::run(&cell, out.as_ref()).map_err(Into::into),
         Command::Controller { cell, out } => {
