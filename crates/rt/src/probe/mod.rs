@@ -156,6 +156,15 @@ impl Assessment {
         self.checks.iter().filter(move |c| c.verdict == verdict)
     }
 
+    /// True when the measurement saw a stall longer than the cell's miss budget
+    /// ([`Request::stall_limit_ns`]): one such stall of the controller latches a
+    /// deadline_miss safe stop. False without a measurement.
+    pub fn stall_exceeds_miss_budget(&self) -> bool {
+        self.measurement
+            .as_ref()
+            .is_some_and(|m| m.max_ns > m.stall_limit_ns)
+    }
+
     /// One line for `nerve run`: the verdict, what failed (or the warnings' titles), and
     /// the measured prediction when there is one.
     pub fn one_line(&self) -> String {
