@@ -46,7 +46,11 @@ fn the_measurement_counts_every_tick_in_order() {
     let m = measure::measure(&request(3), 0.3).unwrap();
     assert_eq!(m.cycles, 300);
     assert!(m.p50_ns <= m.p99_ns && m.p99_ns <= m.p999_ns && m.p999_ns <= m.max_ns);
-    assert!(m.late <= m.cycles && m.late_runs <= m.late && m.longest_run <= m.late);
+    assert!(
+        m.late_ticks <= m.cycles
+            && m.stalls <= m.late_ticks
+            && m.longest_stall_ticks <= m.late_ticks
+    );
     assert_eq!((m.budget_ns, m.stall_limit_ns), (800_000, 2_800_000));
     assert!((0.0..=1.0).contains(&m.safe_stop_probability));
     assert!(

@@ -676,14 +676,16 @@ pub(crate) fn judge_measurement(req: &Request, m: &Measurement) -> Vec<Check> {
         "more than 1 in 1000 wake-ups miss the budget: see the kernel and CPU lines above",
     ));
     let misses = format!(
-        "{} of {} wake-ups later than {} ({:.1} per 10 000; {} runs, the longest {} ticks): \
+        "{} stalls past the budget {} in {} cycles ({:.1} per 10 000, as cyclictest counts), \
+         {} late ticks with their backlog ({:.1} per 10 000, the longest stall {} ticks): \
          expect {:.1} misses per 10 000 cycles",
-        m.late,
-        m.cycles,
+        m.stalls,
         fmt_ns(m.budget_ns),
-        m.late_per_10k,
-        m.late_runs,
-        m.longest_run,
+        m.cycles,
+        m.stalls_per_10k,
+        m.late_ticks,
+        m.late_ticks_per_10k,
+        m.longest_stall_ticks,
         m.expected_misses_per_10k
     );
     checks.push(DEADLINE_MISSES.ok_unless(
@@ -699,10 +701,10 @@ pub(crate) fn judge_measurement(req: &Request, m: &Measurement) -> Vec<Check> {
     let risk = format!(
         "{} stall(s) over {} ({} consecutive misses) and {} one tick short in {} s: {:.2} \
          expected in {horizon}, P(deadline_miss safe stop) {:.0} %",
-        m.runs_at_limit,
+        m.stalls_at_limit,
         fmt_ns(m.stall_limit_ns),
         req.max_missed_cycles,
-        m.runs_one_short,
+        m.stalls_one_short,
         m.seconds,
         m.expected_safe_stops,
         m.safe_stop_probability * 100.0
@@ -715,7 +717,7 @@ pub(crate) fn judge_measurement(req: &Request, m: &Measurement) -> Vec<Check> {
         )
     } else if p >= 0.05 {
         (Verdict::Warn, "possible: see the remedies above")
-    } else if m.runs_at_limit + m.runs_one_short == 0 {
+    } else if m.stalls_at_limit + m.stalls_one_short == 0 {
         (
             Verdict::Ok,
             "none seen; a longer --seconds bounds the risk better",
@@ -938,14 +940,15 @@ mod tests {
             p999_ns: 150_000,
             max_ns: 12_000_000,
             budget_ns: 800_000,
-            late: 14,
-            late_runs: 2,
-            longest_run: 11,
+            late_ticks: 14,
+            stalls: 2,
+            longest_stall_ticks: 11,
             stall_limit_ns: 9_800_000,
-            runs_at_limit: at_limit,
-            runs_one_short: 0,
-            late_per_10k: 28.0,
-            expected_misses_per_10k: 31.2,
+            stalls_at_limit: at_limit,
+            stalls_one_short: 0,
+            late_ticks_per_10k: 28.0,
+            stalls_per_10k: 4.0,
+            expected_misses_per_10k: 29.6,
             safe_stops_per_s: 0.2,
             horizon_s: 10.0,
             expected_safe_stops: 2.0,

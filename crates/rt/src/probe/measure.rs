@@ -7,17 +7,19 @@
 //! Let T be the period and B = `deadline_fraction` x T the deadline budget.
 //!
 //! * The thread never drops its backlog (unlike the plant, which skips ticks after an
-//!   overrun): a stall of length S shows as a *run* of consecutive wake-ups later than B,
-//!   about (S - B) / T long, because the clock delivers every tick that fell due during
-//!   the stall at once. A late wake-up is a tick whose torque the controller could not have
-//!   sent by t_k + B had the same stall hit it.
+//!   overrun, and unlike cyclictest, which does the same): a stall of length S shows as a
+//!   *run* of about (S - B) / T consecutive *late ticks*, wake-ups later than B, because the
+//!   clock delivers every tick that fell due during the stall at once. Each run is one
+//!   *stall*; cyclictest would count it as one late wake-up. A late tick is a tick whose
+//!   torque the controller could not have sent by t_k + B had the same stall hit it, so
+//!   the cell's misses follow the late ticks, not the stalls.
 //! * The stall began somewhere in the period before the run's first tick, and with
 //!   probability B / T (= `deadline_fraction`) before the previous tick's deadline too, so
-//!   each run costs the controller one more miss with that probability.
+//!   each stall costs the controller one more miss with that probability:
 //!
-//!   expected misses = late wake-ups + runs x deadline_fraction, per 10 000 cycles.
-//! * `max_missed_cycles` = m consecutive misses latch a safe stop. A run of m or more late
-//!   wake-ups is such an event; a run of m - 1 is one with probability `deadline_fraction`.
+//!   expected misses = late ticks + stalls x deadline_fraction, per 10 000 cycles.
+//! * `max_missed_cycles` = m consecutive misses latch a safe stop. A stall of m or more
+//!   late ticks is such an event; one of m - 1 is one with probability `deadline_fraction`.
 //!   Their rate r (events per second measured) is scaled to the cell's duration D assuming
 //!   stalls arrive independently (a Poisson process): N = r x D expected events, and
 //!   P(at least one safe stop) = 1 - exp(-N). A cell without a duration is judged per hour.
@@ -50,18 +52,21 @@ pub struct Measurement {
     pub max_ns: u64,
     /// The deadline budget B (`deadline_fraction` x period).
     pub budget_ns: u64,
-    /// Wake-ups later than B.
-    pub late: u64,
-    /// Runs of consecutive late wake-ups, and the longest run.
-    pub late_runs: u64,
-    pub longest_run: u64,
+    /// Ticks woken later than B, the backlog after a stall included.
+    pub late_ticks: u64,
+    /// Runs of consecutive late ticks: the stalls (each one late wake-up to cyclictest).
+    pub stalls: u64,
+    /// The most late ticks one stall made.
+    pub longest_stall_ticks: u64,
     /// A wake-up later than this means `max_missed_cycles` consecutive late ticks.
     pub stall_limit_ns: u64,
-    /// Runs of at least `max_missed_cycles`, and of exactly one fewer.
-    pub runs_at_limit: u64,
-    pub runs_one_short: u64,
-    /// Late wake-ups per 10 000 cycles (the baseline figure, as cyclictest would count).
-    pub late_per_10k: f64,
+    /// Stalls of at least `max_missed_cycles` late ticks, and of exactly one fewer.
+    pub stalls_at_limit: u64,
+    pub stalls_one_short: u64,
+    /// Late ticks per 10 000 cycles.
+    pub late_ticks_per_10k: f64,
+    /// Stalls per 10 000 cycles: the figure cyclictest's "later than B" count compares to.
+    pub stalls_per_10k: f64,
     /// Expected deadline misses of the cell per 10 000 cycles (see the method above).
     pub expected_misses_per_10k: f64,
     /// Expected safe-stop events per second of running.
@@ -200,13 +205,14 @@ pub(crate) fn analyse(
         p999_ns: percentile(0.999),
         max_ns: sorted.last().copied().unwrap_or(0),
         budget_ns,
-        late,
-        late_runs: runs,
-        longest_run: longest,
+        late_ticks: late,
+        stalls: runs,
+        longest_stall_ticks: longest,
         stall_limit_ns: budget_ns + (m - 1) * period_ns,
-        runs_at_limit: at_limit,
-        runs_one_short: one_short,
-        late_per_10k: per_10k(late as f64),
+        stalls_at_limit: at_limit,
+        stalls_one_short: one_short,
+        late_ticks_per_10k: per_10k(late as f64),
+        stalls_per_10k: per_10k(runs as f64),
         expected_misses_per_10k: per_10k(late as f64 + runs as f64 * f),
         safe_stops_per_s,
         horizon_s,
@@ -235,7 +241,7 @@ mod tests {
         let lat = vec![20 * US; 10_000];
         let m = analyse(&paper_like(), &lat, 10.0, String::new(), true);
         assert_eq!((m.p50_ns, m.p99_ns, m.max_ns), (20 * US, 20 * US, 20 * US));
-        assert_eq!((m.late, m.late_runs), (0, 0));
+        assert_eq!((m.late_ticks, m.stalls), (0, 0));
         assert_eq!(m.expected_misses_per_10k, 0.0);
         assert_eq!(m.safe_stop_probability, 0.0);
     }
@@ -248,14 +254,15 @@ mod tests {
         // A 5 ms stall: 5, 4, 3, 2, 1 ms late: five ticks.
         lat[5000..5005].copy_from_slice(&[5000 * US, 4000 * US, 3000 * US, 2000 * US, 1000 * US]);
         let m = analyse(&paper_like(), &lat, 10.0, String::new(), true);
-        assert_eq!((m.late, m.late_runs, m.longest_run), (7, 2, 5));
+        assert_eq!((m.late_ticks, m.stalls, m.longest_stall_ticks), (7, 2, 5));
+        assert_eq!((m.late_ticks_per_10k, m.stalls_per_10k), (7.0, 2.0));
         assert_eq!(m.max_ns, 5000 * US);
         assert_eq!(m.stall_limit_ns, 2800 * US);
         // 7 late + 2 runs x 0.8 over 10 000 cycles.
         assert!((m.expected_misses_per_10k - 8.6).abs() < 1e-9);
         // One run >= 3 and one run of exactly 2 (counted with probability 0.8), in 10 s,
         // judged over the cell's 10 s.
-        assert_eq!((m.runs_at_limit, m.runs_one_short), (1, 1));
+        assert_eq!((m.stalls_at_limit, m.stalls_one_short), (1, 1));
         assert!((m.expected_safe_stops - 1.8).abs() < 1e-9);
         assert!((m.safe_stop_probability - (1.0 - (-1.8f64).exp())).abs() < 1e-12);
     }
@@ -265,7 +272,7 @@ mod tests {
         let mut lat = vec![20 * US; 100];
         lat[97..].copy_from_slice(&[3000 * US, 2000 * US, 1000 * US]);
         let m = analyse(&paper_like(), &lat, 0.1, String::new(), true);
-        assert_eq!((m.late_runs, m.runs_at_limit), (1, 1));
+        assert_eq!((m.stalls, m.stalls_at_limit), (1, 1));
     }
 
     #[test]

@@ -195,11 +195,13 @@ impl Assessment {
         };
         if let Some(m) = &self.measurement {
             line.push_str(&format!(
-                "; measured {} s: longest stall {}, {:.1} late wake-ups per 10 000, so ~{:.1} \
-                 misses per 10 000 and P(deadline_miss safe stop within {}) {:.0} %",
+                "; measured {} s: longest stall {}, {:.1} stalls past the budget per 10 000 \
+                 cycles ({:.1} late ticks), so ~{:.1} misses per 10 000 and P(deadline_miss \
+                 safe stop within {}) {:.0} %",
                 m.seconds,
                 fmt_ns(m.max_ns),
-                m.late_per_10k,
+                m.stalls_per_10k,
+                m.late_ticks_per_10k,
                 m.expected_misses_per_10k,
                 fmt_horizon(m.horizon_s),
                 m.safe_stop_probability * 100.0
