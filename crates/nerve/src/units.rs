@@ -563,8 +563,8 @@ fn systemd_run_script(cell: &CellConfig, ctx: &Context, units: &[Unit]) -> Strin
                 Carry::Property => words.push(format!("--property={}={}", s.key, s.value)),
             }
         }
-        // The options one per line, the command on the last one.
-        let mut lines: Vec<String> = words.iter().map(|w| shell_word(w)).collect();
+        // The options filled into lines, the command on a line of its own.
+        let mut lines = fill(words.iter().map(|w| shell_word(w)), SCRIPT_WIDTH);
         let argv: Vec<String> = exec_words(&command)
             .iter()
             .map(|w| shell_word(&w.replace("$$", "$").replace("%%", "%")))
@@ -580,6 +580,25 @@ fn systemd_run_script(cell: &CellConfig, ctx: &Context, units: &[Unit]) -> Strin
         service_name(cell, "plant")
     );
     text
+}
+
+/// Width the `systemd-run` lines are filled to.
+const SCRIPT_WIDTH: usize = 92;
+
+/// Words joined by spaces into lines of at most `width` characters (a longer word gets a
+/// line of its own).
+fn fill(words: impl Iterator<Item = String>, width: usize) -> Vec<String> {
+    let mut lines: Vec<String> = Vec::new();
+    for word in words {
+        match lines.last_mut() {
+            Some(line) if line.len() + 1 + word.len() <= width => {
+                line.push(' ');
+                line.push_str(&word);
+            }
+            _ => lines.push(word),
+        }
+    }
+    lines
 }
 
 /// Splits an ExecStart= line back into words (double quotes and backslashes as
@@ -646,6 +665,15 @@ mod tests {
         for statement in BUDGET_SCRIPT {
             assert!(!statement.contains(['\'', '\\', '%']), "{statement}");
         }
+    }
+
+    #[test]
+    fn words_fill_lines() {
+        let words = ["aaaa", "bb", "cc", "dddddddd", "e"].map(String::from);
+        assert_eq!(
+            fill(words.into_iter(), 7),
+            ["aaaa bb", "cc", "dddddddd", "e"]
+        );
     }
 
     #[test]
