@@ -45,6 +45,7 @@ fn a_quick_assessment_answers_every_check_without_measuring() {
 fn the_measurement_counts_every_tick_in_order() {
     let m = measure::measure(&request(3), 0.3).unwrap();
     assert_eq!(m.cycles, 300);
+    assert!(m.late_wakeups <= m.wakeups && m.wakeups <= m.cycles);
     assert!(m.p50_ns <= m.p99_ns && m.p99_ns <= m.p999_ns && m.p999_ns <= m.max_ns);
     assert!(
         m.late_ticks <= m.cycles

@@ -676,14 +676,16 @@ pub(crate) fn judge_measurement(req: &Request, m: &Measurement) -> Vec<Check> {
         "more than 1 in 1000 wake-ups miss the budget: see the kernel and CPU lines above",
     ));
     let misses = format!(
-        "{} stalls past the budget {} in {} cycles ({:.1} per 10 000, as cyclictest counts), \
-         {} late ticks with their backlog ({:.1} per 10 000, the longest stall {} ticks): \
-         expect {:.1} misses per 10 000 cycles",
-        m.stalls,
+        "{} of {} wake-ups later than {} ({:.1} per 10 000, as cyclictest counts); with the \
+         backlog of their {} stalls {} of {} ticks late ({:.1} per 10 000, the longest stall \
+         {} ticks): expect {:.1} misses per 10 000 cycles",
+        m.late_wakeups,
+        m.wakeups,
         fmt_ns(m.budget_ns),
-        m.cycles,
-        m.stalls_per_10k,
+        m.late_wakeups_per_10k,
+        m.stalls,
         m.late_ticks,
+        m.cycles,
         m.late_ticks_per_10k,
         m.longest_stall_ticks,
         m.expected_misses_per_10k
@@ -940,6 +942,9 @@ mod tests {
             p999_ns: 150_000,
             max_ns: 12_000_000,
             budget_ns: 800_000,
+            wakeups: 4990,
+            late_wakeups: 2,
+            late_wakeups_per_10k: 4.0,
             late_ticks: 14,
             stalls: 2,
             longest_stall_ticks: 11,
@@ -947,7 +952,6 @@ mod tests {
             stalls_at_limit: at_limit,
             stalls_one_short: 0,
             late_ticks_per_10k: 28.0,
-            stalls_per_10k: 4.0,
             expected_misses_per_10k: 29.6,
             safe_stops_per_s: 0.2,
             horizon_s: 10.0,

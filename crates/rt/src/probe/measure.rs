@@ -13,6 +13,10 @@
 //!   *stall*; cyclictest would count it as one late wake-up. A late tick is a tick whose
 //!   torque the controller could not have sent by t_k + B had the same stall hit it, so
 //!   the cell's misses follow the late ticks, not the stalls.
+//! * The latency percentiles and the late wake-ups are counted the way cyclictest and the
+//!   plant's own `wake_latency` count them: over the *wake-ups*, the ticks that were not yet
+//!   due when the thread last woke (a tick is backlog when the previous one was a period or
+//!   more late), so one stall is one late wake-up there.
 //! * The stall began somewhere in the period before the run's first tick, and with
 //!   probability B / T (= `deadline_fraction`) before the previous tick's deadline too, so
 //!   each stall costs the controller one more miss with that probability:
@@ -45,6 +49,9 @@ pub struct Measurement {
     pub scheduling: String,
     /// True when the thread got the requested priority and CPU.
     pub as_configured: bool,
+    /// Ticks that were not yet due when the thread last woke: what cyclictest counts.
+    pub wakeups: u64,
+    /// Wake-up latency percentiles over those.
     pub p50_ns: u64,
     pub p99_ns: u64,
     pub p999_ns: u64,
@@ -52,9 +59,12 @@ pub struct Measurement {
     pub max_ns: u64,
     /// The deadline budget B (`deadline_fraction` x period).
     pub budget_ns: u64,
+    /// Wake-ups later than B, and per 10 000 wake-ups (cyclictest's figure).
+    pub late_wakeups: u64,
+    pub late_wakeups_per_10k: f64,
     /// Ticks woken later than B, the backlog after a stall included.
     pub late_ticks: u64,
-    /// Runs of consecutive late ticks: the stalls (each one late wake-up to cyclictest).
+    /// Runs of consecutive late ticks: the stalls.
     pub stalls: u64,
     /// The most late ticks one stall made.
     pub longest_stall_ticks: u64,
@@ -65,8 +75,6 @@ pub struct Measurement {
     pub stalls_one_short: u64,
     /// Late ticks per 10 000 cycles.
     pub late_ticks_per_10k: f64,
-    /// Stalls per 10 000 cycles: the figure cyclictest's "later than B" count compares to.
-    pub stalls_per_10k: f64,
     /// Expected deadline misses of the cell per 10 000 cycles (see the method above).
     pub expected_misses_per_10k: f64,
     /// Expected safe-stop events per second of running.
@@ -147,8 +155,15 @@ pub(crate) fn analyse(
     let period_ns = request.period_ns();
     let budget_ns = request.budget_ns();
     let m = u64::from(request.max_missed_cycles.max(1));
-    let mut sorted = latencies.to_vec();
+    // The wake-ups: each tick unless the one before it was a period or more late.
+    let mut sorted: Vec<u64> = latencies
+        .iter()
+        .enumerate()
+        .filter(|&(k, _)| k == 0 || latencies[k - 1] < period_ns)
+        .map(|(_, &latency)| latency)
+        .collect();
     sorted.sort_unstable();
+    let late_wakeups = sorted.iter().filter(|&&l| l > budget_ns).count() as u64;
     let percentile = |q: f64| -> u64 {
         if sorted.is_empty() {
             return 0;
@@ -200,11 +215,18 @@ pub(crate) fn analyse(
         cycles,
         scheduling,
         as_configured,
+        wakeups: sorted.len() as u64,
         p50_ns: percentile(0.50),
         p99_ns: percentile(0.99),
         p999_ns: percentile(0.999),
         max_ns: sorted.last().copied().unwrap_or(0),
         budget_ns,
+        late_wakeups,
+        late_wakeups_per_10k: if sorted.is_empty() {
+            0.0
+        } else {
+            late_wakeups as f64 * 10_000.0 / sorted.len() as f64
+        },
         late_ticks: late,
         stalls: runs,
         longest_stall_ticks: longest,
@@ -212,7 +234,6 @@ pub(crate) fn analyse(
         stalls_at_limit: at_limit,
         stalls_one_short: one_short,
         late_ticks_per_10k: per_10k(late as f64),
-        stalls_per_10k: per_10k(runs as f64),
         expected_misses_per_10k: per_10k(late as f64 + runs as f64 * f),
         safe_stops_per_s,
         horizon_s,
@@ -255,7 +276,10 @@ mod tests {
         lat[5000..5005].copy_from_slice(&[5000 * US, 4000 * US, 3000 * US, 2000 * US, 1000 * US]);
         let m = analyse(&paper_like(), &lat, 10.0, String::new(), true);
         assert_eq!((m.late_ticks, m.stalls, m.longest_stall_ticks), (7, 2, 5));
-        assert_eq!((m.late_ticks_per_10k, m.stalls_per_10k), (7.0, 2.0));
+        // A tick after one a period or more late was already due: not a wake-up. Two after
+        // the first stall, five after the second; one late wake-up each.
+        assert_eq!((m.wakeups, m.late_wakeups), (10_000 - 7, 2));
+        assert_eq!(m.late_ticks_per_10k, 7.0);
         assert_eq!(m.max_ns, 5000 * US);
         assert_eq!(m.stall_limit_ns, 2800 * US);
         // 7 late + 2 runs x 0.8 over 10 000 cycles.

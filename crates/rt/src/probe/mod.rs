@@ -195,12 +195,13 @@ impl Assessment {
         };
         if let Some(m) = &self.measurement {
             line.push_str(&format!(
-                "; measured {} s: longest stall {}, {:.1} stalls past the budget per 10 000 \
-                 cycles ({:.1} late ticks), so ~{:.1} misses per 10 000 and P(deadline_miss \
-                 safe stop within {}) {:.0} %",
+                "; measured {} s: longest stall {}, {:.1} wake-ups in 10 000 later than {} \
+                 ({:.1} late ticks with the backlog), so ~{:.1} misses per 10 000 and \
+                 P(deadline_miss safe stop within {}) {:.0} %",
                 m.seconds,
                 fmt_ns(m.max_ns),
-                m.stalls_per_10k,
+                m.late_wakeups_per_10k,
+                fmt_ns(m.budget_ns),
                 m.late_ticks_per_10k,
                 m.expected_misses_per_10k,
                 fmt_horizon(m.horizon_s),
@@ -239,9 +240,9 @@ impl fmt::Display for Assessment {
         if let Some(m) = &self.measurement {
             writeln!(
                 f,
-                "  measured {} s ({} cycles, {}): wake-up latency p50 {}  p99 {}  p99.9 {}  max {}",
+                "  measured {} s ({} wake-ups, {}): wake-up latency p50 {}  p99 {}  p99.9 {}  max {}",
                 m.seconds,
-                m.cycles,
+                m.wakeups,
                 m.scheduling,
                 fmt_ns(m.p50_ns),
                 fmt_ns(m.p99_ns),
