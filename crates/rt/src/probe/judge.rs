@@ -678,7 +678,7 @@ pub(crate) fn judge_measurement(req: &Request, m: &Measurement) -> Vec<Check> {
     let misses = format!(
         "{} of {} wake-ups later than {} ({:.1} per 10 000, as cyclictest counts); with the \
          backlog of their {} stalls {} of {} ticks late ({:.1} per 10 000, the longest stall \
-         {} ticks): expect {:.1} misses per 10 000 cycles",
+         {} ticks): expect {:.1} to {:.1} misses per 10 000 cycles",
         m.late_wakeups,
         m.wakeups,
         fmt_ns(m.budget_ns),
@@ -688,10 +688,11 @@ pub(crate) fn judge_measurement(req: &Request, m: &Measurement) -> Vec<Check> {
         m.cycles,
         m.late_ticks_per_10k,
         m.longest_stall_ticks,
-        m.expected_misses_per_10k
+        m.misses_per_10k_low,
+        m.misses_per_10k_high
     );
     checks.push(DEADLINE_MISSES.ok_unless(
-        m.expected_misses_per_10k >= 1.0,
+        m.misses_per_10k_low >= 1.0,
         misses,
         "each miss holds the previous torque; fewer need a quieter CPU for the controller",
     ));
@@ -952,7 +953,8 @@ mod tests {
             stalls_at_limit: at_limit,
             stalls_one_short: 0,
             late_ticks_per_10k: 28.0,
-            expected_misses_per_10k: 29.6,
+            misses_per_10k_low: 4.0,
+            misses_per_10k_high: 29.6,
             safe_stops_per_s: 0.2,
             horizon_s: 10.0,
             expected_safe_stops: 2.0,

@@ -17,19 +17,24 @@
 //!   plant's own `wake_latency` count them: over the *wake-ups*, the ticks that were not yet
 //!   due when the thread last woke (a tick is backlog when the previous one was a period or
 //!   more late), so one stall is one late wake-up there.
-//! * The stall began somewhere in the period before the run's first tick, and with
-//!   probability B / T (= `deadline_fraction`) before the previous tick's deadline too, so
-//!   each stall costs the controller one more miss with that probability:
-//!
-//!   expected misses = late ticks + stalls x deadline_fraction, per 10 000 cycles.
+//! * The misses per 10 000 cycles are given as a range. At most (every tick a stall covers
+//!   misses): late ticks + stalls x `deadline_fraction`, because the stall began somewhere
+//!   in the period before its first late tick, and with probability B / T before the
+//!   previous tick's deadline too. At least one miss per stall: stalls.
 //! * `max_missed_cycles` = m consecutive misses latch a safe stop. A stall of m or more
 //!   late ticks is such an event; one of m - 1 is one with probability `deadline_fraction`.
 //!   Their rate r (events per second measured) is scaled to the cell's duration D assuming
 //!   stalls arrive independently (a Poisson process): N = r x D expected events, and
 //!   P(at least one safe stop) = 1 - exp(-N). A cell without a duration is judged per hour.
 //!
-//! The thread stands in for the controller: it assumes the controller's CPU stalls as the
-//! thread's did. A stall of the plant itself skips ticks rather than missing them.
+//! The thread stands in for the controller and assumes the controller's CPU stalls as the
+//! thread's did; a stall of the plant itself skips ticks rather than missing them. A timer
+//! wake-up waits for its own (virtual) CPU, while the controller is woken by the plant's
+//! event and may run on another one, so the real misses fall inside the range rather than at
+//! its top: on the 2-vCPU development VM, five pairs of a 5 s measurement and a 10 s
+//! realtime run of the paper cell gave ranges of about 40-60 to 550-1350 misses per 10 000
+//! against 100-220 measured, and four of the five runs safe-stopped where P(safe stop) was
+//! near 1.
 
 use serde::Serialize;
 
@@ -75,8 +80,10 @@ pub struct Measurement {
     pub stalls_one_short: u64,
     /// Late ticks per 10 000 cycles.
     pub late_ticks_per_10k: f64,
-    /// Expected deadline misses of the cell per 10 000 cycles (see the method above).
-    pub expected_misses_per_10k: f64,
+    /// The range of the cell's deadline misses per 10 000 cycles (see the method above):
+    /// one per stall, and every tick a stall covers.
+    pub misses_per_10k_low: f64,
+    pub misses_per_10k_high: f64,
     /// Expected safe-stop events per second of running.
     pub safe_stops_per_s: f64,
     /// The span the risk is judged over: the cell's duration, or an hour.
@@ -234,7 +241,8 @@ pub(crate) fn analyse(
         stalls_at_limit: at_limit,
         stalls_one_short: one_short,
         late_ticks_per_10k: per_10k(late as f64),
-        expected_misses_per_10k: per_10k(late as f64 + runs as f64 * f),
+        misses_per_10k_low: per_10k(runs as f64),
+        misses_per_10k_high: per_10k(late as f64 + runs as f64 * f),
         safe_stops_per_s,
         horizon_s,
         expected_safe_stops,
@@ -263,7 +271,7 @@ mod tests {
         let m = analyse(&paper_like(), &lat, 10.0, String::new(), true);
         assert_eq!((m.p50_ns, m.p99_ns, m.max_ns), (20 * US, 20 * US, 20 * US));
         assert_eq!((m.late_ticks, m.stalls), (0, 0));
-        assert_eq!(m.expected_misses_per_10k, 0.0);
+        assert_eq!((m.misses_per_10k_low, m.misses_per_10k_high), (0.0, 0.0));
         assert_eq!(m.safe_stop_probability, 0.0);
     }
 
@@ -283,7 +291,8 @@ mod tests {
         assert_eq!(m.max_ns, 5000 * US);
         assert_eq!(m.stall_limit_ns, 2800 * US);
         // 7 late + 2 runs x 0.8 over 10 000 cycles.
-        assert!((m.expected_misses_per_10k - 8.6).abs() < 1e-9);
+        assert!((m.misses_per_10k_high - 8.6).abs() < 1e-9);
+        assert_eq!(m.misses_per_10k_low, 2.0);
         // One run >= 3 and one run of exactly 2 (counted with probability 0.8), in 10 s,
         // judged over the cell's 10 s.
         assert_eq!((m.stalls_at_limit, m.stalls_one_short), (1, 1));

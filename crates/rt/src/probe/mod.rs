@@ -196,14 +196,15 @@ impl Assessment {
         if let Some(m) = &self.measurement {
             line.push_str(&format!(
                 "; measured {} s: longest stall {}, {:.1} wake-ups in 10 000 later than {} \
-                 ({:.1} late ticks with the backlog), so ~{:.1} misses per 10 000 and \
-                 P(deadline_miss safe stop within {}) {:.0} %",
+                 ({:.1} late ticks with the backlog), so {:.0} to {:.0} misses per 10 000 \
+                 and P(deadline_miss safe stop within {}) {:.0} %",
                 m.seconds,
                 fmt_ns(m.max_ns),
                 m.late_wakeups_per_10k,
                 fmt_ns(m.budget_ns),
                 m.late_ticks_per_10k,
-                m.expected_misses_per_10k,
+                m.misses_per_10k_low,
+                m.misses_per_10k_high,
                 fmt_horizon(m.horizon_s),
                 m.safe_stop_probability * 100.0
             ));
