@@ -4,6 +4,7 @@
 mod adapters;
 mod common;
 mod controller;
+mod doctor;
 mod drive_sim;
 mod log;
 mod outputs;
@@ -14,6 +15,7 @@ mod run;
 mod sim;
 mod supervisor;
 mod sweep;
+mod units;
 
 #[global_allocator]
 static ALLOCATOR: common::CountingAllocator = common::CountingAllocator;
@@ -111,6 +113,20 @@ enum Command {
         #[arg(long)]
         jobs: Option<usize>,
     },
+    /// Can this machine run the cell? Read-only checks and a wake-up measurement; exit 0
+    /// when it can run as configured, 3 when it cannot.
+    Doctor {
+        /// The cell config (TOML); default: the paper cell (configs/paper-two-link.toml).
+        cell: Option<PathBuf>,
+        /// Print one JSON object instead of lines.
+        #[arg(long)]
+        json: bool,
+        /// Length of the measurement.
+        #[arg(long, default_value_t = 5.0)]
+        seconds: f64,
+    },
+    /// Write systemd units for the cell: one service per process and a target.
+    Units(units::UnitsArgs),
 }
 
 fn main() -> ExitCode {
@@ -143,6 +159,12 @@ fn main() -> ExitCode {
             out: out.as_deref(),
             jobs,
         }),
+        Command::Doctor {
+            cell,
+            json,
+            seconds,
+        } => doctor::run(cell.as_deref(), json, seconds).map_err(Into::into),
+        Command::Units(args) => units::run(&args).map_err(Into::into),
         Command::Run { cell, out } => run::run(&cell, out.as_deref()).map_err(Into::into),
         Command::Plant { cell, out } => plant::run(&cell, out.as_ref()).map_err(Into::into),
         Command::DriveSim { cell, out } => {
