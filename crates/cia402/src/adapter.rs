@@ -29,9 +29,15 @@ pub struct Cia402Adapter {
     master: Master,
     bus: RecordingBus<AnyBus>,
     recorder: Option<Recorder>,
+    /// The drives are simulated (`[drive_sim]`): they follow SYNCs, so lockstep is possible.
+    simulated: bool,
+    /// Lockstep: cycles are paced to the cell's period (see `measure`).
     lockstep: bool,
     rate_hz: f64,
     cycle: u64,
+    period_ns: u64,
+    /// When the last cycle's SYNC went out.
+    last_sync_ns: u64,
     q: Vec<f64>,
     dq: Vec<f64>,
     applied: Vec<f64>,
@@ -78,9 +84,12 @@ impl Cia402Adapter {
             master,
             bus,
             recorder,
-            lockstep: cell.drive_sim.enabled,
+            simulated: cell.drive_sim.enabled,
+            lockstep: cell.timing.mode == nerve_config::LoopMode::Lockstep,
             rate_hz: cell.timing.rate_hz,
             cycle: 0,
+            period_ns: (1e9 / cell.timing.rate_hz).round() as u64,
+            last_sync_ns: 0,
             q: cell.robot.q0.clone(),
             dq: vec![0.0; n],
             applied: vec![0.0; n],
@@ -148,7 +157,7 @@ impl PlantAdapter for Cia402Adapter {
 
     /// Only simulated drives follow the master's SYNCs instead of the clock.
     fn supports_lockstep(&self) -> bool {
-        self.lockstep
+        self.simulated
     }
 
     fn start(&mut self) -> Result<(), StartError> {
@@ -171,11 +180,23 @@ impl PlantAdapter for Cia402Adapter {
     }
 
     fn measure(&mut self, deadline_ns: u64) -> Result<Measurement, PlantFault> {
-        let now = nerve_can::monotonic_ns();
+        let mut now = nerve_can::monotonic_ns();
+        if self.lockstep {
+            // Lockstep on a bus still runs no faster than the cell's rate: a bus carries only
+            // so many frames a second (python-can's udp_multicast goes through the network
+            // interface, which drops what it cannot send), and a lost TPDO would stall the
+            // cycle. The drives advance by SYNCs, so the run stays deterministic.
+            let due = self.last_sync_ns.saturating_add(self.period_ns);
+            while now < due {
+                std::thread::sleep(Duration::from_nanos(due - now));
+                now = nerve_can::monotonic_ns();
+            }
+        }
+        self.last_sync_ns = now;
         let mut sink = BusSink::new(&mut self.bus);
         let _ = self.master.begin_cycle(now, &mut sink);
         loop {
-            self.drain();
+            self.keep_alive();
             if self.master.cycle_complete() {
                 break;
             }
@@ -245,8 +266,28 @@ impl PlantAdapter for Cia402Adapter {
         self.master.at_rest()
     }
 
+    /// Disable voltage to every drive. A synchronous RPDO takes effect at the next SYNC, so
+    /// the master goes on cycling (SYNC, TPDOs, the disable command again) until every drive
+    /// shows switch on disabled, for at most the SDO timeout (a drive that does not confirm
+    /// is left to its heartbeat consumer, which quick-stops it once the master is gone).
     fn stop(&mut self) -> Result<(), PlantFault> {
         self.master.disable(&mut BusSink::new(&mut self.bus));
+        let give_up =
+            nerve_can::monotonic_ns() + self.master.params().sdo_timeout.as_nanos() as u64;
+        let period = self.master.params().cycle_period.as_nanos() as u64;
+        while !self.master.is_disabled() && nerve_can::monotonic_ns() < give_up {
+            let now = nerve_can::monotonic_ns();
+            let _ = self
+                .master
+                .begin_cycle(now, &mut BusSink::new(&mut self.bus));
+            let until = now + period;
+            while !self.master.cycle_complete() && nerve_can::monotonic_ns() < until {
+                let _ = self.bus.wait_readable(Duration::from_nanos(period / 4));
+                self.drain();
+            }
+            let _ = self.master.end_cycle();
+            let _ = self.master.command(&[], &mut BusSink::new(&mut self.bus));
+        }
         if let Some(recorder) = self.recorder.take() {
             let _ = recorder.finish();
         }

@@ -94,7 +94,15 @@ pub fn master_params(cell: &CellConfig, cfg: &Cia402Config) -> MasterParams {
     let period = Duration::from_secs_f64(1.0 / cell.timing.rate_hz);
     let mut p = MasterParams::new(node(cfg.master_node), period, drives);
     p.heartbeat_period = Duration::from_millis(cfg.heartbeat_ms.into());
-    p.drive_consumer_timeout = Duration::from_millis(cfg.drive_consumer_ms.into());
+    let mut consumer_ms = u64::from(cfg.drive_consumer_ms);
+    if cell.timing.mode == nerve_config::LoopMode::Lockstep {
+        // Lockstep runs every process under normal scheduling and a tick may wait up to
+        // the lockstep timeout: simulated drives that watched the master's heartbeat at a
+        // real cell's 100 ms would stop whenever the scheduler kept one of them waiting.
+        let lockstep_ms = (cell.plant.lockstep_timeout_s * 1e3).ceil() as u64;
+        consumer_ms = consumer_ms.max(lockstep_ms).min(u64::from(u16::MAX));
+    }
+    p.drive_consumer_timeout = Duration::from_millis(consumer_ms);
     p.sdo_timeout = Duration::from_millis(cfg.sdo_timeout_ms.into());
     p.boot_timeout = Duration::from_secs_f64(cell.timing.start_timeout_s);
     p

@@ -812,6 +812,10 @@ pub struct FaultsConfig {
     /// The controller stops answering from this time on, s.
     #[serde(default)]
     pub controller_silent_at_s: Option<f64>,
+    /// The plant's loop thread hangs at this time (until the process is stopped), s: what a
+    /// systemd watchdog is for.
+    #[serde(default)]
+    pub loop_stall_at_s: Option<f64>,
 }
 
 impl CellConfig {

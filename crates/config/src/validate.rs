@@ -689,6 +689,7 @@ fn realtime(c: &mut Checker, cell: &CellConfig, n: usize) {
             "faults.controller_silent_at_s",
             cell.faults.controller_silent_at_s,
         ),
+        ("faults.loop_stall_at_s", cell.faults.loop_stall_at_s),
     ] {
         if let Some(v) = v {
             c.non_negative(key, v);

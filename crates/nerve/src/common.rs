@@ -221,3 +221,46 @@ pub fn peer_blocks(cell: &CellConfig, role: nerve_ipc::Role) -> bool {
     };
     matches!(Wait::for_process(cell, p), Wait::Event)
 }
+
+/// The process as a systemd service (a no-op outside systemd): `READY=1` once its
+/// handshake with its peers is complete, `STATUS=` lines once a second and `WATCHDOG=1`
+/// pings from a helper thread that reads what the loop publishes in atomics (the loop adds
+/// no syscall), and `STOPPING=1` as soon as the loop ends.
+pub struct Service {
+    pub progress: Arc<nerve_rt::notify::LoopProgress>,
+    watchdog: Option<nerve_rt::notify::Watchdog>,
+    ready: bool,
+}
+
+impl Service {
+    /// `status` makes the status line from the loop's figures.
+    pub fn start(
+        status: impl FnMut(&nerve_rt::notify::Progress) -> String + Send + 'static,
+    ) -> Result<Self, String> {
+        let progress = Arc::new(nerve_rt::notify::LoopProgress::new());
+        let watchdog = nerve_rt::notify::Watchdog::from_env(progress.clone(), status)
+            .map_err(|e| format!("cannot start the systemd watchdog: {e}"))?;
+        Ok(Self {
+            progress,
+            watchdog: Some(watchdog),
+            ready: false,
+        })
+    }
+
+    /// The handshake is complete: once (later calls do nothing).
+    pub fn ready(&mut self) {
+        if !self.ready {
+            self.ready = true;
+            let _ = nerve_rt::notify::ready();
+        }
+    }
+
+    /// The loop has ended: no more watchdog pings, and systemd hears STOPPING=1 before the
+    /// outputs are written (which may take longer than the watchdog's timeout).
+    pub fn stopping(&mut self) {
+        if let Some(w) = self.watchdog.take() {
+            w.stop();
+        }
+        let _ = nerve_rt::notify::stopping();
+    }
+}

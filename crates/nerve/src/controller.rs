@@ -12,8 +12,8 @@ use nerve_rt::now_ns;
 use serde::Serialize;
 
 use crate::common::{
-    AllocationCounter, CellArgs, WARMUP_CYCLES, Wait, identity, plant_timeout_ns, secs_to_ns,
-    setup_rt, stop_flag, stopped, write_json,
+    AllocationCounter, CellArgs, Service, WARMUP_CYCLES, Wait, identity, plant_timeout_ns,
+    secs_to_ns, setup_rt, stop_flag, stopped, write_json,
 };
 use crate::log::say;
 
@@ -63,6 +63,7 @@ pub fn run(args: &CellArgs, out: Option<&std::path::Path>) -> Result<ExitCode, S
     let mut last_state: Option<(u64, u64)> = None;
     let started_ns = now_ns();
     let mut gone = None;
+    let mut service = Service::start(|p| format!("{} states answered", p.cycles))?;
     say!("controller", "namespace {ns}, waiting for the plant");
     loop {
         if stopped(&stop) {
@@ -142,6 +143,8 @@ pub fn run(args: &CellArgs, out: Option<&std::path::Path>) -> Result<ExitCode, S
         // the controller keeps answering whoever is left.
         if ports.publish_torque(&out).is_ok() {
             answered += 1;
+            service.progress.set_cycles(answered);
+            service.ready();
         }
         if ports
             .publish_telemetry(&telemetry(&controller, state.seq, telemetry_sent))
@@ -151,6 +154,7 @@ pub fn run(args: &CellArgs, out: Option<&std::path::Path>) -> Result<ExitCode, S
         }
     }
     let cycle_allocations = allocations.count();
+    service.stopping();
     let error = gone.map(|last| match last {
         None => format!(
             "no plant in namespace {ns} after {} s (loop.start_timeout_s)",

@@ -176,6 +176,7 @@ pub fn run(args: &CellArgs, out: Option<&Path>) -> Result<ExitCode, String> {
             .collect::<Vec<_>>()
             .join(", ")
     );
+    let mut service = crate::common::Service::start(|p| format!("{} SYNCs answered", p.cycles))?;
     let (mut syncs, mut by_clock) = (0u64, 0u64);
     let mut last_sync_ns: Option<u64> = None;
     let mut next_clock_period: Option<u64> = None;
@@ -189,6 +190,8 @@ pub fn run(args: &CellArgs, out: Option<&Path>) -> Result<ExitCode, String> {
                     arm.advance();
                 }
                 syncs += 1;
+                service.progress.set_cycles(syncs);
+                service.ready();
                 last_sync_ns = Some(now);
                 next_clock_period = None;
             }
@@ -214,6 +217,7 @@ pub fn run(args: &CellArgs, out: Option<&Path>) -> Result<ExitCode, String> {
             }
         }
     }
+    service.stopping();
     let (q, dq) = arm.plant.state();
     let status = DriveSimStatus {
         syncs,

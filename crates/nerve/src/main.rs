@@ -56,6 +56,10 @@ enum Command {
         /// Run directory (default: <output.dir>/<cell>-<UTC time>).
         #[arg(long)]
         out: Option<PathBuf>,
+        /// Skip the one-second wake-up measurement behind the start-up check (the
+        /// read-only checks of `nerve doctor` still run).
+        #[arg(long)]
+        no_check: bool,
     },
     /// The plant process: the clock master and the hardware adapter (simulator).
     Plant {
@@ -165,7 +169,11 @@ fn main() -> ExitCode {
             seconds,
         } => doctor::run(cell.as_deref(), json, seconds).map_err(Into::into),
         Command::Units(args) => units::run(&args).map_err(Into::into),
-        Command::Run { cell, out } => run::run(&cell, out.as_deref()).map_err(Into::into),
+        Command::Run {
+            cell,
+            out,
+            no_check,
+        } => run::run(&cell, out.as_deref(), no_check).map_err(Into::into),
         Command::Plant { cell, out } => plant::run(&cell, out.as_ref()).map_err(Into::into),
         Command::DriveSim { cell, out } => {
             drive_sim::run(&cell, out.as_deref()).map_err(Into::into)

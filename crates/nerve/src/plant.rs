@@ -14,8 +14,8 @@ use nerve_rt::{PeriodicClock, now_ns};
 use serde::{Deserialize, Serialize};
 
 use crate::common::{
-    AllocationCounter, CellArgs, WARMUP_CYCLES, Wait, identity, secs_to_ns, setup_rt, stop_flag,
-    stopped, write_json,
+    AllocationCounter, CellArgs, Service, WARMUP_CYCLES, Wait, identity, secs_to_ns, setup_rt,
+    stop_flag, stopped, write_json,
 };
 use crate::log::say;
 
@@ -119,7 +119,10 @@ pub fn run(args: &CellArgs, out: Option<&PathBuf>) -> Result<ExitCode, String> {
         .start()
         .map_err(|e| format!("the plant adapter did not start: {e}"))?;
 
-    let outcome = cycle_loop(&cell, &ports, adapter.as_mut(), &stop);
+    let mut service =
+        Service::start(|p| format!("{} cycles, {} deadline misses", p.cycles, p.misses))?;
+    let outcome = cycle_loop(&cell, &ports, adapter.as_mut(), &stop, &mut service);
+    service.stopping();
     let disabled = adapter.stop();
     let status = status_of(&cell, &outcome, adapter.as_ref());
     say!(
@@ -173,6 +176,7 @@ fn cycle_loop(
     ports: &Ports,
     adapter: &mut dyn PlantAdapter,
     stop: &std::sync::atomic::AtomicBool,
+    service: &mut Service,
 ) -> LoopOutcome {
     let n = cell.joints();
     let cycles = cell.timing.cycles();
@@ -180,6 +184,10 @@ fn cycle_loop(
     let wait = Wait::for_process(cell, &cell.timing.plant);
     let mut policy = SafetyPolicy::new(SafetyParams::from_cell(cell));
     let period_ns = policy.params().period_ns;
+    let stall_at = cell
+        .faults
+        .loop_stall_at_s
+        .map(|s| (s * cell.timing.rate_hz).round() as u64);
 
     let mut applied = [0.0; MAX_JOINTS];
     let mut last_roundtrip = 0u64;
@@ -304,9 +312,17 @@ fn cycle_loop(
             Err(fault) => policy.plant_fault(k, fault),
         }
         k += 1;
+        service.progress.publish(k, policy.misses(), f64::NAN);
         if k == 1 {
             // The handshake is over: the clock starts now.
             clock = PeriodicClock::starting_now(period_ns);
+            service.ready();
+        }
+        if stall_at == Some(k) {
+            // Fault injection: the loop thread hangs (a watchdog must notice).
+            while !stopped(stop) {
+                std::thread::sleep(std::time::Duration::from_millis(10));
+            }
         }
         if !lockstep && clock.scheduled_ns() + period_ns < now_ns() {
             // An overrun of more than a period: do not burst through the backlog.

@@ -65,8 +65,22 @@ impl Drop for Guarded {
     }
 }
 
-pub fn run(args: &CellArgs, out: Option<&Path>) -> Result<ExitCode, String> {
+/// How long `nerve run` measures wake-ups before it starts (unless `--no-check`).
+const CHECK_S: f64 = 1.0;
+
+pub fn run(args: &CellArgs, out: Option<&Path>, no_check: bool) -> Result<ExitCode, String> {
     let cell = args.load_for_plant()?;
+    // Before arming: can this machine hold the cell's deadlines? A warning, not a refusal
+    // (`nerve doctor` is the tool that decides); lockstep has no deadlines to hold.
+    if cell.timing.mode == nerve_config::LoopMode::Realtime {
+        let assessment = nerve_rt::probe::assess(
+            &crate::doctor::request(&cell),
+            (!no_check).then_some(CHECK_S),
+        );
+        if assessment.stall_exceeds_miss_budget() || !assessment.can_run() {
+            eprintln!("nerve run: warning: {}", assessment.one_line());
+        }
+    }
     let dir = create_run_dir(out, Path::new(&cell.output.dir), &cell.name)
         .map_err(|e| format!("cannot create the run directory: {e}"))?;
     let ns = cell.namespace();
@@ -89,6 +103,11 @@ pub fn run(args: &CellArgs, out: Option<&Path>) -> Result<ExitCode, String> {
         cmd.stdin(Stdio::null())
             .stdout(Stdio::piped())
             .stderr(Stdio::piped());
+        // systemd's notify socket is nerve run's, not its children's: a child that answered
+        // on it would speak for the whole service.
+        for var in ["NOTIFY_SOCKET", "WATCHDOG_USEC", "WATCHDOG_PID"] {
+            cmd.env_remove(var);
+        }
         // A group of its own: Ctrl-C in the terminal reaches nerve run only, which ends the
         // run through the plant; the others must not stop before the plant's last sample.
         cmd.process_group(0);
@@ -113,6 +132,12 @@ pub fn run(args: &CellArgs, out: Option<&Path>) -> Result<ExitCode, String> {
     ));
     let mut supervisor = spawn("supervisor", true)?;
     let mut controller = spawn("controller", true)?;
+    // Simulated drives stand in for the hardware; the plant waits for their boot-ups.
+    let mut drive_sim = if cell.drive_sim.enabled {
+        Some(spawn("drive-sim", true)?)
+    } else {
+        None
+    };
     let mut plant = spawn("plant", true)?;
 
     // Watch: the plant ends the run; a signal is forwarded to it.
@@ -151,6 +176,25 @@ pub fn run(args: &CellArgs, out: Option<&Path>) -> Result<ExitCode, String> {
                 let _ = child.child.kill();
                 child.poll();
             }
+        }
+    }
+
+    // The simulated drives outlive the run: without the plant they keep the arm where their
+    // own reaction brought it. After a plant that failed, give that reaction (the drives'
+    // heartbeat consumer, then their quick stop) time to play out before they report.
+    if let Some(drives) = &mut drive_sim {
+        if plant_failed {
+            let consumer_ms = cell
+                .plant
+                .cia402
+                .as_ref()
+                .map_or(0, |c| c.drive_consumer_ms);
+            std::thread::sleep(Duration::from_millis(u64::from(consumer_ms) + 500));
+        }
+        drives.signal(Signal::SIGTERM);
+        if !drives.wait_for(Duration::from_secs(5)) {
+            let _ = drives.child.kill();
+            drives.poll();
         }
     }
 

@@ -154,7 +154,26 @@ pub fn run(args: &CellArgs, out: Option<&Path>) -> Result<ExitCode, String> {
         "namespace {ns}, run directory {}",
         dir.display()
     );
-    let outcome = supervise(&cell, &ports, &mut supervision, queues, spare, &stop);
+    let unit = match cell.controller.space {
+        nerve_config::Space::Task => "m",
+        nerve_config::Space::Joint => "rad",
+    };
+    let mut service = crate::common::Service::start(move |p| {
+        format!(
+            "{} cycles, {} deadline misses, |e| = {:.3e} {unit}",
+            p.cycles, p.misses, p.tracking_error
+        )
+    })?;
+    let outcome = supervise(
+        &cell,
+        &ports,
+        &mut supervision,
+        queues,
+        spare,
+        &stop,
+        &mut service,
+    );
+    service.stopping();
     let recording = recorder
         .join()
         .map_err(|_| "the recorder thread panicked".to_string())?;
@@ -249,6 +268,7 @@ fn supervise(
     queues: Queues,
     spare: IntervalSet,
     stop: &std::sync::atomic::AtomicBool,
+    service: &mut crate::common::Service,
 ) -> LoopOutcome {
     let lockstep = cell.timing.mode == LoopMode::Lockstep;
     let wait = Wait::for_process(cell, &cell.timing.supervisor);
@@ -331,6 +351,11 @@ fn supervise(
         // iceoryx2 connects lazily on the first samples: count from the tenth state on.
         if sup.states_received() > WARMUP_CYCLES {
             allocations.start();
+        }
+        let p = sup.progress();
+        service.progress.publish(p.cycles, p.misses, p.last_error);
+        if p.cycles > 0 {
+            service.ready();
         }
         if ended {
             break End::PlantEnded;

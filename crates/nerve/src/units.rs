@@ -141,7 +141,7 @@ struct ProcessSpec<'a> {
 /// The cell's processes. A drive simulator (`nerve-<cell>-drive-sim.service`) is one more
 /// entry here once a cell can have one.
 fn processes(cell: &CellConfig) -> Vec<ProcessSpec<'_>> {
-    vec![
+    let mut processes = vec![
         ProcessSpec {
             role: "supervisor",
             what: "bounds, verdicts, histograms and the recording",
@@ -157,7 +157,16 @@ fn processes(cell: &CellConfig) -> Vec<ProcessSpec<'_>> {
             what: "the clock master and hardware adapter",
             settings: &cell.timing.plant,
         },
-    ]
+    ];
+    if cell.drive_sim.enabled {
+        // The simulated drives stand in for hardware: they run at the plant's settings.
+        processes.push(ProcessSpec {
+            role: "drive-sim",
+            what: "the simulated CiA 402 drives on the cell's bus",
+            settings: &cell.timing.plant,
+        });
+    }
+    processes
 }
 
 /// How `systemd-run` carries a setting.

@@ -285,11 +285,13 @@ impl Supervision {
         &mut self.hists
     }
 
-    /// The whole run's timing, per histogram (allocates: after the loop).
+    /// The whole run's timing, per histogram that has values (allocates: after the loop).
     pub fn histogram_summary(
         &self,
     ) -> std::collections::BTreeMap<String, nerve_report::TimingSummary> {
-        self.hists.summary()
+        let mut timing = self.hists.summary();
+        timing.retain(|_, h| h.count > 0);
+        timing
     }
 
     pub fn progress(&self) -> Progress {
