@@ -141,6 +141,21 @@ unsafe extern "C" {
     fn libc_kill(pid: i32, sig: i32) -> i32;
 }
 
+/// Sends `signal` to `nerve <role>`, a child of `parent` (a `nerve run`).
+pub fn kill_child(parent: i32, role: &str, signal: i32) {
+    let children = std::fs::read_to_string(format!("/proc/{parent}/task/{parent}/children"))
+        .unwrap_or_default();
+    for pid in children.split_whitespace() {
+        let cmdline = std::fs::read_to_string(format!("/proc/{pid}/cmdline")).unwrap_or_default();
+        if cmdline.split('\0').nth(1) == Some(role) {
+            // SAFETY: kill(2) on a child of our own child.
+            unsafe { libc_kill(pid.parse().unwrap(), signal) };
+            return;
+        }
+    }
+    panic!("no {role} child of {parent}: {children:?}");
+}
+
 pub const SIGKILL: i32 = 9;
 pub const SIGTERM: i32 = 15;
 pub const SIGCONT: i32 = 18;

@@ -1,5 +1,6 @@
 //! End-to-end tests: the `nerve` executable run as a user runs it.
 
+mod drives;
 mod harness;
 mod ops;
 mod run;

@@ -8,8 +8,8 @@ use nerve_ipc::{StateSample, TorqueSample, VerdictSample, cdr};
 use nerve_report::recording::read_messages;
 
 use crate::harness::{
-    Proc, SIGCONT, SIGKILL, SIGSTOP, SIGTERM, Scratch, cell, config, json, namespace, nerve,
-    realtime_lock, text, wait_for_file,
+    Proc, SIGCONT, SIGKILL, SIGSTOP, SIGTERM, Scratch, cell, config, json, kill_child, namespace,
+    nerve, realtime_lock, text, wait_for_file,
 };
 
 /// Generous deadline handling, so a loaded CI machine (or this VM's 10-50 ms stalls) does
@@ -393,9 +393,7 @@ fn killing_the_plant_is_noticed_by_the_supervisor_and_the_controller() {
     );
     wait_for_file(&out.join("cell.toml"), Duration::from_secs(10));
     std::thread::sleep(Duration::from_millis(1500));
-    let plant = pid_of_child(run.pid(), "plant");
-    // SAFETY: kill(2) on the plant child of our own child.
-    unsafe { libc_kill(plant, SIGKILL) };
+    kill_child(run.pid(), "plant", SIGKILL);
     let done = run.wait(Duration::from_secs(20));
     let stdout = text(&done.stdout);
     assert_eq!(
@@ -419,24 +417,6 @@ fn killing_the_plant_is_noticed_by_the_supervisor_and_the_controller() {
             .contains("the plant is gone"),
         "{controller}"
     );
-}
-
-/// The pid of `nerve <role>`, a child of `parent`.
-fn pid_of_child(parent: i32, role: &str) -> i32 {
-    let children = std::fs::read_to_string(format!("/proc/{parent}/task/{parent}/children"))
-        .unwrap_or_default();
-    for pid in children.split_whitespace() {
-        let cmdline = std::fs::read_to_string(format!("/proc/{pid}/cmdline")).unwrap_or_default();
-        if cmdline.split('\0').nth(1) == Some(role) {
-            return pid.parse().unwrap();
-        }
-    }
-    panic!("no {role} child of {parent}: {children:?}");
-}
-
-unsafe extern "C" {
-    #[link_name = "kill"]
-    fn libc_kill(pid: i32, sig: i32) -> i32;
 }
 
 #[test]

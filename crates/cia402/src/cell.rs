@@ -108,10 +108,13 @@ pub fn master_params(cell: &CellConfig, cfg: &Cia402Config) -> MasterParams {
     p
 }
 
-/// The simulated drives of `[drive_sim]`, in joint order, with their faults.
-pub fn sim_drives(cell: &CellConfig, cfg: &Cia402Config) -> Vec<DriveConfig> {
+/// The simulated drives of `[drive_sim]`, in joint order, with their faults; the faults'
+/// times are counted from `run_start_ns` on the host's clock (the run's first SYNC: the
+/// drive simulator sets them again with [`SimDrive::set_faults`](crate::SimDrive::set_faults)
+/// once it has seen it).
+pub fn sim_drives(cell: &CellConfig, cfg: &Cia402Config, run_start_ns: u64) -> Vec<DriveConfig> {
     let f = &cell.drive_sim.faults;
-    let ns = |s: f64| (s * 1e9).round() as u64;
+    let ns = |s: f64| run_start_ns + (s * 1e9).round() as u64;
     drives_by_joint(cfg)
         .into_iter()
         .map(|d| {

@@ -414,6 +414,12 @@ impl SimDrive {
         self.config.node
     }
 
+    /// Replaces the drive's faults (their times are on the host's clock): a host that counts
+    /// fault times from the start of the run sets them once it knows when that was.
+    pub fn set_faults(&mut self, faults: DriveFaults) {
+        self.config.faults = faults;
+    }
+
     pub fn scaling(&self) -> &JointScaling {
         &self.scaling
     }

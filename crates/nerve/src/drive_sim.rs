@@ -9,6 +9,9 @@
 //! from s_k acts over [t_k+1, t_k+2], one period later than the simulator adapter applies it
 //! (its `actuation_delay_cycles` is ignored here: the drives make that delay themselves).
 //!
+//! The faults' times count from the first SYNC the drives see (the master's start, within
+//! milliseconds of the run's t = 0).
+//!
 //! When the SYNCs stop for longer than the drives' heartbeat consumer time (the master is
 //! gone), time goes on by the clock: the drives' own reaction (quick stop) brakes the arm
 //! to rest as it would on a real cell. On SIGINT/SIGTERM it writes drive-sim-status.json.
@@ -39,6 +42,9 @@ struct DriveSimStatus {
     drives: Vec<DriveReport>,
     /// Every joint at a standstill at the end.
     at_rest: bool,
+    /// Heap allocations of the drives' loop from the tenth SYNC to the end (must be 0; null
+    /// for a run shorter than that).
+    cycle_allocations: Option<u64>,
     final_q: Vec<f64>,
     final_dq: Vec<f64>,
 }
@@ -138,7 +144,8 @@ pub fn run(args: &CellArgs, out: Option<&Path>) -> Result<ExitCode, String> {
         )
     })?;
     let mut bus = AnyBus::open(&cell::bus_spec(cfg)).map_err(|e| e.to_string())?;
-    let drives = cell::sim_drives(&cell, cfg)
+    // Fault times count from the run's first SYNC; until it comes they lie far ahead.
+    let drives = cell::sim_drives(&cell, cfg, u64::MAX / 2)
         .into_iter()
         .map(|d| SimDrive::new(d).map_err(|e| format!("[plant.cia402] drive: {e}")))
         .collect::<Result<Vec<_>, _>>()?;
@@ -178,6 +185,7 @@ pub fn run(args: &CellArgs, out: Option<&Path>) -> Result<ExitCode, String> {
     );
     let mut service = crate::common::Service::start(|p| format!("{} SYNCs answered", p.cycles))?;
     let (mut syncs, mut by_clock) = (0u64, 0u64);
+    let mut allocations = crate::common::AllocationCounter::new();
     let mut last_sync_ns: Option<u64> = None;
     let mut next_clock_period: Option<u64> = None;
     while !stopped(&stop) {
@@ -188,8 +196,16 @@ pub fn run(args: &CellArgs, out: Option<&Path>) -> Result<ExitCode, String> {
                 // The period that ends at this SYNC (none before the first one).
                 if last_sync_ns.is_some() {
                     arm.advance();
+                } else {
+                    for (d, config) in arm.drives.iter_mut().zip(cell::sim_drives(&cell, cfg, now))
+                    {
+                        d.set_faults(config.faults);
+                    }
                 }
                 syncs += 1;
+                if syncs > crate::common::WARMUP_CYCLES {
+                    allocations.start();
+                }
                 service.progress.set_cycles(syncs);
                 service.ready();
                 last_sync_ns = Some(now);
@@ -217,6 +233,7 @@ pub fn run(args: &CellArgs, out: Option<&Path>) -> Result<ExitCode, String> {
             }
         }
     }
+    let cycle_allocations = allocations.count();
     service.stopping();
     let (q, dq) = arm.plant.state();
     let status = DriveSimStatus {
@@ -229,6 +246,7 @@ pub fn run(args: &CellArgs, out: Option<&Path>) -> Result<ExitCode, String> {
             .map(|(j, d)| report(j, &d.status(), started))
             .collect(),
         at_rest: dq.iter().all(|v| *v == 0.0),
+        cycle_allocations,
         final_q: q.iter().copied().collect(),
         final_dq: dq.iter().copied().collect(),
     };

@@ -1,0 +1,446 @@
+//! A cell on CiA 402 drives end to end: `nerve run` with `nerve drive-sim` as the drives on
+//! python-can's udp_multicast bus, each test on a port of its own, faults asserted by the
+//! reason and seq in summary.json and the drives' state in drive-sim-status.json.
+
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use crate::harness::{
+    Proc, SIGKILL, Scratch, json, kill_child, namespace, nerve, realtime_lock, text, wait_for_file,
+};
+
+/// A port no other test (or run of the suite) uses: the process id spread over a range,
+/// plus the test's own offset.
+fn port(offset: u16) -> u16 {
+    44_000 + (std::process::id() % 500) as u16 * 16 + offset
+}
+
+/// The paper cell on drives, on `port`, with `extra` TOML appended. The drives watch the
+/// master's heartbeat for 2 s: this VM stalls a vCPU now and then for hundreds of
+/// milliseconds, and only the test about that watch ([`watched_drive_cell`]) is to see it.
+fn drive_cell(scratch: &Scratch, name: &str, port: u16, extra: &str) -> PathBuf {
+    watched_drive_cell(scratch, name, port, 2000, extra)
+}
+
+fn watched_drive_cell(
+    scratch: &Scratch,
+    name: &str,
+    port: u16,
+    consumer_ms: u32,
+    extra: &str,
+) -> PathBuf {
+    crate::harness::cell(
+        scratch,
+        name,
+        "paper-two-link-cia402.toml",
+        &format!("[plant.cia402]\nport = {port}\ndrive_consumer_ms = {consumer_ms}\n{extra}"),
+    )
+}
+
+fn run(
+    scratch: &Scratch,
+    cell: &Path,
+    ns: &str,
+    extra: &[&str],
+) -> (std::process::Output, PathBuf) {
+    let out = scratch.path("run");
+    let mut args = vec![
+        "run",
+        cell.to_str().unwrap(),
+        "--namespace",
+        ns,
+        "--out",
+        out.to_str().unwrap(),
+        "--no-check",
+    ];
+    args.extend_from_slice(extra);
+    (nerve(&scratch.dir, &args), out)
+}
+
+/// Generous deadlines (this VM stalls a vCPU for tens of milliseconds now and then, once in
+/// a while for hundreds), so only the injected faults stop a run: the loop's budgets, and
+/// the drives' own watch on the master's heartbeat.
+const TOLERANT: &str = "[plant]\nmax_missed_cycles = 200\n[supervisor]\nheartbeat_timeout_ms = 1000.0\nplant_timeout_ms = 2000.0\n";
+
+#[test]
+fn lockstep_on_drives_matches_the_simulator_with_one_period_of_delay() {
+    let _one_at_a_time = realtime_lock();
+    let scratch = Scratch::new("drives-conformance");
+    let cell = drive_cell(&scratch, "drives", port(0), "");
+    let (out, dir) = run(
+        &scratch,
+        &cell,
+        &namespace("drives-conformance"),
+        &["--mode", "lockstep"],
+    );
+    assert_eq!(out.status.code(), Some(0), "{}", text(&out.stderr));
+    let sim_out = scratch.path("sim");
+    let sim = nerve(
+        &scratch.dir,
+        &[
+            "sim",
+            crate::harness::config("paper-two-link-delay.toml")
+                .to_str()
+                .unwrap(),
+            "--out",
+            sim_out.to_str().unwrap(),
+            "--no-plots",
+        ],
+    );
+    assert!(sim.status.success(), "{}", text(&sim.stderr));
+    let (drives, sim) = (
+        json(&dir.join("summary.json")),
+        json(&sim_out.join("summary.json")),
+    );
+    let f = |v: &serde_json::Value| v.as_f64().unwrap();
+    let rel = |a: f64, b: f64| (a - b).abs() / b.abs();
+    let (t, s) = (&drives["tracking"], &sim["tracking"]);
+    // The drives quantise torque to 0.3 / 0.2 N m (per mille of their rated torque) and the
+    // angle to 4.8e-7 rad: a bounded, zero-mean disturbance the loop's gains suppress. The
+    // start-up transient is where it shows: it may reach the 300 N m limit in one run and not
+    // in the other.
+    assert!(
+        rel(f(&t["rms"]), f(&s["rms"])) < 0.02,
+        "rms {} vs {}",
+        t["rms"],
+        s["rms"]
+    );
+    assert!(
+        rel(f(&t["rms_second_half"]), f(&s["rms_second_half"])) < 0.05,
+        "second half {} vs {}",
+        t["rms_second_half"],
+        s["rms_second_half"]
+    );
+    assert!(
+        f(&t["rms_second_half"]) < 1e-3,
+        "converges like the paper cell: {t}"
+    );
+    assert!(
+        (f(&t["settle_s"]) - f(&s["settle_s"])).abs() < 0.1,
+        "{t} vs {s}"
+    );
+    for j in 0..2 {
+        for key in ["max_nm", "min_nm"] {
+            let (a, b) = (f(&drives["torque"][key][j]), f(&sim["torque"][key][j]));
+            assert!((a - b).abs() < 5.0, "joint {} {key}: {a} vs {b}", j + 1);
+        }
+    }
+    assert_eq!(drives["deadline_misses"], 0);
+    assert!(
+        drives["timing"]["measure_latency"]["count"]
+            .as_u64()
+            .unwrap()
+            > 9000
+    );
+    // Every frame on the bus, in candump format.
+    let log = std::fs::read_to_string(dir.join("can.log")).unwrap();
+    assert!(
+        log.lines().count() > 60_000,
+        "{} lines",
+        log.lines().count()
+    );
+    assert!(log.lines().any(|l| l.ends_with(" 080#")), "SYNC frames");
+    let status = json(&dir.join("drive-sim-status.json"));
+    assert_eq!(
+        status["drives"][0]["state"], "switch on disabled",
+        "{status}"
+    );
+    for s in [
+        "plant-status.json",
+        "controller-status.json",
+        "supervisor-status.json",
+    ] {
+        assert_eq!(json(&dir.join(s))["cycle_allocations"], 0, "{s}");
+    }
+}
+
+#[test]
+fn killing_the_plant_leaves_the_drives_to_quick_stop_by_themselves() {
+    let _one_at_a_time = realtime_lock();
+    let scratch = Scratch::new("drives-kill-plant");
+    // Half a second: long enough for this VM's usual stalls, short enough to watch.
+    let cell = watched_drive_cell(
+        &scratch,
+        "kp",
+        port(1),
+        500,
+        &format!("[loop]\nduration_s = 20.0\n{TOLERANT}"),
+    );
+    let out = scratch.path("run");
+    let ns = namespace("drives-kill-plant");
+    let run = Proc::start(
+        &scratch.dir,
+        &[
+            "run",
+            cell.to_str().unwrap(),
+            "--namespace",
+            &ns,
+            "--out",
+            out.to_str().unwrap(),
+            "--no-check",
+        ],
+    );
+    wait_for_file(&out.join("progress.json"), Duration::from_secs(30));
+    std::thread::sleep(Duration::from_millis(1000));
+    kill_child(run.pid(), "plant", SIGKILL);
+    let done = run.wait(Duration::from_secs(30));
+    assert_eq!(done.status.code(), Some(2), "{}", text(&done.stderr));
+    assert_eq!(
+        json(&out.join("summary.json"))["safe_stop"]["reason"],
+        "plant_silent"
+    );
+    let status = json(&out.join("drive-sim-status.json"));
+    for d in status["drives"].as_array().unwrap() {
+        assert!(d["heartbeat_consumer_fired_s"].is_f64(), "{d}");
+        assert_eq!(d["state"], "quick stop active", "{d}");
+    }
+    assert_eq!(status["at_rest"], true, "{status}");
+    assert!(status["periods_after_master_lost"].as_u64().unwrap() > 0);
+}
+
+#[test]
+fn a_silent_drive_stops_the_arm_and_the_other_drive_is_quick_stopped() {
+    let _one_at_a_time = realtime_lock();
+    let scratch = Scratch::new("drives-silent");
+    let cell = drive_cell(
+        &scratch,
+        "silent",
+        port(2),
+        &format!(
+            "[loop]\nduration_s = 3.0\n{TOLERANT}[drive_sim.faults]\nsilent_joint = 2\nsilent_at_s = 1.0\n"
+        ),
+    );
+    let (out, dir) = run(&scratch, &cell, &namespace("drives-silent"), &[]);
+    assert_eq!(out.status.code(), Some(2), "{}", text(&out.stderr));
+    let plant = json(&dir.join("plant-status.json"));
+    let stop = &plant["safe_stop"];
+    assert_eq!(stop["reason"], "measurement_missing", "{plant}");
+    assert!(
+        stop["detail"].as_str().unwrap().contains("joint 2"),
+        "{stop}"
+    );
+    assert!(plant["health"]["incomplete_measurements"].as_u64().unwrap() >= 200);
+    let status = json(&dir.join("drive-sim-status.json"));
+    assert_eq!(status["drives"][1]["silent"], true, "{status}");
+    assert_quick_stopped_then_disabled(&dir, 1, &status);
+}
+
+/// The master sent drive `node` a quick stop (RPDO1 controlword 0x0002) and, at the end of
+/// the run, disabled it.
+fn assert_quick_stopped_then_disabled(dir: &Path, node: u8, status: &serde_json::Value) {
+    let log = std::fs::read_to_string(dir.join("can.log")).unwrap();
+    let rpdo = format!(" 2{node:02X}#0200");
+    assert!(
+        log.lines().any(|l| l.contains(&rpdo)),
+        "no quick stop to drive {node} in can.log"
+    );
+    assert_eq!(
+        status["drives"][node as usize - 1]["state"],
+        "switch on disabled",
+        "{status}"
+    );
+    assert_eq!(status["at_rest"], true, "{status}");
+}
+
+#[test]
+fn an_emergency_stops_the_arm_naming_the_drive_and_the_code() {
+    let _one_at_a_time = realtime_lock();
+    let scratch = Scratch::new("drives-emcy");
+    let cell = drive_cell(
+        &scratch,
+        "emcy",
+        port(3),
+        &format!(
+            "[loop]\nduration_s = 3.0\n{TOLERANT}[drive_sim.faults]\nemcy_joint = 1\nemcy_at_s = 1.0\nemcy_code = 0x2310\n"
+        ),
+    );
+    let (out, dir) = run(&scratch, &cell, &namespace("drives-emcy"), &[]);
+    assert_eq!(out.status.code(), Some(2), "{}", text(&out.stderr));
+    let stop = &json(&dir.join("plant-status.json"))["safe_stop"];
+    assert_eq!(stop["reason"], "plant_fault", "{stop}");
+    let detail = stop["detail"].as_str().unwrap();
+    assert!(
+        detail.contains("emergency") && detail.contains("joint 1") && detail.contains("0x2310"),
+        "{detail}"
+    );
+    assert_eq!(
+        json(&dir.join("summary.json"))["safe_stop"]["reason"],
+        "plant_fault"
+    );
+    let status = json(&dir.join("drive-sim-status.json"));
+    assert_eq!(status["drives"][0]["emergency"], 0x2310, "{status}");
+    assert_eq!(status["drives"][0]["state"], "fault", "{status}");
+    assert_quick_stopped_then_disabled(&dir, 2, &status);
+}
+
+/// Start failures: the plant exits 1 naming what the drive said, and no drive is enabled.
+fn start_fails(test: &str, offset: u16, fault: &str, words: &[&str]) {
+    let _one_at_a_time = realtime_lock();
+    let scratch = Scratch::new(test);
+    let cell = drive_cell(
+        &scratch,
+        test,
+        port(offset),
+        &format!("[loop]\nduration_s = 2.0\n{TOLERANT}[drive_sim.faults]\n{fault}\n"),
+    );
+    let (out, dir) = run(&scratch, &cell, &namespace(test), &[]);
+    let stderr = text(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    for w in words {
+        assert!(stderr.contains(w), "expected {w:?} in:\n{stderr}");
+    }
+    let status = json(&dir.join("drive-sim-status.json"));
+    for d in status["drives"].as_array().unwrap() {
+        assert_ne!(d["state"], "operation enabled", "{d}");
+    }
+}
+
+#[test]
+fn a_drive_that_rejects_cyclic_synchronous_torque_fails_the_start_naming_it() {
+    start_fails(
+        "drives-mode",
+        4,
+        "reject_mode_joint = 2",
+        &["drive 2", "0x6060:00", "0x06090030"],
+    );
+}
+
+#[test]
+fn a_device_that_is_not_a_cia402_drive_fails_the_start() {
+    start_fails(
+        "drives-not-402",
+        5,
+        "not_a_drive_joint = 1",
+        &["drive 1", "not a CiA 402 drive"],
+    );
+}
+
+#[test]
+fn killing_the_controller_of_a_drive_cell_quick_stops_the_drives() {
+    let _one_at_a_time = realtime_lock();
+    let scratch = Scratch::new("drives-kill-controller");
+    let cell = drive_cell(
+        &scratch,
+        "kc",
+        port(6),
+        &format!("[loop]\nduration_s = 20.0\n{TOLERANT}"),
+    );
+    let out = scratch.path("run");
+    let ns = namespace("drives-kill-controller");
+    let run = Proc::start(
+        &scratch.dir,
+        &[
+            "run",
+            cell.to_str().unwrap(),
+            "--namespace",
+            &ns,
+            "--out",
+            out.to_str().unwrap(),
+            "--no-check",
+        ],
+    );
+    wait_for_file(&out.join("progress.json"), Duration::from_secs(30));
+    std::thread::sleep(Duration::from_millis(1000));
+    kill_child(run.pid(), "controller", SIGKILL);
+    let done = run.wait(Duration::from_secs(30));
+    assert_eq!(done.status.code(), Some(2), "{}", text(&done.stderr));
+    let plant = json(&out.join("plant-status.json"));
+    assert_eq!(plant["safe_stop"]["reason"], "deadline_miss", "{plant}");
+    assert_eq!(plant["at_rest"], true, "{plant}");
+    let status = json(&out.join("drive-sim-status.json"));
+    for node in [1, 2] {
+        assert_quick_stopped_then_disabled(&out, node, &status);
+    }
+}
+
+#[test]
+fn a_cell_over_the_bus_load_is_refused_with_the_numbers() {
+    let scratch = Scratch::new("drives-load");
+    // 2 kHz on two axes: 141 % of a megabit.
+    let cell = drive_cell(&scratch, "fast", port(7), "[loop]\nrate_hz = 2000.0\n");
+    let out = nerve(
+        &scratch.dir,
+        &[
+            "plant",
+            cell.to_str().unwrap(),
+            "--namespace",
+            &namespace("drives-load"),
+        ],
+    );
+    let stderr = text(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    assert!(
+        stderr.contains("plant.cia402.bitrate: CAN bus load too high")
+            && stderr.contains("141.0 % of 1000000 bit/s"),
+        "{stderr}"
+    );
+}
+
+#[test]
+fn a_torque_limit_beyond_what_per_mille_carries_is_refused() {
+    let scratch = Scratch::new("drives-limit");
+    // 300 N m on a 3 mN m motor with gear 100: 1 000 000 per mille.
+    let cell = drive_cell(
+        &scratch,
+        "weak",
+        port(8),
+        "[[plant.cia402.drive]]\njoint = 1\nnode = 1\ngear_ratio = 100.0\nincrements_per_rev = 131072\nrated_torque_mnm = 3\n[[plant.cia402.drive]]\njoint = 2\nnode = 2\ngear_ratio = 100.0\nincrements_per_rev = 131072\nrated_torque_mnm = 2000\n",
+    );
+    let out = nerve(
+        &scratch.dir,
+        &[
+            "plant",
+            cell.to_str().unwrap(),
+            "--namespace",
+            &namespace("drives-limit"),
+        ],
+    );
+    let stderr = text(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    assert!(
+        stderr.contains("plant.cia402.drive[0].rated_torque_mnm")
+            && stderr.contains("i16 per mille"),
+        "{stderr}"
+    );
+}
+
+#[test]
+fn socketcan_on_a_kernel_without_af_can_fails_naming_the_interface() {
+    let scratch = Scratch::new("drives-socketcan");
+    let base = crate::harness::config("paper-two-link-cia402.toml");
+    let text_of = std::fs::read_to_string(&base).unwrap();
+    let cell = scratch.path("can0.toml");
+    std::fs::write(
+        &cell,
+        text_of
+            .replace(
+                "extends = \"paper-two-link.toml\"",
+                &format!(
+                    "extends = \"{}\"",
+                    crate::harness::config("paper-two-link.toml").display()
+                ),
+            )
+            .replace(
+                "bus = \"udp_multicast\"",
+                "bus = \"socketcan\"\ninterface = \"can0\"",
+            )
+            .replace("port = 43113", "")
+            .replace("enabled = true", "enabled = false"),
+    )
+    .unwrap();
+    let out = nerve(
+        &scratch.dir,
+        &[
+            "plant",
+            cell.to_str().unwrap(),
+            "--namespace",
+            &namespace("drives-socketcan"),
+        ],
+    );
+    let stderr = text(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    assert!(
+        stderr.contains("can0") && stderr.contains("AF_CAN is unavailable"),
+        "{stderr}"
+    );
+}
