@@ -132,6 +132,68 @@ fn first_rbf_tick_is_pure_feedback_and_the_networks_then_learn() {
     );
 }
 
+/// The paper cell's G-network basis at s: exp(-|s - c_i|^2 / b^2) with centres c_i spread
+/// over [0.25, 1.75] on every coordinate, b = 10 (the config's values, by hand).
+fn paper_xi_norm_sq(s: [f64; 2]) -> f64 {
+    (0..7)
+        .map(|i| {
+            let c = 0.25 + 1.5 * i as f64 / 6.0;
+            let d2 = (s[0] - c).powi(2) + (s[1] - c).powi(2);
+            (-d2 / 100.0).exp().powi(2)
+        })
+        .sum()
+}
+
+#[test]
+fn one_adaptation_step_by_hand_fixes_every_index_of_every_law() {
+    // From zero weights, one Euler step gives theta_kj = dt Gamma xi ddxr_j r_k,
+    // alpha_kj = dt Q zeta dxr_j r_k and beta_k = dt N xi r_k. Evaluated again at the same
+    // state: M_hat_kj = dt Gamma |xi|^2 ddxr_j r_k, not symmetric, so a swapped j and k (or a
+    // law driven by another signal) gives another matrix.
+    let cell = paper_cell(|t| t);
+    let mut rbf = Controller::from_config(&cell);
+    let q = DVector::from_vec(cell.robot.q0.clone());
+    let (dq, mut tau) = (DVector::zeros(2), DVector::zeros(2));
+    rbf.step(0.0, &q, &dq, &mut tau);
+    rbf.step(0.0, &q, &dq, &mut tau);
+    let tm = rbf.telemetry();
+    let pi = std::f64::consts::PI;
+    // At t = 0: e = (0.1, 0), de = (0, 0.2 pi), ddpd = (-0.1 (2 pi)^2, 0).
+    let r = [1.5, 0.2 * pi];
+    let ddxr = [-0.1 * 4.0 * pi * pi, 15.0 * 0.2 * pi];
+    let dxr = [1.5, 0.2 * pi];
+    let xi2 = paper_xi_norm_sq([1.0, 1.0]); // s = x = (1, 1) at q0
+    let dt = 1e-3;
+    for (k, &rk) in r.iter().enumerate() {
+        for (j, &ddxr_j) in ddxr.iter().enumerate() {
+            let m = dt * 2.0 * xi2 * ddxr_j * rk;
+            assert!(
+                (tm.m_hat[(k, j)] - m).abs() < 1e-12 * m.abs().max(1.0),
+                "M_hat[{k},{j}] = {} by hand {m}",
+                tm.m_hat[(k, j)]
+            );
+        }
+        let g = dt * 5.0 * xi2 * rk;
+        assert!(
+            (tm.g_hat[k] - g).abs() < 1e-12,
+            "G_hat[{k}] = {} by hand {g}",
+            tm.g_hat[k]
+        );
+    }
+    // C_hat_kj is proportional to dxr_j r_k (its basis zeta over z = [x; dx] is shared).
+    let ratio = |a: f64, b: f64| a / b;
+    assert!(
+        (ratio(tm.c_hat[(0, 1)], tm.c_hat[(0, 0)]) - dxr[1] / dxr[0]).abs() < 1e-9
+            && (ratio(tm.c_hat[(1, 0)], tm.c_hat[(0, 0)]) - r[1] / r[0]).abs() < 1e-9,
+        "{}",
+        tm.c_hat
+    );
+    assert!(
+        (tm.m_hat[(0, 1)] - tm.m_hat[(1, 0)]).abs() > 1e-6,
+        "not symmetric"
+    );
+}
+
 #[test]
 fn leakage_and_projection_bound_the_weights() {
     let run = |edit: &dyn Fn(String) -> String| {
@@ -158,12 +220,37 @@ fn leakage_and_projection_bound_the_weights() {
 
 #[test]
 fn joint_network_inputs_as_the_paper_writes_them() {
-    let cell = paper_cell(|t| t.replace("inputs = \"task\"", "inputs = \"joint\""));
-    let mut c = Controller::from_config(&cell);
-    let q = DVector::from_vec(cell.robot.q0.clone());
-    let (dq, mut tau) = (DVector::zeros(2), DVector::zeros(2));
-    for k in 0..10 {
-        c.step(k as f64 * 1e-3, &q, &dq, &mut tau);
+    // With inputs = "joint" the bases are over s = q = (0, pi/2), not x = (1, 1): one
+    // adaptation step then gives G_hat_k = dt N |xi(q)|^2 r_k, which the task inputs do not.
+    let g_hat_after_one_step = |inputs: &str| {
+        let cell =
+            paper_cell(|t| t.replace("inputs = \"task\"", &format!("inputs = \"{inputs}\"")));
+        let mut c = Controller::from_config(&cell);
+        let q = DVector::from_vec(cell.robot.q0.clone());
+        let (dq, mut tau) = (DVector::zeros(2), DVector::zeros(2));
+        c.step(0.0, &q, &dq, &mut tau);
+        c.step(0.0, &q, &dq, &mut tau);
+        c.telemetry().g_hat.clone()
+    };
+    let r = [1.5, 0.2 * std::f64::consts::PI];
+    let by_hand = |s: [f64; 2]| [0, 1].map(|k| 1e-3 * 5.0 * paper_xi_norm_sq(s) * r[k]);
+    let (joint, task) = (g_hat_after_one_step("joint"), g_hat_after_one_step("task"));
+    let (q_basis, x_basis) = (
+        by_hand([0.0, std::f64::consts::FRAC_PI_2]),
+        by_hand([1.0, 1.0]),
+    );
+    for k in 0..2 {
+        assert!(
+            (joint[k] - q_basis[k]).abs() < 1e-12,
+            "joint inputs: {joint} vs {q_basis:?}"
+        );
+        assert!(
+            (task[k] - x_basis[k]).abs() < 1e-12,
+            "task inputs: {task} vs {x_basis:?}"
+        );
     }
-    assert!(tau.iter().all(|v| v.is_finite()) && c.telemetry().m_hat.amax() > 0.0);
+    assert!(
+        (joint[0] - task[0]).abs() > 1e-9,
+        "the inputs make no difference"
+    );
 }

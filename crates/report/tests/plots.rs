@@ -156,19 +156,32 @@ fn joint_space_figures() {
 }
 
 #[test]
-fn long_trace_is_drawn_quickly() {
-    // 10 s at 1 kHz; every line is reduced to a few thousand points before drawing.
-    let out = out_dir("long");
-    let trace = synthetic(2, 2, 10_001, 0.001);
-    let start = Instant::now();
-    let paths = write_plots(&trace, "task", "10 s at 1 kHz", &out.0).unwrap();
-    eprintln!(
-        "write_plots on {} rows: {:?}",
-        trace.rows(),
-        start.elapsed()
+fn a_long_trace_is_reduced_before_it_is_drawn() {
+    // Every line is reduced to a few thousand points before drawing, so the work hardly grows
+    // with the run. Not an absolute time (this machine's timing is not to be trusted) but a
+    // ratio: ten times the rows must not take anywhere near ten times as long, in the better
+    // of two attempts each (drawing every point, it takes over ten times as long).
+    let best = |rows: usize| {
+        (0..2)
+            .map(|_| {
+                let out = out_dir("long");
+                let trace = synthetic(2, 2, rows, 0.001);
+                let start = Instant::now();
+                let paths = write_plots(&trace, "task", "long", &out.0).unwrap();
+                let took = start.elapsed();
+                check_figures(&paths, &out.0);
+                finish(out);
+                took
+            })
+            .min()
+            .unwrap()
+    };
+    let (short, long) = (best(20_000), best(200_000));
+    eprintln!("write_plots: 20 000 rows {short:?}, 200 000 rows {long:?}");
+    assert!(
+        long < short * 4,
+        "drawing grows with the rows: {short:?} for 20 000, {long:?} for 200 000"
     );
-    check_figures(&paths, &out.0);
-    finish(out);
 }
 
 #[test]
