@@ -4,7 +4,7 @@
 use std::path::Path;
 use std::time::Duration;
 
-use nerve_ipc::{StateSample, TorqueSample, VerdictSample, cdr};
+use nerve_ipc::{StateSample, TelemetrySample, TorqueSample, VerdictSample, cdr};
 use nerve_report::recording::read_messages;
 
 use crate::harness::{
@@ -25,6 +25,7 @@ fn seqs(recording: &Path, topic: &str) -> Vec<u64> {
             "/state" => cdr::decode::<StateSample>(&m.data).unwrap().seq,
             "/torque" => cdr::decode::<TorqueSample>(&m.data).unwrap().seq,
             "/verdict" => cdr::decode::<VerdictSample>(&m.data).unwrap().seq,
+            "/telemetry" => cdr::decode::<TelemetrySample>(&m.data).unwrap().seq,
             other => panic!("no decoder for {other}"),
         })
         .collect()
@@ -97,11 +98,14 @@ fn offline_and_lockstep(
 fn lockstep_reproduces_the_offline_simulation_exactly() {
     let _one_at_a_time = realtime_lock();
     let scratch = Scratch::new("lockstep");
-    let (offline, lockstep) = offline_and_lockstep(
+    // Every tick's estimates recorded, so the model error is over the same ticks as offline.
+    let cell = cell(
         &scratch,
-        &config("paper-two-link.toml"),
-        &namespace("lockstep"),
+        "every-tick",
+        "paper-two-link.toml",
+        "[supervisor]\nrecord_telemetry_every = 1\n",
     );
+    let (offline, lockstep) = offline_and_lockstep(&scratch, &cell, &namespace("lockstep"));
     assert_eq!(lockstep["mode"], "lockstep");
     assert_eq!(
         lockstep["tracking"], offline["tracking"],
@@ -140,6 +144,18 @@ fn lockstep_equals_offline_with_an_active_torque_limit_and_an_actuation_delay() 
     );
     assert_eq!(lockstep["tracking"], offline["tracking"]);
     assert_eq!(lockstep["torque"], offline["torque"]);
+    // The default recording keeps every 10th tick's estimates: the model error over those
+    // ticks is close to, not equal to, the one over all of them.
+    for key in ["m_rms", "c_rms", "g_rms", "m_true_rms"] {
+        let (all, tenth) = (
+            offline["model_error"][key].as_f64().unwrap(),
+            lockstep["model_error"][key].as_f64().unwrap(),
+        );
+        assert!(
+            (tenth - all).abs() <= 0.05 * all && tenth != all,
+            "{key}: every 10th tick {tenth}, all ticks {all}"
+        );
+    }
 }
 
 #[test]
@@ -225,7 +241,16 @@ fn a_realtime_run_loses_no_sample_ends_normally_and_never_allocates_in_its_cycle
     // Every state from 0 to the final one, in order, in the recording.
     let states = seqs(&out.join("recording.mcap"), "/state");
     assert_eq!(states, (0..=3000).collect::<Vec<_>>());
-    assert!(seqs(&out.join("recording.mcap"), "/verdict").len() >= 2990);
+    // Estimates once in every 10 ticks (the default; the first the controller published in
+    // each block of 10, as it skips the ticks it misses), verdicts when they change: one
+    // "ok" here.
+    let telemetry = seqs(&out.join("recording.mcap"), "/telemetry");
+    let blocks: Vec<u64> = telemetry.iter().map(|s| s / 10).collect();
+    assert!(
+        blocks.windows(2).all(|w| w[0] < w[1]) && (200..=300).contains(&blocks.len()),
+        "{telemetry:?}"
+    );
+    assert_eq!(seqs(&out.join("recording.mcap"), "/verdict").len(), 1);
     // The same time series and plots as `nerve sim`, rebuilt from the recording, and the
     // latency percentile plot.
     let csv = std::fs::read_to_string(out.join("timeseries.csv")).unwrap();

@@ -173,6 +173,11 @@ impl CellConfig {
         }
     }
 
+    /// What an offline run needs beyond a valid cell: a length.
+    pub fn offline_problems(&self) -> Vec<Problem> {
+        validate::offline(self)
+    }
+
     /// What the real-time plant needs beyond a valid cell (`nerve run`, `nerve plant`): a
     /// torque limit on every joint, since the plant is the last line that clamps.
     pub fn realtime_plant_problems(&self) -> Vec<Problem> {

@@ -623,8 +623,10 @@ fn default_poll_us() -> f64 {
 pub struct LoopConfig {
     /// Control rate, Hz.
     pub rate_hz: f64,
-    /// Run length, s.
-    pub duration_s: f64,
+    /// Run length, s; absent or `"until_stopped"`: the run goes on until it is stopped
+    /// (SIGTERM, `systemctl stop`). Offline runs need a length.
+    #[serde(default, deserialize_with = "duration_or_until_stopped")]
+    pub duration_s: Option<f64>,
     #[serde(default)]
     pub mode: LoopMode,
     /// mlockall(MCL_CURRENT | MCL_FUTURE) in every process.
@@ -687,9 +689,34 @@ impl LoopConfig {
         1.0 / self.rate_hz
     }
 
-    /// Ticks in a run: t_k = k T for k in 0..cycles.
-    pub fn cycles(&self) -> u64 {
-        (self.duration_s * self.rate_hz).round() as u64
+    /// Ticks in a run: t_k = k T for k in 0..cycles; `None` for a run until stopped.
+    pub fn cycles(&self) -> Option<u64> {
+        self.duration_s.map(|d| (d * self.rate_hz).round() as u64)
+    }
+
+    /// The time the second half of a run starts, s: where the second-half metrics begin
+    /// (never, for a run until stopped).
+    pub fn second_half_s(&self) -> f64 {
+        self.duration_s.map_or(f64::INFINITY, |d| 0.5 * d)
+    }
+}
+
+/// `duration_s = 10.0`, or `duration_s = "until_stopped"` (the same as leaving it out).
+fn duration_or_until_stopped<'de, D: serde::Deserializer<'de>>(
+    de: D,
+) -> Result<Option<f64>, D::Error> {
+    #[derive(Deserialize)]
+    #[serde(untagged)]
+    enum Length {
+        Seconds(f64),
+        Words(String),
+    }
+    match Length::deserialize(de)? {
+        Length::Seconds(s) => Ok(Some(s)),
+        Length::Words(w) if w == "until_stopped" => Ok(None),
+        Length::Words(w) => Err(serde::de::Error::custom(format!(
+            "expected a number of seconds or \"until_stopped\", got {w:?}"
+        ))),
     }
 }
 
@@ -756,6 +783,19 @@ pub struct SupervisorConfig {
     /// Samples kept for the flight recorder, s.
     #[serde(default = "default_flight_recorder")]
     pub flight_recorder_s: f64,
+    /// The recording keeps every state and torque, and one telemetry sample (the
+    /// controller's estimates, for the plots) in every block of n ticks: the first the
+    /// controller published in it (1: every one).
+    #[serde(default = "default_telemetry_every")]
+    pub record_telemetry_every: u32,
+    /// A new recording segment (and interval logs) every this much run time, s; the one
+    /// being written is recording.mcap, the finished ones recording-NNNN.mcap.
+    #[serde(default = "default_rotate")]
+    pub recording_rotate_s: f64,
+    /// Finished segments kept; older ones are deleted, so a service's run directory stays
+    /// bounded (about keep + 1 segments).
+    #[serde(default = "default_keep")]
+    pub recording_keep: u32,
 }
 
 impl Default for SupervisorConfig {
@@ -771,6 +811,9 @@ impl Default for SupervisorConfig {
             plant_timeout_ms: default_plant_timeout(),
             histogram_interval_s: default_histogram_interval(),
             flight_recorder_s: default_flight_recorder(),
+            record_telemetry_every: default_telemetry_every(),
+            recording_rotate_s: default_rotate(),
+            recording_keep: default_keep(),
         }
     }
 }
@@ -793,6 +836,15 @@ fn default_histogram_interval() -> f64 {
 }
 fn default_flight_recorder() -> f64 {
     2.0
+}
+fn default_telemetry_every() -> u32 {
+    10
+}
+fn default_rotate() -> f64 {
+    600.0
+}
+fn default_keep() -> u32 {
+    6
 }
 
 #[derive(Debug, Clone, PartialEq, Default, Deserialize)]

@@ -30,13 +30,10 @@ pub(crate) fn validate(cell: &CellConfig) -> Vec<Problem> {
     trajectory(&mut c, cell);
     let l = &cell.timing;
     let rate_ok = c.in_range("loop.rate_hz", l.rate_hz, MIN_RATE_HZ, MAX_RATE_HZ);
-    if c.in_range(
-        "loop.duration_s",
-        l.duration_s,
-        f64::MIN_POSITIVE,
-        MAX_DURATION_S,
-    ) && rate_ok
-        && l.cycles() == 0
+    if let Some(d) = l.duration_s
+        && c.in_range("loop.duration_s", d, f64::MIN_POSITIVE, MAX_DURATION_S)
+        && rate_ok
+        && l.cycles() == Some(0)
     {
         c.fail(
             "loop.duration_s",
@@ -910,4 +907,16 @@ fn cia402(c: &mut Checker, cell: &CellConfig, n: usize) {
         0.0,
         1.0,
     );
+}
+
+/// An offline run (`nerve sim`, `compare`, `sweep`) simulates a given length.
+pub(crate) fn offline(cell: &CellConfig) -> Vec<Problem> {
+    let mut c = Checker::default();
+    if cell.timing.duration_s.is_none() {
+        c.fail(
+            "loop.duration_s",
+            "missing: an offline run needs a length (a run until stopped is for the real-time service)",
+        );
+    }
+    c.problems
 }

@@ -438,7 +438,7 @@ fn every_shipped_cell_has_a_torque_limit() {
 #[test]
 fn overrides_are_validated_like_the_file() {
     let mut cell = CellConfig::parse(PAPER, "t").unwrap();
-    cell.timing.duration_s = 1e12;
+    cell.timing.duration_s = Some(1e12);
     cell.ipc.namespace = Some("no spaces".into());
     let problems = cell.revalidate().unwrap_err();
     let keys: Vec<&str> = problems.iter().map(|p| p.key.as_str()).collect();
@@ -636,5 +636,32 @@ fn bad_overrides_are_problems_of_the_file() {
     assert!(
         problem("controller.rbf.nodes", toml::Value::String("many".into()))
             .contains("controller.rbf.nodes: invalid type: string \"many\"")
+    );
+}
+
+#[test]
+fn a_run_without_a_length_runs_until_stopped_and_only_offline_runs_need_one() {
+    for text in [
+        edited("duration_s = 10.0", "duration_s = \"until_stopped\""),
+        edited("duration_s = 10.0", ""),
+    ] {
+        let cell = CellConfig::parse(&text, "t").unwrap_or_else(|p| panic!("{p:#?}"));
+        assert_eq!(cell.timing.duration_s, None);
+        assert_eq!(cell.timing.cycles(), None);
+        assert_eq!(cell.timing.second_half_s(), f64::INFINITY);
+        let offline = cell.offline_problems();
+        assert_eq!(offline.len(), 1);
+        assert_eq!(offline[0].key, "loop.duration_s");
+    }
+    assert_problem(
+        &edited("duration_s = 10.0", "duration_s = \"forever\""),
+        "loop.duration_s",
+        "\"until_stopped\"",
+    );
+    assert!(
+        CellConfig::parse(PAPER, "t")
+            .unwrap()
+            .offline_problems()
+            .is_empty()
     );
 }

@@ -33,7 +33,7 @@ fn replayed_runs(c: &mut Criterion) {
         let mut controller = Controller::from_config(&cell);
         let mut tau = DVector::zeros(cell.joints());
         let period = cell.timing.period_s();
-        let states: Vec<_> = (0..cell.timing.cycles())
+        let states: Vec<_> = (0..cell.timing.cycles().expect("a shipped cell has a length"))
             .map(|k| {
                 let state = (arm.q.clone(), arm.dq.clone());
                 controller.step(k as f64 * period, &arm.q, &arm.dq, &mut tau);

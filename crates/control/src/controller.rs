@@ -51,6 +51,9 @@ impl Robust {
     }
 }
 
+/// How much of a run until stopped auto placement looks at, s.
+const COVERAGE_HORIZON_S: f64 = 60.0;
+
 /// What the last step computed, for recording and supervision.
 #[derive(Debug, Clone)]
 pub struct Telemetry {
@@ -168,9 +171,14 @@ impl Controller {
                 let layout = match rbf.placement {
                     Placement::Fixed => Layout::fixed(rbf, s_dim),
                     // Validation allows auto only where the inputs are the reference's space.
+                    // A run until stopped: the reference over its first minute (the shipped
+                    // trajectories are periodic or end well before).
                     Placement::Auto => Layout::auto(
                         rbf,
-                        &reference.coverage(cell.timing.duration_s, cell.timing.period_s()),
+                        &reference.coverage(
+                            cell.timing.duration_s.unwrap_or(COVERAGE_HORIZON_S),
+                            cell.timing.period_s(),
+                        ),
                     ),
                 };
                 Some(RbfNetworks::new(rbf, dim, layout))

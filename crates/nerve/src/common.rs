@@ -47,7 +47,7 @@ impl CellArgs {
             cell.timing.mode = mode;
         }
         if let Some(d) = self.duration {
-            cell.timing.duration_s = d;
+            cell.timing.duration_s = Some(d);
         }
         // The overrides get the file's own checks (ranges, the namespace's characters).
         cell.revalidate().map_err(|problems| {

@@ -95,7 +95,7 @@ pub fn request(cell: &CellConfig) -> Request {
         rate_hz: cell.timing.rate_hz,
         deadline_fraction: cell.plant.deadline_fraction,
         max_missed_cycles: cell.plant.max_missed_cycles,
-        duration_s: Some(cell.timing.duration_s),
+        duration_s: cell.timing.duration_s,
         // The plant first: it runs the clock, and the measurement takes its settings.
         processes: vec![
             process("plant", &cell.timing.plant),

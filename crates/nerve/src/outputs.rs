@@ -12,8 +12,15 @@ use nerve_report::recording::{RecordedMessage, read_messages};
 use nerve_report::{Trace, plots};
 use nerve_sim::{PayloadSchedule, Tick, TickRecorder};
 
-/// Longest run (ticks) whose trace is rebuilt in memory: 10 minutes at 1 kHz.
+/// The most ticks rebuilt into the trace: the last 10 minutes at 1 kHz of the recording's
+/// current segment (`supervisor.recording_rotate_s` keeps a segment about that long).
 const MAX_ROWS: usize = 600_000;
+
+/// The rebuilt trace and which of its rows carry recorded estimates.
+pub struct RebuiltTrace {
+    pub trace: Trace,
+    pub estimated: Vec<bool>,
+}
 
 /// The recording's samples of one topic, typed.
 fn samples<T: Fields>(messages: &[RecordedMessage]) -> Result<Vec<T>, String> {
@@ -24,16 +31,13 @@ fn samples<T: Fields>(messages: &[RecordedMessage]) -> Result<Vec<T>, String> {
         .collect()
 }
 
-/// Writes timeseries.csv and the PNG plots of the run in `dir` from its recording.mcap, and
-/// returns the trace they were made from.
-pub fn write_trace_outputs(cell: &CellConfig, dir: &Path) -> Result<Trace, String> {
+/// Writes timeseries.csv and the PNG plots of the run in `dir` from its recording.mcap (the
+/// current segment; its last [`MAX_ROWS`] ticks), and returns the trace they were made from.
+pub fn write_trace_outputs(cell: &CellConfig, dir: &Path) -> Result<RebuiltTrace, String> {
     let messages = read_messages(&dir.join("recording.mcap")).map_err(|e| e.to_string())?;
-    let states: Vec<StateSample> = samples(&messages)?;
+    let mut states: Vec<StateSample> = samples(&messages)?;
     if states.len() > MAX_ROWS {
-        return Err(format!(
-            "{} ticks: too long to plot (limit {MAX_ROWS}); recording.mcap has them all",
-            states.len()
-        ));
+        states.drain(..states.len() - MAX_ROWS);
     }
     let telemetry: HashMap<u64, TelemetrySample> = samples::<TelemetrySample>(&messages)?
         .into_iter()
@@ -45,6 +49,7 @@ pub fn write_trace_outputs(cell: &CellConfig, dir: &Path) -> Result<Trace, Strin
     let mut payloads = PayloadSchedule::from_config(cell);
     let mut recorder = TickRecorder::new(cell);
     let mut trace = Trace::with_capacity(n, dim, states.len());
+    let mut estimated = Vec::with_capacity(states.len());
     let mut tm = Telemetry::new(dim);
     let (mut q, mut dq, mut tau) = (DVector::zeros(n), DVector::zeros(n), DVector::zeros(n));
     // Tick k's torque is the one the plant reports having applied, in state k + 1.
@@ -58,6 +63,7 @@ pub fn write_trace_outputs(cell: &CellConfig, dir: &Path) -> Result<Trace, Strin
         q.as_mut_slice().copy_from_slice(&state.q[..n]);
         dq.as_mut_slice().copy_from_slice(&state.dq[..n]);
         tau.as_mut_slice().copy_from_slice(&next.tau_applied[..n]);
+        estimated.push(telemetry.contains_key(&state.seq));
         if let Some(tel) = telemetry.get(&state.seq) {
             for i in 0..dim {
                 for j in 0..dim {
@@ -89,5 +95,5 @@ pub fn write_trace_outputs(cell: &CellConfig, dir: &Path) -> Result<Trace, Strin
         plots::write_plots(&trace, cell.controller.space.name(), &cell.name, dir)
             .map_err(|e| e.to_string())?;
     }
-    Ok(trace)
+    Ok(RebuiltTrace { trace, estimated })
 }

@@ -205,7 +205,7 @@ fn cycle_loop(
             let wake = clock.wait();
             (wake.scheduled_ns, wake.woke_ns)
         };
-        let end = k >= cycles || stopped(stop) || policy.run_over(k);
+        let end = cycles.is_some_and(|c| k >= c) || stopped(stop) || policy.run_over(k);
         if !policy.adapter_failed() {
             match adapter.measure(policy.measure_deadline(scheduled_ns, now_ns())) {
                 Ok(m) => policy.measured(k, m),

@@ -20,7 +20,7 @@ pub fn print_summary(s: &Summary, dir: &Path, wall: Option<Duration>) {
         s.mode,
         s.cycles,
         s.rate_hz,
-        s.duration_s,
+        s.cycles as f64 / s.rate_hz,
         wall.map(|w| format!(", {:.1} ms wall", w.as_secs_f64() * 1e3))
             .unwrap_or_default()
     );

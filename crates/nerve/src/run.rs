@@ -90,12 +90,10 @@ pub fn run(args: &CellArgs, out: Option<&Path>, no_check: bool) -> Result<ExitCo
     let console = Console::new(&cell);
     let spawn = |name: &'static str, with_out: bool| -> Result<Guarded, String> {
         let mut cmd = Command::new(&exe);
-        cmd.arg(name)
-            .arg(&args.cell)
-            .arg("--namespace")
-            .arg(&ns)
-            .arg("--duration")
-            .arg(cell.timing.duration_s.to_string());
+        cmd.arg(name).arg(&args.cell).arg("--namespace").arg(&ns);
+        if let Some(d) = cell.timing.duration_s {
+            cmd.arg("--duration").arg(d.to_string());
+        }
         cmd.arg("--mode").arg(cell.timing.mode.name());
         if with_out {
             cmd.arg("--out").arg(&dir);
@@ -123,10 +121,12 @@ pub fn run(args: &CellArgs, out: Option<&Path>, no_check: bool) -> Result<ExitCo
         })
     };
     console.line(&format!(
-        "nerve run: {} ({}, {} s at {} Hz), namespace {ns}, run directory {}",
+        "nerve run: {} ({}, {} at {} Hz), namespace {ns}, run directory {}",
         cell.name,
         cell.timing.mode,
-        cell.timing.duration_s,
+        cell.timing
+            .duration_s
+            .map_or("until stopped".to_owned(), |d| format!("{d} s")),
         cell.timing.rate_hz,
         dir.display()
     ));
@@ -321,7 +321,7 @@ fn print_run_summary(s: &Summary, dir: &Path) {
 struct Console {
     bar: Option<ProgressBar>,
     /// Run length (s), for the status line; `None` when it runs until stopped.
-    total_s: f64,
+    total_s: Option<f64>,
     unit: &'static str,
     bound: Option<f64>,
     readers: Arc<std::sync::Mutex<Vec<std::thread::JoinHandle<()>>>>,
@@ -395,9 +395,10 @@ impl Console {
             return;
         };
         let text = format!(
-            "{:6.1} / {} s  {} cycles  {} misses  {} overruns  |e| {:.3e} {u} (worst {:.3e}{}){}",
+            "{:6.1} / {}  {} cycles  {} misses  {} overruns  |e| {:.3e} {u} (worst {:.3e}{}){}",
             p.t_s,
-            self.total_s,
+            self.total_s
+                .map_or("until stopped".to_owned(), |t| format!("{t} s")),
             p.cycles,
             p.deadline_misses,
             p.overruns,

@@ -16,9 +16,9 @@ pub fn run(
     out: Option<&Path>,
     with_plots: bool,
 ) -> Result<ExitCode, Box<dyn Error>> {
-    let cell = CellConfig::load(cell_path)?;
+    let cell = load_offline(cell_path)?;
     let started = Instant::now();
-    let cycles = cell.timing.cycles();
+    let cycles = cell.timing.cycles().expect("checked by load_offline");
     // Progress roughly every 10 % on runs long enough to wait for.
     let show_progress = cycles >= 200_000;
     let run = run_offline(
@@ -63,6 +63,17 @@ pub fn run(
     }
 }
 
+/// A cell for an offline run: valid, and with a length.
+pub fn load_offline(path: &Path) -> Result<CellConfig, nerve_config::ConfigError> {
+    let cell = CellConfig::load(path)?;
+    let problems = cell.offline_problems();
+    if problems.is_empty() {
+        Ok(cell)
+    } else {
+        Err(nerve_config::ConfigError::invalid(path, problems))
+    }
+}
+
 /// summary.json of an offline run.
 pub fn summarise(cell: &CellConfig, run: &OfflineRun) -> Summary {
     let space = cell.controller.space.name();
@@ -76,11 +87,14 @@ pub fn summarise(cell: &CellConfig, run: &OfflineRun) -> Summary {
         tracking: metrics::tracking(
             &run.trace,
             space,
-            cell.timing.duration_s,
+            cell.timing.duration_s.unwrap_or(f64::INFINITY),
             cell.output.settle_tolerance,
         ),
         torque: metrics::torque(&run.trace),
-        model_error: metrics::model_error(&run.trace, cell.timing.duration_s),
+        model_error: metrics::model_error(
+            &run.trace,
+            cell.timing.duration_s.unwrap_or(f64::INFINITY),
+        ),
         timing: None,
         deadline_misses: None,
         overruns: None,
@@ -96,7 +110,7 @@ pub fn summarise(cell: &CellConfig, run: &OfflineRun) -> Summary {
 pub fn compare(cells: &[std::path::PathBuf]) -> Result<ExitCode, Box<dyn Error>> {
     let configs = cells
         .iter()
-        .map(|p| CellConfig::load(p))
+        .map(|p| load_offline(p))
         .collect::<Result<Vec<_>, _>>()?;
     let header = ["cell", "controller"]
         .into_iter()

@@ -19,8 +19,9 @@ use nerve_report::plots::{self, LatencyCurve};
 use nerve_report::recording::{McapRecorder, Schema};
 use nerve_report::{PlantHealth, Summary, create_run_dir};
 use nerve_rt::{now_ns, spawn_normal_thread};
+use nerve_supervisor::histograms::TimingHistograms;
 use nerve_supervisor::histograms::{IntervalLogs, IntervalSet};
-use nerve_supervisor::supervision::{HISTOGRAMS, Progress, StateOutcome, Supervision};
+use nerve_supervisor::supervision::{HISTOGRAMS, Snapshot, StateOutcome, Supervision};
 use serde::Serialize;
 
 use crate::common::{
@@ -64,11 +65,11 @@ struct Inbox {
     flight: Receiver<()>,
 }
 
-/// One interval's histograms and the progress at its end.
+/// One interval's histograms and the figures at its end.
 struct Interval {
     set: IntervalSet,
     index: u64,
-    progress: Progress,
+    snapshot: Snapshot,
 }
 
 fn queues(cell: &CellConfig) -> (Queues, Inbox) {
@@ -179,15 +180,25 @@ pub fn run(args: &CellArgs, out: Option<&Path>) -> Result<ExitCode, String> {
         .map_err(|_| "the recorder thread panicked".to_string())?;
 
     supervision.finish();
-    let mut summary = summarise(&cell, &supervision, &outcome);
+    let mut summary = summarise(
+        &cell,
+        &supervision.snapshot(),
+        supervision.histogram_summary(),
+        Some((&outcome.end, outcome.recording_gaps)),
+    );
     if let Err(e) = recording {
         summary.error.get_or_insert(format!("recording: {e}"));
     }
     // The time series and plots `nerve sim` leaves, from the recording, now that the loop is
-    // over; the model error comes from the same trace (estimates and truth per tick).
+    // over; the model error comes from the same trace, at the ticks whose estimates the
+    // recording kept (every `supervisor.record_telemetry_every`-th).
     match crate::outputs::write_trace_outputs(&cell, &dir) {
-        Ok(trace) => {
-            summary.model_error = nerve_report::metrics::model_error(&trace, cell.timing.duration_s)
+        Ok(rebuilt) => {
+            summary.model_error = nerve_report::metrics::model_error_of_rows(
+                &rebuilt.trace,
+                cell.timing.duration_s.unwrap_or(f64::INFINITY),
+                |row| rebuilt.estimated[row],
+            )
         }
         Err(e) => say!("supervisor", "no time series, plots or model error: {e}"),
     }
@@ -206,7 +217,7 @@ pub fn run(args: &CellArgs, out: Option<&Path>) -> Result<ExitCode, String> {
         say!("supervisor", "no latency plot: {e}");
     }
     let path = dir.join("summary.json");
-    std::fs::write(&path, summary.to_json())
+    write_atomically(&dir, "summary.json", summary.to_json().as_bytes())
         .map_err(|e| format!("cannot write {}: {e}", path.display()))?;
     write_json(
         &dir,
@@ -278,6 +289,11 @@ fn supervise(
     let mut allocations = AllocationCounter::new();
     let mut gaps = 0u64;
     let mut spare = Some(spare);
+    let telemetry_every = u64::from(cell.supervisor.record_telemetry_every);
+    let mut last_telemetry_block: Option<u64> = None;
+    // The verdict channel records the changes: a verdict is the same as the one before it
+    // on every tick but those where a stop starts.
+    let mut last_recorded_verdict: Option<(u32, u64, u32)> = None;
     let mut flight_saved = false;
     let started_ns = now_ns();
     let (mut last_state_ns, mut next_interval_ns, mut interval) =
@@ -315,7 +331,11 @@ fn supervise(
                 }
                 while let Ok(Some(t)) = ports.receive_telemetry() {
                     any = true;
-                    if sup.on_telemetry(&t) {
+                    // The first estimates of each block of `telemetry_every` ticks: a
+                    // realtime controller skips the ticks it misses, so not `seq % n == 0`.
+                    let block = t.seq / telemetry_every;
+                    if sup.on_telemetry(&t) && last_telemetry_block != Some(block) {
+                        last_telemetry_block = Some(block);
                         enqueue(&queues.telemetry, t, lockstep, &mut gaps);
                     }
                 }
@@ -335,7 +355,11 @@ fn supervise(
                             if ports.publish_verdict(&v).is_err() {
                                 gaps += 1;
                             }
-                            enqueue(&queues.verdicts, v, lockstep, &mut gaps);
+                            let key = (v.stop_reason, v.stop_seq, v.index);
+                            if last_recorded_verdict != Some(key) {
+                                last_recorded_verdict = Some(key);
+                                enqueue(&queues.verdicts, v, lockstep, &mut gaps);
+                            }
                         }
                         StateOutcome::Ended => {
                             ended = true;
@@ -389,7 +413,7 @@ fn hand_over_interval(
     let sent = queues.intervals.try_send(Interval {
         set,
         index,
-        progress: sup.progress(),
+        snapshot: sup.snapshot(),
     });
     if let Err(TrySendError::Full(back) | TrySendError::Disconnected(back)) = sent {
         let mut set = back.set;
@@ -398,25 +422,34 @@ fn hand_over_interval(
     }
 }
 
-fn summarise(cell: &CellConfig, sup: &Supervision, o: &LoopOutcome) -> Summary {
-    let timing = sup.histogram_summary();
-    let last = sup.last_state();
-    let mut error = match o.end {
-        End::PlantEnded | End::PlantSilent => None,
-        End::Signal => Some("stopped by a signal before the plant ended the run".to_string()),
-        End::NoPlant => Some(format!(
+/// summary.json from the supervisor's figures: after the loop (with how it ended and the
+/// recording's gaps), and once an interval while it runs (`end` None: the figures so far).
+fn summarise(
+    cell: &CellConfig,
+    snap: &Snapshot,
+    timing: std::collections::BTreeMap<String, nerve_report::TimingSummary>,
+    end: Option<(&End, u64)>,
+) -> Summary {
+    let last = snap.last_state();
+    let mut error = match end {
+        None | Some((End::PlantEnded | End::PlantSilent, _)) => None,
+        Some((End::Signal, _)) => {
+            Some("stopped by a signal before the plant ended the run".to_string())
+        }
+        Some((End::NoPlant, _)) => Some(format!(
             "no plant in namespace {} after {} s (loop.start_timeout_s)",
             cell.namespace(),
             cell.timing.start_timeout_s
         )),
     };
-    if o.recording_gaps > 0 {
+    if let Some((_, gaps)) = end
+        && gaps > 0
+    {
         error.get_or_insert(format!(
-            "the recording lost {} samples (recorder queue full)",
-            o.recording_gaps
+            "the recording lost {gaps} samples (recorder queue full)"
         ));
     }
-    let metrics = sup.metrics();
+    let metrics = snap.metrics();
     Summary {
         cell: cell.name.clone(),
         mode: cell.timing.mode.name().into(),
@@ -430,7 +463,7 @@ fn summarise(cell: &CellConfig, sup: &Supervision, o: &LoopOutcome) -> Summary {
         timing: Some(timing),
         deadline_misses: Some(last.map_or(0, |s| s.misses)),
         overruns: Some(last.map_or(0, |s| s.overruns)),
-        samples: Some(sup.samples()),
+        samples: Some(snap.samples()),
         plant_health: last.map(|s| PlantHealth {
             status: nerve_ipc::Codes::Health
                 .name(s.health)
@@ -439,9 +472,17 @@ fn summarise(cell: &CellConfig, sup: &Supervision, o: &LoopOutcome) -> Summary {
             incomplete_measurements: s.incomplete_measurements,
             transport_errors: s.transport_errors,
         }),
-        safe_stop: sup.safe_stop(),
+        safe_stop: snap.safe_stop(),
         error,
     }
+}
+
+/// Replaces `dir/name` whole (written aside, then renamed): a reader, or a service killed
+/// mid-write, never leaves half a file.
+fn write_atomically(dir: &Path, name: &str, bytes: &[u8]) -> std::io::Result<()> {
+    let tmp = dir.join(format!("{name}.tmp"));
+    std::fs::write(&tmp, bytes)?;
+    std::fs::rename(tmp, dir.join(name))
 }
 
 /// One MCAP file with a channel per stream, each a `ros2msg` schema with CDR messages.
@@ -515,27 +556,110 @@ fn recorded<T: Fields>(channel: usize, t_ns: u64, seq: u64, sample: &T) -> Recor
     }
 }
 
-/// The recorder thread: every sample into recording.mcap, the last
+/// The recording segments: recording.mcap (and the interval logs `<name>.hlog`) being
+/// written; each `supervisor.recording_rotate_s` of run time they are finished and renamed
+/// to recording-NNNN.mcap (`<name>-NNNN.hlog`), and only the newest
+/// `supervisor.recording_keep` finished segments stay.
+struct Segments {
+    dir: std::path::PathBuf,
+    /// Ticks per segment.
+    ticks: u64,
+    keep: u64,
+    /// The segment being written.
+    index: u64,
+    recording: Recording,
+    logs: IntervalLogs,
+}
+
+impl Segments {
+    fn open(dir: &Path, cell: &CellConfig, logs: IntervalLogs) -> Result<Self, String> {
+        Ok(Self {
+            dir: dir.to_owned(),
+            ticks: ((cell.supervisor.recording_rotate_s * cell.timing.rate_hz).round() as u64)
+                .max(1),
+            keep: u64::from(cell.supervisor.recording_keep),
+            index: 0,
+            recording: Recording::create(&dir.join("recording.mcap"))?,
+            logs,
+        })
+    }
+
+    /// Rotates when the state of tick `seq` starts a new segment.
+    fn before_state(&mut self, seq: u64) -> Result<(), String> {
+        if seq / self.ticks <= self.index {
+            return Ok(());
+        }
+        let finished = self.index;
+        self.index = seq / self.ticks;
+        let next = Recording::create(&self.dir.join("recording.mcap.next"))?;
+        std::mem::replace(&mut self.recording, next)
+            .recorder
+            .finish()
+            .map_err(|e| e.to_string())?;
+        let named = |name: &str, ext: &str, i: u64| self.dir.join(format!("{name}-{i:04}.{ext}"));
+        let rename = |from: std::path::PathBuf, to: std::path::PathBuf| {
+            std::fs::rename(&from, &to).map_err(|e| format!("{}: {e}", from.display()))
+        };
+        rename(
+            self.dir.join("recording.mcap"),
+            named("recording", "mcap", finished),
+        )?;
+        rename(
+            self.dir.join("recording.mcap.next"),
+            self.dir.join("recording.mcap"),
+        )?;
+        self.logs.flush().map_err(|e| e.to_string())?;
+        for name in HISTOGRAMS {
+            rename(
+                self.dir.join(format!("{name}.hlog")),
+                named(name, "hlog", finished),
+            )?;
+        }
+        let start_unix = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map(|d| d.as_secs_f64())
+            .unwrap_or(0.0);
+        self.logs = IntervalLogs::create(&self.dir, &HISTOGRAMS, start_unix)
+            .map_err(|e| format!("interval logs: {e}"))?;
+        // Bounded: the newest `keep` finished segments stay.
+        if let Some(old) = finished.checked_sub(self.keep) {
+            let _ = std::fs::remove_file(named("recording", "mcap", old));
+            for name in HISTOGRAMS {
+                let _ = std::fs::remove_file(named(name, "hlog", old));
+            }
+        }
+        Ok(())
+    }
+
+    fn finish(self) -> Result<(), String> {
+        let mut logs = self.logs;
+        logs.flush().map_err(|e| e.to_string())?;
+        self.recording.recorder.finish().map_err(|e| e.to_string())
+    }
+}
+
+/// The recorder thread: every sample into the recording (a segment at a time), the last
 /// `supervisor.flight_recorder_s` of them kept in memory and saved to flight-recorder.mcap
-/// when a stop is announced, the interval logs and the progress line once an interval.
-fn record(
-    dir: &Path,
-    cell: &CellConfig,
-    inbox: Inbox,
-    mut logs: IntervalLogs,
-) -> Result<(), String> {
+/// when a stop is announced; once an interval the interval logs, progress.json, the
+/// progress line and a summary.json of the figures so far (a service that is killed leaves
+/// current ones).
+fn record(dir: &Path, cell: &CellConfig, inbox: Inbox, logs: IntervalLogs) -> Result<(), String> {
     let flight_ns = secs_to_ns(cell.supervisor.flight_recorder_s);
     let interval_s = cell.supervisor.histogram_interval_s;
     let unit = match cell.controller.space {
         nerve_config::Space::Task => "m",
         nerve_config::Space::Joint => "rad",
     };
-    let mut main = Recording::create(&dir.join("recording.mcap"))?;
+    let mut segments = Segments::open(dir, cell, logs)?;
+    let mut whole_run = TimingHistograms::new(&HISTOGRAMS);
     let mut flight: VecDeque<Recorded> = VecDeque::new();
     let mut result = Ok(());
-    let mut keep = |r: Recorded, main: &mut Recording, flight: &mut VecDeque<Recorded>| {
+    let mut keep = |r: Recorded, segments: &mut Segments, flight: &mut VecDeque<Recorded>| {
+        if result.is_ok() && r.channel == 0 {
+            result = segments.before_state(r.seq);
+        }
         if result.is_ok() {
-            result = main.write(&r);
+            result = segments.recording.write(&r);
         }
         while flight
             .front()
@@ -559,7 +683,7 @@ fn record(
                             idle = false;
                             keep(
                                 recorded($channel, s.t_ns, s.seq, &s),
-                                &mut main,
+                                &mut segments,
                                 &mut flight,
                             );
                         }
@@ -578,11 +702,14 @@ fn record(
         drain!(inbox.verdicts, 3);
         while let Ok(mut iv) = inbox.intervals.try_recv() {
             idle = false;
+            whole_run.absorb(&iv.set);
             let start = iv.index as f64 * interval_s;
-            if let Err(e) = logs.write_interval(&mut iv.set, start, interval_s) {
+            if let Err(e) = segments.logs.write_interval(&mut iv.set, start, interval_s) {
                 say!("supervisor", "interval log: {e}");
             }
-            let p = iv.progress;
+            let _ = inbox.returned.try_send(iv.set);
+            let snap = iv.snapshot;
+            let p = snap.progress();
             let live = crate::progress::Live {
                 t_s: p.cycles as f64 / cell.timing.rate_hz,
                 cycles: p.cycles,
@@ -595,6 +722,12 @@ fn record(
             if let Err(e) = crate::progress::write(dir, &live) {
                 say!("supervisor", "cannot write progress.json: {e}");
             }
+            let mut timing = whole_run.summary();
+            timing.retain(|_, h| h.count > 0);
+            let summary = summarise(cell, &snap, timing, None);
+            if let Err(e) = write_atomically(dir, "summary.json", summary.to_json().as_bytes()) {
+                say!("supervisor", "cannot write summary.json: {e}");
+            }
             say!(
                 "supervisor",
                 "{PROGRESS}t = {:5.1} s  {:>7} cycles  {} misses  {} overruns  |e| = {:.3e} {unit} (worst {:.3e}){}",
@@ -606,7 +739,6 @@ fn record(
                 p.worst_error,
                 if p.stopped { "  SAFE STOP" } else { "" }
             );
-            let _ = inbox.returned.try_send(iv.set);
         }
         if inbox.flight.try_recv().is_ok() {
             idle = false;
@@ -624,9 +756,10 @@ fn record(
     }
     // The loop's last interval may have arrived with the disconnect.
     while let Ok(mut iv) = inbox.intervals.try_recv() {
-        let _ = logs.write_interval(&mut iv.set, iv.index as f64 * interval_s, interval_s);
+        let _ = segments
+            .logs
+            .write_interval(&mut iv.set, iv.index as f64 * interval_s, interval_s);
     }
-    logs.flush().map_err(|e| e.to_string())?;
     result?;
-    main.recorder.finish().map_err(|e| e.to_string())
+    segments.finish()
 }

@@ -226,7 +226,15 @@ pub fn run(args: SweepArgs<'_>) -> Result<ExitCode, Box<dyn Error>> {
             .zip(pick)
             .map(|(axis, &i)| (axis.key.clone(), axis.values[i].clone()))
             .collect();
-        match CellConfig::load_with(args.cell, &overrides) {
+        let offline = |cell: CellConfig| {
+            let problems = cell.offline_problems();
+            if problems.is_empty() {
+                Ok(cell)
+            } else {
+                Err(nerve_config::ConfigError::invalid(args.cell, problems))
+            }
+        };
+        match CellConfig::load_with(args.cell, &overrides).and_then(offline) {
             Ok(cell) => cells.push(cell),
             Err(e) => {
                 for line in e.to_string().lines() {

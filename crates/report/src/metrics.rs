@@ -1,5 +1,6 @@
 //! The run metrics of shared/MODEL.md, with one definition for every mode.
 
+use nerve_model::MAX_JOINTS;
 use serde::{Deserialize, Serialize};
 
 use crate::trace::{Field, Trace};
@@ -28,10 +29,11 @@ pub struct TorqueMetrics {
     pub chatter_nm: f64,
 }
 
-/// Streaming form of the metrics: fed one tick at a time (no allocation after `new`), so the
+/// Streaming form of the metrics: fed one tick at a time (no allocation at all), so the
 /// offline runner and the real-time supervisor compute them with the same arithmetic in the
-/// same order, and a lockstep run matches its offline twin bit for bit.
-#[derive(Debug, Clone)]
+/// same order, and a lockstep run matches its offline twin bit for bit. `Copy`, so a loop
+/// can hand a snapshot to another thread for a periodic summary.
+#[derive(Debug, Clone, Copy)]
 pub struct MetricsAccumulator {
     half_s: f64,
     settle_tolerance: f64,
@@ -41,15 +43,22 @@ pub struct MetricsAccumulator {
     n_half: usize,
     max: f64,
     settle_s: Option<f64>,
-    max_nm: Vec<f64>,
-    min_nm: Vec<f64>,
-    previous: Vec<f64>,
+    joints: usize,
+    max_nm: [f64; MAX_JOINTS],
+    min_nm: [f64; MAX_JOINTS],
+    previous: [f64; MAX_JOINTS],
     chatter: f64,
     chatter_steps: usize,
 }
 
 impl MetricsAccumulator {
+    /// For `joints` joints (at most `MAX_JOINTS`) over a run of `duration_s` (infinite for
+    /// a run until stopped: no second half).
     pub fn new(joints: usize, duration_s: f64, settle_tolerance: f64) -> Self {
+        assert!(
+            joints <= MAX_JOINTS,
+            "{joints} joints, at most {MAX_JOINTS}"
+        );
         Self {
             half_s: 0.5 * duration_s,
             settle_tolerance,
@@ -59,9 +68,10 @@ impl MetricsAccumulator {
             n_half: 0,
             max: 0.0,
             settle_s: None,
-            max_nm: vec![f64::NEG_INFINITY; joints],
-            min_nm: vec![f64::INFINITY; joints],
-            previous: vec![0.0; joints],
+            joints,
+            max_nm: [f64::NEG_INFINITY; MAX_JOINTS],
+            min_nm: [f64::INFINITY; MAX_JOINTS],
+            previous: [0.0; MAX_JOINTS],
             chatter: 0.0,
             chatter_steps: 0,
         }
@@ -110,11 +120,11 @@ impl MetricsAccumulator {
     }
 
     pub fn torque(&self) -> TorqueMetrics {
-        let finite = |v: &Vec<f64>| {
+        let finite = |v: &[f64; MAX_JOINTS]| {
             if self.n == 0 {
-                vec![0.0; v.len()]
+                vec![0.0; self.joints]
             } else {
-                v.clone()
+                v[..self.joints].to_vec()
             }
         };
         TorqueMetrics {
@@ -166,7 +176,7 @@ pub type ModelTerms<'a> = [(&'a [f64], &'a [f64]); 3];
 /// Streaming form of [`ModelErrorMetrics`], fed one tick at a time without allocating, like
 /// [`MetricsAccumulator`]: the offline runner feeds it from the trace, the real-time
 /// supervisor can feed it from telemetry samples and its own evaluation of the true model.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Copy)]
 pub struct ModelErrorAccumulator {
     half_s: f64,
     /// Sums of squared error norms and squared truth norms over the second half: M, C, G.
@@ -219,8 +229,18 @@ impl ModelErrorAccumulator {
 
 /// The model errors of a recorded trace (its MHat/MTrue, CHat/CTrue, GHat/GTrue fields).
 pub fn model_error(trace: &Trace, duration_s: f64) -> Option<ModelErrorMetrics> {
+    model_error_of_rows(trace, duration_s, |_| true)
+}
+
+/// The same over the rows `keep` selects: those whose estimates were recorded, when a
+/// recording keeps only every n-th (the rows between hold the last ones).
+pub fn model_error_of_rows(
+    trace: &Trace,
+    duration_s: f64,
+    keep: impl Fn(usize) -> bool,
+) -> Option<ModelErrorMetrics> {
     let mut acc = ModelErrorAccumulator::new(duration_s);
-    for row in 0..trace.rows() {
+    for row in (0..trace.rows()).filter(|r| keep(*r)) {
         let get = |f| trace.get(row, f);
         acc.push(
             get(Field::T)[0],

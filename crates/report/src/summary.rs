@@ -12,7 +12,8 @@ pub struct Summary {
     /// "offline", "lockstep" or "realtime".
     pub mode: String,
     pub rate_hz: f64,
-    pub duration_s: f64,
+    /// null for a run until stopped.
+    pub duration_s: Option<f64>,
     pub cycles: u64,
     pub controller: String,
     pub tracking: TrackingMetrics,

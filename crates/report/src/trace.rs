@@ -118,6 +118,12 @@ pub struct Trace {
 
 impl Trace {
     /// An empty trace for n joints and space dimension m with room for `rows` rows.
+    /// The bytes a trace of `rows` rows holds (`None` beyond `u64`).
+    pub fn bytes_for(joints: usize, dim: usize, rows: u64) -> Option<u64> {
+        let width: usize = Field::ALL.iter().map(|f| f.width(joints, dim)).sum();
+        rows.checked_mul(width as u64)?.checked_mul(8)
+    }
+
     pub fn with_capacity(joints: usize, dim: usize, rows: usize) -> Self {
         let mut offsets = [0; Field::ALL.len()];
         let mut width = 0;

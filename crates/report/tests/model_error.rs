@@ -78,7 +78,7 @@ fn summary_json_carries_the_model_error() {
         cell: "c".into(),
         mode: "offline".into(),
         rate_hz: 1000.0,
-        duration_s: 1.0,
+        duration_s: Some(1.0),
         cycles: 1000,
         controller: "rbf".into(),
         tracking: TrackingMetrics {

@@ -22,6 +22,11 @@ pub enum RunError {
         joint: usize,
     },
     Plant(PlantError),
+    /// The run would not fit the offline trace (every tick is kept in memory).
+    TooLong {
+        ticks: u64,
+        bytes: Option<u64>,
+    },
 }
 
 impl std::fmt::Display for RunError {
@@ -35,6 +40,15 @@ impl std::fmt::Display for RunError {
                 )
             }
             RunError::Plant(e) => e.fmt(f),
+            RunError::TooLong { ticks, bytes } => write!(
+                f,
+                "an offline run keeps every tick in memory: {ticks} ticks would take {}, more than the {} GiB it may; shorten loop.duration_s",
+                bytes.map_or("more than u64 bytes".into(), |b| format!(
+                    "{:.1} GiB",
+                    b as f64 / GIB
+                )),
+                MAX_TRACE_BYTES as f64 / GIB
+            ),
         }
     }
 }
@@ -143,14 +157,34 @@ fn row_major(m: &DMatrix<f64>) -> impl Iterator<Item = f64> + '_ {
     (0..m.nrows()).flat_map(move |i| (0..m.ncols()).map(move |j| m[(i, j)]))
 }
 
-/// Runs a validated cell offline. `progress(done, total)` is called every `progress_every`
-/// ticks (and at the end) for terminal output on long runs.
+/// The most an offline trace may hold.
+const MAX_TRACE_BYTES: u64 = 4 << 30;
+const GIB: f64 = (1u64 << 30) as f64;
+
+/// Runs a validated cell offline (one with a length: [`CellConfig::offline_problems`]).
+/// `progress(done, total)` is called every `progress_every` ticks (and at the end) for
+/// terminal output on long runs. A run whose trace would not fit in memory ends at once with
+/// [`RunError::TooLong`].
 pub fn run_offline(
     cell: &CellConfig,
     progress_every: u64,
     mut progress: impl FnMut(u64, u64),
 ) -> OfflineRun {
-    let cycles = cell.timing.cycles();
+    let cycles = cell
+        .timing
+        .cycles()
+        .expect("an offline run has a length (CellConfig::offline_problems)");
+    let bytes = Trace::bytes_for(cell.joints(), cell.space_dim(), cycles);
+    if bytes.is_none_or(|b| b > MAX_TRACE_BYTES) {
+        return OfflineRun {
+            trace: Trace::with_capacity(cell.joints(), cell.space_dim(), 0),
+            cycles,
+            error: Some(RunError::TooLong {
+                ticks: cycles,
+                bytes,
+            }),
+        };
+    }
     let rate = cell.timing.rate_hz;
     let mut plant = SimPlant::from_config(cell);
     let mut controller = Controller::from_config(cell);

@@ -77,7 +77,7 @@ fn cycles_of_every_cell_are_allocation_free() {
         let mut cell = config(name);
         // Long enough to cross the payload change at t = 5 s of the robust cell.
         let ticks = 6000;
-        cell.timing.duration_s = ticks as f64 / cell.timing.rate_hz;
+        cell.timing.duration_s = Some(ticks as f64 / cell.timing.rate_hz);
         let (controller, plant, recorder) = allocations_per_run(&cell, ticks);
         assert_eq!(
             (controller, plant, recorder),

@@ -19,13 +19,13 @@ fn run(name: &str) -> (CellConfig, Trace) {
     let cell = config(name);
     let run = run_offline(&cell, 0, |_, _| {});
     assert!(run.error.is_none(), "{name}: {:?}", run.error);
-    assert_eq!(run.trace.rows() as u64, cell.timing.cycles());
+    assert_eq!(Some(run.trace.rows() as u64), cell.timing.cycles());
     (cell, run.trace)
 }
 
 /// Largest error over t >= duration / 2.
 fn max_error_second_half(cell: &CellConfig, trace: &Trace) -> f64 {
-    let half = 0.5 * cell.timing.duration_s;
+    let half = cell.timing.second_half_s();
     trace
         .series(Field::T, 0)
         .zip(trace.series(Field::ENorm, 0))
@@ -143,7 +143,7 @@ fn boundary_layer_chatters_less_than_sign() {
 #[test]
 fn three_link_joint_space_cell_converges() {
     let (cell, trace) = run("planar-three-link.toml");
-    let m = metrics::tracking(&trace, "joint", cell.timing.duration_s, 1e-3);
+    let m = metrics::tracking(&trace, "joint", cell.timing.duration_s.unwrap(), 1e-3);
     let second_half = m
         .rms_second_half
         .expect("a full run reaches its second half");
@@ -182,7 +182,7 @@ fn an_unstable_loop_ends_with_an_error_and_keeps_its_trace() {
     cell.robot.torque_limit = None;
     let run = run_offline(&cell, 0, |_, _| {});
     assert!(run.error.is_some());
-    assert!(run.trace.rows() > 0 && (run.trace.rows() as u64) < cell.timing.cycles());
+    assert!(run.trace.rows() > 0 && (run.trace.rows() as u64) < cell.timing.cycles().unwrap());
 }
 
 #[test]

@@ -208,6 +208,16 @@ impl TimingHistograms {
         }
     }
 
+    /// Adds an interval's histograms (handed over by another instance's
+    /// [`swap_intervals`](Self::swap_intervals)) to these whole-run ones: how a thread that
+    /// only receives the intervals keeps the run's figures (for a periodic summary).
+    pub fn absorb(&mut self, set: &IntervalSet) {
+        for (timing, h) in self.timings.iter_mut().zip(&set.hists) {
+            // Same bounds on both sides: adding cannot fail.
+            let _ = timing.whole_run.add(h);
+        }
+    }
+
     /// Hands this interval's histograms over in `spare` and goes on recording into the
     /// (reset) ones it held: pointer swaps, no allocation, so the loop thread can end an
     /// interval and leave the writing to another thread.

@@ -116,28 +116,35 @@ pub struct Progress {
     pub stopped: bool,
 }
 
+/// What the summary is made of, as plain values: `Copy`, so the loop can hand a snapshot to
+/// another thread (the periodic summary.json) without allocating.
+#[derive(Debug, Clone, Copy)]
+pub struct Snapshot {
+    rate: f64,
+    metrics: MetricsAccumulator,
+    states: StreamCounter,
+    torques: StreamCounter,
+    telemetry: StreamCounter,
+    last_state: Option<StateSample>,
+    stop: Option<SeenStop>,
+    worst_error: f64,
+    last_error: f64,
+}
+
 pub struct Supervision {
     joints: usize,
     dim: usize,
-    rate: f64,
     realtime: bool,
     robot: Robot,
     evaluator: ErrorEvaluator,
-    metrics: MetricsAccumulator,
     checker: BoundChecker,
     hists: TimingHistograms,
     q: DVector<f64>,
     dq: DVector<f64>,
     /// Tick k's (t, e), waiting for the torque that acted over it (in state k+1).
     pending: Option<(f64, f64)>,
-    states: StreamCounter,
-    torques: StreamCounter,
-    telemetry: StreamCounter,
     last_wake: Option<(u64, u64)>,
-    last_state: Option<StateSample>,
-    stop: Option<SeenStop>,
-    worst_error: f64,
-    last_error: f64,
+    snap: Snapshot,
 }
 
 impl Supervision {
@@ -146,61 +153,63 @@ impl Supervision {
         Self {
             joints: n,
             dim: cell.space_dim(),
-            rate: cell.timing.rate_hz,
             realtime: cell.timing.mode == LoopMode::Realtime,
             robot: cell.plant_robot(),
             evaluator: ErrorEvaluator::new(cell),
-            metrics: MetricsAccumulator::new(
-                n,
-                cell.timing.duration_s,
-                cell.output.settle_tolerance,
-            ),
             checker: BoundChecker::from_config(cell),
             hists: TimingHistograms::new(&HISTOGRAMS),
             q: DVector::zeros(n),
             dq: DVector::zeros(n),
             pending: None,
-            states: StreamCounter::default(),
-            torques: StreamCounter::default(),
-            telemetry: StreamCounter::default(),
             last_wake: None,
-            last_state: None,
-            stop: None,
-            worst_error: 0.0,
-            last_error: 0.0,
+            snap: Snapshot {
+                rate: cell.timing.rate_hz,
+                metrics: MetricsAccumulator::new(
+                    n,
+                    cell.timing.duration_s.unwrap_or(f64::INFINITY),
+                    cell.output.settle_tolerance,
+                ),
+                states: StreamCounter::default(),
+                torques: StreamCounter::default(),
+                telemetry: StreamCounter::default(),
+                last_state: None,
+                stop: None,
+                worst_error: 0.0,
+                last_error: 0.0,
+            },
         }
     }
 
     pub fn on_torque(&mut self, t: &TorqueSample) -> bool {
         if t.joints as usize != self.joints {
-            self.torques.rejected += 1;
+            self.snap.torques.rejected += 1;
             return false;
         }
-        self.torques.arrived(t.index);
+        self.snap.torques.arrived(t.index);
         self.hists.record(COMPUTE, t.compute_ns);
         true
     }
 
     pub fn on_telemetry(&mut self, t: &TelemetrySample) -> bool {
         if t.dim as usize != self.dim {
-            self.telemetry.rejected += 1;
+            self.snap.telemetry.rejected += 1;
             return false;
         }
-        self.telemetry.arrived(t.index);
+        self.snap.telemetry.arrived(t.index);
         true
     }
 
     pub fn on_state(&mut self, s: &StateSample) -> StateOutcome {
         let n = self.joints;
         if s.joints as usize != n {
-            self.states.rejected += 1;
+            self.snap.states.rejected += 1;
             return StateOutcome::Rejected;
         }
-        self.states.arrived(s.index);
-        self.last_state = Some(*s);
+        self.snap.states.arrived(s.index);
+        self.snap.last_state = Some(*s);
         // The tick before this one is complete now: its torque is in this sample.
         if let Some((t, e)) = self.pending.take() {
-            self.metrics.push(t, e, &s.tau_applied[..n]);
+            self.snap.metrics.push(t, e, &s.tau_applied[..n]);
         }
         if self.realtime && s.wake_ns != 0 {
             self.hists
@@ -218,13 +227,13 @@ impl Supervision {
         if s.measure_ns != 0 {
             self.hists.record(MEASURE, s.measure_ns);
         }
-        if s.flags & flags::SAFE_STOP != 0 && self.stop.is_none() {
+        if s.flags & flags::SAFE_STOP != 0 && self.snap.stop.is_none() {
             let own = self
                 .checker
                 .latched()
                 .copied()
                 .filter(|v| v.seq == s.stop_seq);
-            self.stop = Some(SeenStop::Plant {
+            self.snap.stop = Some(SeenStop::Plant {
                 reason: StopReason::from_code(s.stop_reason),
                 code: s.stop_reason,
                 seq: s.stop_seq,
@@ -234,12 +243,12 @@ impl Supervision {
         if s.flags & flags::END != 0 {
             return StateOutcome::Ended;
         }
-        let t = s.seq as f64 / self.rate;
+        let t = s.seq as f64 / self.snap.rate;
         self.q.as_mut_slice().copy_from_slice(&s.q[..n]);
         self.dq.as_mut_slice().copy_from_slice(&s.dq[..n]);
         let e = self.evaluator.evaluate(t, &self.robot, &self.q, &self.dq);
-        self.last_error = e;
-        self.worst_error = self.worst_error.max(e);
+        self.snap.last_error = e;
+        self.snap.worst_error = self.snap.worst_error.max(e);
         self.pending = Some((t, e));
         let mut verdict = VerdictSample {
             seq: s.seq,
@@ -260,9 +269,9 @@ impl Supervision {
 
     /// No state came for `after_ms` once the run was going: the plant is gone.
     pub fn plant_silent(&mut self, after_ms: f64) {
-        if self.stop.is_none() {
-            self.stop = Some(SeenStop::PlantSilent {
-                last_seq: self.last_state.map(|s| s.seq),
+        if self.snap.stop.is_none() {
+            self.snap.stop = Some(SeenStop::PlantSilent {
+                last_seq: self.snap.last_state.map(|s| s.seq),
                 after_ms,
             });
         }
@@ -270,15 +279,15 @@ impl Supervision {
 
     /// Whether a stop has been seen (the plant's, or a silent plant).
     pub fn stopped(&self) -> bool {
-        self.stop.is_some()
+        self.snap.stop.is_some()
     }
 
     pub fn plant_is_silent(&self) -> bool {
-        matches!(self.stop, Some(SeenStop::PlantSilent { .. }))
+        matches!(self.snap.stop, Some(SeenStop::PlantSilent { .. }))
     }
 
     pub fn states_received(&self) -> u64 {
-        self.states.received
+        self.snap.states.received
     }
 
     pub fn histograms(&mut self) -> &mut TimingHistograms {
@@ -295,15 +304,12 @@ impl Supervision {
     }
 
     pub fn progress(&self) -> Progress {
-        let last = self.last_state;
-        Progress {
-            cycles: last.map_or(0, |s| s.seq + 1),
-            misses: last.map_or(0, |s| s.misses),
-            overruns: last.map_or(0, |s| s.overruns),
-            last_error: self.last_error,
-            worst_error: self.worst_error,
-            stopped: self.stop.is_some(),
-        }
+        self.snap.progress()
+    }
+
+    /// The figures as they stand (a copy: see [`Snapshot`]).
+    pub fn snapshot(&self) -> Snapshot {
+        self.snap
     }
 
     // ---- after the loop ---------------------------------------------------------------
@@ -312,7 +318,23 @@ impl Supervision {
     /// it). Call once, after the loop.
     pub fn finish(&mut self) {
         if let Some((t, e)) = self.pending.take() {
-            self.metrics.push(t, e, &[0.0; MAX_JOINTS][..self.joints]);
+            self.snap
+                .metrics
+                .push(t, e, &[0.0; MAX_JOINTS][..self.joints]);
+        }
+    }
+}
+
+impl Snapshot {
+    pub fn progress(&self) -> Progress {
+        let last = self.last_state;
+        Progress {
+            cycles: last.map_or(0, |s| s.seq + 1),
+            misses: last.map_or(0, |s| s.misses),
+            overruns: last.map_or(0, |s| s.overruns),
+            last_error: self.last_error,
+            worst_error: self.worst_error,
+            stopped: self.stop.is_some(),
         }
     }
 
@@ -333,7 +355,7 @@ impl Supervision {
         self.last_state.as_ref()
     }
 
-    /// The stop the run ended in, described (allocates: after the loop).
+    /// The stop the run ended in, described (allocates: not on the loop thread).
     pub fn safe_stop(&self) -> Option<SafeStop> {
         let rate = self.rate;
         Some(match self.stop? {

@@ -64,8 +64,8 @@ fn a_tick_enters_the_metrics_with_the_torque_that_acted_over_it() {
     end.flags = flags::END;
     assert_eq!(sup.on_state(&end), StateOutcome::Ended);
     sup.finish();
-    let torque = sup.metrics().torque();
-    assert_eq!(sup.metrics().ticks(), 5);
+    let torque = sup.snapshot().metrics().torque();
+    assert_eq!(sup.snapshot().metrics().ticks(), 5);
     assert_eq!(
         torque.max_nm[0], 40.0,
         "tick 4's torque came with the END sample"
@@ -90,7 +90,7 @@ fn losses_are_counted_from_the_publishers_own_numbers() {
         };
         assert!(sup.on_torque(&t));
     }
-    let samples = sup.samples();
+    let samples = sup.snapshot().samples();
     assert_eq!(
         (
             samples.state.published,
@@ -123,7 +123,7 @@ fn samples_of_another_joint_count_are_rejected_and_counted() {
         dim: 6,
         ..Default::default()
     }));
-    let s = sup.samples();
+    let s = sup.snapshot().samples();
     assert_eq!((s.state.rejected, s.state.received), (1, 0));
     assert_eq!((s.torque.rejected, s.telemetry.rejected), (1, 1));
 }
@@ -138,7 +138,7 @@ fn the_plants_stop_is_recorded_with_its_reason_and_the_supervisors_own_detail() 
     stopped.stop_seq = 1;
     sup.on_state(&stopped);
     assert!(sup.stopped());
-    let stop = sup.safe_stop().unwrap();
+    let stop = sup.snapshot().safe_stop().unwrap();
     assert_eq!((stop.reason.as_str(), stop.seq), ("deadline_miss", 1));
     assert!(stop.detail.contains("latched by the plant"), "{stop:?}");
 
@@ -148,7 +148,10 @@ fn the_plants_stop_is_recorded_with_its_reason_and_the_supervisors_own_detail() 
     odd.flags = flags::SAFE_STOP;
     odd.stop_reason = 4242;
     sup.on_state(&odd);
-    assert_eq!(sup.safe_stop().unwrap().reason, "unknown stop code 4242");
+    assert_eq!(
+        sup.snapshot().safe_stop().unwrap().reason,
+        "unknown stop code 4242"
+    );
 }
 
 #[test]
@@ -158,7 +161,7 @@ fn a_silent_plant_is_recorded_with_the_last_seq_it_sent() {
         sup.on_state(&state(k, k, 0.0));
     }
     sup.plant_silent(250.0);
-    let stop = sup.safe_stop().unwrap();
+    let stop = sup.snapshot().safe_stop().unwrap();
     assert_eq!((stop.reason.as_str(), stop.seq), ("plant_silent", 6));
     assert!(stop.detail.contains("250 ms after seq 6"), "{stop:?}");
     assert!(sup.plant_is_silent());
