@@ -74,6 +74,27 @@ pub fn cell(scratch: &Scratch, name: &str, base: &str, extra: &str) -> PathBuf {
     path
 }
 
+/// Starts `nerve ROLE CELL --namespace NS --out OUT EXTRA...` in the scratch directory.
+pub fn start(
+    scratch: &Scratch,
+    role: &str,
+    cell: &Path,
+    ns: &str,
+    out: &Path,
+    extra: &[&str],
+) -> Proc {
+    let mut args = vec![
+        role,
+        cell.to_str().unwrap(),
+        "--namespace",
+        ns,
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    args.extend_from_slice(extra);
+    Proc::start(&scratch.dir, &args)
+}
+
 /// A child process killed (SIGKILL) if the test lets go of it still running.
 pub struct Proc {
     pub child: std::process::Child,

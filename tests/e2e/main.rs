@@ -2,6 +2,7 @@
 
 mod drives;
 mod harness;
+mod longrun;
 mod notify;
 mod ops;
 mod run;

@@ -9,7 +9,7 @@ use nerve_report::recording::read_messages;
 
 use crate::harness::{
     Proc, SIGCONT, SIGKILL, SIGSTOP, SIGTERM, Scratch, cell, config, json, kill_child, namespace,
-    nerve, realtime_lock, text, wait_for_file,
+    nerve, realtime_lock, start, text, wait_for_file,
 };
 
 /// Generous deadline handling, so a loaded CI machine (or this VM's 10-50 ms stalls) does
@@ -39,19 +39,6 @@ fn states(recording: &Path) -> Vec<StateSample> {
         .filter(|m| m.topic == "/state")
         .map(|m| cdr::decode::<StateSample>(&m.data).unwrap())
         .collect()
-}
-
-fn start(scratch: &Scratch, role: &str, cell: &Path, ns: &str, out: &Path, extra: &[&str]) -> Proc {
-    let mut args = vec![
-        role,
-        cell.to_str().unwrap(),
-        "--namespace",
-        ns,
-        "--out",
-        out.to_str().unwrap(),
-    ];
-    args.extend_from_slice(extra);
-    Proc::start(&scratch.dir, &args)
 }
 
 /// Runs `cell` offline (`nerve sim`) and in lockstep (`nerve run --mode lockstep`) and

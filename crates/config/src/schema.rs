@@ -780,7 +780,8 @@ pub struct SupervisorConfig {
     /// Interval of the HdrHistogram interval logs, s.
     #[serde(default = "default_histogram_interval")]
     pub histogram_interval_s: f64,
-    /// Samples kept for the flight recorder, s.
+    /// Run time the flight recorder keeps (the samples of the last this many seconds of
+    /// ticks), s.
     #[serde(default = "default_flight_recorder")]
     pub flight_recorder_s: f64,
     /// The recording keeps every state and torque, and one telemetry sample (the

@@ -1,20 +1,20 @@
 //! After a real-time run: the same time series and plots `nerve sim` leaves, rebuilt from the
 //! recording (off the real-time path, once the loop has ended).
 
-use std::collections::HashMap;
-use std::path::Path;
+use std::collections::{HashMap, VecDeque};
+use std::path::{Path, PathBuf};
 
 use nalgebra::DVector;
 use nerve_config::CellConfig;
 use nerve_control::Telemetry;
 use nerve_ipc::{Fields, StateSample, TelemetrySample, cdr, flags};
-use nerve_report::recording::{RecordedMessage, read_messages};
 use nerve_report::{Trace, plots};
 use nerve_sim::{PayloadSchedule, Tick, TickRecorder};
 
-/// The most ticks rebuilt into the trace: the last 10 minutes at 1 kHz of the recording's
-/// current segment (`supervisor.recording_rotate_s` keeps a segment about that long).
-const MAX_ROWS: usize = 600_000;
+/// The run time the time series and plots show: the last minute of the run, from the
+/// recording's current segment and the finished one before it. Bounded whatever the run's
+/// length (a 5-minute run's whole CSV was 251 MB).
+pub const TRACE_WINDOW_S: f64 = 60.0;
 
 /// The rebuilt trace and which of its rows carry recorded estimates.
 pub struct RebuiltTrace {
@@ -22,27 +22,74 @@ pub struct RebuiltTrace {
     pub estimated: Vec<bool>,
 }
 
-/// The recording's samples of one topic, typed.
-fn samples<T: Fields>(messages: &[RecordedMessage]) -> Result<Vec<T>, String> {
-    messages
-        .iter()
-        .filter(|m| m.topic == T::TOPIC)
-        .map(|m| cdr::decode::<T>(&m.data).map_err(|e| format!("{}: {e}", T::TOPIC)))
-        .collect()
+/// The states and estimates of the last `rows` ticks of the recording: the segments read
+/// oldest first, each message decoded as it is read and the window kept bounded.
+fn last_ticks(
+    dir: &Path,
+    rows: usize,
+) -> Result<(Vec<StateSample>, HashMap<u64, TelemetrySample>), String> {
+    let mut states: VecDeque<StateSample> = VecDeque::with_capacity(rows + 1);
+    let mut telemetry: VecDeque<TelemetrySample> = VecDeque::new();
+    let mut error = None;
+    for segment in window_segments(dir)? {
+        nerve_report::recording::visit_messages(&segment, |m| {
+            if error.is_some() {
+                return;
+            }
+            let decoded = match m.topic.as_str() {
+                t if t == StateSample::TOPIC => cdr::decode::<StateSample>(&m.data).map(|s| {
+                    states.push_back(s);
+                    if states.len() > rows + 1 {
+                        states.pop_front();
+                    }
+                }),
+                t if t == TelemetrySample::TOPIC => {
+                    cdr::decode::<TelemetrySample>(&m.data).map(|t| telemetry.push_back(t))
+                }
+                _ => Ok(()),
+            };
+            if let Err(e) = decoded {
+                error = Some(format!("{}: {}: {e}", segment.display(), m.topic));
+            }
+            let oldest = states.front().map_or(0, |s| s.seq);
+            while telemetry.front().is_some_and(|t| t.seq < oldest) {
+                telemetry.pop_front();
+            }
+        })
+        .map_err(|e| e.to_string())?;
+    }
+    if let Some(e) = error {
+        return Err(e);
+    }
+    Ok((
+        states.into(),
+        telemetry.into_iter().map(|t| (t.seq, t)).collect(),
+    ))
 }
 
-/// Writes timeseries.csv and the PNG plots of the run in `dir` from its recording.mcap (the
-/// current segment; its last [`MAX_ROWS`] ticks), and returns the trace they were made from.
-pub fn write_trace_outputs(cell: &CellConfig, dir: &Path) -> Result<RebuiltTrace, String> {
-    let messages = read_messages(&dir.join("recording.mcap")).map_err(|e| e.to_string())?;
-    let mut states: Vec<StateSample> = samples(&messages)?;
-    if states.len() > MAX_ROWS {
-        states.drain(..states.len() - MAX_ROWS);
-    }
-    let telemetry: HashMap<u64, TelemetrySample> = samples::<TelemetrySample>(&messages)?
+/// The newest finished segment (if any) and the current one, oldest first.
+fn window_segments(dir: &Path) -> Result<Vec<PathBuf>, String> {
+    let finished = std::fs::read_dir(dir)
+        .map_err(|e| format!("{}: {e}", dir.display()))?
+        .filter_map(|e| e.ok().map(|e| e.file_name().to_string_lossy().into_owned()))
+        .filter_map(|name| {
+            let number = name.strip_prefix("recording-")?.strip_suffix(".mcap")?;
+            Some((number.parse::<u64>().ok()?, name))
+        })
+        .max();
+    Ok(finished
+        .map(|(_, name)| dir.join(name))
         .into_iter()
-        .map(|t| (t.seq, t))
-        .collect();
+        .chain(std::iter::once(dir.join("recording.mcap")))
+        .collect())
+}
+
+/// Writes timeseries.csv and the PNG plots of the run in `dir` from its recording (the last
+/// [`TRACE_WINDOW_S`] of it), and returns the trace they were made from.
+pub fn write_trace_outputs(cell: &CellConfig, dir: &Path) -> Result<RebuiltTrace, String> {
+    let rows = (TRACE_WINDOW_S * cell.timing.rate_hz).round() as usize;
+    // One state more than rows: tick k's applied torque arrives with state k + 1.
+    let (states, telemetry) = last_ticks(dir, rows)?;
     let (n, dim) = (cell.joints(), cell.space_dim());
     let rate = cell.timing.rate_hz;
     let mut robot = cell.plant_robot();

@@ -191,14 +191,23 @@ pub fn run(args: &CellArgs, out: Option<&Path>) -> Result<ExitCode, String> {
     }
     // The time series and plots `nerve sim` leaves, from the recording, now that the loop is
     // over; the model error comes from the same trace, at the ticks whose estimates the
-    // recording kept (every `supervisor.record_telemetry_every`-th).
+    // recording kept (one in `supervisor.record_telemetry_every`): over the run's second
+    // half when the trace holds all of it, else over the whole trace (its last minute).
     match crate::outputs::write_trace_outputs(&cell, &dir) {
         Ok(rebuilt) => {
-            summary.model_error = nerve_report::metrics::model_error_of_rows(
-                &rebuilt.trace,
-                cell.timing.duration_s.unwrap_or(f64::INFINITY),
-                |row| rebuilt.estimated[row],
-            )
+            let first_t = match rebuilt.trace.rows() {
+                0 => 0.0,
+                _ => rebuilt.trace.get(0, nerve_report::Field::T)[0],
+            };
+            let averaged_over = match cell.timing.duration_s {
+                Some(d) if first_t <= 0.5 * d => d,
+                // The accumulator averages from half the duration it is given.
+                _ => 2.0 * first_t,
+            };
+            summary.model_error =
+                nerve_report::metrics::model_error_of_rows(&rebuilt.trace, averaged_over, |row| {
+                    rebuilt.estimated[row]
+                })
         }
         Err(e) => say!("supervisor", "no time series, plots or model error: {e}"),
     }
@@ -545,8 +554,17 @@ struct Recorded {
     data: Vec<u8>,
 }
 
-fn recorded<T: Fields>(channel: usize, t_ns: u64, seq: u64, sample: &T) -> Recorded {
-    let mut data = Vec::with_capacity(256);
+/// Encodes `sample` into a buffer from `spare` (the flight recorder's dropped ones), so a
+/// long run reuses a fixed set of buffers instead of allocating one per message.
+fn recorded<T: Fields>(
+    channel: usize,
+    t_ns: u64,
+    seq: u64,
+    sample: &T,
+    spare: &mut Vec<Vec<u8>>,
+) -> Recorded {
+    let mut data = spare.pop().unwrap_or_default();
+    data.clear();
     cdr::encode(sample, &mut data);
     Recorded {
         channel,
@@ -567,7 +585,8 @@ struct Segments {
     keep: u64,
     /// The segment being written.
     index: u64,
-    recording: Recording,
+    /// None only between closing a segment and opening the next (or after failing to).
+    recording: Option<Recording>,
     logs: IntervalLogs,
 }
 
@@ -579,23 +598,26 @@ impl Segments {
                 .max(1),
             keep: u64::from(cell.supervisor.recording_keep),
             index: 0,
-            recording: Recording::create(&dir.join("recording.mcap"))?,
+            recording: Some(Recording::create(&dir.join("recording.mcap"))?),
             logs,
         })
     }
 
-    /// Rotates when the state of tick `seq` starts a new segment.
+    /// Rotates when the state of tick `seq` starts a new segment. Segment k holds the
+    /// states after tick k x ticks up to and including tick (k + 1) x ticks, so a run of a
+    /// whole number of segments does not end with one holding only its final state.
     fn before_state(&mut self, seq: u64) -> Result<(), String> {
-        if seq / self.ticks <= self.index {
+        let segment = seq.saturating_sub(1) / self.ticks;
+        if segment <= self.index {
             return Ok(());
         }
         let finished = self.index;
-        self.index = seq / self.ticks;
-        let next = Recording::create(&self.dir.join("recording.mcap.next"))?;
-        std::mem::replace(&mut self.recording, next)
-            .recorder
-            .finish()
-            .map_err(|e| e.to_string())?;
+        self.index = segment;
+        // The old segment closed before the next opens: one compression context at a time
+        // (each is several MB, and freed ones are not always returned to the system).
+        if let Some(old) = self.recording.take() {
+            old.recorder.finish().map_err(|e| e.to_string())?;
+        }
         let named = |name: &str, ext: &str, i: u64| self.dir.join(format!("{name}-{i:04}.{ext}"));
         let rename = |from: std::path::PathBuf, to: std::path::PathBuf| {
             std::fs::rename(&from, &to).map_err(|e| format!("{}: {e}", from.display()))
@@ -604,10 +626,7 @@ impl Segments {
             self.dir.join("recording.mcap"),
             named("recording", "mcap", finished),
         )?;
-        rename(
-            self.dir.join("recording.mcap.next"),
-            self.dir.join("recording.mcap"),
-        )?;
+        self.recording = Some(Recording::create(&self.dir.join("recording.mcap"))?);
         self.logs.flush().map_err(|e| e.to_string())?;
         for name in HISTOGRAMS {
             rename(
@@ -634,7 +653,10 @@ impl Segments {
     fn finish(self) -> Result<(), String> {
         let mut logs = self.logs;
         logs.flush().map_err(|e| e.to_string())?;
-        self.recording.recorder.finish().map_err(|e| e.to_string())
+        match self.recording {
+            Some(r) => r.recorder.finish().map_err(|e| e.to_string()),
+            None => Ok(()),
+        }
     }
 }
 
@@ -644,7 +666,9 @@ impl Segments {
 /// progress line and a summary.json of the figures so far (a service that is killed leaves
 /// current ones).
 fn record(dir: &Path, cell: &CellConfig, inbox: Inbox, logs: IntervalLogs) -> Result<(), String> {
-    let flight_ns = secs_to_ns(cell.supervisor.flight_recorder_s);
+    // Run time, not wall time: a lockstep run goes some 50 times faster than its clock, and
+    // 2 s of its wall time were 200 MB of samples.
+    let flight_ticks = (cell.supervisor.flight_recorder_s * cell.timing.rate_hz).ceil() as u64;
     let interval_s = cell.supervisor.histogram_interval_s;
     let unit = match cell.controller.space {
         nerve_config::Space::Task => "m",
@@ -654,18 +678,27 @@ fn record(dir: &Path, cell: &CellConfig, inbox: Inbox, logs: IntervalLogs) -> Re
     let mut whole_run = TimingHistograms::new(&HISTOGRAMS);
     let mut flight: VecDeque<Recorded> = VecDeque::new();
     let mut result = Ok(());
-    let mut keep = |r: Recorded, segments: &mut Segments, flight: &mut VecDeque<Recorded>| {
+    let mut spare: Vec<Vec<u8>> = Vec::new();
+    let mut keep = |r: Recorded,
+                    segments: &mut Segments,
+                    flight: &mut VecDeque<Recorded>,
+                    spare: &mut Vec<Vec<u8>>| {
         if result.is_ok() && r.channel == 0 {
             result = segments.before_state(r.seq);
         }
         if result.is_ok() {
-            result = segments.recording.write(&r);
+            result = match segments.recording.as_mut() {
+                Some(recording) => recording.write(&r),
+                None => Err("the recording was closed by an earlier error".to_owned()),
+            };
         }
         while flight
             .front()
-            .is_some_and(|f| r.t_ns.saturating_sub(f.t_ns) > flight_ns)
+            .is_some_and(|f| r.seq.saturating_sub(f.seq) > flight_ticks)
         {
-            flight.pop_front();
+            if let Some(old) = flight.pop_front() {
+                spare.push(old.data);
+            }
         }
         flight.push_back(r);
     };
@@ -681,11 +714,8 @@ fn record(dir: &Path, cell: &CellConfig, inbox: Inbox, logs: IntervalLogs) -> Re
                     match $rx.try_recv() {
                         Ok(s) => {
                             idle = false;
-                            keep(
-                                recorded($channel, s.t_ns, s.seq, &s),
-                                &mut segments,
-                                &mut flight,
-                            );
+                            let r = recorded($channel, s.t_ns, s.seq, &s, &mut spare);
+                            keep(r, &mut segments, &mut flight, &mut spare);
                         }
                         Err(TryRecvError::Empty) => break,
                         Err(TryRecvError::Disconnected) => {

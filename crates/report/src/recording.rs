@@ -36,10 +36,10 @@ use std::path::{Path, PathBuf};
 use mcap::records::MessageHeader;
 use mcap::{Compression, McapError, WriteOptions, Writer};
 
-/// zstd level 9: measured on the paper cell (10 s lockstep), 2.40 MB against 3.05 MB at the
-/// default level 3, at a cost the recorder thread carries easily at 1 kHz; 19 saves another
-/// 10 % but takes five times the CPU.
-const ZSTD_LEVEL: u32 = 9;
+/// zstd's default level 3: on a 60 s segment of the paper cell (lockstep, every state and
+/// torque, estimates every 10th tick), 5.90 MB against 5.94 MB at level 9, with a
+/// compression context of about 1 MB instead of about 12 MB, which mlockall keeps resident.
+const ZSTD_LEVEL: u32 = 3;
 /// Larger chunks compress better and mean fewer chunk records; Foxglove reads them whole.
 const CHUNK_BYTES: u64 = 4 << 20;
 
@@ -107,6 +107,10 @@ impl McapRecorder {
         let options = WriteOptions::new()
             .compression(Some(Compression::Zstd))
             .compression_level(ZSTD_LEVEL)
+            // In the calling thread: mcap's default starts a zstd worker per CPU, threads
+            // that would compete with the control loop's, and whose buffers (some 40 MB per
+            // context, measured with heaptrack) mlockall keeps resident.
+            .compression_threads(0)
             // Per-message index records (16 bytes each, uncompressed) would be a fifth of the
             // file; readers find messages through the chunk indexes and decompress the chunk.
             .emit_message_indexes(false)
@@ -231,6 +235,17 @@ pub struct RecordedMessage {
 /// Reads every message of the MCAP file at `path`, in file order (the order they were
 /// written), checking chunk CRCs.
 pub fn read_messages(path: &Path) -> Result<Vec<RecordedMessage>, RecordingError> {
+    let mut messages = Vec::new();
+    visit_messages(path, |m| messages.push(m))?;
+    Ok(messages)
+}
+
+/// As [`read_messages`], handing each message to `visit` instead of keeping them all: the
+/// file's bytes are held, its chunks decompressed one at a time.
+pub fn visit_messages(
+    path: &Path,
+    mut visit: impl FnMut(RecordedMessage),
+) -> Result<(), RecordingError> {
     let bytes = std::fs::read(path).map_err(|source| RecordingError::Read {
         path: path.to_owned(),
         source,
@@ -246,12 +261,11 @@ pub fn read_messages(path: &Path) -> Result<Vec<RecordedMessage>, RecordingError
     )
     .map_err(|e| mcap_error("not a readable MCAP file", e))?;
 
-    let mut messages = Vec::new();
-    for message in stream {
-        let message = message
-            .map_err(|e| mcap_error(&format!("cannot read message {}", messages.len() + 1), e))?;
+    for (n, message) in stream.enumerate() {
+        let message =
+            message.map_err(|e| mcap_error(&format!("cannot read message {}", n + 1), e))?;
         let channel = &message.channel;
-        messages.push(RecordedMessage {
+        visit(RecordedMessage {
             topic: channel.topic.clone(),
             schema_name: channel
                 .schema
@@ -264,5 +278,5 @@ pub fn read_messages(path: &Path) -> Result<Vec<RecordedMessage>, RecordingError
             data: message.data.into_owned(),
         });
     }
-    Ok(messages)
+    Ok(())
 }

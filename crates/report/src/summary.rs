@@ -18,8 +18,10 @@ pub struct Summary {
     pub controller: String,
     pub tracking: TrackingMetrics,
     pub torque: TorqueMetrics,
-    /// How far the controller's M, C, G were from the plant's over the second half; null when
-    /// the run stopped before it or when the run's mode does not measure it.
+    /// How far the controller's M, C, G were from the plant's over the second half (for a
+    /// `nerve run` longer than two minutes or until stopped: over its last minute, the time
+    /// series' window); null when the run stopped before it or when the run's mode does not
+    /// measure it.
     pub model_error: Option<ModelErrorMetrics>,
     /// Timing histograms by name (absent offline, where there is no clock to measure).
     #[serde(default, skip_serializing_if = "Option::is_none")]
