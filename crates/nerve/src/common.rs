@@ -31,9 +31,26 @@ pub struct CellArgs {
     /// Loop mode, realtime or lockstep (default: `loop.mode`).
     #[arg(long)]
     pub mode: Option<LoopMode>,
-    /// Run length in seconds (default: `loop.duration_s`).
+    /// Run length in seconds, or `until_stopped` (default: `loop.duration_s`).
     #[arg(long)]
-    pub duration: Option<f64>,
+    pub duration: Option<RunLength>,
+}
+
+/// `--duration`: seconds, or `until_stopped` (run until SIGTERM or Ctrl-C).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RunLength(pub Option<f64>);
+
+impl std::str::FromStr for RunLength {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, String> {
+        if s == "until_stopped" {
+            return Ok(Self(None));
+        }
+        s.parse::<f64>()
+            .map(|d| Self(Some(d)))
+            .map_err(|_| format!("expected seconds or `until_stopped`, got `{s}`"))
+    }
 }
 
 impl CellArgs {
@@ -46,8 +63,8 @@ impl CellArgs {
         if let Some(mode) = self.mode {
             cell.timing.mode = mode;
         }
-        if let Some(d) = self.duration {
-            cell.timing.duration_s = Some(d);
+        if let Some(RunLength(d)) = self.duration {
+            cell.timing.duration_s = d;
         }
         // The overrides get the file's own checks (ranges, the namespace's characters).
         cell.revalidate().map_err(|problems| {
@@ -262,5 +279,21 @@ impl Service {
             w.stop();
         }
         let _ = nerve_rt::notify::stopping();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::RunLength;
+
+    #[test]
+    fn a_run_length_is_seconds_or_until_stopped() {
+        assert_eq!("2.5".parse(), Ok(RunLength(Some(2.5))));
+        assert_eq!("until_stopped".parse(), Ok(RunLength(None)));
+        let bad: Result<RunLength, _> = "forever".parse();
+        assert_eq!(
+            bad,
+            Err("expected seconds or `until_stopped`, got `forever`".to_owned())
+        );
     }
 }

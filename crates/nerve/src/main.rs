@@ -49,7 +49,8 @@ enum Command {
         #[arg(long)]
         no_plots: bool,
     },
-    /// Run a cell as three processes (supervisor, controller, plant) over shared memory.
+    /// Run a cell as three processes (supervisor, controller, plant) over shared memory, and
+    /// the drive simulator when the cell has one.
     Run {
         #[command(flatten)]
         cell: common::CellArgs,
@@ -61,7 +62,7 @@ enum Command {
         #[arg(long)]
         no_check: bool,
     },
-    /// The plant process: the clock master and the hardware adapter (simulator).
+    /// The plant process: the clock master and the hardware adapter (simulator or drives).
     Plant {
         #[command(flatten)]
         cell: common::CellArgs,

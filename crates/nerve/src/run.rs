@@ -209,14 +209,14 @@ pub fn run(args: &CellArgs, out: Option<&Path>, no_check: bool) -> Result<ExitCo
     match &summary {
         Some(s) => print_run_summary(s, &dir),
         None => eprintln!(
-            "nerve run: the supervisor wrote no summary (it exited with {:?})",
-            supervisor.status
+            "nerve run: the supervisor wrote no summary (it {})",
+            how_it_ended(supervisor.status)
         ),
     }
     if plant_failed {
         println!(
-            "  plant           ended without its last sample ({:?})",
-            plant.status
+            "  plant           {} without ending the run (its error is above)",
+            how_it_ended(plant.status)
         );
     }
     let plant_stop = plant_status.as_ref().and_then(|p| p.safe_stop.as_ref());
@@ -426,5 +426,18 @@ impl Console {
         if let Some(bar) = &self.bar {
             bar.finish_and_clear();
         }
+    }
+}
+
+/// "exited with status 1", "was killed by signal 9", for a child's report.
+fn how_it_ended(status: Option<std::process::ExitStatus>) -> String {
+    use std::os::unix::process::ExitStatusExt;
+    match status {
+        None => "did not end".to_owned(),
+        Some(s) => match (s.code(), s.signal()) {
+            (Some(code), _) => format!("exited with status {code}"),
+            (None, Some(signal)) => format!("was killed by signal {signal}"),
+            (None, None) => format!("ended ({s})"),
+        },
     }
 }
