@@ -93,10 +93,34 @@ pub struct Measurement {
     pub safe_stop_probability: f64,
 }
 
+/// The wake-up latencies of one measurement, before [`analyse`] turns them into figures.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Latencies {
+    /// One per tick, in order, the backlog after a stall included (ns).
+    pub latencies: Vec<u64>,
+    /// How the thread ran, e.g. "SCHED_FIFO priority 80, CPU 1", or why it could not.
+    pub scheduling: String,
+    /// True when the thread got the requested priority and CPU.
+    pub as_configured: bool,
+}
+
 /// Measures for `seconds` on a spawned thread with the first process's priority and CPU
 /// (and the cell's cpu_dma_latency request while it runs). Errors only when the thread
 /// cannot be started; a priority that cannot be applied is measured without it and said so.
 pub fn measure(request: &Request, seconds: f64) -> Result<Measurement, String> {
+    let recorded = record(request, seconds)?;
+    Ok(analyse(
+        request,
+        &recorded.latencies,
+        seconds,
+        recorded.scheduling,
+        recorded.as_configured,
+    ))
+}
+
+/// The measurement's raw latencies, for callers that keep them (`nerve bench` logs them
+/// as histograms beside the cell's own); [`measure`] is this followed by [`analyse`].
+pub fn record(request: &Request, seconds: f64) -> Result<Latencies, String> {
     if !(seconds.is_finite() && seconds > 0.0) {
         return Err(format!(
             "measurement length must be positive, got {seconds} s"
@@ -143,17 +167,15 @@ pub fn measure(request: &Request, seconds: f64) -> Result<Measurement, String> {
         }
     };
     let as_configured = report.scheduling.is_ok() && report.affinity.is_ok();
-    Ok(analyse(
-        request,
-        &latencies,
-        seconds,
+    Ok(Latencies {
+        latencies,
         scheduling,
         as_configured,
-    ))
+    })
 }
 
 /// The figures and estimates from a sequence of wake-up latencies (one per tick, in order).
-pub(crate) fn analyse(
+pub fn analyse(
     request: &Request,
     latencies: &[u64],
     seconds: f64,
