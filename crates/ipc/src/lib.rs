@@ -15,11 +15,15 @@
 //! starts without manual clean-up. iceoryx2 creates its shared memory with owner-only
 //! permissions: another user can neither read nor publish into a cell.
 //!
+//! [`pingpong`] is the raw iceoryx2 baseline `nerve bench` measures these ports against: the
+//! same samples over plain iceoryx2.
+//!
 //! Each sample lists its fields once ([`Fields`]); [`cdr`] turns samples into the
 //! recording's ROS 2 messages (a `ros2msg` schema and CDR bytes) and back through that list.
 
 pub mod cdr;
 mod error;
+pub mod pingpong;
 mod ports;
 mod wire;
 

@@ -259,7 +259,7 @@ fn event(
     )
 }
 
-fn new_publisher<T: std::fmt::Debug + ZeroCopySend>(
+pub(crate) fn new_publisher<T: std::fmt::Debug + ZeroCopySend>(
     service: &PubSubFactory<Svc, T, ()>,
     topic: &'static str,
 ) -> Result<Publisher<Svc, T, ()>, OpenError> {
@@ -272,7 +272,7 @@ fn new_publisher<T: std::fmt::Debug + ZeroCopySend>(
         })
 }
 
-fn new_subscriber<T: std::fmt::Debug + ZeroCopySend>(
+pub(crate) fn new_subscriber<T: std::fmt::Debug + ZeroCopySend>(
     service: &PubSubFactory<Svc, T, ()>,
     buffer: usize,
     topic: &'static str,
@@ -287,7 +287,10 @@ fn new_subscriber<T: std::fmt::Debug + ZeroCopySend>(
         })
 }
 
-fn new_notifier(service: &EventFactory, topic: &'static str) -> Result<Notifier<Svc>, OpenError> {
+pub(crate) fn new_notifier(
+    service: &EventFactory,
+    topic: &'static str,
+) -> Result<Notifier<Svc>, OpenError> {
     service
         .notifier_builder()
         .create()
@@ -297,7 +300,10 @@ fn new_notifier(service: &EventFactory, topic: &'static str) -> Result<Notifier<
         })
 }
 
-fn new_listener(service: &EventFactory, topic: &'static str) -> Result<Listener<Svc>, OpenError> {
+pub(crate) fn new_listener(
+    service: &EventFactory,
+    topic: &'static str,
+) -> Result<Listener<Svc>, OpenError> {
     service
         .listener_builder()
         .create()
@@ -454,7 +460,7 @@ impl Ports {
     }
 }
 
-fn publish<T: std::fmt::Debug + ZeroCopySend + Copy>(
+pub(crate) fn publish<T: std::fmt::Debug + ZeroCopySend + Copy>(
     p: &Option<Publisher<Svc, T, ()>>,
     value: &T,
 ) -> Result<(), PublishError> {
@@ -467,7 +473,7 @@ fn publish<T: std::fmt::Debug + ZeroCopySend + Copy>(
     Ok(())
 }
 
-fn receive<T: std::fmt::Debug + ZeroCopySend + Copy>(
+pub(crate) fn receive<T: std::fmt::Debug + ZeroCopySend + Copy>(
     s: &Option<Subscriber<Svc, T, ()>>,
 ) -> Result<Option<T>, ReceiveError> {
     let s = s.as_ref().expect("this role has the subscriber");
@@ -479,7 +485,11 @@ fn receive<T: std::fmt::Debug + ZeroCopySend + Copy>(
 /// itself, with ppoll's nanosecond timeout (poll's milliseconds would round a 0.3 ms wait up
 /// to 1 ms, past a 1 kHz plant's deadline), then drains it with the allocation-free
 /// `try_wait_all`.
-fn wait(l: &Option<Listener<Svc>>, fd: i32, timeout: Duration) -> Result<bool, WaitError> {
+pub(crate) fn wait(
+    l: &Option<Listener<Svc>>,
+    fd: i32,
+    timeout: Duration,
+) -> Result<bool, WaitError> {
     let l = l.as_ref().expect("this role has the listener");
     let mut pfd = libc::pollfd {
         fd,
@@ -510,7 +520,7 @@ fn wait(l: &Option<Listener<Svc>>, fd: i32, timeout: Duration) -> Result<bool, W
     Ok(any)
 }
 
-fn notify(n: &Option<Notifier<Svc>>) -> Result<(), PublishError> {
+pub(crate) fn notify(n: &Option<Notifier<Svc>>) -> Result<(), PublishError> {
     if let Some(n) = n {
         n.notify().map_err(PublishError::Notify)?;
     }
