@@ -1,5 +1,6 @@
 //! End-to-end tests: the `nerve` executable run as a user runs it.
 
+mod bench;
 mod drives;
 mod harness;
 mod notify;

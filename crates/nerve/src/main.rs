@@ -2,6 +2,7 @@
 //! loads the cell config and hands over to a library; nothing here computes anything.
 
 mod adapters;
+mod bench;
 mod common;
 mod controller;
 mod doctor;
@@ -131,6 +132,9 @@ enum Command {
     },
     /// Write systemd units for the cell: one service per process and a target.
     Units(units::UnitsArgs),
+    /// Benchmark the real-time loop, every figure beside a baseline measured in the same
+    /// run: a table, bench.json, HdrHistogram logs and plots in a run directory.
+    Bench(bench::BenchArgs),
 }
 
 fn main() -> ExitCode {
@@ -169,6 +173,7 @@ fn main() -> ExitCode {
             seconds,
         } => doctor::run(cell.as_deref(), json, seconds).map_err(Into::into),
         Command::Units(args) => units::run(&args).map_err(Into::into),
+        Command::Bench(args) => bench::run(&args).map_err(Into::into),
         Command::Run {
             cell,
             out,
