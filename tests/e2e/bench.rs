@@ -101,8 +101,10 @@ fn a_quick_bench_measures_every_figure_beside_its_baseline_and_leaves_its_files(
     }
     assert_eq!(row(&bench, "highest_sustained_rate")["verdict"], "reported");
 
-    // Every window ran, in order, and says what it measured.
+    // Every window ran, in order, and says what it measured (cyclictest runs at the
+    // plant's priority, which needs root).
     let cyclictest = cyclictest_installed();
+    let root = nerve_testkit::is_root();
     let windows = bench["windows"].as_array().unwrap();
     // cell: nerve, probe (, cyclictest); spin: nerve, raw; event: nerve and two raw;
     // lockstep: nerve, raw; rates: nerve and probe at each of four rates.
@@ -114,7 +116,10 @@ fn a_quick_bench_measures_every_figure_beside_its_baseline_and_leaves_its_files(
         assert!(start >= last_start, "{windows:#?}");
         last_start = start;
         let result = w["result"].as_str().unwrap();
-        assert!(!result.starts_with("failed"), "{w:#}");
+        assert!(
+            !result.starts_with("failed") || (w["side"] == "cyclictest" && !root),
+            "{w:#}"
+        );
         if let Some(run) = w["dir"].as_str() {
             let summary = json(&Path::new(run).join("summary.json"));
             assert!(summary["cycles"].as_u64().unwrap() > 0, "{run}");
@@ -164,7 +169,7 @@ fn a_quick_bench_measures_every_figure_beside_its_baseline_and_leaves_its_files(
         .iter()
         .map(|r| r["baseline"].as_str().unwrap())
         .collect();
-    if cyclictest {
+    if cyclictest && root {
         assert_eq!(baselines, ["probe", "cyclictest"]);
         assert_eq!(
             intervals(&dir.join("wake_latency/cyclictest.hlog")).len(),
@@ -172,13 +177,12 @@ fn a_quick_bench_measures_every_figure_beside_its_baseline_and_leaves_its_files(
         );
     } else {
         assert_eq!(baselines, ["probe"]);
-        assert!(
-            wake["baseline"]
-                .as_str()
-                .unwrap()
-                .contains("cyclictest not installed"),
-            "{wake:#}"
-        );
+        let why = if cyclictest {
+            "cyclictest failed"
+        } else {
+            "cyclictest not installed"
+        };
+        assert!(wake["baseline"].as_str().unwrap().contains(why), "{wake:#}");
     }
 
     // The decomposition covers every answered tick, and its misses add up.

@@ -344,8 +344,12 @@ impl Bench {
         variant: &Variant,
     ) -> (Result<CellRun, String>, f64) {
         let start_s = self.elapsed_s();
-        let path = match cell_run::write_variant(&self.dir.join("cells"), &self.cell_path, variant)
-        {
+        let path = match cell_run::write_variant(
+            &self.dir.join("cells"),
+            &self.cell_path,
+            &self.cell,
+            variant,
+        ) {
             Ok(p) => p,
             Err(e) => return (Err(e), start_s),
         };
@@ -477,6 +481,7 @@ impl Bench {
         let mut nerve = MissCount::default();
         let mut probe = ProbeCount::default();
         let (mut cyclic_wakeups, mut cyclic_late) = (0u64, 0u64);
+        let mut cyclic_failure: Option<String> = None;
         let mut problems = Vec::new();
         for round in 0..self.plan.rounds {
             let mut order = ["nerve", "probe", "cyclictest"];
@@ -566,6 +571,7 @@ impl Bench {
                             }
                             Err(e) => {
                                 problems.push(e.clone());
+                                cyclic_failure = Some(e.clone());
                                 format!("failed: {e}")
                             }
                         };
@@ -635,6 +641,7 @@ impl Bench {
                 self.cyclictest
                     .clone()
                     .err()
+                    .or(cyclic_failure.clone())
                     .unwrap_or_else(|| "no wake-ups".into())
             )),
         }
@@ -762,20 +769,18 @@ impl Bench {
         let mut nerve = MissCount::default();
         let mut problems = Vec::new();
         let t = &self.cell.timing;
-        // The raw ends run where the variant's plant and controller run.
-        let (plant_cpu, controller_cpu) = match waits {
-            Waits::Spin => (Some(0), Some(1)),
-            _ => (t.plant.cpu, t.controller.cpu),
-        };
+        // The raw ends run where the variant's plant and controller run: pinned, the
+        // plant's CPU 0 and the controller's CPU 1 (unpinned, this VM's kernel placed the
+        // raw threads so that a hop took 40-65 us where a pinned one takes 6-15 us).
         let rt_request = |priority, cpu| RtRequest {
             priority,
-            cpu,
+            cpu: Some(cpu),
             lock_memory: false,
             dma_latency: t.dma_latency,
         };
         let (plant_rt, controller_rt) = (
-            rt_request(t.plant.priority, plant_cpu),
-            rt_request(t.controller.priority, controller_cpu),
+            rt_request(t.plant.priority, 0),
+            rt_request(t.controller.priority, 1),
         );
         for round in 0..self.plan.rounds {
             // Side 0 is nerve, then the raw ones; every other round backwards.
@@ -844,8 +849,10 @@ impl Bench {
                             problems.push(format!("{label} set-up: {}", failed.join("; ")));
                         }
                         format!(
-                            "{} cycles, {} misses",
-                            w.exchanges.cycles, w.exchanges.misses
+                            "{} cycles, {} misses, round trip minus compute p50 {}",
+                            w.exchanges.cycles,
+                            w.exchanges.misses,
+                            us(median(&w.exchanges.roundtrips_ns))
                         )
                     }
                     Err(e) => {
@@ -1278,29 +1285,41 @@ fn decomposition_text(name: &str, d: &DecompositionReport) -> String {
     }
     let m = &d.misses;
     if m.misses > 0 {
-        let mut gaps = m.controller_gaps_ns.clone();
-        gaps.sort_unstable();
+        let median_max = |v: &[u64]| {
+            let mut v = v.to_vec();
+            v.sort_unstable();
+            match (v.get(v.len() / 2), v.last()) {
+                (Some(&p50), Some(&max)) => format!("p50 {}, at most {}", us(p50), us(max)),
+                _ => "-".into(),
+            }
+        };
         let late: Vec<String> = m
             .late_by_stage
             .iter()
             .map(|(s, n)| format!("{n} at {s}"))
             .collect();
         out.push_str(&format!(
-            "\nMisses ({name}): {} in {} ticks; {} never answered (the controller answered a later state first), \
-             {} answered late ({}); {} stalls (runs of consecutive misses; lengths 1 / 2-3 / 4-9 / 10-99 / 100+: {:?}), \
-             the longest {} ticks; the plant also woke later than the budget in {} of them; the controller was away \
-             p50 {} and at most {} per stall\n",
+            "\nMisses ({name}): {} in {} ticks. {} never answered (the controller answered a later \
+             state first); {} answered late ({}), {} after the deadline, {} of them in ticks the \
+             plant too woke for later than the budget. {} stalls (runs of consecutive misses; \
+             lengths 1 / 2-3 / 4-9 / 10-99 / 100+: {:?}), the longest {} ticks; the plant too \
+             woke later than the budget in {} of them; the controller was away {} per stall.\n",
             m.misses,
             m.ticks,
             m.unanswered,
             m.misses - m.unanswered,
-            if late.is_empty() { "none".into() } else { late.join(", ") },
+            if late.is_empty() {
+                "none".into()
+            } else {
+                late.join(", ")
+            },
+            median_max(&m.late_answers_ns),
+            m.late_answers_plant_late,
             m.episodes,
             m.episode_lengths,
             m.longest_episode,
             m.episodes_plant_late,
-            gaps.get(gaps.len() / 2).map_or("-".into(), |&g| us(g)),
-            gaps.last().map_or("-".into(), |&g| us(g)),
+            median_max(&m.controller_gaps_ns),
         ));
     }
     out

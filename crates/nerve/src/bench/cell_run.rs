@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-use nerve_config::LoopMode;
+use nerve_config::{CellConfig, LoopMode, ProcessLoopConfig};
 use nerve_ipc::{Fields, StateSample, TorqueSample, cdr, flags};
 use nerve_report::recording::read_messages;
 
@@ -19,9 +19,9 @@ pub enum Waits {
     /// As the cell configures them.
     AsConfigured,
     /// configs/bench-spin.toml's: the plant spins for the torque on CPU 0 with the
-    /// supervisor, the controller spins for the state on CPU 1.
+    /// supervisor (sleep-polling every 200 us), the controller spins for the state on CPU 1.
     Spin,
-    /// The plant and the controller block on iceoryx2 events.
+    /// The plant and the controller block on iceoryx2 events, pinned as with `Spin`.
     Event,
 }
 
@@ -36,11 +36,18 @@ pub struct Variant {
     pub waits: Waits,
 }
 
-/// Writes `<dir>/<name>.toml`, extending `base`. A deadline_miss safe stop would end the
-/// window early (the paper cell stops after 10 consecutive misses, and this VM stalls longer
-/// than that now and then), so the miss budget and the heartbeat timeout are raised: the
-/// bench counts misses, it does not stop on them.
-pub fn write_variant(dir: &Path, base: &Path, v: &Variant) -> Result<PathBuf, String> {
+/// Writes `<dir>/<name>.toml`, extending the cell at `base_path` (`base`, loaded). A
+/// deadline_miss safe stop would end the window early (the paper cell stops after 10
+/// consecutive misses, and this VM stalls longer than that now and then), so the miss budget
+/// and the heartbeat timeout are raised: the bench counts misses, it does not stop on them.
+/// A process table it writes states every key, the cell's priority included (a table
+/// without `priority` means normal scheduling).
+pub fn write_variant(
+    dir: &Path,
+    base_path: &Path,
+    base: &CellConfig,
+    v: &Variant,
+) -> Result<PathBuf, String> {
     let mode = match v.mode {
         LoopMode::Realtime => "realtime",
         LoopMode::Lockstep => "lockstep",
@@ -50,18 +57,36 @@ pub fn write_variant(dir: &Path, base: &Path, v: &Variant) -> Result<PathBuf, St
          duration_s = {:?}\n\n[plant]\nmax_missed_cycles = 1000000\n\n[supervisor]\n\
          heartbeat_timeout_ms = 1000.0\n",
         v.name,
-        base.display().to_string(),
+        base_path.display().to_string(),
         v.rate_hz,
         v.duration_s
     );
-    match v.waits {
-        Waits::AsConfigured => {}
-        Waits::Spin => text.push_str(
-            "\n[loop.plant]\nwait = \"spin\"\ncpu = 0\n\n[loop.controller]\nwait = \"spin\"\n\
-             cpu = 1\n\n[loop.supervisor]\nwait = \"sleep\"\npoll_us = 200.0\ncpu = 0\n",
-        ),
-        Waits::Event => text
-            .push_str("\n[loop.plant]\nwait = \"event\"\n\n[loop.controller]\nwait = \"event\"\n"),
+    let t = &base.timing;
+    let table = |text: &mut String, name: &str, wait: &str, cpu: usize, p: &ProcessLoopConfig| {
+        text.push_str(&format!(
+            "\n[loop.{name}]\nwait = \"{wait}\"\npoll_us = {:?}\ncpu = {cpu}\n",
+            p.poll_us
+        ));
+        if let Some(priority) = p.priority {
+            text.push_str(&format!("priority = {priority}\n"));
+        }
+    };
+    // The plant and the supervisor share CPU 0, the controller has CPU 1 to itself: with
+    // spin waits nothing else may share its CPU, and event waits are pinned alike so that
+    // they compare with the raw ping-pong pinned the same way.
+    let wait = match v.waits {
+        Waits::AsConfigured => None,
+        Waits::Spin => Some("spin"),
+        Waits::Event => Some("event"),
+    };
+    if let Some(wait) = wait {
+        table(&mut text, "plant", wait, 0, &t.plant);
+        table(&mut text, "controller", wait, 1, &t.controller);
+        let supervisor = ProcessLoopConfig {
+            poll_us: 200.0,
+            ..t.supervisor.clone()
+        };
+        table(&mut text, "supervisor", "sleep", 0, &supervisor);
     }
     let path = dir.join(format!("{}.toml", v.name));
     std::fs::write(&path, text).map_err(|e| format!("{}: {e}", path.display()))?;

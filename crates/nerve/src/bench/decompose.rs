@@ -48,6 +48,12 @@ pub struct Misses {
     pub unanswered: u64,
     /// Misses answered after the deadline, by the stage that took longest.
     pub late_by_stage: BTreeMap<&'static str, u64>,
+    /// Per miss answered after the deadline: by how much (ns), the deadline being the
+    /// plant's (the budget after the tick was due, at least half of it after the state went
+    /// out).
+    pub late_answers_ns: Vec<u64>,
+    /// Of those, the ones whose tick the plant itself woke for later than the budget.
+    pub late_answers_plant_late: u64,
     /// Runs of consecutive misses: one stall each.
     pub episodes: u64,
     pub longest_episode: u64,
@@ -72,7 +78,7 @@ impl Misses {
             }
             let start = k;
             while k < ticks.len() && ticks[k].missed {
-                self.count_miss(&ticks[k]);
+                self.count_miss(&ticks[k], budget_ns);
                 k += 1;
             }
             let episode = &ticks[start..k];
@@ -104,11 +110,17 @@ impl Misses {
         }
     }
 
-    fn count_miss(&mut self, t: &Tick) {
+    fn count_miss(&mut self, t: &Tick, budget_ns: u64) {
         self.misses += 1;
-        if t.torque.is_none() {
+        let Some(answer) = t.torque else {
             self.unanswered += 1;
             return;
+        };
+        let deadline = (t.scheduled_ns + budget_ns).max(t.published_ns + budget_ns / 2);
+        self.late_answers_ns
+            .push(answer.published_ns.saturating_sub(deadline));
+        if t.wake_ns.saturating_sub(t.scheduled_ns) > budget_ns {
+            self.late_answers_plant_late += 1;
         }
         let s = stages(t);
         let (worst, _) = s
@@ -232,6 +244,11 @@ mod tests {
         m.add(&ticks, 800_000);
         assert_eq!((m.ticks, m.misses, m.unanswered), (8, 4, 3));
         assert_eq!(m.late_by_stage.get("controller_wake"), Some(&1));
+        // Tick 2's deadline is 2.8 ms; its torque went out at 2.9025 ms.
+        assert_eq!(
+            (m.late_answers_ns.clone(), m.late_answers_plant_late),
+            (vec![102_500], 0)
+        );
         assert_eq!((m.episodes, m.longest_episode), (2, 3));
         assert_eq!(m.episode_lengths, [1, 1, 0, 0, 0]);
         assert_eq!(m.episodes_plant_late, 0);
