@@ -9,6 +9,7 @@ use crate::harness::{Scratch, config, json, nerve, realtime_lock, text};
 const ROWS: &[&str] = &[
     "wake_latency_p99",
     "deadline_misses_per_10k",
+    "deadline_misses_one_cpu_per_10k",
     "roundtrip_spin_p50",
     "roundtrip_event_p50",
     "lockstep_cycles_per_s",
@@ -106,9 +107,9 @@ fn a_quick_bench_measures_every_figure_beside_its_baseline_and_leaves_its_files(
     let cyclictest = cyclictest_installed();
     let root = nerve_testkit::is_root();
     let windows = bench["windows"].as_array().unwrap();
-    // cell: nerve, probe (, cyclictest); spin: nerve, raw; event: nerve and two raw;
-    // lockstep: nerve, raw; rates: nerve and probe at each of four rates.
-    let expected = if cyclictest { 3 } else { 2 } + 2 + 3 + 2 + 8;
+    // cell: nerve, nerve on one CPU, probe (, cyclictest); spin: nerve, raw; event: nerve
+    // and two raw; lockstep: nerve, raw; rates: nerve and probe at each of four rates.
+    let expected = if cyclictest { 4 } else { 3 } + 2 + 3 + 2 + 8;
     assert_eq!(windows.len(), expected, "{windows:#?}");
     let mut last_start = -1.0;
     for w in windows {
@@ -139,6 +140,7 @@ fn a_quick_bench_measures_every_figure_beside_its_baseline_and_leaves_its_files(
         "lockstep",
         "rates",
         "decomposition",
+        "decomposition_one_cpu",
         "decomposition_spin",
         "decomposition_event",
     ] {
@@ -148,6 +150,7 @@ fn a_quick_bench_measures_every_figure_beside_its_baseline_and_leaves_its_files(
         ("wake_latency", "nerve"),
         ("wake_latency", "probe"),
         ("deadline_misses", "nerve"),
+        ("deadline_misses", "nerve_one_cpu"),
         ("roundtrip_spin", "nerve"),
         ("roundtrip_spin", "raw"),
         ("roundtrip_event", "raw"),

@@ -165,7 +165,7 @@ impl Plan {
         self.groups
             .iter()
             .map(|g| match g {
-                Group::Cell => r * if cyclictest { 3 } else { 2 },
+                Group::Cell => r * if cyclictest { 4 } else { 3 },
                 Group::Spin | Group::Lockstep => r * 2,
                 Group::Event => r * 3,
                 Group::Rates => RATES_HZ.len() * 2,
@@ -479,17 +479,52 @@ impl Bench {
         let mut decomposition =
             Decomposition::create(&self.dir.join("decomposition"), self.start_unix_s)?;
         let mut nerve = MissCount::default();
+        // The same cell with its plant and controller on one CPU (event waits): where the
+        // exchange never crosses CPUs, beside the same baselines.
+        let mut one_cpu_lateness = self.series(
+            "deadline_misses",
+            "nerve_one_cpu",
+            "nerve, plant and controller on one CPU: the controller's answer",
+        )?;
+        let mut one_cpu_decomposition =
+            Decomposition::create(&self.dir.join("decomposition_one_cpu"), self.start_unix_s)?;
+        let mut one_cpu = MissCount::default();
         let mut probe = ProbeCount::default();
         let (mut cyclic_wakeups, mut cyclic_late) = (0u64, 0u64);
         let mut cyclic_failure: Option<String> = None;
         let mut problems = Vec::new();
         for round in 0..self.plan.rounds {
-            let mut order = ["nerve", "probe", "cyclictest"];
+            let mut order = ["nerve", "one_cpu", "probe", "cyclictest"];
             if round % 2 == 1 {
                 order.reverse();
             }
             for side in order {
                 match side {
+                    "one_cpu" => {
+                        let variant = Variant {
+                            name: "one-cpu".into(),
+                            mode: LoopMode::Realtime,
+                            rate_hz: rate,
+                            duration_s: seconds,
+                            waits: Waits::OneCpu,
+                        };
+                        let (run, start_s) = self.nerve_window(Group::Cell, round, &variant);
+                        match run {
+                            Ok(run) => {
+                                for l in cell_run::service_latencies(&run.ticks)
+                                    .into_iter()
+                                    .flatten()
+                                {
+                                    one_cpu_lateness.record(l);
+                                }
+                                one_cpu.add(&run);
+                                one_cpu_decomposition.add(&run.ticks, budget, start_s, seconds);
+                                problems.extend(run.problem);
+                            }
+                            Err(e) => problems.push(e),
+                        }
+                        one_cpu_lateness.end_window(start_s, seconds)?;
+                    }
                     "nerve" => {
                         let variant = Variant {
                             name: "cell".into(),
@@ -608,13 +643,21 @@ impl Bench {
             plot(
                 &self.dir.join("deadline_misses"),
                 &title,
-                &lateness.iter().collect::<Vec<_>>(),
+                &[&lateness[0], &one_cpu_lateness, &lateness[1]],
             ),
         );
         let title = format!("{}: the cycle, stage by stage", self.cell.name);
         note_plot(
             &mut problems,
             decomposition.plot(&self.dir.join("decomposition"), &title),
+        );
+        let title = format!(
+            "{}: the cycle, stage by stage, plant and controller on one CPU",
+            self.cell.name
+        );
+        note_plot(
+            &mut problems,
+            one_cpu_decomposition.plot(&self.dir.join("decomposition_one_cpu"), &title),
         );
 
         let [nerve_wake, probe_wake, cyclic_wake] = wake.map(|s| s.summary());
@@ -661,52 +704,31 @@ impl Bench {
             notes: problems.clone(),
         };
         // Deadline misses against the wake-ups later than the budget.
-        let nerve_rate = per_10k(nerve.misses, nerve.ticks);
-        let probe_rate = per_10k(probe.late_wakeups, probe.wakeups);
-        let cyclic_rate = per_10k(cyclic_late, cyclic_wakeups);
-        let mut ratios = vec![Ratio {
-            baseline: "probe".into(),
-            ratio: ratio(nerve_rate, probe_rate),
-        }];
-        let mut baseline = format!(
-            "probe {probe_rate:.1} late wake-ups ({:.0} late ticks with the backlog)",
-            per_10k(probe.late_ticks, probe.ticks)
-        );
-        if cyclictest_row.is_some() {
-            ratios.push(Ratio {
-                baseline: "cyclictest".into(),
-                ratio: ratio(nerve_rate, cyclic_rate),
-            });
-            baseline.push_str(&format!("; cyclictest {cyclic_rate:.1}"));
-        }
+        let baselines = MissBaselines {
+            probe: &probe,
+            cyclictest: cyclictest_row
+                .is_some()
+                .then_some((cyclic_late, cyclic_wakeups)),
+        };
         let d = decomposition.report();
-        let misses_row = Row {
-            id: "deadline_misses_per_10k",
-            figure: format!(
+        let cell_row = misses_row(
+            "deadline_misses_per_10k",
+            format!(
                 "deadline misses per 10 000 cycles at {rate} Hz (budget {})",
                 us(budget)
             ),
-            nerve: format!(
-                "{nerve_rate:.1} ({} in {} cycles; {} stalls)",
-                nerve.misses, nerve.ticks, d.misses.episodes
-            ),
-            baseline,
-            verdict: if nerve.ticks > 0 && probe.wakeups > 0 {
-                within(&ratios, 2.0)
-            } else {
-                Verdict::NotMeasured
-            },
-            ratios,
-            goal: "no more than 2x".into(),
-            notes: vec![format!(
-                "stalls per 10 000 cycles: nerve {:.1} (runs of consecutive misses), probe {:.1} \
-                 (runs of late ticks); misses per stall: nerve {:.1}, probe late ticks per stall {:.1}",
-                per_10k(d.misses.episodes, nerve.ticks),
-                per_10k(probe.stalls, probe.ticks),
-                ratio_or_zero(nerve.misses, d.misses.episodes),
-                ratio_or_zero(probe.late_ticks, probe.stalls)
-            )],
-        };
+            &nerve,
+            &d,
+            &baselines,
+        );
+        let d_one = one_cpu_decomposition.report();
+        let one_cpu_row = misses_row(
+            "deadline_misses_one_cpu_per_10k",
+            "the same, plant and controller on one CPU, event waits".into(),
+            &one_cpu,
+            &d_one,
+            &baselines,
+        );
         let mut details = serde_json::Map::new();
         details.insert(
             "cell".into(),
@@ -715,6 +737,7 @@ impl Bench {
                 "budget_ns": budget,
                 "wake_latency": {"nerve": nerve_wake, "probe": probe_wake, "cyclictest": cyclictest_row},
                 "nerve": nerve,
+                "nerve_one_cpu": one_cpu,
                 "probe": probe,
                 "cyclictest": {"wakeups": cyclic_wakeups, "late_wakeups": cyclic_late,
                                "available": self.cyclictest.clone().err().unwrap_or_else(|| "yes".into())},
@@ -722,9 +745,9 @@ impl Bench {
             }),
         );
         Ok(Outcome {
-            rows: vec![wake_row, misses_row],
+            rows: vec![wake_row, cell_row, one_cpu_row],
             details,
-            decompositions: vec![("cell", d)],
+            decompositions: vec![("cell", d), ("one CPU", d_one)],
             tables: Vec::new(),
         })
     }
@@ -1366,6 +1389,67 @@ fn plant_wakeups(ticks: &[cell_run::Tick], period_ns: u64) -> impl Iterator<Item
             k == 0 || ticks[k - 1].seq + 1 != ticks[k].seq || latency(&ticks[k - 1]) < period_ns
         })
         .map(move |k| latency(&ticks[k]))
+}
+
+/// What the cell's deadline misses are set beside: the doctor's thread, and cyclictest's
+/// (late wake-ups, wake-ups) when it ran.
+struct MissBaselines<'a> {
+    probe: &'a ProbeCount,
+    cyclictest: Option<(u64, u64)>,
+}
+
+/// A deadline-miss row: the cell's misses per 10 000 cycles against the baselines' wake-ups
+/// later than the budget per 10 000, and in a note the like-for-like counts (stalls against
+/// stalls, misses per stall against late ticks per stall).
+fn misses_row(
+    id: &'static str,
+    figure: String,
+    nerve: &MissCount,
+    d: &DecompositionReport,
+    b: &MissBaselines<'_>,
+) -> Row {
+    let nerve_rate = per_10k(nerve.misses, nerve.ticks);
+    let probe_rate = per_10k(b.probe.late_wakeups, b.probe.wakeups);
+    let mut ratios = vec![Ratio {
+        baseline: "probe".into(),
+        ratio: ratio(nerve_rate, probe_rate),
+    }];
+    let mut baseline = format!(
+        "probe {probe_rate:.1} late wake-ups ({:.0} late ticks with the backlog)",
+        per_10k(b.probe.late_ticks, b.probe.ticks)
+    );
+    if let Some((late, wakeups)) = b.cyclictest {
+        let cyclic_rate = per_10k(late, wakeups);
+        ratios.push(Ratio {
+            baseline: "cyclictest".into(),
+            ratio: ratio(nerve_rate, cyclic_rate),
+        });
+        baseline.push_str(&format!("; cyclictest {cyclic_rate:.1}"));
+    }
+    Row {
+        id,
+        figure,
+        nerve: format!(
+            "{nerve_rate:.1} ({} in {} cycles; {} stalls; {} overruns)",
+            nerve.misses, nerve.ticks, d.misses.episodes, nerve.overruns
+        ),
+        baseline,
+        verdict: if nerve.ticks > 0 && b.probe.wakeups > 0 {
+            within(&ratios, 2.0)
+        } else {
+            Verdict::NotMeasured
+        },
+        ratios,
+        goal: "no more than 2x".into(),
+        notes: vec![format!(
+            "stalls per 10 000 cycles: nerve {:.1} (runs of consecutive misses), probe {:.1} \
+             (runs of late ticks); misses per stall: nerve {:.1}, probe late ticks per stall {:.1}",
+            per_10k(d.misses.episodes, nerve.ticks),
+            per_10k(b.probe.stalls, b.probe.ticks),
+            ratio_or_zero(nerve.misses, d.misses.episodes),
+            ratio_or_zero(b.probe.late_ticks, b.probe.stalls)
+        )],
+    }
 }
 
 /// The cell's own counts over some windows.

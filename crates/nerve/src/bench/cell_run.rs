@@ -23,6 +23,9 @@ pub enum Waits {
     Spin,
     /// The plant and the controller block on iceoryx2 events, pinned as with `Spin`.
     Event,
+    /// Event waits too, with the plant and the controller sharing CPU 0 and the supervisor
+    /// on CPU 1: the state and the torque never cross CPUs.
+    OneCpu,
 }
 
 /// One window's cell: the bench's cell with the loop set for the measurement.
@@ -74,19 +77,27 @@ pub fn write_variant(
     // The plant and the supervisor share CPU 0, the controller has CPU 1 to itself: with
     // spin waits nothing else may share its CPU, and event waits are pinned alike so that
     // they compare with the raw ping-pong pinned the same way.
-    let wait = match v.waits {
+    // (wait, the controller's CPU, the supervisor's CPU); the plant runs on CPU 0.
+    let pins = match v.waits {
         Waits::AsConfigured => None,
-        Waits::Spin => Some("spin"),
-        Waits::Event => Some("event"),
+        Waits::Spin => Some(("spin", 1, 0)),
+        Waits::Event => Some(("event", 1, 0)),
+        Waits::OneCpu => Some(("event", 0, 1)),
     };
-    if let Some(wait) = wait {
+    if let Some((wait, controller_cpu, supervisor_cpu)) = pins {
         table(&mut text, "plant", wait, 0, &t.plant);
-        table(&mut text, "controller", wait, 1, &t.controller);
+        table(&mut text, "controller", wait, controller_cpu, &t.controller);
         let supervisor = ProcessLoopConfig {
             poll_us: 200.0,
             ..t.supervisor.clone()
         };
-        table(&mut text, "supervisor", "sleep", 0, &supervisor);
+        table(
+            &mut text,
+            "supervisor",
+            "sleep",
+            supervisor_cpu,
+            &supervisor,
+        );
     }
     let path = dir.join(format!("{}.toml", v.name));
     std::fs::write(&path, text).map_err(|e| format!("{}: {e}", path.display()))?;
