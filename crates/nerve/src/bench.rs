@@ -375,10 +375,13 @@ impl Bench {
                         .iter()
                         .filter_map(|t| Some(t.received_ns? - t.published_ns))
                         .collect();
+                    let period = (1e9 / variant.rate_hz).round() as u64;
+                    let wakeups: Vec<u64> = plant_wakeups(&r.ticks, period).collect();
                     format!(
-                        "{} ticks, {misses} misses, round trip p50 {}",
+                        "{} ticks, {misses} misses, round trip p50 {}, plant wake-up p99 {}",
                         r.ticks.len(),
-                        us(median(&roundtrips))
+                        us(median(&roundtrips)),
+                        us(quantile(&wakeups, 0.99))
                     )
                 };
                 if let Some(p) = &r.plant {
@@ -421,11 +424,12 @@ impl Bench {
         let result = baseline::probe(&request, seconds);
         let summary = match &result {
             Ok(w) => format!(
-                "{} wake-ups, {} later than {}, {} late ticks; {}",
+                "{} wake-ups, {} later than {}, {} late ticks, wake-up p99 {}; {}",
                 w.measurement.wakeups,
                 w.measurement.late_wakeups,
                 us(w.measurement.budget_ns),
                 w.measurement.late_ticks,
+                us(w.measurement.p99_ns),
                 w.measurement.scheduling
             ),
             Err(e) => format!("failed: {e}"),
@@ -1368,9 +1372,17 @@ fn ratio_or_zero(n: u64, of: u64) -> f64 {
 
 /// The median of some values (0 for none).
 fn median(values: &[u64]) -> u64 {
+    quantile(values, 0.5)
+}
+
+/// The value at quantile `q` (the upper rank, as the probe takes it; 0 for none).
+fn quantile(values: &[u64], q: f64) -> u64 {
     let mut v = values.to_vec();
     v.sort_unstable();
-    v.get(v.len() / 2).copied().unwrap_or(0)
+    let rank = (q * v.len() as f64).ceil() as usize;
+    v.get(rank.clamp(1, v.len().max(1)) - 1)
+        .copied()
+        .unwrap_or(0)
 }
 
 fn cycles_per_s(times: &[u64]) -> f64 {
