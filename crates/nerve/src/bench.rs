@@ -1455,11 +1455,14 @@ fn misses_row(
         goal: "no more than 2x".into(),
         notes: vec![format!(
             "stalls per 10 000 cycles: nerve {:.1} (runs of consecutive misses), probe {:.1} \
-             (runs of late ticks); misses per stall: nerve {:.1}, probe late ticks per stall {:.1}",
+             (runs of late ticks); misses per stall: nerve {:.1}, probe late ticks per stall {:.1}; \
+             ticks the plant skipped after its own overruns: {} (the probe's late ticks: {})",
             per_10k(d.misses.episodes, nerve.ticks),
             per_10k(b.probe.stalls, b.probe.ticks),
             ratio_or_zero(nerve.misses, d.misses.episodes),
-            ratio_or_zero(b.probe.late_ticks, b.probe.stalls)
+            ratio_or_zero(b.probe.late_ticks, b.probe.stalls),
+            nerve.skipped_ticks,
+            b.probe.late_ticks
         )],
     }
 }
