@@ -92,9 +92,11 @@ fn a_quick_bench_measures_every_figure_beside_its_baseline_and_leaves_its_files(
             "every figure was measured: {r:#}"
         );
         for ratio in r["ratios"].as_array().unwrap() {
-            // A ratio is positive, or null when the baseline saw nothing nerve did.
+            // A ratio is a number (0 when nerve saw nothing, as a quiet second may), or null
+            // when only the baseline saw nothing.
+            let value = &ratio["ratio"];
             assert!(
-                ratio["ratio"].is_null() || ratio["ratio"].as_f64().unwrap() > 0.0,
+                value.is_null() || value.as_f64().is_some_and(|x| x.is_finite() && x >= 0.0),
                 "{r:#}"
             );
         }

@@ -7,6 +7,8 @@ use std::fmt::Write as _;
 use nerve_report::TimingSummary;
 use serde::Serialize;
 
+use super::decompose::{self, DecompositionReport};
+
 /// How a figure came out against its goal.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "snake_case")]
@@ -234,6 +236,65 @@ pub fn table(rows: &[Row]) -> String {
             r.goal,
             r.verdict.text()
         );
+    }
+    out
+}
+
+/// One stage table and the miss attribution, markdown.
+pub fn decomposition_text(name: &str, d: &DecompositionReport) -> String {
+    let mut out = format!(
+        "\nThe cycle, stage by stage ({name}):\n\n| stage | p50 | p99 | p99.9 | max | values |\n|---|---|---|---|---|---|\n"
+    );
+    for stage in decompose::STAGES {
+        if let Some(s) = d.stages.get(stage) {
+            out.push_str(&format!(
+                "| {stage} | {} | {} | {} | {} | {} |\n",
+                us(s.p50_ns),
+                us(s.p99_ns),
+                us(s.p999_ns),
+                us(s.max_ns),
+                s.count
+            ));
+        }
+    }
+    let m = &d.misses;
+    if m.misses > 0 {
+        let median_max = |v: &[u64]| {
+            let mut v = v.to_vec();
+            v.sort_unstable();
+            match (v.get(v.len() / 2), v.last()) {
+                (Some(&p50), Some(&max)) => format!("p50 {}, at most {}", us(p50), us(max)),
+                _ => "-".into(),
+            }
+        };
+        let late: Vec<String> = m
+            .late_by_stage
+            .iter()
+            .map(|(s, n)| format!("{n} at {s}"))
+            .collect();
+        out.push_str(&format!(
+            "\nMisses ({name}): {} in {} ticks. {} never answered (the controller answered a later \
+             state first); {} answered late ({}), {} after the deadline, {} of them in ticks the \
+             plant too woke for later than the budget. {} stalls (runs of consecutive misses; \
+             lengths 1 / 2-3 / 4-9 / 10-99 / 100+: {:?}), the longest {} ticks; the plant too \
+             woke later than the budget in {} of them; the controller was away {} per stall.\n",
+            m.misses,
+            m.ticks,
+            m.unanswered,
+            m.misses - m.unanswered,
+            if late.is_empty() {
+                "none".into()
+            } else {
+                late.join(", ")
+            },
+            median_max(&m.late_answers_ns),
+            m.late_answers_plant_late,
+            m.episodes,
+            m.episode_lengths,
+            m.longest_episode,
+            m.episodes_plant_late,
+            median_max(&m.controller_gaps_ns),
+        ));
     }
     out
 }
