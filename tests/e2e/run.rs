@@ -953,13 +953,9 @@ fn a_real_time_plant_needs_a_torque_limit() {
     assert!(sim.status.success(), "{}", text(&sim.stderr));
 }
 
-#[test]
-fn a_run_shorter_than_the_warm_up_has_no_allocation_count() {
-    let _one_at_a_time = realtime_lock();
-    let scratch = Scratch::new("short");
-    let ns = namespace("short");
-    let out = scratch.path("run");
-    let run = nerve(
+/// `nerve run` of the paper cell in lockstep for 5 cycles into `out`.
+fn five_lockstep_cycles(scratch: &Scratch, ns: &str, out: &Path) -> std::process::Output {
+    nerve(
         &scratch.dir,
         &[
             "run",
@@ -969,11 +965,20 @@ fn a_run_shorter_than_the_warm_up_has_no_allocation_count() {
             "--duration",
             "0.005",
             "--namespace",
-            &ns,
+            ns,
             "--out",
             out.to_str().unwrap(),
         ],
-    );
+    )
+}
+
+#[test]
+fn a_run_shorter_than_the_warm_up_has_no_allocation_count() {
+    let _one_at_a_time = realtime_lock();
+    let scratch = Scratch::new("short");
+    let ns = namespace("short");
+    let out = scratch.path("run");
+    let run = five_lockstep_cycles(&scratch, &ns, &out);
     assert_eq!(run.status.code(), Some(0), "{}", text(&run.stderr));
     for status in [
         "plant-status.json",
@@ -985,6 +990,45 @@ fn a_run_shorter_than_the_warm_up_has_no_allocation_count() {
             "{status}: 5 cycles are fewer than the 10 of the warm-up"
         );
     }
+}
+
+#[test]
+fn a_run_into_an_earlier_runs_directory_clears_what_that_run_left() {
+    let _one_at_a_time = realtime_lock();
+    let scratch = Scratch::new("reuse");
+    let ns = namespace("reuse");
+    let out = scratch.path("run");
+    std::fs::create_dir_all(&out).unwrap();
+    // What a long run that ended in a safe stop leaves, and a file that is not nerve's.
+    for name in [
+        "flight-recorder.mcap",
+        "recording-0007.mcap",
+        "wake_latency-0007.hlog",
+        "plant-status.json",
+        "notes.txt",
+    ] {
+        std::fs::write(out.join(name), b"from an earlier run").unwrap();
+    }
+    let run = five_lockstep_cycles(&scratch, &ns, &out);
+    let stderr = text(&run.stderr);
+    assert_eq!(run.status.code(), Some(0), "{stderr}");
+    assert!(
+        stderr.contains("held an earlier run; removed its flight-recorder.mcap, plant-status.json, recording-0007.mcap, wake_latency-0007.hlog"),
+        "{stderr}"
+    );
+    for gone in [
+        "flight-recorder.mcap",
+        "recording-0007.mcap",
+        "wake_latency-0007.hlog",
+    ] {
+        assert!(!out.join(gone).exists(), "{gone} is still there");
+    }
+    // The plant wrote its own status again; the stranger's file is untouched.
+    assert_eq!(json(&out.join("plant-status.json"))["cycles"], 5);
+    assert_eq!(
+        std::fs::read(out.join("notes.txt")).unwrap(),
+        b"from an earlier run"
+    );
 }
 
 #[test]

@@ -15,7 +15,7 @@ use std::time::{Duration, Instant};
 
 use indicatif::{ProgressBar, ProgressStyle};
 
-use nerve_report::{Summary, create_run_dir};
+use nerve_report::{Summary, create_run_dir, remove_previous_run};
 use nix::sys::signal::{Signal, kill};
 use nix::unistd::Pid;
 
@@ -65,6 +65,19 @@ impl Drop for Guarded {
     }
 }
 
+/// The files of a run that the next run into the same directory must not find: what
+/// `nerve run` and the supervisor read back, and the flight record a run without a safe stop
+/// does not write.
+const PREVIOUS_RUN_FILES: &[&str] = &[
+    "progress.json",
+    "summary.json",
+    "plant-status.json",
+    "controller-status.json",
+    "supervisor-status.json",
+    "drive-sim-status.json",
+    "flight-recorder.mcap",
+];
+
 /// How long `nerve run` measures wake-ups before it starts (unless `--no-check`).
 const CHECK_S: f64 = 1.0;
 
@@ -83,6 +96,18 @@ pub fn run(args: &CellArgs, out: Option<&Path>, no_check: bool) -> Result<ExitCo
     }
     let dir = create_run_dir(out, Path::new(&cell.output.dir), &cell.name)
         .map_err(|e| format!("cannot create the run directory: {e}"))?;
+    // A directory named with --out may hold an earlier run: its status files and summary
+    // would be read as this run's (the status line, the report below) and its recording
+    // segments taken into this run's time series.
+    let removed = remove_previous_run(&dir, PREVIOUS_RUN_FILES, true)
+        .map_err(|e| format!("cannot clear {} of the previous run: {e}", dir.display()))?;
+    if !removed.is_empty() {
+        eprintln!(
+            "nerve run: {} held an earlier run; removed its {}",
+            dir.display(),
+            removed.join(", ")
+        );
+    }
     let ns = cell.namespace();
     let stop = stop_flag()?;
     let exe =

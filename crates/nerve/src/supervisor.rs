@@ -17,7 +17,7 @@ use nerve_ipc::{
 };
 use nerve_report::plots::{self, LatencyCurve};
 use nerve_report::recording::{McapRecorder, Schema};
-use nerve_report::{PlantHealth, Summary, create_run_dir};
+use nerve_report::{PlantHealth, Summary, create_run_dir, remove_previous_run};
 use nerve_rt::{now_ns, spawn_normal_thread};
 use nerve_supervisor::histograms::TimingHistograms;
 use nerve_supervisor::histograms::{IntervalLogs, IntervalSet};
@@ -119,6 +119,19 @@ pub fn run(args: &CellArgs, out: Option<&Path>) -> Result<ExitCode, String> {
     let ns = cell.namespace();
     let dir = create_run_dir(out, Path::new(&cell.output.dir), &cell.name)
         .map_err(|e| format!("cannot create the run directory: {e}"))?;
+    // Started on its own (a systemd restart into the same directory), the supervisor clears
+    // what an earlier run of it left: a shorter run would not overwrite its segments.
+    remove_previous_run(
+        &dir,
+        &[
+            "progress.json",
+            "summary.json",
+            "supervisor-status.json",
+            "flight-recorder.mcap",
+        ],
+        true,
+    )
+    .map_err(|e| format!("cannot clear {} of the previous run: {e}", dir.display()))?;
     let ports = Ports::open(
         &ns,
         Role::Supervisor,

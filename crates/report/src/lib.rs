@@ -15,6 +15,6 @@ mod run_dir;
 mod summary;
 mod trace;
 
-pub use run_dir::create_run_dir;
+pub use run_dir::{create_run_dir, remove_previous_run};
 pub use summary::{PlantHealth, SafeStop, SampleCounts, StreamCounts, Summary, TimingSummary};
 pub use trace::{Field, RowMut, Trace};

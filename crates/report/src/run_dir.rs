@@ -4,7 +4,7 @@ use std::io;
 use std::path::{Path, PathBuf};
 use std::time::{SystemTime, UNIX_EPOCH};
 
-/// Creates the run directory: `out` if given (it may exist; files in it are overwritten),
+/// Creates the run directory: `out` if given (it may exist: see [`remove_previous_run`]),
 /// else a new `<base>/<cell>-YYYYMMDD-HHMMSS[-N]`.
 pub fn create_run_dir(out: Option<&Path>, base: &Path, cell: &str) -> io::Result<PathBuf> {
     if let Some(dir) = out {
@@ -28,6 +28,37 @@ pub fn create_run_dir(out: Option<&Path>, base: &Path, cell: &str) -> io::Result
         }
     }
     unreachable!("the attempt counter is unbounded")
+}
+
+/// Removes from `dir` what a previous run into the same directory left and a new run would
+/// read or be taken for: the files named in `names`, and with `segments` the finished
+/// recording segments (`<name>-NNNN.mcap`, `<name>-NNNN.hlog`), which a shorter new run would
+/// not overwrite. Returns the names removed. Files of other names are left alone.
+pub fn remove_previous_run(dir: &Path, names: &[&str], segments: bool) -> io::Result<Vec<String>> {
+    let mut removed = Vec::new();
+    for entry in std::fs::read_dir(dir)? {
+        let entry = entry?;
+        let name = entry.file_name().to_string_lossy().into_owned();
+        if names.contains(&name.as_str()) || (segments && is_segment(&name)) {
+            std::fs::remove_file(entry.path())?;
+            removed.push(name);
+        }
+    }
+    removed.sort();
+    Ok(removed)
+}
+
+/// `<name>-NNNN.mcap` or `<name>-NNNN.hlog`: a finished recording segment.
+fn is_segment(name: &str) -> bool {
+    let Some(stem) = name
+        .strip_suffix(".mcap")
+        .or_else(|| name.strip_suffix(".hlog"))
+    else {
+        return false;
+    };
+    stem.rsplit_once('-').is_some_and(|(base, number)| {
+        !base.is_empty() && number.len() >= 4 && number.bytes().all(|b| b.is_ascii_digit())
+    })
 }
 
 /// `YYYYMMDD-HHMMSS` in UTC.
@@ -77,5 +108,38 @@ mod tests {
         let b = create_run_dir(None, &base, "cell").unwrap();
         assert_ne!(a, b);
         std::fs::remove_dir_all(&base).unwrap();
+    }
+
+    #[test]
+    fn a_previous_runs_files_and_segments_go_and_nothing_else() {
+        let dir = std::env::temp_dir().join(format!("nerve-previous-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        for name in [
+            "summary.json",
+            "recording-0003.mcap",
+            "wake_latency-0012.hlog",
+            "wake_latency.hlog",
+            "notes-v2.mcap",
+            "mine.txt",
+        ] {
+            std::fs::write(dir.join(name), b"x").unwrap();
+        }
+        let removed = remove_previous_run(&dir, &["summary.json"], true).unwrap();
+        assert_eq!(
+            removed,
+            [
+                "recording-0003.mcap",
+                "summary.json",
+                "wake_latency-0012.hlog"
+            ]
+        );
+        let mut left: Vec<_> = std::fs::read_dir(&dir)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().into_string().unwrap())
+            .collect();
+        left.sort();
+        assert_eq!(left, ["mine.txt", "notes-v2.mcap", "wake_latency.hlog"]);
+        assert!(remove_previous_run(&dir, &[], false).unwrap().is_empty());
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 }
