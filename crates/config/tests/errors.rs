@@ -402,7 +402,10 @@ fn values_that_would_overflow_time_arithmetic_are_bounded() {
 #[test]
 fn the_supervisor_cannot_wait_on_an_event() {
     assert_problem(
-        &format!("{PAPER}\n[loop.supervisor]\nwait = \"event\"\n"),
+        &edited(
+            "[loop.supervisor]\nwait = \"sleep\"",
+            "[loop.supervisor]\nwait = \"event\"",
+        ),
         "loop.supervisor.wait",
         "not available to the supervisor",
     );
