@@ -344,7 +344,8 @@ fn values_that_would_overflow_time_arithmetic_are_bounded() {
         "loop.duration_s",
         "must be at most",
     );
-    let with = |extra: &str| format!("{PAPER}\n{extra}");
+    // A key into the paper cell's own [supervisor] table.
+    let supervisor = |line: &str| edited("[supervisor]\n", &format!("[supervisor]\n{line}\n"));
     let plant = |key: &str, v: &str| {
         PAPER.replace(
             "max_missed_cycles = 10",
@@ -375,17 +376,20 @@ fn values_that_would_overflow_time_arithmetic_are_bounded() {
         "at most",
     );
     assert_problem(
-        &with("[supervisor]\nheartbeat_timeout_ms = 1e30"),
+        &edited(
+            "heartbeat_timeout_ms = 250.0",
+            "heartbeat_timeout_ms = 1e30",
+        ),
         "supervisor.heartbeat_timeout_ms",
         "at most",
     );
     assert_problem(
-        &with("[supervisor]\nplant_timeout_ms = 0.5"),
+        &supervisor("plant_timeout_ms = 0.5"),
         "supervisor.plant_timeout_ms",
         "at least two periods",
     );
     assert_problem(
-        &with("[supervisor]\nflight_recorder_s = 1e9"),
+        &supervisor("flight_recorder_s = 1e9"),
         "supervisor.flight_recorder_s",
         "at most",
     );

@@ -675,10 +675,16 @@ pub(crate) fn judge_measurement(req: &Request, m: &Measurement) -> Vec<Check> {
         latency,
         "more than 1 in 1000 wake-ups miss the budget: see the kernel and CPU lines above",
     ));
+    let basis = if m.controller_shares_clock_cpu {
+        " (the controller shares the plant's CPU: one or two per stall, the plant skips the \
+         rest as its own overruns)"
+    } else {
+        ""
+    };
     let misses = format!(
         "{} of {} wake-ups later than {} ({:.1} per 10 000, as cyclictest counts); with the \
          backlog of their {} stalls {} of {} ticks late ({:.1} per 10 000, the longest stall \
-         {} ticks): expect {:.1} to {:.1} misses per 10 000 cycles",
+         {} ticks): expect {:.1} to {:.1} misses per 10 000 cycles{basis}",
         m.late_wakeups,
         m.wakeups,
         fmt_ns(m.budget_ns),
@@ -701,17 +707,30 @@ pub(crate) fn judge_measurement(req: &Request, m: &Measurement) -> Vec<Check> {
     } else {
         "an hour".to_owned()
     };
-    let risk = format!(
-        "{} stall(s) over {} ({} consecutive misses) and {} one tick short in {} s: {:.2} \
-         expected in {horizon}, P(deadline_miss safe stop) {:.0} %",
-        m.stalls_at_limit,
-        fmt_ns(m.stall_limit_ns),
-        req.max_missed_cycles,
-        m.stalls_one_short,
-        m.seconds,
-        m.expected_safe_stops,
-        m.safe_stop_probability * 100.0
-    );
+    let risk = if m.controller_shares_clock_cpu {
+        format!(
+            "{} stall(s) in {} s, each one or two misses (the controller shares the plant's \
+             CPU) against {} consecutive: {:.2} expected in {horizon}, P(deadline_miss safe \
+             stop) {:.0} %",
+            m.stalls,
+            m.seconds,
+            req.max_missed_cycles,
+            m.expected_safe_stops,
+            m.safe_stop_probability * 100.0
+        )
+    } else {
+        format!(
+            "{} stall(s) over {} ({} consecutive misses) and {} one tick short in {} s: {:.2} \
+             expected in {horizon}, P(deadline_miss safe stop) {:.0} %",
+            m.stalls_at_limit,
+            fmt_ns(m.stall_limit_ns),
+            req.max_missed_cycles,
+            m.stalls_one_short,
+            m.seconds,
+            m.expected_safe_stops,
+            m.safe_stop_probability * 100.0
+        )
+    };
     let p = m.safe_stop_probability;
     let (verdict, advice) = if p >= 0.5 {
         (
@@ -950,6 +969,7 @@ mod tests {
             stalls: 2,
             longest_stall_ticks: 11,
             stall_limit_ns: 9_800_000,
+            controller_shares_clock_cpu: false,
             stalls_at_limit: at_limit,
             stalls_one_short: 0,
             late_ticks_per_10k: 28.0,

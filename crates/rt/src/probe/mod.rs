@@ -78,6 +78,20 @@ impl Request {
         self.budget_ns() + u64::from(self.max_missed_cycles.max(1) - 1) * self.period_ns()
     }
 
+    /// The controller's loop is pinned to the clock process's CPU. A stall of that CPU then
+    /// holds both: the plant wakes after it, misses the one torque in flight (two, when the
+    /// stall began before the previous deadline) and skips the ticks the stall covered as
+    /// its own overruns, and the controller answers the next state at once. So a stall
+    /// costs one or two misses, never a run of them.
+    pub fn controller_shares_clock_cpu(&self) -> bool {
+        let clock = self.processes.first().and_then(|p| p.cpu);
+        clock.is_some()
+            && self
+                .processes
+                .iter()
+                .any(|p| p.name == "controller" && p.cpu == clock)
+    }
+
     fn highest_priority(&self) -> Option<u8> {
         self.processes.iter().filter_map(|p| p.priority).max()
     }
@@ -158,11 +172,17 @@ impl Assessment {
 
     /// True when the measurement saw a stall longer than the cell's miss budget
     /// ([`Request::stall_limit_ns`]): one such stall of the controller latches a
-    /// deadline_miss safe stop. False without a measurement.
+    /// deadline_miss safe stop. With the controller on the plant's CPU a stall costs one or
+    /// two misses whatever its length, so only a cell that stops after one or two counts.
+    /// False without a measurement.
     pub fn stall_exceeds_miss_budget(&self) -> bool {
-        self.measurement
-            .as_ref()
-            .is_some_and(|m| m.max_ns > m.stall_limit_ns)
+        self.measurement.as_ref().is_some_and(|m| {
+            if m.controller_shares_clock_cpu {
+                m.stalls_at_limit + m.stalls_one_short > 0
+            } else {
+                m.max_ns > m.stall_limit_ns
+            }
+        })
     }
 
     /// One line for `nerve run`: the verdict, what failed (or the warnings' titles), and

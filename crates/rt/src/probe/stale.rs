@@ -104,7 +104,9 @@ fn read_node(nodes_dir: &Path, id: String) -> Node {
                 let value = l.strip_prefix("name")?.trim_start().strip_prefix('=')?;
                 Some(value.trim().trim_matches('"').to_owned())
             })
-        });
+        })
+        // A node created without a name (the bench's raw ping-pong) is known by its id.
+        .filter(|name| !name.is_empty());
     let (mut ports, mut services, mut own_files) = (Vec::new(), Vec::new(), 0);
     for entry in fs::read_dir(&dir).into_iter().flatten().flatten() {
         own_files += 1;
@@ -237,6 +239,7 @@ mod tests {
         let (root, shm) = (base.join("iceoryx2"), base.join("shm"));
         node(&root, &shm, "111", "nerve-plant-a", "901", "ffff");
         node(&root, &shm, "222", "nerve-plant-b", "902", "eeee");
+        node(&root, &shm, "333", "", "903", "dddd");
         // The live node also uses the dead one's service: that one is not stale.
         touch(root.join("nodes/222/iox2_ffff.service_tag"));
         let _alive = hold_lock(&root.join("nodes/iox2_222.node_monitor"));
@@ -245,12 +248,14 @@ mod tests {
         let report = scan_iceoryx2(&root, &shm);
         assert_eq!(report.unreadable, None);
         assert_eq!(report.live_nodes, 1);
-        assert_eq!(report.dead_nodes, ["nerve-plant-a"]);
-        // node dir + details + port tag + service tag + 3 monitor files; the service file
-        // stays (a live node uses it).
-        assert_eq!(report.root_files, 7);
-        // Its port's data segment; the service's dynamic segment stays.
-        assert_eq!(report.shm_files, 1);
+        let mut dead = report.dead_nodes.clone();
+        dead.sort();
+        assert_eq!(dead, ["nerve-plant-a", "node 333"]);
+        // Each dead node: node dir + details + port tag + service tag + 3 monitor files;
+        // 111's service file stays (a live node uses it), 333's goes with it.
+        assert_eq!(report.root_files, 7 + 8);
+        // Their ports' data segments, and 333's service's dynamic segment; 111's stays.
+        assert_eq!(report.shm_files, 1 + 2);
     }
 
     #[test]
