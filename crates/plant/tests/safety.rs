@@ -23,7 +23,12 @@ fn cell(extra: &str) -> CellConfig {
         "torque_limit = [300.0, 200.0]",
         "torque_limit = [60.0, 20.0]",
     )
-    .replace("max_missed_cycles = 10", "max_missed_cycles = 3");
+    .replace("max_missed_cycles = 10", "max_missed_cycles = 3")
+    // The paper cell allows this VM's stalls 250 ms; these tests state the default's 100.
+    .replace(
+        "heartbeat_timeout_ms = 250.0",
+        "heartbeat_timeout_ms = 100.0",
+    );
     CellConfig::parse(&format!("{text}\n{extra}"), "test").unwrap()
 }
 

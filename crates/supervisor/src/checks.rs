@@ -150,9 +150,11 @@ mod tests {
     use super::*;
 
     fn checker(extra: &str) -> BoundChecker {
-        let text = format!(
-            "{}\n[supervisor]\ngrace_s = 1.0\ndebounce_cycles = 3\n{extra}",
-            include_str!("../../../configs/paper-two-link.toml")
+        // Into the paper cell's own [supervisor] table.
+        let text = include_str!("../../../configs/paper-two-link.toml").replacen(
+            "\n[supervisor]\n",
+            &format!("\n[supervisor]\ngrace_s = 1.0\ndebounce_cycles = 3\n{extra}\n"),
+            1,
         );
         BoundChecker::from_config(
             &CellConfig::parse(&text, "t").unwrap_or_else(|p| panic!("{p:#?}")),

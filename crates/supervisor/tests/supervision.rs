@@ -12,8 +12,14 @@ static ALLOCATOR: nerve_alloc_count::CountingAllocator = nerve_alloc_count::Coun
 
 const PAPER: &str = include_str!("../../../configs/paper-two-link.toml");
 
-fn supervision(extra: &str) -> Supervision {
-    Supervision::new(&CellConfig::parse(&format!("{PAPER}\n{extra}"), "test").unwrap())
+/// The paper cell with `keys` added to its own `[supervisor]` table.
+fn supervision(keys: &str) -> Supervision {
+    assert!(
+        PAPER.contains("\n[supervisor]\n"),
+        "the paper cell has a [supervisor] table"
+    );
+    let text = PAPER.replacen("\n[supervisor]\n", &format!("\n[supervisor]\n{keys}"), 1);
+    Supervision::new(&CellConfig::parse(&text, "test").unwrap())
 }
 
 /// State k of an arm resting at the initial pose, `tau` applied over the tick before.
@@ -38,9 +44,7 @@ fn verdict(outcome: StateOutcome) -> nerve_ipc::VerdictSample {
 
 #[test]
 fn every_state_gets_a_verdict_for_its_seq_and_a_bound_stop_rides_on_it() {
-    let mut sup = supervision(
-        "[supervisor]\nmax_tracking_error = 0.05\ngrace_s = 0.0\ndebounce_cycles = 2\n",
-    );
+    let mut sup = supervision("max_tracking_error = 0.05\ngrace_s = 0.0\ndebounce_cycles = 2\n");
     // The arm rests 0.1 m off the circle's start: over the bound from the first tick.
     let v0 = verdict(sup.on_state(&state(0, 0, 0.0)));
     assert_eq!((v0.seq, v0.stop_reason), (0, 0));
@@ -169,7 +173,7 @@ fn a_silent_plant_is_recorded_with_the_last_seq_it_sent() {
 
 #[test]
 fn the_per_sample_work_is_allocation_free_a_stop_included() {
-    let mut sup = supervision("[supervisor]\nmax_tracking_error = 0.05\ngrace_s = 0.5\n");
+    let mut sup = supervision("max_tracking_error = 0.05\ngrace_s = 0.5\n");
     let mut spare = sup.histograms().spare_intervals();
     let ((), allocations) = allocations_in(|| {
         for k in 0..2000u64 {
