@@ -7,8 +7,9 @@
 //! clean-up of dead nodes. Event waits block either in iceoryx2's own `timed_wait_all` or,
 //! as the cell's ports do, in ppoll on the listener's file descriptor ([`EventWait`]).
 //! Services live under `nerve-bench/<namespace>/`, apart from any cell's. Opening allocates
-//! and reports errors as text; the cycle's calls (send, receive, wait) are the cell's own
-//! publish, receive and notify helpers and return nerve-ipc's `Copy` errors.
+//! and reports errors as text; the cycle's send, receive and notify are the cell's own
+//! helpers and return nerve-ipc's `Copy` errors, and so is its wait with
+//! [`EventWait::PollFd`] ([`EventWait::Iceoryx2`] calls iceoryx2's).
 
 use std::time::Duration;
 

@@ -394,12 +394,18 @@ impl Bench {
             }
             Err(e) => format!("failed: {e}"),
         };
+        // A lockstep run's duration is simulated time (100 s for 100 000 cycles at 1 kHz);
+        // its window is the wall time it took, as on the raw side.
+        let seconds = match variant.mode {
+            LoopMode::Lockstep => self.elapsed_s() - start_s,
+            LoopMode::Realtime => variant.duration_s,
+        };
         self.done(Window {
             group,
             side: "nerve",
             round,
             start_s,
-            seconds: variant.duration_s,
+            seconds,
             result: summary,
             dir: Some(dir),
         });

@@ -66,11 +66,13 @@ impl CyclictestWindow {
         self.bins.iter().map(|b| b.1).sum::<u64>() + self.overflows
     }
 
-    /// Wake-ups later than `budget_ns` (a bin counts when its lower edge is past it).
+    /// Wake-ups later than `budget_ns`: bin b holds [b, b + 1) us, so it counts when its
+    /// upper edge is past the budget (bin 800 is late against 800 us, as the probe's strict
+    /// `latency > budget` has it).
     pub fn late(&self, budget_ns: u64) -> u64 {
         self.bins
             .iter()
-            .filter(|b| b.0 * 1000 > budget_ns)
+            .filter(|b| (b.0 + 1) * 1000 > budget_ns)
             .map(|b| b.1)
             .sum::<u64>()
             + self.overflows
@@ -479,6 +481,8 @@ mod tests {
         assert_eq!(w.bins, [(20, 7), (21, 2), (900, 1)]);
         assert_eq!((w.overflows, w.max_us, w.wakeups()), (3, 39486, 13));
         assert_eq!(w.late(800_000), 4);
+        // The bin [900, 901) us is late against 900 us, not against 901 us.
+        assert_eq!((w.late(900_000), w.late(901_000)), (4, 3));
         assert!(parse_cyclictest("cyclictest: no permission\n").is_err());
     }
 

@@ -830,7 +830,7 @@ fn misses_row(
         ratio: ratio(nerve_rate, probe_rate),
     }];
     let mut baseline = format!(
-        "probe {probe_rate:.1} late wake-ups ({:.0} late ticks with the backlog)",
+        "probe {probe_rate:.1} late wake-ups ({:.0} late ticks per 10 000 with the backlog)",
         per_10k(b.probe.late_ticks, b.probe.ticks)
     );
     if let Some((late, wakeups)) = b.cyclictest {
