@@ -668,6 +668,29 @@ fn realtime(c: &mut Checker, cell: &CellConfig, n: usize) {
         0.0,
         600.0,
     );
+    // The supervisor records the estimates of every n-th tick (it divides by n) and rotates
+    // the recording every so many ticks.
+    if !(1..=1_000_000).contains(&s.record_telemetry_every) {
+        c.fail(
+            "supervisor.record_telemetry_every",
+            format!(
+                "must be 1 (every tick) to 1000000, got {}",
+                s.record_telemetry_every
+            ),
+        );
+    }
+    c.in_range(
+        "supervisor.recording_rotate_s",
+        s.recording_rotate_s,
+        f64::MIN_POSITIVE,
+        MAX_WAIT_S,
+    );
+    if s.recording_keep > 100_000 {
+        c.fail(
+            "supervisor.recording_keep",
+            format!("must be at most 100000, got {}", s.recording_keep),
+        );
+    }
     if let Some(ns) = &cell.ipc.namespace
         && (ns.is_empty()
             || ns.len() > 64
@@ -689,7 +712,7 @@ fn realtime(c: &mut Checker, cell: &CellConfig, n: usize) {
         ("faults.loop_stall_at_s", cell.faults.loop_stall_at_s),
     ] {
         if let Some(v) = v {
-            c.non_negative(key, v);
+            c.in_range(key, v, 0.0, MAX_WAIT_S);
         }
     }
 }

@@ -393,6 +393,27 @@ fn values_that_would_overflow_time_arithmetic_are_bounded() {
         "supervisor.flight_recorder_s",
         "at most",
     );
+    // The supervisor divides by it: 0 crashed it before it was checked.
+    assert_problem(
+        &supervisor("record_telemetry_every = 0"),
+        "supervisor.record_telemetry_every",
+        "must be 1 (every tick) to 1000000, got 0",
+    );
+    assert_problem(
+        &supervisor("recording_rotate_s = 0.0"),
+        "supervisor.recording_rotate_s",
+        "> 0",
+    );
+    assert_problem(
+        &supervisor("recording_keep = 4000000000"),
+        "supervisor.recording_keep",
+        "at most 100000",
+    );
+    assert_problem(
+        &format!("{PAPER}\n[faults]\nloop_stall_at_s = 1e300\n"),
+        "faults.loop_stall_at_s",
+        "at most",
+    );
     assert_problem(
         &edited(
             "substeps = 4",
