@@ -288,8 +288,18 @@ impl PlantAdapter for Cia402Adapter {
             let _ = self.master.end_cycle();
             let _ = self.master.command(&[], &mut BusSink::new(&mut self.bus));
         }
+        // After the loop, so a line on stderr costs the cycle nothing: a candump log that
+        // misses frames must say so.
         if let Some(recorder) = self.recorder.take() {
-            let _ = recorder.finish();
+            match recorder.finish() {
+                Ok(r) if r.dropped > 0 => eprintln!(
+                    "can.log: {} of {} frames were not recorded (the recorder's queue was full)",
+                    r.dropped,
+                    r.written + r.dropped
+                ),
+                Ok(_) => {}
+                Err(e) => eprintln!("can.log: {e}"),
+            }
         }
         Ok(())
     }

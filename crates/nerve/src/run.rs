@@ -66,8 +66,9 @@ impl Drop for Guarded {
 }
 
 /// The files of a run that the next run into the same directory must not find: what
-/// `nerve run` and the supervisor read back, and the flight record a run without a safe stop
-/// does not write.
+/// `nerve run` and the supervisor read back, and what a run may not write again (the flight
+/// record without a safe stop, can.log without drives, the time series and plots of a run
+/// that ends before its trace has a row).
 const PREVIOUS_RUN_FILES: &[&str] = &[
     "progress.json",
     "summary.json",
@@ -76,6 +77,12 @@ const PREVIOUS_RUN_FILES: &[&str] = &[
     "supervisor-status.json",
     "drive-sim-status.json",
     "flight-recorder.mcap",
+    "can.log",
+    "timeseries.csv",
+    "tracking.png",
+    "error.png",
+    "estimates.png",
+    "latency.png",
 ];
 
 /// How long `nerve run` measures wake-ups before it starts (unless `--no-check`).
