@@ -219,10 +219,11 @@ impl PlantAdapter for Cia402Adapter {
             Ok(()) => Ok(Measurement::Complete),
             Err(CycleFault::Missing(nodes)) => {
                 self.incomplete += 1;
-                let first = nodes.iter().next().and_then(|n| self.joint_of(n));
-                Ok(Measurement::Missing {
-                    joint: first.unwrap_or(0),
-                })
+                let joints = nodes
+                    .iter()
+                    .filter_map(|n| self.joint_of(n))
+                    .fold(0u8, |mask, j| mask | 1 << j);
+                Ok(Measurement::Missing { joints })
             }
             Err(f) => {
                 let fault = self.fault_of(f);

@@ -72,9 +72,9 @@ pub trait PlantAdapter {
 pub enum Measurement {
     /// Every joint answered for this tick.
     Complete,
-    /// This joint (from 0; the first of several) did not answer in time: its values are the
-    /// last ones it sent.
-    Missing { joint: usize },
+    /// These joints did not answer in time (bit j for joint j, from 0): their values are
+    /// the last ones they sent.
+    Missing { joints: u8 },
 }
 
 /// What went wrong in a plant, in terms a simulator and a drive share.

@@ -124,7 +124,9 @@ pub enum StopCause {
     },
     PlantFault(PlantFault),
     MeasurementMissing {
-        joint: usize,
+        /// The joints missing in every one of those ticks (bit j for joint j, from 0); none
+        /// when they missed in turn.
+        joints: u8,
         consecutive: u32,
     },
 }
@@ -184,10 +186,27 @@ impl StopCause {
                 timeout_ns as f64 / 1e9
             ),
             StopCause::PlantFault(f) => f.to_string(),
-            StopCause::MeasurementMissing { joint, consecutive } => format!(
-                "joint {} measured nothing for {consecutive} consecutive ticks",
-                joint + 1
+            StopCause::MeasurementMissing {
+                joints: 0,
+                consecutive,
+            } => format!(
+                "a joint measured nothing in each of {consecutive} consecutive ticks, none in \
+                 all of them"
             ),
+            StopCause::MeasurementMissing {
+                joints,
+                consecutive,
+            } => {
+                let names: Vec<String> = (0..8)
+                    .filter(|j| joints & (1 << j) != 0)
+                    .map(|j| (j + 1).to_string())
+                    .collect();
+                let noun = if names.len() == 1 { "joint" } else { "joints" };
+                format!(
+                    "{noun} {} measured nothing for {consecutive} consecutive ticks",
+                    names.join(", ")
+                )
+            }
         }
     }
 }
@@ -227,6 +246,8 @@ pub struct SafetyPolicy {
     last_verdict_seq: Option<u64>,
     incomplete: u64,
     consecutive_incomplete: u32,
+    /// The joints missing in every tick of the current run of incomplete ones.
+    missing_throughout: u8,
     overruns: u64,
     skipped_ticks: u64,
 }
@@ -244,6 +265,7 @@ impl SafetyPolicy {
             last_verdict_seq: None,
             incomplete: 0,
             consecutive_incomplete: 0,
+            missing_throughout: 0,
             overruns: 0,
             skipped_ticks: 0,
         }
@@ -348,12 +370,27 @@ impl SafetyPolicy {
     pub fn measured(&mut self, k: u64, m: Measurement) {
         match m {
             Measurement::Complete => self.consecutive_incomplete = 0,
-            Measurement::Missing { joint } => {
+            Measurement::Missing { joints } => {
                 self.incomplete += 1;
+                // The stop names the joints that missed throughout, not whichever else was
+                // late in its last tick.
+                self.missing_throughout = if self.consecutive_incomplete == 0 {
+                    joints
+                } else {
+                    self.missing_throughout & joints
+                };
                 self.consecutive_incomplete = self.consecutive_incomplete.saturating_add(1);
                 if self.consecutive_incomplete >= self.p.max_missed_cycles {
                     let consecutive = self.consecutive_incomplete;
-                    self.latch(k, k, StopCause::MeasurementMissing { joint, consecutive });
+                    let joints = self.missing_throughout;
+                    self.latch(
+                        k,
+                        k,
+                        StopCause::MeasurementMissing {
+                            joints,
+                            consecutive,
+                        },
+                    );
                 }
             }
         }

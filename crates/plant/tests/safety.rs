@@ -386,21 +386,46 @@ fn the_plants_own_overruns_are_counted() {
 #[test]
 fn incomplete_measurements_stop_after_the_missed_cycle_budget() {
     let mut p = started();
-    p.measured(1, Measurement::Missing { joint: 1 });
-    p.measured(2, Measurement::Missing { joint: 1 });
+    let joint_2 = Measurement::Missing { joints: 0b10 };
+    p.measured(1, joint_2);
+    p.measured(2, joint_2);
     p.measured(3, Measurement::Complete);
-    p.measured(4, Measurement::Missing { joint: 1 });
-    p.measured(5, Measurement::Missing { joint: 1 });
+    p.measured(4, joint_2);
+    p.measured(5, joint_2);
     assert!(!p.stopped());
-    p.measured(6, Measurement::Missing { joint: 1 });
+    // Joint 1 late too in the last tick: the stop still names joint 2, silent throughout.
+    p.measured(6, Measurement::Missing { joints: 0b11 });
     assert_eq!(
         cause(&p),
         StopCause::MeasurementMissing {
-            joint: 1,
+            joints: 0b10,
             consecutive: 3
         }
     );
+    assert_eq!(
+        cause(&p).describe(),
+        "joint 2 measured nothing for 3 consecutive ticks"
+    );
     assert_eq!(p.incomplete_measurements(), 5);
+}
+
+#[test]
+fn joints_that_miss_in_turn_are_named_as_such() {
+    let mut p = started();
+    p.measured(1, Measurement::Missing { joints: 0b01 });
+    p.measured(2, Measurement::Missing { joints: 0b10 });
+    p.measured(3, Measurement::Missing { joints: 0b01 });
+    assert_eq!(
+        cause(&p),
+        StopCause::MeasurementMissing {
+            joints: 0,
+            consecutive: 3
+        }
+    );
+    assert_eq!(
+        cause(&p).describe(),
+        "a joint measured nothing in each of 3 consecutive ticks, none in all of them"
+    );
 }
 
 #[test]
