@@ -5,7 +5,8 @@
 # Plots use plotters with a bundled font (crates/report/assets), so no fontconfig/freetype.
 # This script checks the toolchain pieces CI uses and says what is missing, and installs the
 # Python reference peers the CAN interop tests run (python-can's udp_multicast bus, the
-# canopen stack); it is quiet when they are already there.
+# canopen stack) and the MCAP readers the recording test reads every recording with (PyPI's
+# mcap, npm's @mcap/core in tools/mcap-readers); it is quiet when they are already there.
 set -euo pipefail
 
 missing=0
@@ -15,13 +16,32 @@ done
 cargo fmt --version >/dev/null 2>&1 || { echo "setup: rustfmt missing: rustup component add rustfmt" >&2; missing=1; }
 cargo clippy --version >/dev/null 2>&1 || { echo "setup: clippy missing: rustup component add clippy" >&2; missing=1; }
 command -v python3 >/dev/null || { echo "setup: python3 not found: the CAN interop tests need it" >&2; missing=1; }
+for tool in node npm; do
+    command -v "$tool" >/dev/null || { echo "setup: $tool not found: the recording test's MCAP reader needs it" >&2; missing=1; }
+done
 [ "$missing" = 0 ] || exit 1
 
-python_peers=(python-can==4.6.1 msgpack canopen==2.4.1)
-if ! python3 -c 'import can, canopen, msgpack, sys
-sys.exit((can.__version__, canopen.__version__) != ("4.6.1", "2.4.1"))' 2>/dev/null; then
-    echo "setup: installing ${python_peers[*]} (CAN interop test peers)"
+# The pinned ones at their versions (zstandard and lz4: what mcap 1.2.2 decompresses with),
+# msgpack at any.
+python_peers=(python-can==4.6.1 msgpack canopen==2.4.1 mcap==1.2.2 zstandard==0.25.0 lz4==4.4.5)
+if ! python3 - "${python_peers[@]}" 2>/dev/null <<'PY'
+import sys
+from importlib.metadata import version
+for peer in sys.argv[1:]:
+    name, _, pinned = peer.partition("==")
+    if version(name) != (pinned or version(name)):
+        sys.exit(1)
+PY
+then
+    echo "setup: installing ${python_peers[*]} (CAN interop and MCAP reader test peers)"
     python3 -m pip install --quiet --disable-pip-version-check --root-user-action=ignore \
         "${python_peers[@]}"
 fi
-echo "setup: $(rustc --version), rustfmt, clippy, python-can 4.6.1 and canopen 2.4.1 present"
+
+# @mcap/core and @foxglove/wasm-zstd, as tools/mcap-readers/package-lock.json pins them.
+readers="$(cd "$(dirname "$0")" && pwd)/mcap-readers"
+if ! (cd "$readers" && npm ls --all >/dev/null 2>&1); then
+    echo "setup: installing tools/mcap-readers' npm packages (MCAP reader test peers)"
+    (cd "$readers" && npm ci --no-audit --no-fund --loglevel=error >/dev/null)
+fi
+echo "setup: $(rustc --version), rustfmt, clippy, node $(node --version), ${python_peers[*]} and tools/mcap-readers' npm packages present"

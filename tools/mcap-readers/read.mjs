@@ -1,0 +1,88 @@
+// Reads MCAP files with @mcap/core's McapIndexedReader, the reader Foxglove opens an indexed
+// file with: the summary's chunk indexes, then each chunk's message indexes, then the messages
+// in log-time order; zstd chunks decompressed by @foxglove/wasm-zstd, Foxglove's own.
+//
+//   node tools/mcap-readers/read.mjs FILE.mcap...
+//
+// Prints one JSON object: for each file either {"reader", "messages": {topic: count}} or
+// {"reader", "error": "..."}. Exits 0 when every file was read, 1 otherwise.
+import { open } from "node:fs/promises";
+
+import { McapIndexedReader } from "@mcap/core";
+import zstd from "@foxglove/wasm-zstd";
+
+/** @mcap/core's IReadable over a file: random-access reads, as Foxglove's file source does. */
+class FileReadable {
+  constructor(handle, size) {
+    this.handle = handle;
+    this.fileSize = size;
+  }
+
+  async size() {
+    return this.fileSize;
+  }
+
+  async read(offset, length) {
+    const buffer = new Uint8Array(Number(length));
+    let done = 0;
+    while (done < buffer.length) {
+      const { bytesRead } = await this.handle.read(
+        buffer,
+        done,
+        buffer.length - done,
+        Number(offset) + done,
+      );
+      if (bytesRead === 0) {
+        throw new Error(`read past the end of the file at ${Number(offset) + done}`);
+      }
+      done += bytesRead;
+    }
+    return buffer;
+  }
+}
+
+const decompressHandlers = {
+  zstd: (buffer, decompressedSize) => zstd.decompress(buffer, Number(decompressedSize)),
+};
+
+async function count(path) {
+  const handle = await open(path, "r");
+  try {
+    const { size } = await handle.stat();
+    const reader = await McapIndexedReader.Initialize({
+      readable: new FileReadable(handle, BigInt(size)),
+      decompressHandlers,
+    });
+    const messages = {};
+    // Every channel the summary names, so a channel the reader yields nothing of shows as 0.
+    for (const channel of reader.channelsById.values()) {
+      messages[channel.topic] = 0;
+    }
+    for await (const message of reader.readMessages({ validateCrcs: true })) {
+      const channel = reader.channelsById.get(message.channelId);
+      messages[channel.topic] += 1;
+    }
+    return { reader: "McapIndexedReader", messages };
+  } finally {
+    await handle.close();
+  }
+}
+
+const files = process.argv.slice(2);
+if (files.length === 0) {
+  console.error("usage: node read.mjs FILE.mcap...");
+  process.exit(2);
+}
+await zstd.isLoaded;
+const results = {};
+let failed = false;
+for (const path of files) {
+  try {
+    results[path] = await count(path);
+  } catch (error) {
+    failed = true;
+    results[path] = { reader: "McapIndexedReader", error: String(error?.message ?? error) };
+  }
+}
+console.log(JSON.stringify(results));
+process.exit(failed ? 1 : 0);
