@@ -13,11 +13,16 @@
 //! # File layout
 //!
 //! Messages go into zstd-compressed chunks of about 4 MiB (the `mcap` crate's zstd, a C
-//! library built by the crate), without per-message index records. The chunk indexes in the
-//! summary section (each chunk's time range) are what let Foxglove seek in a long recording
-//! instead of scanning it. [`McapRecorder::finish`]
-//! writes that summary section and the footer; a recorder dropped without `finish` still gets
-//! them (the `mcap` writer finishes on drop) but any error is then lost, so call `finish`.
+//! library built by the crate), each followed by its message indexes: per channel, every
+//! message's log time and offset in the chunk (16 bytes a message, not compressed). The
+//! summary section holds the schemas, the channels, the statistics (messages per channel),
+//! a chunk index per chunk (its time range, where its message indexes are) and the summary
+//! offsets. The readers that seek need all of it: @mcap/core's McapIndexedReader (Foxglove's
+//! for an indexed file) refuses a chunk index without message indexes, and python mcap's
+//! SeekingReader reads only the channels a chunk's message indexes name (none without them).
+//! [`McapRecorder::finish`] writes that summary section and the footer; a recorder dropped
+//! without `finish` still gets them (the `mcap` writer finishes on drop) but any error is then
+//! lost, so call `finish`.
 //!
 //! # Cost
 //!
@@ -37,8 +42,9 @@ use mcap::records::MessageHeader;
 use mcap::{Compression, McapError, WriteOptions, Writer};
 
 /// zstd's default level 3: on a 60 s segment of the paper cell (lockstep, every state and
-/// torque, estimates every 10th tick), 5.90 MB against 5.94 MB at level 9, with a
-/// compression context of about 1 MB instead of about 12 MB, which mlockall keeps resident.
+/// torque, estimates every 10th tick; before the message indexes), 5.90 MB against 5.94 MB
+/// at level 9, with a compression context of about 1 MB instead of about 12 MB, which
+/// mlockall keeps resident.
 const ZSTD_LEVEL: u32 = 3;
 /// Larger chunks compress better and mean fewer chunk records; Foxglove reads them whole.
 const CHUNK_BYTES: u64 = 4 << 20;
@@ -111,9 +117,12 @@ impl McapRecorder {
             // that would compete with the control loop's, and whose buffers (some 40 MB per
             // context, measured with heaptrack) mlockall keeps resident.
             .compression_threads(0)
-            // Per-message index records (16 bytes each, uncompressed) would be a fifth of the
-            // file; readers find messages through the chunk indexes and decompress the chunk.
-            .emit_message_indexes(false)
+            // The message indexes the readers that seek read a chunk by (module docs): 16
+            // bytes a message, a third more file (the paper cell: 106.7 bytes a cycle without,
+            // 140.4 with), and about 2 % more of the writer's CPU time. Without them
+            // Foxglove's reader refuses the file and python mcap's seeking one reads none of
+            // its messages.
+            .emit_message_indexes(true)
             .chunk_size(Some(CHUNK_BYTES))
             .library(format!(
                 "nerve-report {} / {}",

@@ -1,5 +1,6 @@
 //! McapRecorder files read back with read_messages and with the mcap crate's own summary reader.
 
+use std::collections::BTreeMap;
 use std::fs;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -237,5 +238,83 @@ fn reading_a_missing_or_foreign_file_names_it() {
     let err = read_messages(&cut).unwrap_err();
     assert!(err.to_string().contains(&*cut.to_string_lossy()), "{err}");
 
+    fs::remove_dir_all(&dir).unwrap();
+}
+
+/// The indexes a reader that seeks needs, in every chunk: @mcap/core's McapIndexedReader
+/// (Foxglove's for an indexed file) refuses a chunk index without message indexes, and
+/// python mcap's SeekingReader takes a chunk's channels from its message index offsets (it
+/// read no message at all of a recording without them). tests/e2e/recording.rs runs both.
+#[test]
+fn every_chunk_indexes_each_of_its_messages_for_the_readers_that_seek() {
+    let dir = temp_dir("message-indexes");
+    let path = dir.join("run.mcap");
+    let mut rec = McapRecorder::create(&path).unwrap();
+    let state = channel(&mut rec, "/state", "nerve.State", STATE_SCHEMA);
+    let torque = channel(&mut rec, "/torque", "nerve.Torque", "uint64 seq\n");
+    let verdict = channel(&mut rec, "/verdict", "nerve.Verdict", "uint64 seq\n");
+    // Some 13 MB of messages of about 430 bytes: four chunks of 4 MiB, the verdict (one, at
+    // the start) in the first only.
+    let mut written: BTreeMap<u16, u64> = BTreeMap::new();
+    for i in 0..15_000u64 {
+        let t = T0_NS + i * PERIOD_NS;
+        let mut data = payload(i, 0);
+        data.resize(400, (i % 251) as u8);
+        for (id, time) in [(state, t), (torque, t + 30_000)] {
+            rec.write(id, time, i as u32, &data).unwrap();
+            *written.entry(id).or_default() += 1;
+        }
+        if i == 0 {
+            rec.write(verdict, t + 50_000, 1, &payload(i, 9)).unwrap();
+            *written.entry(verdict).or_default() += 1;
+        }
+    }
+    rec.finish().unwrap();
+
+    let bytes = fs::read(&path).unwrap();
+    let summary = mcap::Summary::read(&bytes).unwrap().unwrap();
+    let stats = summary.stats.as_ref().unwrap();
+    assert_eq!(stats.channel_message_counts, written);
+    assert!(
+        summary.chunk_indexes.len() >= 3,
+        "{} chunks",
+        summary.chunk_indexes.len()
+    );
+    let mut indexed: BTreeMap<u16, u64> = BTreeMap::new();
+    for (n, chunk) in summary.chunk_indexes.iter().enumerate() {
+        // Each channel's messages in the chunk, in file order, as (log time, channel).
+        let mut in_chunk: BTreeMap<u16, Vec<u64>> = BTreeMap::new();
+        for m in summary.stream_chunk(&bytes, chunk).unwrap() {
+            let m = m.unwrap();
+            in_chunk.entry(m.channel.id).or_default().push(m.log_time);
+        }
+        let indexes = summary
+            .read_message_indexes(&bytes, chunk)
+            .unwrap_or_else(|e| panic!("chunk {n}: no message indexes: {e}"));
+        let by_channel: BTreeMap<u16, &Vec<mcap::records::MessageIndexEntry>> =
+            indexes.iter().map(|(c, e)| (c.id, e)).collect();
+        assert_eq!(
+            by_channel.keys().collect::<Vec<_>>(),
+            in_chunk.keys().collect::<Vec<_>>(),
+            "chunk {n}: the channels indexed are the channels it holds"
+        );
+        for (id, entries) in by_channel {
+            let times: Vec<u64> = entries.iter().map(|e| e.log_time).collect();
+            assert_eq!(times, in_chunk[&id], "chunk {n}, channel {id}");
+            assert!(
+                times
+                    .iter()
+                    .all(|t| (chunk.message_start_time..=chunk.message_end_time).contains(t)),
+                "chunk {n}: a message outside the chunk's time range"
+            );
+            // The offsets point at the messages (the readers seek to them).
+            for entry in [entries.first().unwrap(), entries.last().unwrap()] {
+                let m = summary.seek_message(&bytes, chunk, entry).unwrap();
+                assert_eq!((m.channel.id, m.log_time), (id, entry.log_time));
+            }
+            *indexed.entry(id).or_default() += entries.len() as u64;
+        }
+    }
+    assert_eq!(indexed, written, "every message is indexed once");
     fs::remove_dir_all(&dir).unwrap();
 }
