@@ -6,6 +6,7 @@ mod harness;
 mod longrun;
 mod notify;
 mod ops;
+mod recording;
 mod run;
 mod sim;
 mod sweep;
