@@ -1,9 +1,10 @@
 //! Every recording a run writes (recording.mcap, the finished recording-NNNN.mcap segments,
 //! flight-recorder.mcap) read by the readers people open MCAP files with: npm's @mcap/core
-//! McapIndexedReader (Foxglove's reader for an indexed file) and PyPI's mcap make_reader on a
-//! file (its SeekingReader), both through the summary's chunk indexes and the chunks' message
-//! indexes. Each must read every message nerve's own reader reads. The readers are the
-//! scripts in tools/mcap-readers, with the packages tools/setup.sh installs.
+//! McapIndexedReader (Foxglove's reader for an indexed file; each message decoded by
+//! Foxglove's ROS 2 CDR decoder) and PyPI's mcap make_reader on a file (its SeekingReader),
+//! both through the summary's chunk indexes and the chunks' message indexes. Each must read
+//! every message nerve's own reader reads. The readers are the scripts in tools/mcap-readers,
+//! with the packages tools/setup.sh installs.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -20,10 +21,11 @@ fn readers_dir() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tools/mcap-readers")
 }
 
-/// Whether `program ARGS` runs and exits 0.
+/// Whether `program ARGS` runs in the readers' directory and exits 0.
 fn succeeds(program: &str, args: &[&str]) -> bool {
     Command::new(program)
         .args(args)
+        .current_dir(readers_dir())
         .output()
         .is_ok_and(|o| o.status.success())
 }
@@ -87,13 +89,7 @@ fn nonzero(counts: &Counts) -> Counts {
 #[test]
 fn every_recording_of_a_run_reads_whole_in_mcap_core_and_in_python_mcap() {
     if !nerve_testkit::precondition(
-        succeeds("node", &["--version"])
-            && readers_dir()
-                .join("node_modules/@mcap/core/package.json")
-                .exists()
-            && readers_dir()
-                .join("node_modules/@foxglove/wasm-zstd/package.json")
-                .exists(),
+        succeeds("node", &["--version"]) && succeeds("npm", &["ls", "--all"]),
         "node with tools/mcap-readers' npm packages (tools/setup.sh)",
     ) || !nerve_testkit::precondition(
         succeeds(

@@ -1,6 +1,9 @@
 // Reads MCAP files with @mcap/core's McapIndexedReader, the reader Foxglove opens an indexed
 // file with: the summary's chunk indexes, then each chunk's message indexes, then the messages
-// in log-time order; zstd chunks decompressed by @foxglove/wasm-zstd, Foxglove's own.
+// in log-time order; zstd chunks decompressed by @foxglove/wasm-zstd, and each `ros2msg`
+// schema parsed by @foxglove/rosmsg and its `cdr` messages decoded by
+// @foxglove/rosmsg2-serialization, Foxglove's own. A message counts once decoded, and only
+// when its decoded `seq` is the message's MCAP sequence number (nerve records both).
 //
 //   node tools/mcap-readers/read.mjs FILE.mcap...
 //
@@ -8,8 +11,10 @@
 // {"reader", "error": "..."}. Exits 0 when every file was read, 1 otherwise.
 import { open } from "node:fs/promises";
 
-import { McapIndexedReader } from "@mcap/core";
+import { parse } from "@foxglove/rosmsg";
+import { MessageReader } from "@foxglove/rosmsg2-serialization";
 import zstd from "@foxglove/wasm-zstd";
+import { McapIndexedReader } from "@mcap/core";
 
 /** @mcap/core's IReadable over a file: random-access reads, as Foxglove's file source does. */
 class FileReadable {
@@ -54,12 +59,25 @@ async function count(path) {
       decompressHandlers,
     });
     const messages = {};
+    const decoders = new Map();
     // Every channel the summary names, so a channel the reader yields nothing of shows as 0.
-    for (const channel of reader.channelsById.values()) {
+    for (const [id, channel] of reader.channelsById) {
       messages[channel.topic] = 0;
+      const schema = reader.schemasById.get(channel.schemaId);
+      if (schema?.encoding !== "ros2msg" || channel.messageEncoding !== "cdr") {
+        throw new Error(`${channel.topic}: not ros2msg schema and cdr messages`);
+      }
+      const definition = parse(new TextDecoder().decode(schema.data), { ros2: true });
+      decoders.set(id, new MessageReader(definition));
     }
     for await (const message of reader.readMessages({ validateCrcs: true })) {
       const channel = reader.channelsById.get(message.channelId);
+      const decoded = decoders.get(message.channelId).readMessage(message.data);
+      if (BigInt(decoded.seq) !== BigInt(message.sequence)) {
+        throw new Error(
+          `${channel.topic}: decoded seq ${decoded.seq}, message sequence ${message.sequence}`,
+        );
+      }
       messages[channel.topic] += 1;
     }
     return { reader: "McapIndexedReader", messages };
