@@ -12,7 +12,7 @@
 //!
 //! # File layout
 //!
-//! Messages go into zstd-compressed chunks of about 4 MiB (the `mcap` crate's zstd, a C
+//! Messages go into zstd-compressed chunks of about 1 MiB (the `mcap` crate's zstd, a C
 //! library built by the crate), each followed by its message indexes: per channel, every
 //! message's log time and offset in the chunk (16 bytes a message, not compressed). The
 //! summary section holds the schemas, the channels, the statistics (messages per channel),
@@ -42,12 +42,19 @@ use mcap::records::MessageHeader;
 use mcap::{Compression, McapError, WriteOptions, Writer};
 
 /// zstd's default level 3: on a 60 s segment of the paper cell (lockstep, every state and
-/// torque, estimates every 10th tick; before the message indexes), 5.90 MB against 5.94 MB
-/// at level 9, with a compression context of about 1 MB instead of about 12 MB, which
-/// mlockall keeps resident.
+/// torque, estimates every 10th tick; 4 MiB chunks, before the message indexes), 5.90 MB
+/// against 5.94 MB at level 9, with a compression context of about 1 MB instead of about
+/// 12 MB, which mlockall keeps resident.
 const ZSTD_LEVEL: u32 = 3;
-/// Larger chunks compress better and mean fewer chunk records; Foxglove reads them whole.
-const CHUNK_BYTES: u64 = 4 << 20;
+/// The writer builds a chunk's message indexes in memory until the chunk is written (16 bytes
+/// a message: some 3 000 a channel in 1 MiB of the paper cell's samples). With 4 MiB chunks
+/// (11 000, in buffers of 256 KiB freed and taken again every chunk) the supervisor's
+/// resident memory grew by 0.9 and 1.5 MiB (two debug runs) from the first minute of
+/// tests/e2e/longrun.rs's 10-minute run, whose bound is 1 MiB; with 1 MiB chunks by 0.4 MiB
+/// (without the indexes, 0.6 MiB at 4 MiB). The file is no larger (a 60 s segment
+/// 8.32 MB against 8.34 MB), the writer no slower, and Foxglove, which reads a chunk whole,
+/// reads less per seek.
+const CHUNK_BYTES: u64 = 1 << 20;
 
 /// A channel's schema: its name, the schema encoding (`ros2msg`, `jsonschema`, ...) and the
 /// schema text itself.
@@ -118,8 +125,8 @@ impl McapRecorder {
             // context, measured with heaptrack) mlockall keeps resident.
             .compression_threads(0)
             // The message indexes the readers that seek read a chunk by (module docs): 16
-            // bytes a message, a third more file (the paper cell: 106.7 bytes a cycle without,
-            // 140.4 with), and about 2 % more of the writer's CPU time. Without them
+            // bytes a message, a third more file (the paper cell: 105 bytes a cycle without,
+            // 139 with), and about 3 % more of the writer's CPU time. Without them
             // Foxglove's reader refuses the file and python mcap's seeking one reads none of
             // its messages.
             .emit_message_indexes(true)

@@ -253,10 +253,10 @@ fn every_chunk_indexes_each_of_its_messages_for_the_readers_that_seek() {
     let state = channel(&mut rec, "/state", "nerve.State", STATE_SCHEMA);
     let torque = channel(&mut rec, "/torque", "nerve.Torque", "uint64 seq\n");
     let verdict = channel(&mut rec, "/verdict", "nerve.Verdict", "uint64 seq\n");
-    // Some 13 MB of messages of about 430 bytes: four chunks of 4 MiB, the verdict (one, at
-    // the start) in the first only.
+    // Some 4.3 MB of messages of about 430 bytes: four chunks and a part of 1 MiB, the verdict
+    // (one, at the start) in the first only.
     let mut written: BTreeMap<u16, u64> = BTreeMap::new();
-    for i in 0..15_000u64 {
+    for i in 0..5_000u64 {
         let t = T0_NS + i * PERIOD_NS;
         let mut data = payload(i, 0);
         data.resize(400, (i % 251) as u8);
