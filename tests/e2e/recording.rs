@@ -17,6 +17,13 @@ use crate::harness::{Scratch, cell, json, namespace, nerve, realtime_lock, text}
 /// Messages per topic, of one file.
 type Counts = BTreeMap<String, u64>;
 
+/// What a reader read of one file: the chunks its summary indexes, and the messages.
+#[derive(Debug)]
+struct Read {
+    chunks: u64,
+    messages: Counts,
+}
+
 fn readers_dir() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tools/mcap-readers")
 }
@@ -30,12 +37,12 @@ fn succeeds(program: &str, args: &[&str]) -> bool {
         .is_ok_and(|o| o.status.success())
 }
 
-/// Runs a reader script on `files` and returns, per file, its counts or its error.
+/// Runs a reader script on `files` and returns, per file, what it read or its error.
 fn read_with(
     program: &str,
     script: &str,
     files: &[PathBuf],
-) -> BTreeMap<String, Result<Counts, String>> {
+) -> BTreeMap<String, Result<Read, String>> {
     let out = Command::new(program)
         .arg(readers_dir().join(script))
         .args(files)
@@ -54,15 +61,18 @@ fn read_with(
         .map(|file| {
             let key = file.to_str().unwrap();
             let result = &results[key];
-            let counts = match (&result["messages"], &result["error"]) {
-                (serde_json::Value::Object(m), _) => Ok(m
-                    .iter()
-                    .map(|(topic, n)| (topic.clone(), n.as_u64().unwrap()))
-                    .collect()),
+            let read = match (&result["messages"], &result["error"]) {
+                (serde_json::Value::Object(m), _) => Ok(Read {
+                    chunks: result["chunks"].as_u64().unwrap(),
+                    messages: m
+                        .iter()
+                        .map(|(topic, n)| (topic.clone(), n.as_u64().unwrap()))
+                        .collect(),
+                }),
                 (_, serde_json::Value::String(e)) => Err(format!("{}: {e}", result["reader"])),
                 _ => Err(format!("no result: {result}")),
             };
-            (key.to_owned(), counts)
+            (key.to_owned(), read)
         })
         .collect()
 }
@@ -106,14 +116,15 @@ fn every_recording_of_a_run_reads_whole_in_mcap_core_and_in_python_mcap() {
     let _one_at_a_time = realtime_lock();
     let scratch = Scratch::new("recording-readers");
     let ns = namespace("recording-readers");
-    // 3 s in 1 s segments: two finished ones and the current one. The tracking bound is far
-    // below the paper cell's error, so the run safe-stops when the grace period ends and the
-    // flight recorder is saved; the plant brakes to the end of the run.
+    // 8 s in 3 s segments: two finished ones of two 1 MiB chunks or more each, and the
+    // current one. The tracking bound is far below the paper cell's error, so the run
+    // safe-stops when the grace period ends, in the last segment, and the flight recorder
+    // (5 s, two chunks) is saved; the plant brakes to the end of the run.
     let cell = cell(
         &scratch,
         "readers",
         "paper-two-link.toml",
-        "[plant]\nmax_missed_cycles = 200\n[loop]\nduration_s = 3.0\n[supervisor]\nheartbeat_timeout_ms = 1000.0\nplant_timeout_ms = 2000.0\nrecording_rotate_s = 1.0\nmax_tracking_error = 1e-5\ngrace_s = 2.0\n",
+        "[plant]\nmax_missed_cycles = 200\n[loop]\nduration_s = 8.0\n[supervisor]\nheartbeat_timeout_ms = 1000.0\nplant_timeout_ms = 2000.0\nrecording_rotate_s = 3.0\nflight_recorder_s = 5.0\nmax_tracking_error = 1e-5\ngrace_s = 6.5\n",
     );
     let out = scratch.path("run");
     let run = nerve(
@@ -171,11 +182,18 @@ fn every_recording_of_a_run_reads_whole_in_mcap_core_and_in_python_mcap() {
     for (program, script) in [("node", "read.mjs"), ("python3", "read.py")] {
         for (file, got) in read_with(program, script, &files) {
             let want = &expected[&file];
+            // More than one chunk, so the readers merge chunks by their indexes (the current
+            // segment holds only the 1.5 s after the stop).
+            let chunks = if file.ends_with("/recording.mcap") {
+                1
+            } else {
+                2
+            };
             match got {
-                Ok(counts) if nonzero(&counts) == *want => {}
-                Ok(counts) => {
-                    wrong.push(format!("{script} {file}: read {counts:?}, holds {want:?}"))
-                }
+                Ok(read) if nonzero(&read.messages) == *want && read.chunks >= chunks => {}
+                Ok(read) => wrong.push(format!(
+                    "{script} {file}: read {read:?}, holds {want:?} in {chunks}+ chunks"
+                )),
                 Err(e) => wrong.push(format!("{script} {file}: {e}")),
             }
         }

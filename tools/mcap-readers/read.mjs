@@ -7,8 +7,8 @@
 //
 //   node tools/mcap-readers/read.mjs FILE.mcap...
 //
-// Prints one JSON object: for each file either {"reader", "messages": {topic: count}} or
-// {"reader", "error": "..."}. Exits 0 when every file was read, 1 otherwise.
+// Prints one JSON object: for each file either {"reader", "chunks", "messages": {topic: count}}
+// or {"reader", "error": "..."}. Exits 0 when every file was read, 1 otherwise.
 import { open } from "node:fs/promises";
 
 import { parse } from "@foxglove/rosmsg";
@@ -80,7 +80,7 @@ async function count(path) {
       }
       messages[channel.topic] += 1;
     }
-    return { reader: "McapIndexedReader", messages };
+    return { reader: "McapIndexedReader", chunks: reader.chunkIndexes.length, messages };
   } finally {
     await handle.close();
   }

@@ -4,8 +4,8 @@ offsets, then the messages in log-time order.
 
     python3 tools/mcap-readers/read.py FILE.mcap...
 
-Prints one JSON object: for each file either {"reader", "messages": {topic: count}} or
-{"reader", "error": "..."}. Exits 0 when every file was read, 1 otherwise.
+Prints one JSON object: for each file either {"reader", "chunks", "messages": {topic: count}}
+or {"reader", "error": "..."}. Exits 0 when every file was read, 1 otherwise.
 """
 
 import json
@@ -27,7 +27,7 @@ def count(path):
         messages = {channel.topic: 0 for channel in summary.channels.values()}
         for _schema, channel, _message in reader.iter_messages():
             messages[channel.topic] += 1
-        return {"reader": name, "messages": messages}
+        return {"reader": name, "chunks": len(summary.chunk_indexes), "messages": messages}
 
 
 def main(paths):
