@@ -12,12 +12,17 @@
 //!
 //! # File layout
 //!
-//! Messages go into zstd-compressed chunks of about 4 MiB (the `mcap` crate's zstd, a C
-//! library built by the crate), without per-message index records. The chunk indexes in the
-//! summary section (each chunk's time range) are what let Foxglove seek in a long recording
-//! instead of scanning it. [`McapRecorder::finish`]
-//! writes that summary section and the footer; a recorder dropped without `finish` still gets
-//! them (the `mcap` writer finishes on drop) but any error is then lost, so call `finish`.
+//! Messages go into zstd-compressed chunks of about 1 MiB (the `mcap` crate's zstd, a C
+//! library built by the crate), each followed by its message indexes: per channel, every
+//! message's log time and offset in the chunk (16 bytes a message, not compressed). The
+//! summary section holds the schemas, the channels, the statistics (messages per channel),
+//! a chunk index per chunk (its time range, where its message indexes are) and the summary
+//! offsets. The readers that seek need all of it: @mcap/core's McapIndexedReader (Foxglove's
+//! for an indexed file) refuses a chunk index without message indexes, and python mcap's
+//! SeekingReader reads only the channels a chunk's message indexes name (none without them).
+//! [`McapRecorder::finish`] writes that summary section and the footer; a recorder dropped
+//! without `finish` still gets them (the `mcap` writer finishes on drop) but any error is then
+//! lost, so call `finish`.
 //!
 //! # Cost
 //!
@@ -37,11 +42,19 @@ use mcap::records::MessageHeader;
 use mcap::{Compression, McapError, WriteOptions, Writer};
 
 /// zstd's default level 3: on a 60 s segment of the paper cell (lockstep, every state and
-/// torque, estimates every 10th tick), 5.90 MB against 5.94 MB at level 9, with a
-/// compression context of about 1 MB instead of about 12 MB, which mlockall keeps resident.
+/// torque, estimates every 10th tick; 4 MiB chunks, before the message indexes), 5.90 MB
+/// against 5.94 MB at level 9, with a compression context of about 1 MB instead of about
+/// 12 MB, which mlockall keeps resident.
 const ZSTD_LEVEL: u32 = 3;
-/// Larger chunks compress better and mean fewer chunk records; Foxglove reads them whole.
-const CHUNK_BYTES: u64 = 4 << 20;
+/// The writer builds a chunk's message indexes in memory until the chunk is written (16 bytes
+/// a message: some 3 000 a channel in 1 MiB of the paper cell's samples). With 4 MiB chunks
+/// (11 000, in buffers of 256 KiB freed and taken again every chunk) the supervisor's
+/// resident memory grew by 0.9 and 1.5 MiB (two debug runs) from the first minute of
+/// tests/e2e/longrun.rs's 10-minute run, whose bound is 1 MiB; with 1 MiB chunks by 0.4 MiB
+/// (without the indexes, 0.6 MiB at 4 MiB). The file is no larger (a 60 s segment
+/// 8.32 MB against 8.34 MB), the writer no slower, and Foxglove, which reads a chunk whole,
+/// reads less per seek.
+const CHUNK_BYTES: u64 = 1 << 20;
 
 /// A channel's schema: its name, the schema encoding (`ros2msg`, `jsonschema`, ...) and the
 /// schema text itself.
@@ -111,9 +124,12 @@ impl McapRecorder {
             // that would compete with the control loop's, and whose buffers (some 40 MB per
             // context, measured with heaptrack) mlockall keeps resident.
             .compression_threads(0)
-            // Per-message index records (16 bytes each, uncompressed) would be a fifth of the
-            // file; readers find messages through the chunk indexes and decompress the chunk.
-            .emit_message_indexes(false)
+            // The message indexes the readers that seek read a chunk by (module docs): 16
+            // bytes a message, a third more file (the paper cell: 105 bytes a cycle without,
+            // 139 with), and about 3 % more of the writer's CPU time. Without them
+            // Foxglove's reader refuses the file and python mcap's seeking one reads none of
+            // its messages.
+            .emit_message_indexes(true)
             .chunk_size(Some(CHUNK_BYTES))
             .library(format!(
                 "nerve-report {} / {}",
