@@ -21,9 +21,12 @@ for tool in node npm; do
 done
 [ "$missing" = 0 ] || exit 1
 
-# The pinned ones at their versions (zstandard and lz4: what mcap 1.2.2 decompresses with),
+# The pinned ones at their versions (zstandard and lz4: what mcap 1.2.2 decompresses with;
+# ruckig: the official generator the motion tests check nerve's against; iceoryx2: the
+# bindings nerve's Python client, python/nerve_client, runs on),
 # msgpack at any.
-python_peers=(python-can==4.6.1 msgpack canopen==2.4.1 mcap==1.2.2 zstandard==0.25.0 lz4==4.4.5)
+python_peers=(python-can==4.6.1 msgpack canopen==2.4.1 mcap==1.2.2 zstandard==0.25.0 lz4==4.4.5
+    ruckig==0.19.4 iceoryx2==0.9.3)
 if ! python3 - "${python_peers[@]}" 2>/dev/null <<'PY'
 import sys
 from importlib.metadata import version
@@ -33,9 +36,18 @@ for peer in sys.argv[1:]:
         sys.exit(1)
 PY
 then
-    echo "setup: installing ${python_peers[*]} (CAN interop and MCAP reader test peers)"
+    echo "setup: installing ${python_peers[*]} (CAN interop, MCAP reader and generator test peers)"
     python3 -m pip install --quiet --disable-pip-version-check --root-user-action=ignore \
         "${python_peers[@]}"
+fi
+
+# nerve's own Python client (python/nerve_client), editable: the tests use this checkout's.
+repo="$(cd "$(dirname "$0")/.." && pwd)"
+if ! python3 -c 'import nerve_client, sys; sys.exit(not nerve_client.__file__.startswith(sys.argv[1]))' \
+        "$repo/python/" 2>/dev/null; then
+    echo "setup: installing python/nerve_client (editable)"
+    python3 -m pip install --quiet --disable-pip-version-check --root-user-action=ignore \
+        --no-deps -e "$repo/python"
 fi
 
 # @mcap/core and @foxglove/wasm-zstd, as tools/mcap-readers/package-lock.json pins them.
@@ -44,4 +56,4 @@ if ! (cd "$readers" && npm ls --all >/dev/null 2>&1); then
     echo "setup: installing tools/mcap-readers' npm packages (MCAP reader test peers)"
     (cd "$readers" && npm ci --no-audit --no-fund --loglevel=error >/dev/null)
 fi
-echo "setup: $(rustc --version), rustfmt, clippy, node $(node --version), ${python_peers[*]} and tools/mcap-readers' npm packages present"
+echo "setup: $(rustc --version), rustfmt, clippy, node $(node --version), ${python_peers[*]}, python/nerve_client and tools/mcap-readers' npm packages present"

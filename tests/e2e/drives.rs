@@ -74,14 +74,20 @@ fn lockstep_on_drives_matches_the_simulator_with_one_period_of_delay() {
         &["--mode", "lockstep"],
     );
     assert_eq!(out.status.code(), Some(0), "{}", text(&out.stderr));
+    // The simulator with the drives' one period of actuation delay, started as the drive
+    // cell starts (the approach).
+    let delayed = crate::harness::cell(
+        &scratch,
+        "delayed",
+        "paper-two-link-approach.toml",
+        "[plant.sim]\nactuation_delay_cycles = 1\n",
+    );
     let sim_out = scratch.path("sim");
     let sim = nerve(
         &scratch.dir,
         &[
             "sim",
-            crate::harness::config("paper-two-link-delay.toml")
-                .to_str()
-                .unwrap(),
+            delayed.to_str().unwrap(),
             "--out",
             sim_out.to_str().unwrap(),
             "--no-plots",
@@ -96,9 +102,7 @@ fn lockstep_on_drives_matches_the_simulator_with_one_period_of_delay() {
     let rel = |a: f64, b: f64| (a - b).abs() / b.abs();
     let (t, s) = (&drives["tracking"], &sim["tracking"]);
     // The drives quantise torque to 0.3 / 0.2 N m (per mille of their rated torque) and the
-    // angle to 4.8e-7 rad: a bounded, zero-mean disturbance the loop's gains suppress. The
-    // start-up transient is where it shows: it may reach the 300 N m limit in one run and not
-    // in the other.
+    // angle to 4.8e-7 rad: a bounded, zero-mean disturbance the loop's gains suppress.
     assert!(
         rel(f(&t["rms"]), f(&s["rms"])) < 0.02,
         "rms {} vs {}",
@@ -119,9 +123,27 @@ fn lockstep_on_drives_matches_the_simulator_with_one_period_of_delay() {
         (f(&t["settle_s"]) - f(&s["settle_s"])).abs() < 0.1,
         "{t} vs {s}"
     );
+    // Torque extremes from the second tick on: over the first period the simulator's delay
+    // applies nothing (no command has arrived), where the drives report the target sent.
+    let extremes = |dir: &Path| {
+        let csv = std::fs::read_to_string(dir.join("timeseries.csv")).unwrap();
+        let mut lines = csv.lines();
+        let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+        let col = |name: &str| header.iter().position(|c| *c == name).unwrap();
+        let (t1, t2) = (col("tau1"), col("tau2"));
+        let mut out = [[f64::INFINITY, f64::NEG_INFINITY]; 2];
+        for line in lines.skip(1) {
+            let v: Vec<f64> = line.split(',').map(|x| x.parse().unwrap()).collect();
+            for (j, c) in [t1, t2].into_iter().enumerate() {
+                out[j] = [out[j][0].min(v[c]), out[j][1].max(v[c])];
+            }
+        }
+        out
+    };
+    let (on_drives, simulated) = (extremes(&dir), extremes(&sim_out));
     for j in 0..2 {
-        for key in ["max_nm", "min_nm"] {
-            let (a, b) = (f(&drives["torque"][key][j]), f(&sim["torque"][key][j]));
+        for (k, key) in ["min", "max"].iter().enumerate() {
+            let (a, b) = (on_drives[j][k], simulated[j][k]);
             assert!((a - b).abs() < 5.0, "joint {} {key}: {a} vs {b}", j + 1);
         }
     }
@@ -145,12 +167,71 @@ fn lockstep_on_drives_matches_the_simulator_with_one_period_of_delay() {
         status["drives"][0]["state"], "switch on disabled",
         "{status}"
     );
+    // The run ended with the arm brought to rest before the drives were disabled.
+    let plant = json(&dir.join("plant-status.json"));
+    assert_eq!(plant["at_rest"], true, "{plant}");
+    for v in status["final_dq"].as_array().unwrap() {
+        assert!(v.as_f64().unwrap().abs() < 0.01, "{status}");
+    }
     for s in [
         "plant-status.json",
         "controller-status.json",
         "supervisor-status.json",
     ] {
         assert_eq!(json(&dir.join(s))["cycle_allocations"], 0, "{s}");
+    }
+}
+
+/// A pose within the paper arm's joint limits, different every run (and printed).
+fn random_pose() -> [f64; 2] {
+    let seed = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap()
+        .subsec_nanos() as f64
+        / 1e9;
+    let other = (seed * 7919.0).fract();
+    let pose = [-0.8 + 1.6 * seed, 0.4 + 2.2 * other];
+    eprintln!("the arm starts at q = {pose:?}");
+    pose
+}
+
+#[test]
+fn a_drive_cell_started_at_any_pose_approaches_without_a_miss_or_a_bound() {
+    let _one_at_a_time = realtime_lock();
+    let scratch = Scratch::new("drives-pose");
+    let q = random_pose();
+    let extra = format!("[drive_sim]\ninitial_q = [{}, {}]\n", q[0], q[1]);
+    for (mode, offset) in [("lockstep", 1), ("realtime", 2)] {
+        let cell = drive_cell(&scratch, mode, port(offset), &format!("{TOLERANT}{extra}"));
+        let ns = namespace(&format!("drives-pose-{mode}"));
+        let (out, dir) = run(&scratch, &cell, &ns, &["--mode", mode, "--duration", "3"]);
+        let summary = json(&dir.join("summary.json"));
+        assert_eq!(
+            out.status.code(),
+            Some(0),
+            "{mode} from {q:?}: {summary}\n{}",
+            text(&out.stderr)
+        );
+        assert!(summary["safe_stop"].is_null(), "{summary}");
+        // From the first tick: the reference starts where the arm stands, and the approach
+        // keeps within the drive cell's bound.
+        let bound = 0.1;
+        assert!(
+            summary["tracking"]["max"].as_f64().unwrap() < bound,
+            "{mode} from {q:?}: {summary}"
+        );
+        if mode == "lockstep" {
+            assert_eq!(summary["deadline_misses"], 0, "{summary}");
+        }
+        let plant = json(&dir.join("plant-status.json"));
+        assert_eq!(plant["at_rest"], true, "{plant}");
+        for s in [
+            "plant-status.json",
+            "controller-status.json",
+            "supervisor-status.json",
+        ] {
+            assert_eq!(json(&dir.join(s))["cycle_allocations"], 0, "{mode}: {s}");
+        }
     }
 }
 
@@ -207,9 +288,11 @@ fn a_silent_drive_stops_the_arm_and_the_other_drive_is_quick_stopped() {
         "silent",
         port(2),
         &format!(
-            "[loop]\nduration_s = 3.0\n{TOLERANT}[drive_sim.faults]\nsilent_joint = 2\nsilent_at_s = 1.0\n"
+            "[loop]\nduration_s = 3.0\n{TOLERANT}max_tracking_error = 1.0\n[drive_sim.faults]\nsilent_joint = 2\nsilent_at_s = 1.0\n"
         ),
     );
+    // The tracking bound is opened (the frozen joint 2 makes the error grow): the stop this
+    // test is about is the one the missing measurements make.
     let (out, dir) = run(&scratch, &cell, &namespace("drives-silent"), &[]);
     assert_eq!(out.status.code(), Some(2), "{}", text(&out.stderr));
     let plant = json(&dir.join("plant-status.json"));
@@ -414,10 +497,10 @@ fn socketcan_on_a_kernel_without_af_can_fails_naming_the_interface() {
         &cell,
         text_of
             .replace(
-                "extends = \"paper-two-link.toml\"",
+                "extends = \"paper-two-link-approach.toml\"",
                 &format!(
                     "extends = \"{}\"",
-                    crate::harness::config("paper-two-link.toml").display()
+                    crate::harness::config("paper-two-link-approach.toml").display()
                 ),
             )
             .replace(

@@ -130,13 +130,18 @@ fn a_ten_minute_run_keeps_every_process_flat_in_memory_and_its_directory_bounded
         );
     }
 
-    // The run directory: the current segment and the newest two finished ones (of 10), each
-    // with its interval logs, and never more than that on disk.
+    // The run directory: the current segment and the newest two finished ones, each with its
+    // interval logs, and never more than that on disk. Ten minutes are segments 0 to 9; the
+    // run's end (the arm brought to rest after tick 600 000) opens an eleventh.
+    let end_seq = json(&out.join("plant-status.json"))["end"]["at_rest_seq"]
+        .as_u64()
+        .expect("at rest");
+    assert!(end_seq > 600_000, "{end_seq}");
     let finished = files_matching(&out, "recording-", ".mcap");
-    assert_eq!(finished, ["recording-0007.mcap", "recording-0008.mcap"]);
+    assert_eq!(finished, ["recording-0008.mcap", "recording-0009.mcap"]);
     assert_eq!(
         files_matching(&out, "roundtrip-", ".hlog"),
-        ["roundtrip-0007.hlog", "roundtrip-0008.hlog"]
+        ["roundtrip-0008.hlog", "roundtrip-0009.hlog"]
     );
     let segment = std::fs::metadata(out.join("recording-0008.mcap"))
         .unwrap()
@@ -158,7 +163,7 @@ fn a_ten_minute_run_keeps_every_process_flat_in_memory_and_its_directory_bounded
     assert_eq!(
         csv.lines().count(),
         60_001,
-        "header and the last 60 000 ticks"
+        "header and the last 60 000 ticks, to the end at rest"
     );
     let first_t: f64 = csv
         .lines()
@@ -169,7 +174,11 @@ fn a_ten_minute_run_keeps_every_process_flat_in_memory_and_its_directory_bounded
         .unwrap()
         .parse()
         .unwrap();
-    assert!((first_t - 540.0).abs() < 1e-9, "{first_t}");
+    let expected = (end_seq - 60_000) as f64 / 1000.0;
+    assert!(
+        (first_t - expected).abs() < 1e-9,
+        "{first_t}, not {expected}"
+    );
     assert!(summary["model_error"]["m_rms"].is_f64(), "{summary}");
 }
 

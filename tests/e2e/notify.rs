@@ -160,7 +160,8 @@ fn a_stalled_loop_stops_the_watchdog_pings_within_one_interval() {
     assert_eq!(m.first().map(String::as_str), Some("READY=1"), "{m:?}");
     // The loop stopped at cycle 1000; the status line says so once a second. Pings stop
     // within one watchdog interval of the stall, so none follows the second status line
-    // that shows the final count (a second after the first).
+    // that shows that count (a second after the first) while it stands. (SIGTERM then ends
+    // the stall, and the loop, running again, brings the arm to rest before it ends.)
     let finals: Vec<usize> = m
         .iter()
         .enumerate()
@@ -171,7 +172,9 @@ fn a_stalled_loop_stops_the_watchdog_pings_within_one_interval() {
     let pings_before = m[..finals[0]].iter().filter(|x| *x == "WATCHDOG=1").count();
     assert!(pings_before >= 5, "it pinged while the loop ran: {m:?}");
     assert!(
-        !m[finals[1]..].iter().any(|x| x == "WATCHDOG=1"),
+        !m[finals[1]..=finals[finals.len() - 1]]
+            .iter()
+            .any(|x| x == "WATCHDOG=1"),
         "a ping after the loop stalled: {m:?}"
     );
     assert_eq!(m.last().map(String::as_str), Some("STOPPING=1"), "{m:?}");

@@ -191,13 +191,23 @@ fn a_realtime_run_loses_no_sample_ends_normally_and_never_allocates_in_its_cycle
 
     let summary = json(&out.join("summary.json"));
     assert_eq!(summary["mode"], "realtime");
-    assert_eq!(summary["cycles"], 3000);
+    assert_eq!(summary["cycles"], 3000, "the metrics cover the duration");
     for stream in ["state", "torque", "telemetry"] {
         let c = &summary["samples"][stream];
         assert_eq!(c["lost"], 0, "{stream}: {c}");
         assert_eq!(c["published"], c["received"], "{stream}: {c}");
     }
-    assert_eq!(summary["samples"]["state"]["published"], 3001);
+    // The run's end: from tick 3000 the arm is brought to rest, then the plant ends.
+    let plant = json(&out.join("plant-status.json"));
+    assert_eq!(plant["end"]["began_seq"], 3000, "{plant}");
+    let last = plant["end"]["at_rest_seq"].as_u64().expect("at rest");
+    assert!(last > 3000, "{plant}");
+    assert_eq!(plant["at_rest"], true);
+    for v in plant["final_dq"].as_array().unwrap() {
+        assert!(v.as_f64().unwrap().abs() < 0.01, "{plant}");
+    }
+    assert_eq!(summary["end"]["began_s"], 3.0);
+    assert_eq!(summary["samples"]["state"]["published"], last + 1);
     assert!(
         summary["overruns"].is_u64(),
         "overruns are reported: {summary}"
@@ -227,21 +237,25 @@ fn a_realtime_run_loses_no_sample_ends_normally_and_never_allocates_in_its_cycle
     }
     // Every state from 0 to the final one, in order, in the recording.
     let states = seqs(&out.join("recording.mcap"), "/state");
-    assert_eq!(states, (0..=3000).collect::<Vec<_>>());
+    assert_eq!(states, (0..=last).collect::<Vec<_>>());
     // Estimates once in every 10 ticks (the default; the first the controller published in
     // each block of 10, as it skips the ticks it misses), verdicts when they change: one
     // "ok" here.
     let telemetry = seqs(&out.join("recording.mcap"), "/telemetry");
     let blocks: Vec<u64> = telemetry.iter().map(|s| s / 10).collect();
     assert!(
-        blocks.windows(2).all(|w| w[0] < w[1]) && (200..=300).contains(&blocks.len()),
+        blocks.windows(2).all(|w| w[0] < w[1]) && (200..=400).contains(&blocks.len()),
         "{telemetry:?}"
     );
     assert_eq!(seqs(&out.join("recording.mcap"), "/verdict").len(), 1);
     // The same time series and plots as `nerve sim`, rebuilt from the recording, and the
     // latency percentile plot.
     let csv = std::fs::read_to_string(out.join("timeseries.csv")).unwrap();
-    assert_eq!(csv.lines().count(), 3001, "header and one row per tick");
+    assert_eq!(
+        csv.lines().count() as u64,
+        last + 1,
+        "header and one row per tick"
+    );
     for png in ["tracking.png", "error.png", "estimates.png", "latency.png"] {
         assert!(
             std::fs::read(out.join(png))
@@ -604,7 +618,7 @@ fn a_simulator_that_goes_unstable_ends_the_run_at_once_with_the_fault() {
         &scratch,
         "unstable",
         "paper-two-link-pd.toml",
-        "[robot]\ntorque_limit = 1e300\n[controller]\nkd = 1e6\n",
+        "[robot]\ntorque_limit = 1e300\ntorque_rate_limit = 1e300\n[controller]\nkd = 1e6\n",
     );
     let out = scratch.path("run");
     let run = nerve(
@@ -953,13 +967,20 @@ fn a_real_time_plant_needs_a_torque_limit() {
     assert!(sim.status.success(), "{}", text(&sim.stderr));
 }
 
-/// `nerve run` of the paper cell in lockstep for 5 cycles into `out`.
+/// `nerve run` in lockstep for 5 cycles into `out`: the paper arm held where it stands, so
+/// the run's end finds it at rest at once (a tick at rest is enough here).
 fn five_lockstep_cycles(scratch: &Scratch, ns: &str, out: &Path) -> std::process::Output {
+    let held = cell(
+        scratch,
+        "held",
+        "paper-two-link-approach.toml",
+        "[trajectory]\nkind = \"hold\"\n[plant]\nrest_hold_s = 0.001\n",
+    );
     nerve(
         &scratch.dir,
         &[
             "run",
-            config("paper-two-link.toml").to_str().unwrap(),
+            held.to_str().unwrap(),
             "--mode",
             "lockstep",
             "--duration",
@@ -1078,10 +1099,19 @@ fn a_supervisor_that_falls_behind_loses_nothing_or_counts_what_it_lost() {
     let states = seqs(&out.join("recording.mcap"), "/state");
     let recorded = states.len() as u64;
     let counts = &summary["samples"]["state"];
-    assert_eq!(counts["published"], 4001, "{summary}");
+    // Every state the plant sent: the 4 s, and the run's end to the arm at rest.
+    let published = json(&out.join("plant-status.json"))["end"]["at_rest_seq"]
+        .as_u64()
+        .expect("at rest")
+        + 1;
+    assert_eq!(counts["published"], published, "{summary}");
     assert_eq!(counts["received"], recorded);
     let lost = counts["lost"].as_u64().unwrap();
-    assert_eq!(lost, 4001 - recorded, "lost is what the recording misses");
+    assert_eq!(
+        lost,
+        published - recorded,
+        "lost is what the recording misses"
+    );
     assert!(
         lost > 0,
         "a 1.2 s pause must overflow 512 samples: {counts}"

@@ -58,7 +58,13 @@ fn sim_of_the_paper_cell_leaves_a_complete_run_directory() {
             "no column {column} in {header}"
         );
     }
-    assert_eq!(lines.count(), 10000);
+    // The duration's ticks, and the run's end after them: the arm brought to rest.
+    let end = &s["end"];
+    assert_eq!(end["began_s"], 10.0, "{s}");
+    let at_rest = end["at_rest_s"].as_f64().expect("at rest");
+    assert!(at_rest > 10.0 && at_rest < 15.0, "{s}");
+    assert_eq!(lines.count(), (at_rest * 1000.0).round() as usize);
+    assert!(stdout.contains("end             at rest"), "{stdout}");
     for png in ["tracking.png", "error.png", "estimates.png"] {
         let bytes = std::fs::read(out.join(png)).unwrap_or_else(|e| panic!("{png}: {e}"));
         assert!(bytes.starts_with(b"\x89PNG"), "{png} is not a PNG");
@@ -130,8 +136,8 @@ fn an_unstable_cell_ends_with_an_error_and_still_leaves_its_data() {
     let cell = scratch.path("unstable.toml");
     std::fs::write(
         &cell,
-        // No torque limit to speak of: the limit would keep even this loop bounded.
-        format!("extends = \"{}\"\n[robot]\ntorque_limit = 1e300\n[controller]\nkind = \"pd\"\nspace = \"task\"\nkp = 450.0\nkd = 1e6\n", config("paper-two-link.toml").display()),
+        // No torque limit or slew to speak of: they would keep even this loop bounded.
+        format!("extends = \"{}\"\n[robot]\ntorque_limit = 1e300\ntorque_rate_limit = 1e300\n[controller]\nkind = \"pd\"\nspace = \"task\"\nkp = 450.0\nkd = 1e6\n", config("paper-two-link.toml").display()),
     )
     .unwrap();
     let out = scratch.path("run");

@@ -82,11 +82,20 @@ named! {
     RobustKind ("robust term") { None => "none", Sign => "sign", BoundaryLayer => "boundary_layer" }
     NetworkInputs ("network inputs") { Task => "task", Joint => "joint" }
     TrajectoryKind ("trajectory kind") {
+        Hold => "hold",
         Circle => "circle",
         JointSine => "joint_sine",
         MinJerk => "min_jerk",
     }
     LoopMode ("loop mode") { Realtime => "realtime", Lockstep => "lockstep" }
+    StartKind ("start") { Approach => "approach", Step => "step" }
+    InitialGravity ("initial gravity") { Nominal => "nominal", Zero => "zero" }
+    ScriptKind ("script command kind") {
+        Move => "move",
+        Waypoints => "waypoints",
+        Hold => "hold",
+        Trajectory => "trajectory",
+    }
     WaitKind ("wait") { Sleep => "sleep", Spin => "spin", Event => "event" }
 }
 
@@ -126,6 +135,9 @@ mod tests {
         round_trips(NetworkInputs::ALL);
         round_trips(TrajectoryKind::ALL);
         round_trips(LoopMode::ALL);
+        round_trips(StartKind::ALL);
+        round_trips(InitialGravity::ALL);
+        round_trips(ScriptKind::ALL);
         round_trips(WaitKind::ALL);
     }
 

@@ -15,7 +15,16 @@ pub struct CellConfig {
     #[serde(default)]
     pub plant: PlantConfig,
     pub controller: ControllerConfig,
+    /// What the cell does on its own: a trajectory, or (absent) hold the measured pose until
+    /// a client commands.
+    #[serde(default)]
     pub trajectory: TrajectoryConfig,
+    /// The limits every reference is generated within, and how a run starts.
+    #[serde(default)]
+    pub motion: Option<MotionConfig>,
+    /// Clients: who may command the cell, how long a silent one keeps control, a script.
+    #[serde(default)]
+    pub commands: CommandsConfig,
     #[serde(rename = "loop")]
     pub timing: LoopConfig,
     #[serde(default)]
@@ -74,6 +83,14 @@ pub struct RobotConfig {
     /// Hardware torque limit per joint, N m: the plant clamps whatever the controller sends.
     #[serde(default)]
     pub torque_limit: Option<PerAxis>,
+    /// The most the applied torque may change from one tick to the next, N m per tick per
+    /// joint: the plant slews every command towards the controller's, after the clamp.
+    #[serde(default)]
+    pub torque_rate_limit: Option<PerAxis>,
+    /// The range each joint may be commanded to, rad, as `[lower, upper]` per joint: a
+    /// target outside it is refused before it reaches the motion generator.
+    #[serde(default)]
+    pub joint_limits: Option<Vec<[f64; 2]>>,
 }
 
 fn default_gravity() -> f64 {
@@ -117,6 +134,17 @@ pub struct PlantConfig {
     /// Lockstep: how long the plant waits for a torque or verdict before a safe stop.
     #[serde(default = "default_lockstep_timeout")]
     pub lockstep_timeout_s: f64,
+    /// A run that ends (its duration, SIGTERM, Ctrl-C) first brings the arm to rest under
+    /// control; if it is not at rest this long after the end began, the adapter's safe stop
+    /// takes over (`end_timeout`).
+    #[serde(default = "default_end_timeout")]
+    pub end_timeout_s: f64,
+    /// At rest: every joint slower than this, rad/s ...
+    #[serde(default = "default_rest_velocity")]
+    pub rest_velocity: f64,
+    /// ... for this long in a row, s; then the run ends.
+    #[serde(default = "default_rest_hold")]
+    pub rest_hold_s: f64,
 }
 
 impl Default for PlantConfig {
@@ -129,6 +157,9 @@ impl Default for PlantConfig {
             deadline_fraction: default_deadline_fraction(),
             safe_stop_hold_s: default_safe_stop_hold(),
             lockstep_timeout_s: default_lockstep_timeout(),
+            end_timeout_s: default_end_timeout(),
+            rest_velocity: default_rest_velocity(),
+            rest_hold_s: default_rest_hold(),
         }
     }
 }
@@ -263,6 +294,10 @@ pub struct DriveSimConfig {
     /// `nerve run` starts the drive simulator as a fourth process.
     #[serde(default)]
     pub enabled: bool,
+    /// Where the simulated arm stands when the drives power on, rad per joint (default
+    /// `robot.q0`): a real arm stands wherever it was left.
+    #[serde(default)]
+    pub initial_q: Option<Vec<f64>>,
     #[serde(default)]
     pub faults: DriveSimFaults,
 }
@@ -308,6 +343,15 @@ fn default_safe_stop_hold() -> f64 {
 }
 fn default_lockstep_timeout() -> f64 {
     2.0
+}
+fn default_end_timeout() -> f64 {
+    5.0
+}
+fn default_rest_velocity() -> f64 {
+    0.01
+}
+fn default_rest_hold() -> f64 {
+    0.1
 }
 
 fn default_substeps() -> u32 {
@@ -502,6 +546,13 @@ pub struct RbfConfig {
     pub gain_c: f64,
     /// Adaptation gain N of the G network.
     pub gain_g: f64,
+    /// Where the G network starts: `"nominal"` (its weights set at the first state so that
+    /// G_hat there is the nominal model's gravity, the least change from zero that does it:
+    /// an arm standing under gravity gets its holding torque from the first tick), or
+    /// `"zero"` (the paper: every weight starts at zero, so the first torques ignore
+    /// gravity).
+    #[serde(default)]
+    pub initial_gravity: InitialGravity,
     /// sigma-modification: d(w) gets -gain * leakage * w (0 = off).
     #[serde(default)]
     pub leakage: f64,
@@ -517,6 +568,17 @@ pub struct RbfConfig {
     /// as in the paper.
     #[serde(default)]
     pub inertia_bounds: Option<[f64; 2]>,
+}
+
+/// The G network's weights at the first state.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum InitialGravity {
+    /// Fitted to the nominal gravity at the measured pose.
+    #[default]
+    Nominal,
+    /// Zero, as in the paper.
+    Zero,
 }
 
 /// Default of `[controller.rbf] margin`.
@@ -535,9 +597,13 @@ pub struct NominalConfig {
     pub gravity: Option<f64>,
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum TrajectoryKind {
+    /// Hold the measured pose (coming to rest within `[motion]` if the arm moves) until a
+    /// client commands: a service's cell (the default when `[trajectory]` is absent).
+    #[default]
+    Hold,
     /// Task-space circle: centre + radius (cos 2 pi f t, sin 2 pi f t).
     Circle,
     /// Joint-space sinusoids: offset + amplitude sin(2 pi f t + phase).
@@ -546,9 +612,10 @@ pub enum TrajectoryKind {
     MinJerk,
 }
 
-#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Default, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct TrajectoryConfig {
+    #[serde(default)]
     pub kind: TrajectoryKind,
     /// Circle centre, m.
     #[serde(default)]
@@ -575,6 +642,139 @@ pub struct TrajectoryConfig {
     pub start_s: Option<f64>,
     #[serde(default)]
     pub duration_s: Option<f64>,
+}
+
+/// How the reference begins at the first state.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum StartKind {
+    /// From the measured position and velocity, the generator approaches the trajectory's
+    /// start (its position, velocity and acceleration) within the limits; the trajectory's
+    /// clock starts when the approach ends. The reference never jumps.
+    #[default]
+    Approach,
+    /// The trajectory from t = 0 wherever the arm is: the paper's experiment (a step of the
+    /// reference at the first tick).
+    Step,
+}
+
+/// The online motion generator (Ruckig) every reference comes out of: per-axis limits in the
+/// controller's space (m, m/s, ... in task space; rad, rad/s, ... in joint space).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MotionConfig {
+    #[serde(default)]
+    pub start: StartKind,
+    pub max_velocity: PerAxis,
+    pub max_acceleration: PerAxis,
+    pub max_jerk: PerAxis,
+    /// A motion is done when its generator has finished and the tracking error is below
+    /// this (m or rad).
+    #[serde(default = "default_done_tolerance")]
+    pub tolerance: f64,
+}
+
+fn default_done_tolerance() -> f64 {
+    1e-3
+}
+
+/// The most waypoints one command carries.
+pub const MAX_WAYPOINTS: usize = 16;
+/// The most commands a script holds.
+pub const MAX_SCRIPT: usize = 64;
+/// The most commands the controller's loop takes in one tick.
+pub const MAX_COMMANDS_PER_TICK: usize = 8;
+
+/// What a script entry does.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ScriptKind {
+    /// Move to `joints` or `task`, at rest.
+    Move,
+    /// Through `joint_points` or `task_points` in turn, at rest at each.
+    Waypoints,
+    /// Decelerate within the limits and stay.
+    Hold,
+    /// The cell's `[trajectory]`, approached from where the arm is.
+    Trajectory,
+}
+
+/// One scripted command: `at_s` into the run, as if a client had sent it then.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ScriptCommand {
+    pub at_s: f64,
+    pub kind: ScriptKind,
+    /// A joint-space target, rad (move).
+    #[serde(default)]
+    pub joints: Option<Vec<f64>>,
+    /// A task-space target, m (move).
+    #[serde(default)]
+    pub task: Option<Vec<f64>>,
+    /// Joint-space waypoints (waypoints).
+    #[serde(default)]
+    pub joint_points: Option<Vec<Vec<f64>>>,
+    /// Task-space waypoints (waypoints).
+    #[serde(default)]
+    pub task_points: Option<Vec<Vec<f64>>>,
+    /// Fractions (0, 1] of `[motion]`'s velocity and acceleration (and jerk) limits.
+    #[serde(default)]
+    pub velocity_scaling: Option<f64>,
+    #[serde(default)]
+    pub acceleration_scaling: Option<f64>,
+}
+
+/// Clients of a running cell.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CommandsConfig {
+    /// A client that holds control and sends nothing (no command, no keep-alive) for this
+    /// long loses it, and the cell holds.
+    #[serde(default = "default_client_timeout")]
+    pub client_timeout_ms: f64,
+    /// The members of this group (and the cell's own user) may command the cell through its
+    /// Unix socket in `socket_dir`; absent: no socket, only the cell's own user (over
+    /// iceoryx2) commands it.
+    #[serde(default)]
+    pub group: Option<String>,
+    /// Where the cell's command socket lives (`<socket_dir>/<namespace>.sock`).
+    #[serde(default = "default_socket_dir")]
+    pub socket_dir: String,
+    /// Clients that may be connected at once (iceoryx2 and socket clients each).
+    #[serde(default = "default_max_clients")]
+    pub max_clients: u32,
+    /// A servo target older than this when it reaches the loop is dropped (counted).
+    #[serde(default = "default_servo_max_age")]
+    pub servo_max_age_ms: f64,
+    /// Commands played at their time (`nerve run` and `nerve sim`).
+    #[serde(default)]
+    pub script: Vec<ScriptCommand>,
+}
+
+impl Default for CommandsConfig {
+    fn default() -> Self {
+        Self {
+            client_timeout_ms: default_client_timeout(),
+            group: None,
+            socket_dir: default_socket_dir(),
+            max_clients: default_max_clients(),
+            servo_max_age_ms: default_servo_max_age(),
+            script: Vec::new(),
+        }
+    }
+}
+
+fn default_client_timeout() -> f64 {
+    100.0
+}
+fn default_socket_dir() -> String {
+    "/run/nerve".into()
+}
+fn default_max_clients() -> u32 {
+    8
+}
+fn default_servo_max_age() -> f64 {
+    50.0
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
@@ -749,7 +949,8 @@ fn default_settle_tolerance() -> f64 {
 }
 
 /// Bounds the supervisor enforces, all after `grace_s` and only after `debounce_cycles`
-/// consecutive violations; each absent bound is not checked.
+/// consecutive violations. The real-time plant refuses a cell without the tracking-error,
+/// joint-position and joint-velocity bounds; `max_torque` is optional.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SupervisorConfig {
@@ -765,6 +966,11 @@ pub struct SupervisorConfig {
     /// |tau_i| bound per joint (applied torque), N m.
     #[serde(default)]
     pub max_torque: Option<PerAxis>,
+    /// A safe stop (`torque_saturated`) when the applied torque has been at
+    /// `robot.torque_limit` on some joint for this long in a row, s: a loop that only
+    /// bangs between its limits has failed, inside the error bound or not.
+    #[serde(default = "default_max_saturated")]
+    pub max_saturated_s: f64,
     #[serde(default = "default_grace")]
     pub grace_s: f64,
     #[serde(default = "default_debounce")]
@@ -806,6 +1012,7 @@ impl Default for SupervisorConfig {
             max_joint_position: None,
             max_joint_velocity: None,
             max_torque: None,
+            max_saturated_s: default_max_saturated(),
             grace_s: default_grace(),
             debounce_cycles: default_debounce(),
             heartbeat_timeout_ms: default_heartbeat_timeout(),
@@ -820,6 +1027,9 @@ impl Default for SupervisorConfig {
 }
 
 fn default_grace() -> f64 {
+    0.0
+}
+fn default_max_saturated() -> f64 {
     0.5
 }
 fn default_debounce() -> u32 {

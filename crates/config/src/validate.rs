@@ -28,6 +28,8 @@ pub(crate) fn validate(cell: &CellConfig) -> Vec<Problem> {
     cia402(&mut c, cell, n);
     controller(&mut c, cell, n);
     trajectory(&mut c, cell);
+    motion(&mut c, cell);
+    commands(&mut c, cell);
     let l = &cell.timing;
     let rate_ok = c.in_range("loop.rate_hz", l.rate_hz, MIN_RATE_HZ, MAX_RATE_HZ);
     if let Some(d) = l.duration_s
@@ -172,6 +174,39 @@ fn robot(c: &mut Checker, r: &RobotConfig) {
         && c.length("robot.dq0", dq0.len(), n, "one per joint")
     {
         c.each("robot.dq0", dq0, Checker::finite);
+    }
+    if let Some(rate) = &r.torque_rate_limit {
+        c.per_axis(
+            "robot.torque_rate_limit",
+            rate,
+            n,
+            "one per joint",
+            Checker::positive,
+        );
+    }
+    if let Some(limits) = &r.joint_limits
+        && c.length(
+            "robot.joint_limits",
+            limits.len(),
+            n,
+            "one [lower, upper] per joint",
+        )
+    {
+        for (i, &[lo, hi]) in limits.iter().enumerate() {
+            let key = format!("robot.joint_limits[{i}]");
+            if c.each(&key, &[lo, hi], Checker::finite) {
+                if lo >= hi {
+                    c.fail(&key, format!("needs lower < upper, got [{lo}, {hi}]"));
+                } else if let Some(&q) = r.q0.get(i)
+                    && !(lo..=hi).contains(&q)
+                {
+                    c.fail(
+                        "robot.q0",
+                        format!("joint {} starts at {q} rad, outside robot.joint_limits[{i}] = [{lo}, {hi}]", i + 1),
+                    );
+                }
+            }
+        }
     }
 }
 
@@ -337,6 +372,12 @@ fn controller(c: &mut Checker, cell: &CellConfig, n: usize) {
             "section [controller.rbf] for kind = \"rbf\"",
         ) {
             rbf_section(c, rbf, ctl.space);
+            if rbf.placement == Placement::Auto && cell.trajectory.kind == TrajectoryKind::Hold {
+                c.fail(
+                    "controller.rbf.placement",
+                    "\"auto\" places the centres over the trajectory, and [trajectory] kind = \"hold\" has none; use placement = \"fixed\"",
+                );
+            }
         }
     } else {
         c.unused("controller.rbf", &ctl.rbf, &why);
@@ -444,13 +485,10 @@ fn rbf_section(c: &mut Checker, rbf: &RbfConfig, space: Space) {
 fn trajectory(c: &mut Checker, cell: &CellConfig) {
     let t = &cell.trajectory;
     let (n, dim, space) = (cell.joints(), cell.space_dim(), cell.controller.space);
-    let kind = match t.kind {
-        TrajectoryKind::Circle => "circle",
-        TrajectoryKind::JointSine => "joint_sine",
-        TrajectoryKind::MinJerk => "min_jerk",
-    };
+    let kind = t.kind.name();
     let why = format!("for trajectory kind = \"{kind}\"");
     let (uses_circle, uses_sine, uses_min_jerk) = match t.kind {
+        TrajectoryKind::Hold => (false, false, false),
         TrajectoryKind::Circle => (true, false, false),
         TrajectoryKind::JointSine => (false, true, false),
         TrajectoryKind::MinJerk => (false, false, true),
@@ -610,6 +648,14 @@ fn realtime(c: &mut Checker, cell: &CellConfig, n: usize) {
     }
     c.in_range("plant.safe_stop_hold_s", p.safe_stop_hold_s, 0.0, 3600.0);
     c.in_range(
+        "plant.end_timeout_s",
+        p.end_timeout_s,
+        f64::MIN_POSITIVE,
+        MAX_WAIT_S,
+    );
+    c.positive("plant.rest_velocity", p.rest_velocity);
+    c.in_range("plant.rest_hold_s", p.rest_hold_s, 0.0, 3600.0);
+    c.in_range(
         "plant.lockstep_timeout_s",
         p.lockstep_timeout_s,
         f64::MIN_POSITIVE,
@@ -629,6 +675,51 @@ fn realtime(c: &mut Checker, cell: &CellConfig, n: usize) {
         }
     }
     c.in_range("supervisor.grace_s", s.grace_s, 0.0, MAX_DURATION_S);
+    c.in_range(
+        "supervisor.max_saturated_s",
+        s.max_saturated_s,
+        f64::MIN_POSITIVE,
+        MAX_DURATION_S,
+    );
+    // Bounds the rest of the cell must fit inside: a commandable range the position bound
+    // would stop at, a motion limit the velocity bound would stop at.
+    if let (Some(limits), Some(bound)) = (&cell.robot.joint_limits, &s.max_joint_position)
+        && limits.len() == n
+        && axes_fit(bound, n)
+    {
+        let bound = bound.resolve(n);
+        for (i, [lo, hi]) in limits.iter().enumerate() {
+            if lo.abs() >= bound[i] || hi.abs() >= bound[i] {
+                c.fail(
+                    format!("robot.joint_limits[{i}]"),
+                    format!(
+                        "[{lo}, {hi}] reaches supervisor.max_joint_position ({}): a target at the limit would stop the cell; keep the limits inside the bound",
+                        bound[i]
+                    ),
+                );
+            }
+        }
+    }
+    if cell.controller.space == Space::Joint
+        && let (Some(motion), Some(bound)) = (&cell.motion, &s.max_joint_velocity)
+        && axes_fit(&motion.max_velocity, n)
+        && axes_fit(bound, n)
+    {
+        let (limit, bound) = (motion.max_velocity.resolve(n), bound.resolve(n));
+        for i in 0..n {
+            if limit[i] >= bound[i] {
+                c.fail(
+                    "motion.max_velocity",
+                    format!(
+                        "joint {}: {} rad/s reaches supervisor.max_joint_velocity ({} rad/s): a motion at its limit would stop the cell",
+                        i + 1,
+                        limit[i],
+                        bound[i]
+                    ),
+                );
+            }
+        }
+    }
     c.count(
         "supervisor.debounce_cycles",
         s.debounce_cycles,
@@ -717,6 +808,229 @@ fn realtime(c: &mut Checker, cell: &CellConfig, n: usize) {
     }
 }
 
+/// Whether a per-axis value has `n` values (one for all, or exactly `n`).
+fn axes_fit(v: &PerAxis, n: usize) -> bool {
+    match v {
+        PerAxis::All(_) => true,
+        PerAxis::Each(values) => values.len() == n,
+    }
+}
+
+/// The generator's limits (always needed: every reference comes out of it, the end of
+/// every run included).
+fn motion(c: &mut Checker, cell: &CellConfig) {
+    let dim = cell.space_dim();
+    let Some(m) = c.required(
+        "motion",
+        &cell.motion,
+        "section [motion]: the limits every reference is generated within (max_velocity, \
+         max_acceleration, max_jerk: one value, or one per axis of the controller's space)",
+    ) else {
+        return;
+    };
+    let axes = "the controller's space";
+    c.per_axis(
+        "motion.max_velocity",
+        &m.max_velocity,
+        dim,
+        axes,
+        Checker::positive,
+    );
+    c.per_axis(
+        "motion.max_acceleration",
+        &m.max_acceleration,
+        dim,
+        axes,
+        Checker::positive,
+    );
+    c.per_axis("motion.max_jerk", &m.max_jerk, dim, axes, Checker::positive);
+    c.positive("motion.tolerance", m.tolerance);
+    if m.start == StartKind::Step && cell.trajectory.kind == TrajectoryKind::Hold {
+        c.fail(
+            "motion.start",
+            "\"step\" starts a trajectory at t = 0, and [trajectory] kind = \"hold\" has none; use \"approach\"",
+        );
+    }
+}
+
+fn commands(c: &mut Checker, cell: &CellConfig) {
+    let k = &cell.commands;
+    let n = cell.joints();
+    c.in_range(
+        "commands.client_timeout_ms",
+        k.client_timeout_ms,
+        1.0,
+        MAX_WAIT_MS,
+    );
+    c.in_range(
+        "commands.servo_max_age_ms",
+        k.servo_max_age_ms,
+        f64::MIN_POSITIVE,
+        MAX_WAIT_MS,
+    );
+    c.count("commands.max_clients", k.max_clients, 1, 64);
+    if let Some(g) = &k.group
+        && (g.is_empty()
+            || g.len() > 32
+            || !g
+                .chars()
+                .all(|ch| ch.is_ascii_alphanumeric() || matches!(ch, '-' | '_' | '.')))
+    {
+        c.fail(
+            "commands.group",
+            format!("must be a group name (1 to 32 of [A-Za-z0-9._-]), got {g:?}"),
+        );
+    }
+    if !k.socket_dir.starts_with('/') {
+        c.fail(
+            "commands.socket_dir",
+            format!("must be an absolute path, got {:?}", k.socket_dir),
+        );
+    }
+    if k.script.len() > MAX_SCRIPT {
+        c.fail(
+            "commands.script",
+            format!(
+                "{} commands; a script holds at most {MAX_SCRIPT}",
+                k.script.len()
+            ),
+        );
+    }
+    if cell.timing.rate_hz.is_finite() && cell.timing.rate_hz > 0.0 {
+        let mut ticks: Vec<u64> = k
+            .script
+            .iter()
+            .map(|s| (s.at_s * cell.timing.rate_hz).round() as u64)
+            .collect();
+        ticks.sort_unstable();
+        if let Some(w) = ticks
+            .windows(MAX_COMMANDS_PER_TICK + 1)
+            .find(|w| w[0] == w[MAX_COMMANDS_PER_TICK])
+        {
+            c.fail(
+                "commands.script",
+                format!(
+                    "more than {MAX_COMMANDS_PER_TICK} commands at tick {} (the loop takes at most {MAX_COMMANDS_PER_TICK} a tick)",
+                    w[0]
+                ),
+            );
+        }
+    }
+    let mut previous = 0.0;
+    for (i, s) in k.script.iter().enumerate() {
+        let key = |f: &str| format!("commands.script[{i}].{f}");
+        if c.in_range(&key("at_s"), s.at_s, 0.0, MAX_DURATION_S) {
+            if s.at_s < previous {
+                c.fail(
+                    key("at_s"),
+                    format!("{} s comes before the command above it ({previous} s): write the script in time order", s.at_s),
+                );
+            }
+            if let Some(d) = cell.timing.duration_s
+                && s.at_s >= d
+            {
+                c.fail(
+                    key("at_s"),
+                    format!("{} s is not inside the run's {d} s", s.at_s),
+                );
+            }
+            previous = s.at_s;
+        }
+        let why = format!("for kind = \"{}\"", s.kind.name());
+        let target = |c: &mut Checker, key: &str, v: &[f64], space: Space| {
+            let (len, what) = match space {
+                Space::Joint => (n, "one per joint"),
+                Space::Task => (2, "the planar task space"),
+            };
+            if space == Space::Task && n != 2 {
+                c.fail(
+                    key,
+                    format!("task-space targets need a two-joint arm; the robot has {n} joints"),
+                );
+            } else if c.length(key, v.len(), len, what) {
+                c.each(key, v, Checker::finite);
+            }
+        };
+        match s.kind {
+            ScriptKind::Move => {
+                match (&s.joints, &s.task) {
+                    (Some(j), None) => target(c, &key("joints"), j, Space::Joint),
+                    (None, Some(t)) => target(c, &key("task"), t, Space::Task),
+                    (None, None) => {
+                        c.fail(
+                            key("joints"),
+                            format!("missing: `joints` or `task` is required {why}"),
+                        );
+                    }
+                    (Some(_), Some(_)) => {
+                        c.fail(key("task"), "give `joints` or `task`, not both");
+                    }
+                }
+                c.unused(&key("joint_points"), &s.joint_points, &why);
+                c.unused(&key("task_points"), &s.task_points, &why);
+            }
+            ScriptKind::Waypoints => {
+                let (points, space, name) = match (&s.joint_points, &s.task_points) {
+                    (Some(p), None) => (Some(p), Space::Joint, "joint_points"),
+                    (None, Some(p)) => (Some(p), Space::Task, "task_points"),
+                    (None, None) => {
+                        c.fail(
+                            key("joint_points"),
+                            format!("missing: `joint_points` or `task_points` is required {why}"),
+                        );
+                        (None, Space::Joint, "")
+                    }
+                    (Some(_), Some(_)) => {
+                        c.fail(
+                            key("task_points"),
+                            "give `joint_points` or `task_points`, not both",
+                        );
+                        (None, Space::Joint, "")
+                    }
+                };
+                if let Some(points) = points {
+                    if points.is_empty() || points.len() > MAX_WAYPOINTS {
+                        c.fail(
+                            key(name),
+                            format!(
+                                "must hold 1 to {MAX_WAYPOINTS} points, got {}",
+                                points.len()
+                            ),
+                        );
+                    }
+                    for (p, v) in points.iter().enumerate() {
+                        target(c, &format!("{}[{p}]", key(name)), v, space);
+                    }
+                }
+                c.unused(&key("joints"), &s.joints, &why);
+                c.unused(&key("task"), &s.task, &why);
+            }
+            ScriptKind::Hold | ScriptKind::Trajectory => {
+                c.unused(&key("joints"), &s.joints, &why);
+                c.unused(&key("task"), &s.task, &why);
+                c.unused(&key("joint_points"), &s.joint_points, &why);
+                c.unused(&key("task_points"), &s.task_points, &why);
+                if s.kind == ScriptKind::Trajectory && cell.trajectory.kind == TrajectoryKind::Hold
+                {
+                    c.fail(key("kind"), "\"trajectory\" plays [trajectory], and this cell has none (kind = \"hold\")");
+                }
+            }
+        }
+        for (name, v) in [
+            ("velocity_scaling", s.velocity_scaling),
+            ("acceleration_scaling", s.acceleration_scaling),
+        ] {
+            if let Some(v) = v {
+                if matches!(s.kind, ScriptKind::Hold) {
+                    c.fail(key(name), format!("not used {why}; remove it"));
+                } else if c.finite(&key(name), v) && !(v > 0.0 && v <= 1.0) {
+                    c.fail(key(name), format!("must be in (0, 1], got {v}"));
+                }
+            }
+        }
+    }
+}
+
 /// The real-time plant clamps every torque to `robot.torque_limit`: it must have one.
 pub(crate) fn realtime_plant(cell: &CellConfig) -> Vec<Problem> {
     let mut c = Checker::default();
@@ -726,6 +1040,38 @@ pub(crate) fn realtime_plant(cell: &CellConfig) -> Vec<Problem> {
             "missing: required to run the real-time plant, which clamps every torque to it \
              whatever the controller sends (one value in N m, or one per joint)",
         );
+    }
+    let s = &cell.supervisor;
+    let unit = match cell.controller.space {
+        Space::Task => "m",
+        Space::Joint => "rad",
+    };
+    for (key, present, what) in [
+        (
+            "supervisor.max_tracking_error",
+            s.max_tracking_error.is_some(),
+            format!("the |e| bound, {unit}"),
+        ),
+        (
+            "supervisor.max_joint_position",
+            s.max_joint_position.is_some(),
+            "the |q| bound, rad per joint".to_owned(),
+        ),
+        (
+            "supervisor.max_joint_velocity",
+            s.max_joint_velocity.is_some(),
+            "the |dq| bound, rad/s per joint".to_owned(),
+        ),
+    ] {
+        if !present {
+            c.fail(
+                key,
+                format!(
+                    "missing: required to run the real-time plant ({what}): a supervisor \
+                     without bounds would let a diverging loop run to its end"
+                ),
+            );
+        }
     }
     c.problems
 }
@@ -877,6 +1223,11 @@ fn cia402(c: &mut Checker, cell: &CellConfig, n: usize) {
                 );
             }
         }
+    }
+    if let Some(q) = &drive_sim.initial_q
+        && c.length("drive_sim.initial_q", q.len(), n, "one per joint")
+    {
+        c.each("drive_sim.initial_q", q, Checker::finite);
     }
     let f = &drive_sim.faults;
     for (key, joint) in [

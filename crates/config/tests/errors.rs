@@ -209,6 +209,7 @@ fn a_singular_initial_pose_is_refused_for_task_space_control() {
     let joint = edited("q0 = [0.0, 1.5707963267948966]", "q0 = [0.3, 0.0]")
         .replace("space = \"task\"", "space = \"joint\"")
         .replace("inputs = \"task\"", "inputs = \"joint\"")
+        .replace("[0.2, 2.8]]", "[-2.8, 2.8]]")
         .replace("kind = \"circle\"\ncentre = [1.0, 1.0]        # m\nradius = 0.1               # m\nfrequency_hz = 1.0", "kind = \"joint_sine\"\noffset = 0.0\namplitude = 0.1\nfrequency_hz = 0.5");
     CellConfig::parse(&joint, "joint").unwrap_or_else(|p| panic!("{p:#?}"));
 }

@@ -13,7 +13,7 @@ mod common;
 
 use std::hint::black_box;
 
-use common::{Arm, cell};
+use common::{Arm, Refs, cell};
 use criterion::{BatchSize, Criterion, criterion_group, criterion_main};
 use nalgebra::DVector;
 use nerve_control::Controller;
@@ -31,12 +31,13 @@ fn replayed_runs(c: &mut Criterion) {
         let cell = cell(file, |_| {});
         let mut arm = Arm::new(&cell);
         let mut controller = Controller::from_config(&cell);
+        let mut refs = Refs::new(&cell);
         let mut tau = DVector::zeros(cell.joints());
         let period = cell.timing.period_s();
         let states: Vec<_> = (0..cell.timing.cycles().expect("a shipped cell has a length"))
             .map(|k| {
                 let state = (arm.q.clone(), arm.dq.clone());
-                controller.step(k as f64 * period, &arm.q, &arm.dq, &mut tau);
+                controller.step(refs.at(k as f64 * period), &arm.q, &arm.dq, &mut tau);
                 arm.step(&tau);
                 state
             })
@@ -45,8 +46,11 @@ fn replayed_runs(c: &mut Criterion) {
             b.iter_batched(
                 || Controller::from_config(&cell),
                 |mut controller| {
+                    // Each tick samples the reference, as the loop's generator does while
+                    // the trajectory plays.
                     for (k, (q, dq)) in states.iter().enumerate() {
-                        controller.step(black_box(k as f64 * period), q, dq, &mut tau);
+                        let reference = refs.at(black_box(k as f64 * period));
+                        controller.step(reference, q, dq, &mut tau);
                     }
                     black_box(&tau);
                 },

@@ -16,12 +16,14 @@
 //! never allocates.
 
 use nalgebra::{DMatrix, DVector};
-use nerve_config::{CellConfig, ControllerKind, NetworkInputs, Placement, RobustKind, Space};
-use nerve_model::{Manipulator, Robot, task_space_dynamics};
+use nerve_config::{
+    CellConfig, ControllerKind, InitialGravity, NetworkInputs, Placement, RobustKind, Space,
+};
+use nerve_model::{MAX_JOINTS, Manipulator, Robot, task_space_dynamics};
 
 use crate::placement::Layout;
 use crate::rbf::RbfNetworks;
-use crate::trajectory::Trajectory;
+use crate::trajectory::{Reference, Trajectory};
 
 /// The robust term on r.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -123,8 +125,10 @@ pub struct Controller {
     space: Space,
     inputs: NetworkInputs,
     period_s: f64,
-    reference: Trajectory,
     nominal: Robot,
+    /// Fit the G network to the nominal gravity at the first state (`initial_gravity`).
+    fit_gravity: bool,
+    started: bool,
     lambda: Vec<f64>,
     k: Vec<f64>,
     kp: Vec<f64>,
@@ -165,7 +169,6 @@ impl Controller {
             NetworkInputs::Task => 2,
             NetworkInputs::Joint => n,
         };
-        let reference = Trajectory::from_config(cell);
         let networks = match (ctl.kind, &ctl.rbf) {
             (ControllerKind::Rbf, Some(rbf)) => {
                 let layout = match rbf.placement {
@@ -175,10 +178,12 @@ impl Controller {
                     // trajectories are periodic or end well before).
                     Placement::Auto => Layout::auto(
                         rbf,
-                        &reference.coverage(
-                            cell.timing.duration_s.unwrap_or(COVERAGE_HORIZON_S),
-                            cell.timing.period_s(),
-                        ),
+                        &Trajectory::from_config(cell)
+                            .expect("validated: auto placement needs a trajectory")
+                            .coverage(
+                                cell.timing.duration_s.unwrap_or(COVERAGE_HORIZON_S),
+                                cell.timing.period_s(),
+                            ),
                     ),
                 };
                 Some(RbfNetworks::new(rbf, dim, layout))
@@ -190,8 +195,13 @@ impl Controller {
             space: ctl.space,
             inputs,
             period_s: cell.timing.period_s(),
-            reference,
             nominal: cell.nominal_robot(),
+            fit_gravity: ctl.kind == ControllerKind::Rbf
+                && ctl
+                    .rbf
+                    .as_ref()
+                    .is_some_and(|r| r.initial_gravity == InitialGravity::Nominal),
+            started: false,
             lambda: gains(&ctl.lambda),
             k: gains(&ctl.k),
             kp: gains(&ctl.kp),
@@ -234,10 +244,6 @@ impl Controller {
         self.telemetry.e.len()
     }
 
-    pub fn reference(&self) -> &Trajectory {
-        &self.reference
-    }
-
     /// The RBF networks (kind = "rbf" only).
     pub fn networks(&self) -> Option<&RbfNetworks> {
         self.networks.as_ref()
@@ -248,9 +254,61 @@ impl Controller {
         &self.telemetry
     }
 
-    /// One control tick at time `t` on the measured joint state: writes the joint torque
+    /// Sets the G network's weights so that G_hat at the measured pose is the nominal model's
+    /// gravity in the controller's space (the least-norm weights that do it), so an arm
+    /// standing under gravity gets its holding torque from the first tick.
+    fn fit_gravity_at(&mut self, q: &DVector<f64>, dq: &DVector<f64>) {
+        let ws = &mut self.ws;
+        let n = q.len();
+        self.nominal.gravity(q, &mut ws.g);
+        // Fixed buffers: this runs on the loop thread (once, at the first state).
+        let (mut x, mut g) = ([0.0; MAX_JOINTS], [0.0; MAX_JOINTS]);
+        let dim = match self.space {
+            Space::Joint => {
+                x[..n].copy_from_slice(q.as_slice());
+                g[..n].copy_from_slice(ws.g.as_slice());
+                n
+            }
+            Space::Task => {
+                self.nominal.mass_matrix(q, &mut ws.m);
+                self.nominal.coriolis_matrix(q, dq, &mut ws.c);
+                self.nominal.jacobian(q, &mut ws.j);
+                self.nominal.jacobian_dot(q, dq, &mut ws.dj);
+                let Some(task) = task_space_dynamics(&ws.m, &ws.c, &ws.g, &ws.j, &ws.dj) else {
+                    // A singular first pose: leave the weights at zero.
+                    return;
+                };
+                let p = self.nominal.end_effector(q);
+                x[..2].copy_from_slice(&[p.x, p.y]);
+                g[..2].copy_from_slice(task.gx.as_slice());
+                2
+            }
+        };
+        let s = match self.inputs {
+            NetworkInputs::Task => &x[..2],
+            NetworkInputs::Joint => q.as_slice(),
+        };
+        if let Some(nets) = self.networks.as_mut() {
+            nets.fit_gravity(s, &g[..dim]);
+        }
+    }
+
+    /// One control tick: tracks `reference` (this tick's position, velocity and acceleration
+    /// in the controller's space) from the measured joint state, writes the joint torque
     /// `tau`, then (rbf) advances the weights by one period. Allocation-free.
-    pub fn step(&mut self, t: f64, q: &DVector<f64>, dq: &DVector<f64>, tau: &mut DVector<f64>) {
+    pub fn step(
+        &mut self,
+        reference: &Reference,
+        q: &DVector<f64>,
+        dq: &DVector<f64>,
+        tau: &mut DVector<f64>,
+    ) {
+        if !self.started {
+            self.started = true;
+            if self.fit_gravity {
+                self.fit_gravity_at(q, dq);
+            }
+        }
         let Self {
             ws, telemetry: tm, ..
         } = self;
@@ -273,8 +331,9 @@ impl Controller {
         }
 
         // Errors and the sliding variable (paper eq. 10).
-        self.reference
-            .sample(t, &mut tm.pd, &mut ws.dpd, &mut ws.ddpd);
+        tm.pd.copy_from(&reference.p);
+        ws.dpd.copy_from(&reference.v);
+        ws.ddpd.copy_from(&reference.a);
         for i in 0..dim {
             tm.e[i] = tm.pd[i] - tm.p[i];
             tm.de[i] = ws.dpd[i] - tm.dp[i];

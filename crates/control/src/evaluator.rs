@@ -6,16 +6,14 @@ use nalgebra::{DMatrix, DVector};
 use nerve_config::{CellConfig, Space};
 use nerve_model::Manipulator;
 
-use crate::Trajectory;
+use crate::Reference;
 
 #[derive(Debug, Clone)]
 pub struct ErrorEvaluator {
-    reference: Trajectory,
     space: Space,
-    /// Reference position, velocity, acceleration at the last evaluated time.
+    /// Reference position and velocity at the last evaluated tick.
     pub ref_p: DVector<f64>,
     pub ref_v: DVector<f64>,
-    ref_a: DVector<f64>,
     /// Actual position and velocity in the controller's space.
     pub pos: DVector<f64>,
     pub vel: DVector<f64>,
@@ -29,11 +27,9 @@ impl ErrorEvaluator {
         let (n, m) = (cell.joints(), cell.space_dim());
         let v = || DVector::zeros(m);
         Self {
-            reference: Trajectory::from_config(cell),
             space: cell.controller.space,
             ref_p: v(),
             ref_v: v(),
-            ref_a: v(),
             pos: v(),
             vel: v(),
             e: v(),
@@ -41,16 +37,17 @@ impl ErrorEvaluator {
         }
     }
 
-    /// Evaluates tick time `t` at the measured (q, dq); returns |e|. Allocation-free.
+    /// Evaluates the measured (q, dq) against `reference` (the evaluator's own copy of this
+    /// tick's reference, never the controller's); returns |e|. Allocation-free.
     pub fn evaluate(
         &mut self,
-        t: f64,
+        reference: &Reference,
         robot: &impl Manipulator,
         q: &DVector<f64>,
         dq: &DVector<f64>,
     ) -> f64 {
-        self.reference
-            .sample(t, &mut self.ref_p, &mut self.ref_v, &mut self.ref_a);
+        self.ref_p.copy_from(&reference.p);
+        self.ref_v.copy_from(&reference.v);
         match self.space {
             Space::Task => {
                 let x = robot.end_effector(q);

@@ -27,4 +27,4 @@ pub use evaluator::ErrorEvaluator;
 pub use placement::{Basis, Coverage, Layout};
 pub use rbf::RbfNetworks;
 pub use spd::jacobi_eigen;
-pub use trajectory::Trajectory;
+pub use trajectory::{Reference, Trajectory};

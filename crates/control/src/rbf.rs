@@ -200,6 +200,23 @@ impl RbfNetworks {
         }
     }
 
+    /// Sets the G network's weights so that G_hat(s) = `gravity`: for each output the
+    /// least-norm weights, beta_k = g_k eta(s) / |eta(s)|^2 (`initial_gravity = "nominal"`).
+    /// Far from every centre (a basis of almost nothing) the weights stay at zero.
+    pub fn fit_gravity(&mut self, s: &[f64], gravity: &[f64]) {
+        self.layout.s.evaluate(s, &mut self.xi);
+        let norm_sq = self.xi.norm_squared();
+        if norm_sq < MIN_BASIS_NORM_SQ {
+            return;
+        }
+        let nodes = self.nodes;
+        for (k, g) in gravity.iter().enumerate().take(self.dim) {
+            for i in 0..nodes {
+                self.beta[k * nodes + i] = g * self.xi[i] / norm_sq;
+            }
+        }
+    }
+
     /// One forward-Euler step of the adaptation laws over `dt`, with the bases of the last
     /// `evaluate`.
     pub fn adapt(&mut self, dt: f64, r: &DVector<f64>, dxr: &DVector<f64>, ddxr: &DVector<f64>) {

@@ -7,6 +7,31 @@ use nerve_config::{CellConfig, TrajectoryKind};
 
 use crate::placement::Coverage;
 
+/// Position, velocity and acceleration of the reference at one tick, in the controller's
+/// space: what [`crate::Controller::step`] tracks and the error evaluator measures against.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Reference {
+    pub p: DVector<f64>,
+    pub v: DVector<f64>,
+    pub a: DVector<f64>,
+}
+
+impl Reference {
+    /// A zero reference of dimension `dim`.
+    pub fn new(dim: usize) -> Self {
+        Self {
+            p: DVector::zeros(dim),
+            v: DVector::zeros(dim),
+            a: DVector::zeros(dim),
+        }
+    }
+
+    /// The trajectory at `t` (allocation-free).
+    pub fn sample(&mut self, trajectory: &Trajectory, t: f64) {
+        trajectory.sample(t, &mut self.p, &mut self.v, &mut self.a);
+    }
+}
+
 /// A desired motion in the controller's space (task or joint).
 #[derive(Debug, Clone, PartialEq)]
 pub enum Trajectory {
@@ -33,11 +58,13 @@ pub enum Trajectory {
 }
 
 impl Trajectory {
-    /// The trajectory of a validated cell config.
-    pub fn from_config(cell: &CellConfig) -> Self {
+    /// The trajectory of a validated cell config; `None` for `kind = "hold"` (the cell holds
+    /// until commanded).
+    pub fn from_config(cell: &CellConfig) -> Option<Self> {
         let t = &cell.trajectory;
         let n = cell.joints();
-        match t.kind {
+        Some(match t.kind {
+            TrajectoryKind::Hold => return None,
             TrajectoryKind::Circle => Trajectory::Circle {
                 centre: t.centre.expect("validated"),
                 radius: t.radius.expect("validated"),
@@ -66,7 +93,7 @@ impl Trajectory {
                 start_s: t.start_s.unwrap_or(0.0),
                 duration_s: t.duration_s.expect("validated"),
             },
-        }
+        })
     }
 
     /// Dimension of the space the trajectory lives in.

@@ -2,7 +2,14 @@
 //! the sliding-variable identities the laws are written in.
 
 use nalgebra::DVector;
-use nerve_control::{Controller, Robust, Trajectory};
+use nerve_control::{Controller, Reference, Robust, Trajectory};
+
+/// The cell's trajectory at `t`, as the reference a controller tracks.
+fn at(cell: &nerve_config::CellConfig, t: f64) -> Reference {
+    let mut r = Reference::new(cell.space_dim());
+    r.sample(&Trajectory::from_config(cell).unwrap(), t);
+    r
+}
 
 fn check_derivatives(traj: &Trajectory, times: &[f64]) {
     let n = traj.dim();
@@ -112,7 +119,7 @@ fn first_rbf_tick_is_pure_feedback_and_the_networks_then_learn() {
     let q = DVector::from_vec(cell.robot.q0.clone());
     let dq = DVector::zeros(2);
     let mut tau = DVector::zeros(2);
-    rbf.step(0.0, &q, &dq, &mut tau);
+    rbf.step(&at(&cell, 0.0), &q, &dq, &mut tau);
     let tm = rbf.telemetry();
     assert_eq!(tm.m_hat.amax(), 0.0);
     // e = (0.1, 0), de = dxd - 0 = (0, 0.2 pi) -> r = de + 15 e; tau_x = 30 r + 0.5 sign(r).
@@ -154,8 +161,8 @@ fn one_adaptation_step_by_hand_fixes_every_index_of_every_law() {
     let mut rbf = Controller::from_config(&cell);
     let q = DVector::from_vec(cell.robot.q0.clone());
     let (dq, mut tau) = (DVector::zeros(2), DVector::zeros(2));
-    rbf.step(0.0, &q, &dq, &mut tau);
-    rbf.step(0.0, &q, &dq, &mut tau);
+    rbf.step(&at(&cell, 0.0), &q, &dq, &mut tau);
+    rbf.step(&at(&cell, 0.0), &q, &dq, &mut tau);
     let tm = rbf.telemetry();
     let pi = std::f64::consts::PI;
     // At t = 0: e = (0.1, 0), de = (0, 0.2 pi), ddpd = (-0.1 (2 pi)^2, 0).
@@ -203,7 +210,7 @@ fn leakage_and_projection_bound_the_weights() {
         let (dq, mut tau) = (DVector::zeros(2), DVector::zeros(2));
         // The arm held still: the error never goes away and, without leakage, the M weights grow.
         for k in 0..3000 {
-            c.step(k as f64 * 1e-3, &q, &dq, &mut tau);
+            c.step(&at(&cell, k as f64 * 1e-3), &q, &dq, &mut tau);
         }
         c.telemetry().weight_norms
     };
@@ -228,8 +235,8 @@ fn joint_network_inputs_as_the_paper_writes_them() {
         let mut c = Controller::from_config(&cell);
         let q = DVector::from_vec(cell.robot.q0.clone());
         let (dq, mut tau) = (DVector::zeros(2), DVector::zeros(2));
-        c.step(0.0, &q, &dq, &mut tau);
-        c.step(0.0, &q, &dq, &mut tau);
+        c.step(&at(&cell, 0.0), &q, &dq, &mut tau);
+        c.step(&at(&cell, 0.0), &q, &dq, &mut tau);
         c.telemetry().g_hat.clone()
     };
     let r = [1.5, 0.2 * std::f64::consts::PI];

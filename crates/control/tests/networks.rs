@@ -3,7 +3,7 @@
 
 mod common;
 
-use common::{Arm, cell, positive_definite};
+use common::{Arm, Refs, cell, positive_definite};
 use nalgebra::DVector;
 use nerve_config::{CellConfig, Placement};
 use nerve_control::Controller;
@@ -105,10 +105,11 @@ fn first_bad_inertia(
 ) -> (Option<f64>, Controller) {
     let mut arm = Arm::new(cell);
     let mut controller = Controller::from_config(cell);
+    let mut refs = Refs::new(cell);
     let mut tau = DVector::zeros(cell.joints());
     for k in 0..ticks {
         let t = k as f64 * cell.timing.period_s();
-        controller.step(t, &arm.q, &arm.dq, &mut tau);
+        controller.step(refs.at(t), &arm.q, &arm.dq, &mut tau);
         let m_hat = &controller.telemetry().m_hat;
         let m = arm.inertia();
         let symmetric = *m_hat == m_hat.transpose();

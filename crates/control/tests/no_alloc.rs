@@ -5,7 +5,7 @@
 
 mod common;
 
-use common::{Arm, cell};
+use common::{Arm, Refs, cell};
 use nalgebra::DVector;
 use nerve_alloc_count::{CountingAllocator, allocations};
 use nerve_config::{CellConfig, Placement};
@@ -18,11 +18,13 @@ static GLOBAL: CountingAllocator = CountingAllocator;
 fn step_allocations(cell: &CellConfig, ticks: u64) -> (u64, u64) {
     let mut arm = Arm::new(cell);
     let mut controller = Controller::from_config(cell);
+    let mut refs = Refs::new(cell);
     let mut tau = DVector::zeros(cell.joints());
     let mut counted = 0;
     for k in 0..ticks {
+        let reference = refs.at(k as f64 * cell.timing.period_s());
         let before = allocations();
-        controller.step(k as f64 * cell.timing.period_s(), &arm.q, &arm.dq, &mut tau);
+        controller.step(reference, &arm.q, &arm.dq, &mut tau);
         counted += allocations() - before;
         arm.step(&tau);
     }

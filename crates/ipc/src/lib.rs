@@ -22,7 +22,9 @@
 //! recording's ROS 2 messages (a `ros2msg` schema and CDR bytes) and back through that list.
 
 pub mod cdr;
+pub mod clients;
 mod error;
+pub mod frames;
 pub mod pingpong;
 mod ports;
 mod wire;
@@ -30,3 +32,15 @@ mod wire;
 pub use error::{OpenError, PortKind, PublishError, ReceiveError, ServiceError, WaitError};
 pub use ports::{CellIdentity, Ports, Role, SUPERVISOR_BUFFER};
 pub use wire::*;
+
+/// CLOCK_MONOTONIC in nanoseconds: the clock of every stamp on the wire, comparable across
+/// the processes of a host.
+pub fn now_ns() -> u64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: a valid timespec; CLOCK_MONOTONIC always exists on Linux (vDSO: no syscall).
+    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+}

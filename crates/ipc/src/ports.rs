@@ -16,10 +16,10 @@ use iceoryx2::service::port_factory::PortFactory;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
 
 use crate::error::{OpenError, PortKind, PublishError, ReceiveError, ServiceError, WaitError};
-use crate::wire::{StateSample, TelemetrySample, TorqueSample, VerdictSample};
+use crate::wire::{MotionRecord, StateSample, TelemetrySample, TorqueSample, VerdictSample};
 
-type Svc = ipc::Service;
-type EventFactory = iceoryx2::service::port_factory::event::PortFactory<Svc>;
+pub(crate) type Svc = ipc::Service;
+pub(crate) type EventFactory = iceoryx2::service::port_factory::event::PortFactory<Svc>;
 
 /// Which process is opening the ports.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -59,6 +59,15 @@ pub const SUPERVISOR_BUFFER: usize = 512;
 const PEER_BUFFER: usize = 4;
 
 /// The ports of one role, all created and connected at start.
+///
+/// The loop's services admit exactly the ports of the cell's three processes (one
+/// publisher, and one subscriber per process that reads the stream; one notifier and one
+/// listener per event): nothing else can attach to a stream a loop thread publishes on or
+/// reads from. That matters beyond access: iceoryx2 0.9.3 sets up a new peer's connection
+/// inside the next send or receive, allocating on the loop thread (19 allocations in a
+/// publisher's send when a subscriber attaches, 37 in a receive for a new publisher, 84 in a
+/// notify for a new listener, measured). Clients are served by the controller's command
+/// broker on services of its own (nerve-broker), off the loop thread.
 pub struct Ports {
     // Field order is drop order: ports before services before the node.
     state_pub: Option<Publisher<Svc, StateSample, ()>>,
@@ -69,6 +78,8 @@ pub struct Ports {
     telemetry_sub: Option<Subscriber<Svc, TelemetrySample, ()>>,
     verdict_pub: Option<Publisher<Svc, VerdictSample, ()>>,
     verdict_sub: Option<Subscriber<Svc, VerdictSample, ()>>,
+    motion_pub: Option<Publisher<Svc, MotionRecord, ()>>,
+    motion_sub: Option<Subscriber<Svc, MotionRecord, ()>>,
     state_ready: Option<Notifier<Svc>>,
     state_listener: Option<Listener<Svc>>,
     torque_ready: Option<Notifier<Svc>>,
@@ -84,11 +95,12 @@ pub struct Ports {
     torque_service: PubSubFactory<Svc, TorqueSample, ()>,
     verdict_service: PubSubFactory<Svc, VerdictSample, ()>,
     telemetry_service: PubSubFactory<Svc, TelemetrySample, ()>,
+    motion_service: PubSubFactory<Svc, MotionRecord, ()>,
     _node: Node<Svc>,
 }
 
 /// One attempt at opening a service.
-enum Attempt<T> {
+pub(crate) enum Attempt<T> {
     Opened(T),
     /// Someone else is creating or removing it right now.
     Retry,
@@ -99,7 +111,7 @@ enum Attempt<T> {
 
 /// Opens a service of this cell or creates it; another process creating or removing the
 /// same service at this instant makes the first attempts fail, so retry for a moment.
-fn open_retrying<T>(
+pub(crate) fn open_retrying<T>(
     service: &str,
     ns: &str,
     cell: &CellIdentity,
@@ -138,7 +150,7 @@ fn attribute_value(v: &str) -> iceoryx2::service::attribute::AttributeValue {
     iceoryx2::service::attribute::AttributeValue::try_from(v).expect("a valid attribute value")
 }
 
-fn verifier(cell: &CellIdentity) -> AttributeVerifier {
+pub(crate) fn verifier(cell: &CellIdentity) -> AttributeVerifier {
     AttributeVerifier::new()
         .require(
             &key(FINGERPRINT_KEY),
@@ -147,7 +159,7 @@ fn verifier(cell: &CellIdentity) -> AttributeVerifier {
         .expect("two attributes fit")
 }
 
-fn specifier(cell: &CellIdentity) -> AttributeSpecifier {
+pub(crate) fn specifier(cell: &CellIdentity) -> AttributeSpecifier {
     AttributeSpecifier::new()
         .define(
             &key(FINGERPRINT_KEY),
@@ -158,7 +170,9 @@ fn specifier(cell: &CellIdentity) -> AttributeSpecifier {
 }
 
 /// The cell that made a service, from its attributes.
-fn identity_of(attributes: &iceoryx2::service::attribute::AttributeSet) -> Option<CellIdentity> {
+pub(crate) fn identity_of(
+    attributes: &iceoryx2::service::attribute::AttributeSet,
+) -> Option<CellIdentity> {
     let name = attributes.key_value(&key(CELL_KEY), 0)?.to_string();
     let fingerprint = u64::from_str_radix(
         &attributes.key_value(&key(FINGERPRINT_KEY), 0)?.to_string(),
@@ -168,7 +182,7 @@ fn identity_of(attributes: &iceoryx2::service::attribute::AttributeSet) -> Optio
     Some(CellIdentity { name, fingerprint })
 }
 
-fn service_name(ns: &str, topic: &str) -> Result<(String, ServiceName), OpenError> {
+pub(crate) fn service_name(ns: &str, topic: &str) -> Result<(String, ServiceName), OpenError> {
     let name = format!("nerve/{ns}/{topic}");
     let service = name
         .as_str()
@@ -177,21 +191,48 @@ fn service_name(ns: &str, topic: &str) -> Result<(String, ServiceName), OpenErro
     Ok((name, service))
 }
 
-fn pubsub<T: std::fmt::Debug + ZeroCopySend>(
+/// How many ports a service admits.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct PortCounts {
+    pub publishers: usize,
+    pub subscribers: usize,
+    /// Nodes that may open it (`None`: iceoryx2's default).
+    pub nodes: Option<usize>,
+    /// The most a subscriber may keep.
+    pub buffer: usize,
+}
+
+/// A loop stream: its one publisher, and a subscriber per process that reads it.
+const fn read_by(subscribers: usize) -> PortCounts {
+    PortCounts {
+        publishers: 1,
+        subscribers,
+        nodes: None,
+        buffer: SUPERVISOR_BUFFER,
+    }
+}
+
+pub(crate) fn pubsub<T: std::fmt::Debug + ZeroCopySend>(
     node: &Node<Svc>,
     ns: &str,
     topic: &str,
     cell: &CellIdentity,
+    ports: PortCounts,
 ) -> Result<PubSubFactory<Svc, T, ()>, OpenError> {
     let (name, service) = service_name(ns, topic)?;
     let builder = || {
-        node.service_builder(&service)
+        let b = node
+            .service_builder(&service)
             .publish_subscribe::<T>()
-            .max_publishers(2)
-            .max_subscribers(4)
-            .subscriber_max_buffer_size(SUPERVISOR_BUFFER)
+            .max_publishers(ports.publishers)
+            .max_subscribers(ports.subscribers)
+            .subscriber_max_buffer_size(ports.buffer)
             .history_size(0)
-            .enable_safe_overflow(true)
+            .enable_safe_overflow(true);
+        match ports.nodes {
+            Some(n) => b.max_nodes(n),
+            None => b,
+        }
     };
     open_retrying(
         &name,
@@ -222,14 +263,27 @@ fn pubsub<T: std::fmt::Debug + ZeroCopySend>(
     )
 }
 
-fn event(
+pub(crate) fn event(
     node: &Node<Svc>,
     ns: &str,
     topic: &str,
     cell: &CellIdentity,
+    notifiers: usize,
+    listeners: usize,
+    nodes: Option<usize>,
 ) -> Result<EventFactory, OpenError> {
     let (name, service) = service_name(ns, topic)?;
-    let builder = || node.service_builder(&service).event();
+    let builder = || {
+        let b = node
+            .service_builder(&service)
+            .event()
+            .max_notifiers(notifiers)
+            .max_listeners(listeners);
+        match nodes {
+            Some(n) => b.max_nodes(n),
+            None => b,
+        }
+    };
     open_retrying(
         &name,
         ns,
@@ -313,6 +367,27 @@ pub(crate) fn new_listener(
         })
 }
 
+/// Cleans up after dead nodes, then creates this process's node (signals left to the
+/// process's own handler).
+pub(crate) fn create_node(name: &str) -> Result<Node<Svc>, OpenError> {
+    // iceoryx2 warns on every start that no config file was loaded (its defaults are what
+    // nerve wants); keep its errors, drop that noise.
+    set_log_level(LogLevel::Error);
+    let config = Config::global_config();
+    let _ = Node::<Svc>::try_cleanup_dead_nodes(config);
+    NodeBuilder::new()
+        .name(&name.try_into().map_err(|_| OpenError::Name {
+            name: name.to_owned(),
+        })?)
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<Svc>()
+        .map_err(|error| OpenError::Node {
+            error,
+            root: config.global.root_path().to_string(),
+            accessible: accessible(&config.global.root_path().to_string()),
+        })
+}
+
 /// Whether this user may create entries in `dir` (a missing directory counts: it will be
 /// created).
 fn accessible(dir: &str) -> bool {
@@ -338,32 +413,18 @@ impl Ports {
         notify_state: bool,
         notify_torque: bool,
     ) -> Result<Self, OpenError> {
-        // iceoryx2 warns on every start that no config file was loaded (its defaults are what
-        // nerve wants); keep its errors, drop that noise.
-        set_log_level(LogLevel::Error);
-        let config = Config::global_config();
-        let _ = Node::<Svc>::try_cleanup_dead_nodes(config);
-        let node_name = format!("nerve-{}-{namespace}", role.name());
-        let node = NodeBuilder::new()
-            .name(
-                &node_name
-                    .as_str()
-                    .try_into()
-                    .map_err(|_| OpenError::Name { name: node_name })?,
-            )
-            .signal_handling_mode(SignalHandlingMode::Disabled)
-            .create::<Svc>()
-            .map_err(|error| OpenError::Node {
-                error,
-                root: config.global.root_path().to_string(),
-                accessible: accessible(&config.global.root_path().to_string()),
-            })?;
-        let state_service = pubsub::<StateSample>(&node, namespace, "state", cell)?;
-        let torque_service = pubsub::<TorqueSample>(&node, namespace, "torque", cell)?;
-        let telemetry_service = pubsub::<TelemetrySample>(&node, namespace, "telemetry", cell)?;
-        let verdict_service = pubsub::<VerdictSample>(&node, namespace, "verdict", cell)?;
-        let state_event = event(&node, namespace, "state-ready", cell)?;
-        let torque_event = event(&node, namespace, "torque-ready", cell)?;
+        let node = create_node(&format!("nerve-{}-{namespace}", role.name()))?;
+        // state: controller and supervisor read it; torque: plant and supervisor; telemetry
+        // and motion: the supervisor; verdict: plant and controller.
+        let state_service = pubsub::<StateSample>(&node, namespace, "state", cell, read_by(2))?;
+        let torque_service = pubsub::<TorqueSample>(&node, namespace, "torque", cell, read_by(2))?;
+        let telemetry_service =
+            pubsub::<TelemetrySample>(&node, namespace, "telemetry", cell, read_by(1))?;
+        let verdict_service =
+            pubsub::<VerdictSample>(&node, namespace, "verdict", cell, read_by(2))?;
+        let motion_service = pubsub::<MotionRecord>(&node, namespace, "motion", cell, read_by(1))?;
+        let state_event = event(&node, namespace, "state-ready", cell, 1, 1, None)?;
+        let torque_event = event(&node, namespace, "torque-ready", cell, 1, 1, None)?;
 
         let mut ports = Ports {
             state_pub: None,
@@ -374,6 +435,8 @@ impl Ports {
             telemetry_sub: None,
             verdict_pub: None,
             verdict_sub: None,
+            motion_pub: None,
+            motion_sub: None,
             state_ready: None,
             state_listener: None,
             torque_ready: None,
@@ -386,6 +449,7 @@ impl Ports {
             state_event,
             torque_event,
             telemetry_service,
+            motion_service,
             _node: node,
         };
         match role {
@@ -410,6 +474,7 @@ impl Ports {
                 ports.state_sub = Some(new_subscriber(&ports.state_service, PEER_BUFFER, "state")?);
                 ports.torque_pub = Some(new_publisher(&ports.torque_service, "torque")?);
                 ports.telemetry_pub = Some(new_publisher(&ports.telemetry_service, "telemetry")?);
+                ports.motion_pub = Some(new_publisher(&ports.motion_service, "motion")?);
                 ports.verdict_sub = Some(new_subscriber(
                     &ports.verdict_service,
                     PEER_BUFFER,
@@ -436,6 +501,11 @@ impl Ports {
                     SUPERVISOR_BUFFER,
                     "telemetry",
                 )?);
+                ports.motion_sub = Some(new_subscriber(
+                    &ports.motion_service,
+                    SUPERVISOR_BUFFER,
+                    "motion",
+                )?);
                 ports.verdict_pub = Some(new_publisher(&ports.verdict_service, "verdict")?);
             }
         }
@@ -449,6 +519,33 @@ impl Ports {
         ports.state_listener_fd = fd(&ports.state_listener);
         ports.torque_listener_fd = fd(&ports.torque_listener);
         Ok(ports)
+    }
+
+    /// Sets up the connections to every peer port there is now. iceoryx2 does it lazily, in
+    /// the first send or receive after a peer appears (allocating): a process calls this on
+    /// its first ticks, so a stream it first uses late in the run (the controller's commands
+    /// to the supervisor) is connected before its loop is counted.
+    pub fn connect(&self) {
+        use iceoryx2::port::update_connections::UpdateConnections;
+        macro_rules! update {
+            ($($port:expr),*) => {$(
+                if let Some(p) = &$port {
+                    let _ = p.update_connections();
+                }
+            )*};
+        }
+        update!(
+            self.state_pub,
+            self.state_sub,
+            self.torque_pub,
+            self.torque_sub,
+            self.telemetry_pub,
+            self.telemetry_sub,
+            self.verdict_pub,
+            self.verdict_sub,
+            self.motion_pub,
+            self.motion_sub
+        );
     }
 
     /// Whether a controller (torque publisher) and a supervisor (verdict publisher) are there.
@@ -541,6 +638,12 @@ impl Ports {
     }
     pub fn publish_verdict(&self, s: &VerdictSample) -> Result<(), PublishError> {
         publish(&self.verdict_pub, s)
+    }
+    pub fn publish_motion(&self, s: &MotionRecord) -> Result<(), PublishError> {
+        publish(&self.motion_pub, s)
+    }
+    pub fn receive_motion(&self) -> Result<Option<MotionRecord>, ReceiveError> {
+        receive(&self.motion_sub)
     }
     pub fn receive_state(&self) -> Result<Option<StateSample>, ReceiveError> {
         receive(&self.state_sub)

@@ -6,6 +6,7 @@
 //! one place. Arrays are visited only as far as their count (`joints`, `dim`) reaches.
 
 use iceoryx2::prelude::ZeroCopySend;
+use nerve_motion::{Command, CommandKind, Point, Scaling};
 pub use nerve_plant::MAX_JOINTS;
 use nerve_plant::{FaultKind, HealthStatus, StopReason};
 
@@ -15,6 +16,9 @@ pub mod flags {
     pub const SAFE_STOP: u32 = 1;
     /// The last sample of a run: the plant has ended; `tau_applied` is the last tick's torque.
     pub const END: u32 = 2;
+    /// The run is ending (its duration, a signal): the controller holds, the plant waits for
+    /// the arm to come to rest.
+    pub const ENDING: u32 = 4;
 }
 
 /// "No joint" in a `u32` joint field.
@@ -284,5 +288,345 @@ impl Fields for VerdictSample {
         v.u64("stop_seq", &mut self.stop_seq);
         v.f64("value", &mut self.value);
         v.f64("bound", &mut self.bound);
+    }
+}
+
+/// The most waypoints a command carries.
+pub const MAX_WAYPOINTS: usize = nerve_motion::MAX_WAYPOINTS;
+/// Bytes of a client's name.
+pub const NAME_BYTES: usize = 32;
+
+/// State flags of a [`StatusSample`].
+pub mod status_flags {
+    /// The plant has latched a safe stop.
+    pub const SAFE_STOP: u32 = 1;
+    /// The run is ending: the arm is being brought to rest; no more motions are taken.
+    pub const ENDING: u32 = 2;
+    /// The active motion is done: its generator has finished and |e| is below
+    /// `motion.tolerance`.
+    pub const DONE: u32 = 4;
+}
+
+/// A client to the cell: a request (claim, release, keep-alive, or a motion), on the
+/// command service the controller's command broker reads (never the loop itself).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("nerve::CommandSample")]
+pub struct CommandSample {
+    /// The sending client's id (random, chosen once per client; never 0).
+    pub client: u64,
+    /// Commands this client sent before this one (a gap at the broker is a lost command).
+    pub seq: u64,
+    /// The command's id, chosen by the client: replies and status name it.
+    pub id: u64,
+    /// CLOCK_MONOTONIC when sent.
+    pub sent_ns: u64,
+    /// Start at this tick (`u64::MAX`: as soon as the loop takes it). A script's commands.
+    pub at_seq: u64,
+    /// `nerve_motion::CommandKind` code.
+    pub kind: u32,
+    /// 0: joint space (rad), 1: task space (m).
+    pub space: u32,
+    /// Values per point.
+    pub count: u32,
+    /// Points in `values` (1 for a move or a servo).
+    pub points: u32,
+    /// Fractions (0, 1] of the motion limits (move, waypoints, trajectory).
+    pub velocity_scaling: f64,
+    pub acceleration_scaling: f64,
+    /// Servo: 1 when `velocity` holds the velocity to arrive with.
+    pub has_velocity: u32,
+    /// The client's process id (claim), for who holds control.
+    pub pid: u32,
+    /// The client's name (claim), UTF-8, NUL-padded.
+    pub name: [u8; NAME_BYTES],
+    pub values: [f64; MAX_WAYPOINTS * MAX_JOINTS],
+    pub velocity: [f64; MAX_JOINTS],
+}
+
+/// The broker to clients: one per command, when it was refused or queued, and again when
+/// the loop started it (or refused it there).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("nerve::ReplySample")]
+pub struct ReplySample {
+    /// The client and command it answers.
+    pub client: u64,
+    pub id: u64,
+    /// Replies the broker published before this one.
+    pub index: u64,
+    pub t_ns: u64,
+    /// [`reply::QUEUED`], [`reply::STARTED`], [`reply::GRANTED`], [`reply::RELEASED`] or
+    /// [`reply::REFUSED`].
+    pub result: u32,
+    /// `nerve_motion::Reason` code when refused.
+    pub reason: u32,
+    /// The axis, joint or waypoint concerned, and the numbers (see `Reason`).
+    pub index_of: u32,
+    /// The holder's pid when refused for `held_by_other`.
+    pub holder_pid: u32,
+    pub value: f64,
+    pub bound: f64,
+    /// The loop's tick it started at (started).
+    pub seq: u64,
+    /// The holder's id and name when refused for `held_by_other`.
+    pub holder: u64,
+    pub holder_name: [u8; NAME_BYTES],
+}
+
+/// [`ReplySample::result`] values.
+pub mod reply {
+    /// Valid and queued for the loop.
+    pub const QUEUED: u32 = 1;
+    /// The loop started it at tick `seq`.
+    pub const STARTED: u32 = 2;
+    /// Control is this client's.
+    pub const GRANTED: u32 = 3;
+    /// Control was given back (the cell holds).
+    pub const RELEASED: u32 = 4;
+    /// Refused: `reason` says why.
+    pub const REFUSED: u32 = 5;
+}
+
+/// The cell to clients, once per tick (from the controller's loop, published by the broker):
+/// the measured state, the reference, the active motion and who holds control.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("nerve::StatusSample")]
+pub struct StatusSample {
+    /// The tick.
+    pub seq: u64,
+    /// Status samples published before this one.
+    pub index: u64,
+    /// CLOCK_MONOTONIC when the loop made it.
+    pub t_ns: u64,
+    /// The active command's id (0: the cell's own motion) and its client.
+    pub command: u64,
+    pub command_client: u64,
+    /// The client holding control (0: none).
+    pub owner: u64,
+    pub joints: u32,
+    pub dim: u32,
+    /// `nerve_motion::Phase` code.
+    pub phase: u32,
+    /// [`status_flags`].
+    pub flags: u32,
+    /// `nerve_motion::CommandKind` code of the active command (0: the cell's own motion).
+    pub kind: u32,
+    pub owner_pid: u32,
+    /// The active motion's progress 0..1 (NaN while the trajectory plays).
+    pub progress: f64,
+    /// |e| as the controller measures it (m or rad).
+    pub error: f64,
+    /// Commands the broker queued and refused, servo targets the loop dropped as stale, and
+    /// commands lost between a client and the broker (gaps in a client's seq), so far.
+    pub accepted: u64,
+    pub refused: u64,
+    pub stale: u64,
+    pub lost: u64,
+    /// The newest command the loop took: when its client sent it, when the broker read it
+    /// and when the loop took it (CLOCK_MONOTONIC), for the command path's latency.
+    pub last_sent_ns: u64,
+    pub last_brokered_ns: u64,
+    pub last_taken_ns: u64,
+    pub q: [f64; MAX_JOINTS],
+    pub dq: [f64; MAX_JOINTS],
+    /// The arm in the controller's space, and the reference there.
+    pub p: [f64; MAX_JOINTS],
+    pub ref_p: [f64; MAX_JOINTS],
+    pub ref_v: [f64; MAX_JOINTS],
+    pub ref_a: [f64; MAX_JOINTS],
+    pub tau: [f64; MAX_JOINTS],
+    pub owner_name: [u8; NAME_BYTES],
+}
+
+/// Why the controller changed the motion (a [`MotionRecord`]'s `source`).
+pub mod source {
+    /// A client's command.
+    pub const CLIENT: u32 = 1;
+    /// The run is ending: hold.
+    pub const END: u32 = 2;
+    /// The client holding control fell silent or died: hold.
+    pub const CLIENT_LOST: u32 = 3;
+    /// The client holding control gave it back: hold.
+    pub const RELEASE: u32 = 4;
+}
+
+/// Controller to supervisor: a command the loop started, at tick `seq`, in the controller's
+/// space. The supervisor runs the same generator on these and checks tracking against it.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("nerve::MotionRecord")]
+pub struct MotionRecord {
+    /// The tick it started at.
+    pub seq: u64,
+    /// Records the controller published before this one.
+    pub index: u64,
+    pub t_ns: u64,
+    pub id: u64,
+    pub client: u64,
+    /// `nerve_motion::CommandKind` code.
+    pub kind: u32,
+    /// [`source`] code.
+    pub source: u32,
+    pub dim: u32,
+    /// Waypoints in `points`.
+    pub count: u32,
+    pub velocity_scaling: f64,
+    pub acceleration_scaling: f64,
+    pub points: [f64; MAX_WAYPOINTS * MAX_JOINTS],
+    pub velocity: [f64; MAX_JOINTS],
+}
+
+zeroed!(CommandSample, ReplySample, StatusSample, MotionRecord);
+
+impl MotionRecord {
+    /// The record of `command` started at tick `seq`.
+    pub fn of(seq: u64, id: u64, client: u64, source: u32, dim: usize, command: &Command) -> Self {
+        let mut r = MotionRecord {
+            seq,
+            id,
+            client,
+            kind: command.kind().code(),
+            source,
+            dim: dim as u32,
+            velocity_scaling: 1.0,
+            acceleration_scaling: 1.0,
+            ..Default::default()
+        };
+        let mut put = |p: usize, point: &Point| {
+            r.points[p * MAX_JOINTS..(p + 1) * MAX_JOINTS].copy_from_slice(point);
+        };
+        match *command {
+            Command::Move { target, scaling } => {
+                put(0, &target);
+                r.count = 1;
+                (r.velocity_scaling, r.acceleration_scaling) =
+                    (scaling.velocity, scaling.acceleration);
+            }
+            Command::Waypoints {
+                points,
+                count,
+                scaling,
+            } => {
+                for (p, point) in points.iter().enumerate().take(count) {
+                    put(p, point);
+                }
+                r.count = count as u32;
+                (r.velocity_scaling, r.acceleration_scaling) =
+                    (scaling.velocity, scaling.acceleration);
+            }
+            Command::Servo { target, velocity } => {
+                put(0, &target);
+                r.count = 1;
+                r.velocity = velocity;
+            }
+            Command::Trajectory { scaling } => {
+                (r.velocity_scaling, r.acceleration_scaling) =
+                    (scaling.velocity, scaling.acceleration);
+            }
+            Command::Hold => {}
+        }
+        r
+    }
+
+    /// The command it records; `None` for a kind this build does not know.
+    pub fn command(&self) -> Option<Command> {
+        let point = |p: usize| {
+            let mut out = [0.0; MAX_JOINTS];
+            if p < MAX_WAYPOINTS {
+                out.copy_from_slice(&self.points[p * MAX_JOINTS..(p + 1) * MAX_JOINTS]);
+            }
+            out
+        };
+        let scaling = Scaling {
+            velocity: self.velocity_scaling,
+            acceleration: self.acceleration_scaling,
+        };
+        Some(match CommandKind::from_code(self.kind)? {
+            CommandKind::Move => Command::Move {
+                target: point(0),
+                scaling,
+            },
+            CommandKind::Waypoints => {
+                let count = (self.count as usize).min(MAX_WAYPOINTS);
+                let mut points = [[0.0; MAX_JOINTS]; MAX_WAYPOINTS];
+                for (p, out) in points.iter_mut().enumerate().take(count) {
+                    *out = point(p);
+                }
+                Command::Waypoints {
+                    points,
+                    count,
+                    scaling,
+                }
+            }
+            CommandKind::Servo => Command::Servo {
+                target: point(0),
+                velocity: self.velocity,
+            },
+            CommandKind::Trajectory => Command::Trajectory { scaling },
+            CommandKind::Hold => Command::Hold,
+            CommandKind::Claim | CommandKind::Release | CommandKind::KeepAlive => return None,
+        })
+    }
+}
+
+impl Fields for MotionRecord {
+    const TOPIC: &'static str = "/motion";
+    const SCHEMA: &'static str = "nerve.Motion";
+
+    fn visit(&mut self, v: &mut impl FieldVisitor) {
+        v.u64("seq", &mut self.seq);
+        v.u64("index", &mut self.index);
+        v.u64("t_ns", &mut self.t_ns);
+        v.u64("id", &mut self.id);
+        v.u64("client", &mut self.client);
+        v.u32("kind", &mut self.kind);
+        v.u32("source", &mut self.source);
+        v.u32("dim", &mut self.dim);
+        v.u32("count", &mut self.count);
+        v.f64("velocity_scaling", &mut self.velocity_scaling);
+        v.f64("acceleration_scaling", &mut self.acceleration_scaling);
+        let (m, c) = (count(self.dim), (self.count as usize).min(MAX_WAYPOINTS));
+        v.f64s("points", &mut self.points[..c * MAX_JOINTS]);
+        v.f64s("velocity", &mut self.velocity[..m]);
+    }
+}
+
+/// The supervisor's reference at tick `seq` and the error it measured against it: written
+/// into the recording (never sent over iceoryx2), so the time series and a recording's
+/// readers see what the cell was checked against.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("nerve::ReferenceSample")]
+pub struct ReferenceSample {
+    pub seq: u64,
+    pub t_ns: u64,
+    pub dim: u32,
+    /// `nerve_motion::Phase` code.
+    pub phase: u32,
+    /// |e| against this reference, from the true kinematics (m or rad).
+    pub error: f64,
+    pub p: [f64; MAX_JOINTS],
+    pub v: [f64; MAX_JOINTS],
+    pub a: [f64; MAX_JOINTS],
+}
+
+zeroed!(ReferenceSample);
+
+impl Fields for ReferenceSample {
+    const TOPIC: &'static str = "/reference";
+    const SCHEMA: &'static str = "nerve.Reference";
+
+    fn visit(&mut self, v: &mut impl FieldVisitor) {
+        v.u64("seq", &mut self.seq);
+        v.u64("t_ns", &mut self.t_ns);
+        v.u32("dim", &mut self.dim);
+        v.u32("phase", &mut self.phase);
+        v.f64("error", &mut self.error);
+        let m = count(self.dim);
+        v.f64s("p", &mut self.p[..m]);
+        v.f64s("v", &mut self.v[..m]);
+        v.f64s("a", &mut self.a[..m]);
     }
 }

@@ -19,8 +19,12 @@ pub fn build(cell: &CellConfig, out: Option<&Path>) -> Result<Box<dyn PlantAdapt
     })
 }
 
-/// What the adapters' own protocols find wrong with a cell (a CiA 402 bus over its load,
-/// a torque limit a drive cannot carry), checked whenever a process loads it.
+/// What the libraries find wrong with a cell beyond its own file's checks: the adapters'
+/// protocols (a CiA 402 bus over its load, a torque limit a drive cannot carry) and the
+/// motion generator (an approached trajectory outside `[motion]`, a script command the cell
+/// would refuse); checked whenever a process loads it.
 pub fn problems(cell: &CellConfig) -> Vec<Problem> {
-    nerve_cia402::cell::problems(cell)
+    let mut problems = nerve_cia402::cell::problems(cell);
+    problems.extend(nerve_motion::problems(cell));
+    problems
 }

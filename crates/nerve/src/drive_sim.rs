@@ -154,6 +154,9 @@ pub fn run(args: &CellArgs, out: Option<&Path>) -> Result<ExitCode, String> {
     let mut sim = cell.sim().clone();
     sim.actuation_delay_cycles = 0;
     dynamics.plant.sim = Some(sim);
+    if let Some(q) = &cell.drive_sim.initial_q {
+        dynamics.robot.q0 = q.clone();
+    }
     let n = cell.joints();
     let mut arm = Cell {
         drives,

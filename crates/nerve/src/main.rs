@@ -3,6 +3,7 @@
 
 mod adapters;
 mod bench;
+mod clients;
 mod common;
 mod controller;
 mod doctor;
@@ -136,6 +137,12 @@ enum Command {
     /// Benchmark the real-time loop, every figure beside a baseline measured in the same
     /// run: a table, bench.json, HdrHistogram logs and plots in a run directory.
     Bench(bench::BenchArgs),
+    /// Move a running cell's arm to a target (claims control, waits until done, releases).
+    Move(clients::MoveArgs),
+    /// Bring a running cell's arm to rest and hold it there.
+    Hold(clients::HoldArgs),
+    /// Watch a running cell: its state, reference and command, as a refreshing line.
+    Watch(clients::WatchArgs),
 }
 
 fn main() -> ExitCode {
@@ -175,6 +182,9 @@ fn main() -> ExitCode {
         } => doctor::run(cell.as_deref(), json, seconds).map_err(Into::into),
         Command::Units(args) => units::run(&args).map_err(Into::into),
         Command::Bench(args) => bench::run(&args).map_err(Into::into),
+        Command::Move(args) => Ok(clients::run_move(&args)),
+        Command::Hold(args) => Ok(clients::run_hold(&args)),
+        Command::Watch(args) => Ok(clients::run_watch(&args)),
         Command::Run {
             cell,
             out,

@@ -6,8 +6,8 @@ use std::path::{Path, PathBuf};
 
 use nalgebra::DVector;
 use nerve_config::CellConfig;
-use nerve_control::Telemetry;
-use nerve_ipc::{Fields, StateSample, TelemetrySample, cdr, flags};
+use nerve_control::{Reference, Telemetry};
+use nerve_ipc::{Fields, ReferenceSample, StateSample, TelemetrySample, cdr, flags};
 use nerve_report::{Trace, plots};
 use nerve_sim::{PayloadSchedule, Tick, TickRecorder};
 
@@ -22,14 +22,20 @@ pub struct RebuiltTrace {
     pub estimated: Vec<bool>,
 }
 
-/// The states and estimates of the last `rows` ticks of the recording: the segments read
-/// oldest first, each message decoded as it is read and the window kept bounded.
-fn last_ticks(
-    dir: &Path,
-    rows: usize,
-) -> Result<(Vec<StateSample>, HashMap<u64, TelemetrySample>), String> {
+/// What the last ticks of a recording hold: states, and estimates and references by tick.
+struct LastTicks {
+    states: Vec<StateSample>,
+    telemetry: HashMap<u64, TelemetrySample>,
+    references: HashMap<u64, ReferenceSample>,
+}
+
+/// The states, estimates and references of the last `rows` ticks of the recording: the
+/// segments read oldest first, each message decoded as it is read and the window kept
+/// bounded.
+fn last_ticks(dir: &Path, rows: usize) -> Result<LastTicks, String> {
     let mut states: VecDeque<StateSample> = VecDeque::with_capacity(rows + 1);
     let mut telemetry: VecDeque<TelemetrySample> = VecDeque::new();
+    let mut references: VecDeque<ReferenceSample> = VecDeque::with_capacity(rows + 1);
     let mut error = None;
     for segment in window_segments(dir)? {
         nerve_report::recording::visit_messages(&segment, |m| {
@@ -46,6 +52,9 @@ fn last_ticks(
                 t if t == TelemetrySample::TOPIC => {
                     cdr::decode::<TelemetrySample>(&m.data).map(|t| telemetry.push_back(t))
                 }
+                t if t == ReferenceSample::TOPIC => {
+                    cdr::decode::<ReferenceSample>(&m.data).map(|r| references.push_back(r))
+                }
                 _ => Ok(()),
             };
             if let Err(e) = decoded {
@@ -55,16 +64,20 @@ fn last_ticks(
             while telemetry.front().is_some_and(|t| t.seq < oldest) {
                 telemetry.pop_front();
             }
+            while references.front().is_some_and(|r| r.seq < oldest) {
+                references.pop_front();
+            }
         })
         .map_err(|e| e.to_string())?;
     }
     if let Some(e) = error {
         return Err(e);
     }
-    Ok((
-        states.into(),
-        telemetry.into_iter().map(|t| (t.seq, t)).collect(),
-    ))
+    Ok(LastTicks {
+        states: states.into(),
+        telemetry: telemetry.into_iter().map(|t| (t.seq, t)).collect(),
+        references: references.into_iter().map(|r| (r.seq, r)).collect(),
+    })
 }
 
 /// The newest finished segment (if any) and the current one, oldest first.
@@ -89,7 +102,11 @@ fn window_segments(dir: &Path) -> Result<Vec<PathBuf>, String> {
 pub fn write_trace_outputs(cell: &CellConfig, dir: &Path) -> Result<RebuiltTrace, String> {
     let rows = (TRACE_WINDOW_S * cell.timing.rate_hz).round() as usize;
     // One state more than rows: tick k's applied torque arrives with state k + 1.
-    let (states, telemetry) = last_ticks(dir, rows)?;
+    let LastTicks {
+        states,
+        telemetry,
+        references,
+    } = last_ticks(dir, rows)?;
     let (n, dim) = (cell.joints(), cell.space_dim());
     let rate = cell.timing.rate_hz;
     let mut robot = cell.plant_robot();
@@ -98,6 +115,9 @@ pub fn write_trace_outputs(cell: &CellConfig, dir: &Path) -> Result<RebuiltTrace
     let mut trace = Trace::with_capacity(n, dim, states.len());
     let mut estimated = Vec::with_capacity(states.len());
     let mut tm = Telemetry::new(dim);
+    let mut reference = Reference::new(dim);
+    // The run's end (the arm brought to rest) is shown, not measured.
+    let cycles = cell.timing.cycles();
     let (mut q, mut dq, mut tau) = (DVector::zeros(n), DVector::zeros(n), DVector::zeros(n));
     // Tick k's torque is the one the plant reports having applied, in state k + 1.
     for pair in states.windows(2) {
@@ -106,7 +126,19 @@ pub fn write_trace_outputs(cell: &CellConfig, dir: &Path) -> Result<RebuiltTrace
             break;
         }
         let t = state.seq as f64 / rate;
+        if cycles.is_some_and(|c| state.seq >= c) {
+            trace.end_tracking();
+        }
         payloads.apply_due(t, &mut robot);
+        // The reference the supervisor checked this tick against (the last one it
+        // recorded, for a tick whose reference the window lacks).
+        if let Some(r) = references.get(&state.seq) {
+            for i in 0..dim {
+                reference.p[i] = r.p[i];
+                reference.v[i] = r.v[i];
+                reference.a[i] = r.a[i];
+            }
+        }
         q.as_mut_slice().copy_from_slice(&state.q[..n]);
         dq.as_mut_slice().copy_from_slice(&state.dq[..n]);
         tau.as_mut_slice().copy_from_slice(&next.tau_applied[..n]);
@@ -130,6 +162,7 @@ pub fn write_trace_outputs(cell: &CellConfig, dir: &Path) -> Result<RebuiltTrace
                 dq: &dq,
                 tau: &tau,
             },
+            &reference,
             &tm,
         );
     }

@@ -8,7 +8,9 @@ use std::process::ExitCode;
 
 use nerve_config::{CellConfig, LoopMode};
 use nerve_ipc::{MAX_JOINTS, NO_JOINT, Ports, Role, StateSample, VerdictSample, flags};
-use nerve_plant::{PlantAdapter, SafetyParams, SafetyPolicy, SupervisorStop, TorqueOffer, Verdict};
+use nerve_plant::{
+    EndStep, PlantAdapter, RunEnd, SafetyParams, SafetyPolicy, SupervisorStop, TorqueOffer, Verdict,
+};
 use nerve_report::SafeStop;
 use nerve_rt::{PeriodicClock, now_ns};
 use serde::{Deserialize, Serialize};
@@ -35,7 +37,14 @@ pub struct PlantStatus {
     pub overruns: u64,
     pub skipped_ticks: u64,
     pub safe_stop: Option<SafeStop>,
+    /// The arm at rest when the plant let go: brought to rest under control at the run's
+    /// end, or the adapter's safe stop completed.
     pub at_rest: bool,
+    /// The run's end: the tick it began (the duration, a signal) and the tick the arm was
+    /// found at rest (null: it never was, a safe stop took over).
+    pub end: Option<EndReport>,
+    /// Torques `robot.torque_rate_limit` changed.
+    pub slewed_torques: u64,
     pub health: HealthReport,
     /// Heap allocations on the loop thread from cycle 10 to the end of the loop (must be 0;
     /// null for a run shorter than that).
@@ -44,6 +53,12 @@ pub struct PlantStatus {
     pub publish_failures: u64,
     pub final_q: Vec<f64>,
     pub final_dq: Vec<f64>,
+}
+
+#[derive(Debug, Serialize, Deserialize)]
+pub struct EndReport {
+    pub began_seq: u64,
+    pub at_rest_seq: Option<u64>,
 }
 
 #[derive(Debug, Serialize, Deserialize)]
@@ -154,6 +169,7 @@ pub fn run(args: &CellArgs, out: Option<&PathBuf>) -> Result<ExitCode, String> {
 struct LoopOutcome {
     cycles: u64,
     policy: SafetyPolicy,
+    run_end: RunEnd,
     cycle_allocations: Option<u64>,
     publish_failures: u64,
 }
@@ -183,6 +199,7 @@ fn cycle_loop(
     let lockstep = cell.timing.mode == LoopMode::Lockstep;
     let wait = Wait::for_process(cell, &cell.timing.plant);
     let mut policy = SafetyPolicy::new(SafetyParams::from_cell(cell));
+    let mut run_end = RunEnd::from_cell(cell);
     let period_ns = policy.params().period_ns;
     let stall_at = cell
         .faults
@@ -198,6 +215,8 @@ fn cycle_loop(
     loop {
         if k == WARMUP_CYCLES {
             allocations.start();
+        } else if k < WARMUP_CYCLES {
+            ports.connect();
         }
         let (scheduled_ns, wake_ns) = if lockstep {
             (0, 0)
@@ -205,15 +224,32 @@ fn cycle_loop(
             let wake = clock.wait();
             (wake.scheduled_ns, wake.woke_ns)
         };
-        let end = cycles.is_some_and(|c| k >= c) || stopped(stop) || policy.run_over(k);
+        // The run's end (its duration, a signal) brings the arm to rest under control
+        // first; a run in a safe stop ends with its hold, or at once on a signal.
+        let over = cycles.is_some_and(|c| k >= c) || stopped(stop);
+        if over && !policy.stopped() {
+            run_end.begin(k);
+        }
         if !policy.adapter_failed() {
             match adapter.measure(policy.measure_deadline(scheduled_ns, now_ns())) {
                 Ok(m) => policy.measured(k, m),
                 Err(fault) => policy.plant_fault(k, fault),
             }
         }
+        let step = if policy.stopped() {
+            EndStep::Running
+        } else {
+            run_end.observe(k, adapter.state().1)
+        };
+        if step == EndStep::TimedOut
+            && let Some(began) = run_end.began()
+        {
+            policy.end_timeout(k, began);
+        }
+        let ending = run_end.began().is_some() && !policy.stopped();
+        let end = step == EndStep::AtRest || policy.run_over(k) || (policy.stopped() && over);
 
-        let state = state_sample(
+        let mut state = state_sample(
             k,
             published,
             scheduled_ns,
@@ -224,6 +260,9 @@ fn cycle_loop(
             adapter,
             &applied,
         );
+        if ending {
+            state.flags |= flags::ENDING;
+        }
         let published_ns = state.t_ns;
         // A peer that died mid-send must not stop the plant: the safe stop has to run.
         match ports.publish_state(&state) {
@@ -333,6 +372,7 @@ fn cycle_loop(
         cycle_allocations: allocations.count(),
         cycles: k,
         policy,
+        run_end,
         publish_failures,
     }
 }
@@ -409,7 +449,12 @@ fn status_of(cell: &CellConfig, o: &LoopOutcome, adapter: &dyn PlantAdapter) -> 
             t_s: l.seq as f64 / cell.timing.rate_hz,
             detail: l.cause.describe(),
         }),
-        at_rest: adapter.at_rest(),
+        at_rest: adapter.at_rest() || o.run_end.at_rest().is_some(),
+        end: o.run_end.began().map(|began_seq| EndReport {
+            began_seq,
+            at_rest_seq: o.run_end.at_rest(),
+        }),
+        slewed_torques: p.slewed_torques(),
         health: HealthReport {
             status: health.status.name().into(),
             incomplete_measurements: health.incomplete_measurements,

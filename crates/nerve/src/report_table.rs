@@ -50,6 +50,19 @@ pub fn print_summary(s: &Summary, dir: &Path, wall: Option<Duration>) {
         "  chatter         {:.4} N m per tick (mean |tau_k - tau_k-1|)",
         s.torque.chatter_nm
     );
+    if let Some(end) = &s.end {
+        match end.at_rest_s {
+            Some(at) => println!(
+                "  end             at rest {:.3} s after the end began at {:.3} s",
+                at - end.began_s,
+                end.began_s
+            ),
+            None => println!(
+                "  end             NOT AT REST within plant.end_timeout_s of {:.3} s (a real-time plant would end in an end_timeout safe stop)",
+                end.began_s
+            ),
+        }
+    }
     if let Some(stop) = &s.safe_stop {
         println!(
             "  SAFE STOP       {} at seq {} (t = {:.3} s): {}",

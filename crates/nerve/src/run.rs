@@ -164,6 +164,19 @@ pub fn run(args: &CellArgs, out: Option<&Path>, no_check: bool) -> Result<ExitCo
     ));
     let mut supervisor = spawn("supervisor", true)?;
     let mut controller = spawn("controller", true)?;
+    // A script is played through the command stream, as a client would send it: every
+    // command queued for its tick before the plant starts the clock.
+    let mut script = if cell.commands.script.is_empty() {
+        None
+    } else {
+        let client = play_script(&cell).map_err(|e| format!("the script: {e}"))?;
+        console.line(&format!(
+            "nerve run: script of {} commands queued for their ticks (client {:016x})",
+            cell.commands.script.len(),
+            client.id()
+        ));
+        Some(client)
+    };
     // Simulated drives stand in for the hardware; the plant waits for their boot-ups.
     let mut drive_sim = if cell.drive_sim.enabled {
         Some(spawn("drive-sim", true)?)
@@ -184,6 +197,10 @@ pub fn run(args: &CellArgs, out: Option<&Path>, no_check: bool) -> Result<ExitCo
         if Instant::now() >= next_status {
             console.status(crate::progress::read(&dir));
             next_status += Duration::from_secs(1);
+        }
+        // The script's client keeps control for the whole run.
+        if let Some(c) = script.as_mut() {
+            let _ = c.keep_alive();
         }
         // Peers that die are the plant's business: it safe-stops (or times out at start).
         std::thread::sleep(Duration::from_millis(20));
@@ -272,6 +289,44 @@ pub fn run(args: &CellArgs, out: Option<&Path>, no_check: bool) -> Result<ExitCo
     } else {
         ExitCode::SUCCESS
     })
+}
+
+/// Joins the cell's command broker (waiting for it to come up), claims control and queues
+/// every scripted command for its tick.
+fn play_script(cell: &nerve_config::CellConfig) -> Result<nerve_client::Client, String> {
+    use nerve_client::{Client, Error, MoveOptions};
+    let until = Instant::now() + Duration::from_secs_f64(cell.timing.start_timeout_s);
+    let mut client = loop {
+        match Client::connect_cell(cell, "nerve-run-script") {
+            Ok(c) => break c,
+            Err(Error::NoCell { .. }) if Instant::now() < until => {
+                std::thread::sleep(Duration::from_millis(20))
+            }
+            Err(e) => return Err(e.to_string()),
+        }
+    };
+    client
+        .claim(Duration::from_secs(2))
+        .map_err(|e| e.to_string())?;
+    for s in nerve_motion::script(cell) {
+        let points: Vec<&[f64]> = if s.count == 0 {
+            Vec::new()
+        } else {
+            s.values.chunks(s.count).collect()
+        };
+        let space = match s.space {
+            nerve_motion::RequestSpace::Joint => 0,
+            nerve_motion::RequestSpace::Task => 1,
+        };
+        let options = MoveOptions {
+            velocity_scaling: s.scaling.velocity,
+            acceleration_scaling: s.scaling.acceleration,
+        };
+        client
+            .scheduled(s.kind, space, &points, options, s.tick)
+            .map_err(|e| format!("{} at tick {}: {e}", s.kind.name(), s.tick))?;
+    }
+    Ok(client)
 }
 
 fn print_run_summary(s: &Summary, dir: &Path) {

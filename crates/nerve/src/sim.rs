@@ -66,7 +66,8 @@ pub fn run(
 /// A cell for an offline run: valid, and with a length.
 pub fn load_offline(path: &Path) -> Result<CellConfig, nerve_config::ConfigError> {
     let cell = CellConfig::load(path)?;
-    let problems = cell.offline_problems();
+    let mut problems = cell.offline_problems();
+    problems.extend(nerve_motion::problems(&cell));
     if problems.is_empty() {
         Ok(cell)
     } else {
@@ -82,7 +83,7 @@ pub fn summarise(cell: &CellConfig, run: &OfflineRun) -> Summary {
         mode: "offline".into(),
         rate_hz: cell.timing.rate_hz,
         duration_s: cell.timing.duration_s,
-        cycles: run.trace.rows() as u64,
+        cycles: run.trace.tracked_rows() as u64,
         controller: cell.controller.kind.name().into(),
         tracking: metrics::tracking(
             &run.trace,
@@ -101,6 +102,10 @@ pub fn summarise(cell: &CellConfig, run: &OfflineRun) -> Summary {
         samples: None,
         plant_health: None,
         safe_stop: None,
+        end: run.end.map(|(began, at_rest)| nerve_report::RunEndSummary {
+            began_s: began as f64 / cell.timing.rate_hz,
+            at_rest_s: at_rest.map(|k| k as f64 / cell.timing.rate_hz),
+        }),
         error: run.error.as_ref().map(|e| e.to_string()),
     }
 }

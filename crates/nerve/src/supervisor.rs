@@ -13,7 +13,8 @@ use std::sync::mpsc::{Receiver, SyncSender, TryRecvError, TrySendError, sync_cha
 
 use nerve_config::{CellConfig, LoopMode};
 use nerve_ipc::{
-    Fields, Ports, Role, StateSample, TelemetrySample, TorqueSample, VerdictSample, cdr,
+    Fields, MotionRecord, Ports, ReferenceSample, Role, StateSample, TelemetrySample, TorqueSample,
+    VerdictSample, cdr,
 };
 use nerve_report::plots::{self, LatencyCurve};
 use nerve_report::recording::{McapRecorder, Schema};
@@ -48,6 +49,8 @@ struct Queues {
     torques: SyncSender<TorqueSample>,
     telemetry: SyncSender<TelemetrySample>,
     verdicts: SyncSender<VerdictSample>,
+    motion: SyncSender<MotionRecord>,
+    references: SyncSender<ReferenceSample>,
     intervals: SyncSender<Interval>,
     /// Empty interval sets coming back.
     returned: Receiver<IntervalSet>,
@@ -60,6 +63,8 @@ struct Inbox {
     torques: Receiver<TorqueSample>,
     telemetry: Receiver<TelemetrySample>,
     verdicts: Receiver<VerdictSample>,
+    motion: Receiver<MotionRecord>,
+    references: Receiver<ReferenceSample>,
     intervals: Receiver<Interval>,
     returned: SyncSender<IntervalSet>,
     flight: Receiver<()>,
@@ -78,6 +83,8 @@ fn queues(cell: &CellConfig) -> (Queues, Inbox) {
     let (torques, torques_rx) = sync_channel(samples);
     let (telemetry, telemetry_rx) = sync_channel(samples);
     let (verdicts, verdicts_rx) = sync_channel(samples);
+    let (motion, motion_rx) = sync_channel(samples);
+    let (references, references_rx) = sync_channel(samples);
     // Two interval sets circulate (one recording, one spare): these never fill.
     let (intervals, intervals_rx) = sync_channel(2);
     let (returned_tx, returned) = sync_channel(2);
@@ -88,6 +95,8 @@ fn queues(cell: &CellConfig) -> (Queues, Inbox) {
             torques,
             telemetry,
             verdicts,
+            motion,
+            references,
             intervals,
             returned,
             flight,
@@ -97,6 +106,8 @@ fn queues(cell: &CellConfig) -> (Queues, Inbox) {
             torques: torques_rx,
             telemetry: telemetry_rx,
             verdicts: verdicts_rx,
+            motion: motion_rx,
+            references: references_rx,
             intervals: intervals_rx,
             returned: returned_tx,
             flight: flight_rx,
@@ -361,8 +372,22 @@ fn supervise(
                         enqueue(&queues.telemetry, t, lockstep, &mut gaps);
                     }
                 }
+                // The controller's commands for a tick reach the supervisor's generator before
+                // the state after that tick does (the controller starts them before it answers).
+                let records = |sup: &mut Supervision, gaps: &mut u64| {
+                    let mut any = false;
+                    while let Ok(Some(r)) = ports.receive_motion() {
+                        any = true;
+                        if sup.on_motion(&r) {
+                            enqueue(&queues.motion, r, lockstep, gaps);
+                        }
+                    }
+                    any
+                };
+                any |= records(sup, &mut gaps);
                 while let Ok(Some(s)) = ports.receive_state() {
                     any = true;
+                    records(sup, &mut gaps);
                     last_state_ns = Some(now_ns());
                     let outcome = sup.on_state(&s);
                     if outcome != StateOutcome::Rejected {
@@ -373,6 +398,9 @@ fn supervise(
                     }
                     match outcome {
                         StateOutcome::Verdict(mut v) => {
+                            let mut reference = sup.reference_sample();
+                            reference.t_ns = s.t_ns;
+                            enqueue(&queues.references, reference, lockstep, &mut gaps);
                             v.t_ns = now_ns();
                             if ports.publish_verdict(&v).is_err() {
                                 gaps += 1;
@@ -397,6 +425,8 @@ fn supervise(
         // iceoryx2 connects lazily on the first samples: count from the tenth state on.
         if sup.states_received() > WARMUP_CYCLES {
             allocations.start();
+        } else {
+            ports.connect();
         }
         let p = sup.progress();
         service.progress.publish(p.cycles, p.misses, p.last_error);
@@ -495,6 +525,7 @@ fn summarise(
             transport_errors: s.transport_errors,
         }),
         safe_stop: snap.safe_stop(),
+        end: snap.end(),
         error,
     }
 }
@@ -510,7 +541,7 @@ fn write_atomically(dir: &Path, name: &str, bytes: &[u8]) -> std::io::Result<()>
 /// One MCAP file with a channel per stream, each a `ros2msg` schema with CDR messages.
 struct Recording {
     recorder: McapRecorder,
-    ids: [u16; 4],
+    ids: [u16; 6],
 }
 
 impl Recording {
@@ -537,8 +568,18 @@ impl Recording {
                 VerdictSample::SCHEMA,
                 cdr::schema::<VerdictSample>(),
             ),
+            (
+                MotionRecord::TOPIC,
+                MotionRecord::SCHEMA,
+                cdr::schema::<MotionRecord>(),
+            ),
+            (
+                ReferenceSample::TOPIC,
+                ReferenceSample::SCHEMA,
+                cdr::schema::<ReferenceSample>(),
+            ),
         ];
-        let mut ids = [0u16; 4];
+        let mut ids = [0u16; 6];
         for (i, (topic, name, text)) in schemas.iter().enumerate() {
             let schema = Schema {
                 name,
@@ -743,6 +784,8 @@ fn record(dir: &Path, cell: &CellConfig, inbox: Inbox, logs: IntervalLogs) -> Re
         drain!(inbox.torques, 1);
         drain!(inbox.telemetry, 2);
         drain!(inbox.verdicts, 3);
+        drain!(inbox.motion, 4);
+        drain!(inbox.references, 5);
         while let Ok(mut iv) = inbox.intervals.try_recv() {
             idle = false;
             whole_run.absorb(&iv.set);
@@ -791,7 +834,7 @@ fn record(dir: &Path, cell: &CellConfig, inbox: Inbox, logs: IntervalLogs) -> Re
             }
             box_.recorder.finish().map_err(|e| e.to_string())?;
         }
-        if disconnected == 4 {
+        if disconnected == 6 {
             open = false;
         } else if idle {
             std::thread::sleep(std::time::Duration::from_millis(2));

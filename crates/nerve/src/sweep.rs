@@ -227,7 +227,8 @@ pub fn run(args: SweepArgs<'_>) -> Result<ExitCode, Box<dyn Error>> {
             .map(|(axis, &i)| (axis.key.clone(), axis.values[i].clone()))
             .collect();
         let offline = |cell: CellConfig| {
-            let problems = cell.offline_problems();
+            let mut problems = cell.offline_problems();
+            problems.extend(nerve_motion::problems(&cell));
             if problems.is_empty() {
                 Ok(cell)
             } else {

@@ -17,10 +17,13 @@
 //!   wins). It records facts only ([`StopCause`] is `Copy`); text is made after the loop. The
 //!   loop in the binary only moves samples between the ports, the adapter and this policy,
 //!   which is why the policy can be unit-tested with scripted inputs and no processes.
+//! - [`RunEnd`] decides when a run that ends (its duration, a signal) has brought the arm to
+//!   rest under control, and when it took too long.
 //! - [`StopReason`] names every way a run can end in a safe stop, with the stable numbers
 //!   the wire carries.
 
 mod adapter;
+mod end;
 mod limits;
 mod reason;
 mod safety;
@@ -28,6 +31,7 @@ mod safety;
 pub use adapter::{
     FaultKind, Health, HealthStatus, Measurement, PlantAdapter, PlantFault, StartError,
 };
+pub use end::{EndStep, RunEnd};
 pub use limits::TorqueLimit;
 pub use nerve_model::MAX_JOINTS;
 pub use reason::StopReason;

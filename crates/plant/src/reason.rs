@@ -28,10 +28,15 @@ pub enum StopReason {
     MeasurementMissing = 12,
     /// A peer sent a stop code this build does not know: stopped on the safe side.
     UnknownStopCode = 13,
+    /// The applied torque sat at `robot.torque_limit` on some joint for
+    /// `supervisor.max_saturated_s` in a row: a loop banging between its limits.
+    TorqueSaturated = 14,
+    /// The run ended and the arm was not at rest within `plant.end_timeout_s`.
+    EndTimeout = 15,
 }
 
 impl StopReason {
-    pub const ALL: [StopReason; 13] = [
+    pub const ALL: [StopReason; 15] = [
         StopReason::DeadlineMiss,
         StopReason::NonFiniteTorque,
         StopReason::SupervisorSilent,
@@ -45,6 +50,8 @@ impl StopReason {
         StopReason::PlantSilent,
         StopReason::MeasurementMissing,
         StopReason::UnknownStopCode,
+        StopReason::TorqueSaturated,
+        StopReason::EndTimeout,
     ];
 
     /// The wire code (0 means "no stop" on the wire).
@@ -72,6 +79,8 @@ impl StopReason {
             StopReason::PlantSilent => "plant_silent",
             StopReason::MeasurementMissing => "measurement_missing",
             StopReason::UnknownStopCode => "unknown_stop_code",
+            StopReason::TorqueSaturated => "torque_saturated",
+            StopReason::EndTimeout => "end_timeout",
         }
     }
 

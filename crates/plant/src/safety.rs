@@ -129,6 +129,11 @@ pub enum StopCause {
         joints: u8,
         consecutive: u32,
     },
+    /// The run's end began at `began` and the arm was still moving `ticks` later.
+    EndTimeout {
+        began: u64,
+        ticks: u64,
+    },
 }
 
 impl StopCause {
@@ -144,6 +149,7 @@ impl StopCause {
             StopCause::HandshakeTimeout { .. } => StopReason::HandshakeTimeout,
             StopCause::PlantFault(_) => StopReason::PlantFault,
             StopCause::MeasurementMissing { .. } => StopReason::MeasurementMissing,
+            StopCause::EndTimeout { .. } => StopReason::EndTimeout,
         }
     }
 
@@ -186,6 +192,9 @@ impl StopCause {
                 timeout_ns as f64 / 1e9
             ),
             StopCause::PlantFault(f) => f.to_string(),
+            StopCause::EndTimeout { began, ticks } => format!(
+                "the run's end began at seq {began} and the arm was not at rest {ticks} ticks later (plant.end_timeout_s)"
+            ),
             StopCause::MeasurementMissing {
                 joints: 0,
                 consecutive,
@@ -250,6 +259,8 @@ pub struct SafetyPolicy {
     missing_throughout: u8,
     overruns: u64,
     skipped_ticks: u64,
+    /// Ticks whose torque the rate limit changed.
+    slewed: u64,
 }
 
 impl SafetyPolicy {
@@ -268,6 +279,7 @@ impl SafetyPolicy {
             missing_throughout: 0,
             overruns: 0,
             skipped_ticks: 0,
+            slewed: 0,
         }
     }
 
@@ -295,8 +307,15 @@ impl SafetyPolicy {
             self.command = [0.0; MAX_JOINTS];
             return TorqueOffer::Taken;
         }
+        let previous = self.command;
         self.command[..n].copy_from_slice(&tau[..n]);
-        self.p.torque_limit.clamp(&mut self.command[..n]);
+        if self
+            .p
+            .torque_limit
+            .shape(&previous[..n], &mut self.command[..n])
+        {
+            self.slewed += 1;
+        }
         TorqueOffer::Taken
     }
 
@@ -401,6 +420,19 @@ impl SafetyPolicy {
     /// own fault) the stop runs its course like every other.
     pub fn plant_fault(&mut self, k: u64, fault: PlantFault) {
         self.latch(k, k, StopCause::PlantFault(fault));
+    }
+
+    /// The run's end began at `began` and the arm is not at rest at tick `k`, the end's
+    /// timeout: the adapter's safe stop takes over.
+    pub fn end_timeout(&mut self, k: u64, began: u64) {
+        self.latch(
+            k,
+            k,
+            StopCause::EndTimeout {
+                began,
+                ticks: k - began,
+            },
+        );
     }
 
     /// The plant's own clock overran by more than a period and dropped `skipped` ticks.
@@ -517,6 +549,11 @@ impl SafetyPolicy {
 
     pub fn skipped_ticks(&self) -> u64 {
         self.skipped_ticks
+    }
+
+    /// Ticks whose torque `robot.torque_rate_limit` changed.
+    pub fn slewed_torques(&self) -> u64 {
+        self.slewed
     }
 
     pub fn incomplete_measurements(&self) -> u64 {

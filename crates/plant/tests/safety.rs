@@ -24,6 +24,8 @@ fn cell(extra: &str) -> CellConfig {
         "torque_limit = [60.0, 20.0]",
     )
     .replace("max_missed_cycles = 10", "max_missed_cycles = 3")
+    // The slew has its own test; the others see the clamp alone.
+    .replace("torque_rate_limit = 60.0", "torque_rate_limit = 1000.0")
     // The paper cell allows this VM's stalls 250 ms; these tests state the default's 100.
     .replace(
         "heartbeat_timeout_ms = 250.0",
@@ -136,6 +138,27 @@ fn the_clamp_acts_per_joint() {
     assert_eq!(p.command(), &[60.0, -20.0]);
     p.offer_torque(2, 2, 2, &[-61.0, 19.5]);
     assert_eq!(p.command(), &[-60.0, 19.5]);
+}
+
+#[test]
+fn the_rate_limit_slews_each_joint_after_the_clamp_and_counts_when_it_acts() {
+    let mut c = cell("");
+    c.robot.torque_rate_limit = Some(nerve_config::PerAxis::Each(vec![10.0, 5.0]));
+    let mut p = SafetyPolicy::new(SafetyParams::from_cell(&c));
+    // From rest: clamped to [60, -20] first, then 10 and 5 N m away from zero at most.
+    assert_eq!(p.offer_torque(0, 0, 2, &[100.0, -50.0]), TorqueOffer::Taken);
+    assert_eq!(p.command(), &[10.0, -5.0]);
+    assert_eq!(p.slewed_torques(), 1);
+    // Within reach of the last command: taken as it is.
+    p.offer_torque(1, 1, 2, &[12.0, -7.0]);
+    assert_eq!(p.command(), &[12.0, -7.0]);
+    assert_eq!(p.slewed_torques(), 1);
+    // A miss holds the command; the next answer slews from what was held.
+    p.torque_missing(2);
+    assert_eq!(p.command(), &[12.0, -7.0]);
+    p.offer_torque(3, 3, 2, &[-60.0, 20.0]);
+    assert_eq!(p.command(), &[2.0, -2.0]);
+    assert_eq!(p.slewed_torques(), 2);
 }
 
 #[test]

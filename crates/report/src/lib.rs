@@ -16,5 +16,7 @@ mod summary;
 mod trace;
 
 pub use run_dir::{create_run_dir, remove_previous_run};
-pub use summary::{PlantHealth, SafeStop, SampleCounts, StreamCounts, Summary, TimingSummary};
+pub use summary::{
+    PlantHealth, RunEndSummary, SafeStop, SampleCounts, StreamCounts, Summary, TimingSummary,
+};
 pub use trace::{Field, RowMut, Trace};

@@ -240,7 +240,7 @@ pub fn model_error_of_rows(
     keep: impl Fn(usize) -> bool,
 ) -> Option<ModelErrorMetrics> {
     let mut acc = ModelErrorAccumulator::new(duration_s);
-    for row in (0..trace.rows()).filter(|r| keep(*r)) {
+    for row in (0..trace.tracked_rows()).filter(|r| keep(*r)) {
         let get = |f| trace.get(row, f);
         acc.push(
             get(Field::T)[0],
@@ -254,10 +254,10 @@ pub fn model_error_of_rows(
     acc.metrics()
 }
 
-/// The metrics of a recorded trace.
+/// The metrics of a recorded trace, over its tracking window.
 pub fn of_trace(trace: &Trace, duration_s: f64, settle_tolerance: f64) -> MetricsAccumulator {
     let mut acc = MetricsAccumulator::new(trace.joints(), duration_s, settle_tolerance);
-    for row in 0..trace.rows() {
+    for row in 0..trace.tracked_rows() {
         acc.push(
             trace.get(row, Field::T)[0],
             trace.get(row, Field::ENorm)[0],

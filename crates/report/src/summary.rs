@@ -38,9 +38,19 @@ pub struct Summary {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub plant_health: Option<PlantHealth>,
     pub safe_stop: Option<SafeStop>,
+    /// How the run ended: when its end began (its duration, a signal) and when the arm was
+    /// found at rest (null: not within `plant.end_timeout_s`, or a safe stop took over).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub end: Option<RunEndSummary>,
     /// Why the run ended before its duration, if it did for a reason other than a safe stop.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub error: Option<String>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct RunEndSummary {
+    pub began_s: f64,
+    pub at_rest_s: Option<f64>,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

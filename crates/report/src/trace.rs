@@ -114,6 +114,9 @@ pub struct Trace {
     offsets: [usize; Field::ALL.len()],
     width: usize,
     data: Vec<f64>,
+    /// Rows of the run's tracking window (its duration): the metrics' rows. The rows after
+    /// it are the run's end, the arm brought to rest (shown, not measured).
+    tracked: usize,
 }
 
 impl Trace {
@@ -137,7 +140,18 @@ impl Trace {
             offsets,
             width,
             data: Vec::with_capacity(width * rows),
+            tracked: usize::MAX,
         }
+    }
+
+    /// The rows from here on are after the tracking window (the run's end).
+    pub fn end_tracking(&mut self) {
+        self.tracked = self.tracked.min(self.rows());
+    }
+
+    /// The rows the metrics cover: those of the tracking window.
+    pub fn tracked_rows(&self) -> usize {
+        self.rows().min(self.tracked)
     }
 
     pub fn joints(&self) -> usize {

@@ -108,6 +108,7 @@ fn summary_json_carries_the_model_error() {
         samples: None,
         plant_health: None,
         safe_stop: None,
+        end: None,
         error: None,
     };
     let json: serde_json::Value = serde_json::from_str(&summary.to_json()).unwrap();

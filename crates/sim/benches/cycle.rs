@@ -12,6 +12,7 @@ use criterion::{Criterion, criterion_group, criterion_main};
 use nalgebra::DVector;
 use nerve_config::CellConfig;
 use nerve_control::Controller;
+use nerve_motion::{Motion, SpaceMap};
 use nerve_sim::{SimPlant, run_offline};
 
 fn config(name: &str) -> CellConfig {
@@ -21,18 +22,25 @@ fn config(name: &str) -> CellConfig {
     CellConfig::load(&path).unwrap_or_else(|e| panic!("{e}"))
 }
 
-/// A controller mid-run (weights adapted, state on the trajectory) and the state it sees.
-fn warmed_controller(cell: &CellConfig) -> (Controller, DVector<f64>, DVector<f64>) {
+/// A controller mid-run (weights adapted, state on the trajectory), its generator, and the
+/// state it sees.
+fn warmed_controller(cell: &CellConfig) -> (Controller, Motion, DVector<f64>, DVector<f64>) {
     let mut plant = SimPlant::from_config(cell);
     let mut controller = Controller::from_config(cell);
+    let mut motion = Motion::new(cell);
+    let mut space = SpaceMap::new(cell);
     let mut tau = DVector::zeros(cell.joints());
     for k in 0..1000 {
         let (q, dq) = plant.state();
-        controller.step(k as f64 * 1e-3, q, dq, &mut tau);
+        if k == 0 {
+            let (p, v) = space.map(q.as_slice(), dq.as_slice());
+            motion.start(0, &p, &v);
+        }
+        controller.step(motion.reference(k), q, dq, &mut tau);
         plant.step(&tau).unwrap();
     }
     let (q, dq) = plant.state();
-    (controller, q.clone(), dq.clone())
+    (controller, motion, q.clone(), dq.clone())
 }
 
 fn controller_step(c: &mut Criterion) {
@@ -47,13 +55,15 @@ fn controller_step(c: &mut Criterion) {
         ("six_link_rbf_joint", "planar-six-link.toml"),
     ] {
         let cell = config(file);
-        let (mut controller, q, dq) = warmed_controller(&cell);
+        let (mut controller, mut motion, q, dq) = warmed_controller(&cell);
         let mut tau = DVector::zeros(cell.joints());
-        let mut t = 1.0;
+        let mut k = 1000;
+        // The reference from the generator (the trajectory playing), then the law.
         group.bench_function(label, |b| {
             b.iter(|| {
-                t += 1e-3;
-                controller.step(black_box(t), black_box(&q), black_box(&dq), &mut tau);
+                k += 1;
+                let reference = motion.reference(black_box(k));
+                controller.step(reference, black_box(&q), black_box(&dq), &mut tau);
                 black_box(&tau);
             })
         });

@@ -1,15 +1,20 @@
 //! The offline runner: controller and simulated plant coupled in one process, tick by tick,
-//! with the same discretisation the real-time processes use (state s_k at t_k = k T, torque
-//! tau_k computed from it, clamped to `robot.torque_limit` as the real-time plant does, and
-//! held over [t_k+d, t_k+d+1] for an actuation delay of d periods).
+//! with the same discretisation and the same decisions the real-time processes make: state
+//! s_k at t_k = k T; the reference from the cell's motion generator (started from s_0, the
+//! script's commands applied at their ticks); torque tau_k computed from s_k, clamped to
+//! `robot.torque_limit` and slewed by `robot.torque_rate_limit` as the real-time plant does,
+//! and held over [t_k+d, t_k+d+1] for an actuation delay of d periods. At the run's
+//! duration the generator holds and the run goes on until the arm is at rest (`RunEnd`),
+//! as a real-time plant's does; the metrics cover the duration only.
 
 use nalgebra::{DMatrix, DVector};
 use nerve_config::{CellConfig, Space};
-use nerve_control::{Controller, ErrorEvaluator, Telemetry};
+use nerve_control::{Controller, ErrorEvaluator, Reference, Telemetry};
 use nerve_model::{Manipulator, task_space_dynamics};
+use nerve_motion::{Command, Motion, SpaceMap, Validator};
 use nerve_report::{Field, Trace};
 
-use nerve_plant::TorqueLimit;
+use nerve_plant::{EndStep, RunEnd, TorqueLimit};
 
 use crate::plant::{PlantError, SimPlant};
 
@@ -40,6 +45,7 @@ impl std::fmt::Display for RunError {
                 )
             }
             RunError::Plant(e) => e.fmt(f),
+
             RunError::TooLong { ticks, bytes } => write!(
                 f,
                 "an offline run keeps every tick in memory: {ticks} ticks would take {}, more than the {} GiB it may; shorten loop.duration_s",
@@ -55,11 +61,18 @@ impl std::fmt::Display for RunError {
 
 impl std::error::Error for RunError {}
 
-/// A finished (or failed) offline run: the trace up to the last completed tick.
+/// A finished (or failed) offline run: the trace up to the last completed tick, its end
+/// (the arm brought to rest) included.
 pub struct OfflineRun {
     pub trace: Trace,
+    /// Ticks of the run's duration (the metrics' window).
     pub cycles: u64,
-    /// Set when the run stopped before its duration.
+    /// Ticks whose torque `robot.torque_rate_limit` changed.
+    pub slewed: u64,
+    /// The run's end: the tick it began at and the tick the arm was at rest (`None`: not
+    /// within `plant.end_timeout_s`, where a real-time plant safe-stops with `end_timeout`).
+    pub end: Option<(u64, Option<u64>)>,
+    /// Set when the run stopped before its end.
     pub error: Option<RunError>,
 }
 
@@ -98,16 +111,18 @@ impl TickRecorder {
         }
     }
 
-    /// Appends the row of tick t: state, reference, error, torque, estimates and truth.
+    /// Appends the row of tick t: state, reference, error, torque, estimates and truth. The
+    /// error is against `reference`, the tick's reference from the recorder's own generator.
     pub fn record(
         &mut self,
         trace: &mut Trace,
         robot: &impl Manipulator,
         tick: Tick<'_>,
+        reference: &Reference,
         tm: &Telemetry,
     ) {
         let Tick { t, q, dq, tau } = tick;
-        let e_norm = self.evaluator.evaluate(t, robot, q, dq);
+        let e_norm = self.evaluator.evaluate(reference, robot, q, dq);
         robot.mass_matrix(q, &mut self.m);
         robot.coriolis_matrix(q, dq, &mut self.c);
         robot.gravity(q, &mut self.g);
@@ -174,34 +189,69 @@ pub fn run_offline(
         .timing
         .cycles()
         .expect("an offline run has a length (CellConfig::offline_problems)");
-    let bytes = Trace::bytes_for(cell.joints(), cell.space_dim(), cycles);
+    let rate = cell.timing.rate_hz;
+    // The run's end: at most the end timeout after the duration.
+    let end_ticks = (cell.plant.end_timeout_s * rate).round() as u64 + 1;
+    let rows = cycles.saturating_add(end_ticks);
+    let bytes = Trace::bytes_for(cell.joints(), cell.space_dim(), rows);
     if bytes.is_none_or(|b| b > MAX_TRACE_BYTES) {
         return OfflineRun {
             trace: Trace::with_capacity(cell.joints(), cell.space_dim(), 0),
             cycles,
-            error: Some(RunError::TooLong {
-                ticks: cycles,
-                bytes,
-            }),
+            slewed: 0,
+            end: None,
+            error: Some(RunError::TooLong { ticks: rows, bytes }),
         };
     }
-    let rate = cell.timing.rate_hz;
     let mut plant = SimPlant::from_config(cell);
     let mut controller = Controller::from_config(cell);
+    let mut motion = Motion::new(cell);
+    let mut space = SpaceMap::new(cell);
+    let mut validator = Validator::from_cell(cell);
+    let script = nerve_motion::script(cell);
+    let mut next = 0;
+    let mut run_end = RunEnd::from_cell(cell);
     let mut recorder = TickRecorder::new(cell);
     let limit = TorqueLimit::from_cell(cell);
-    let mut trace = Trace::with_capacity(cell.joints(), cell.space_dim(), cycles as usize);
+    let mut trace = Trace::with_capacity(cell.joints(), cell.space_dim(), rows as usize);
     let mut tau = DVector::zeros(cell.joints());
-    let mut error = None;
-    for k in 0..cycles {
+    let mut previous = DVector::zeros(cell.joints());
+    let (mut slewed, mut error) = (0, None);
+    for k in 0..rows {
         let t = k as f64 / rate;
         let (q, dq) = plant.state();
-        controller.step(t, q, dq, &mut tau);
+        if k == 0 {
+            let (p, v) = space.map(q.as_slice(), dq.as_slice());
+            motion.start(0, &p, &v);
+        }
+        if k == cycles {
+            // The run's end: the generator holds, the metrics' window closes.
+            run_end.begin(k);
+            trace.end_tracking();
+            let _ = motion.apply(k, 0, &Command::Hold);
+        }
+        match run_end.observe(k, dq.as_slice()) {
+            EndStep::AtRest | EndStep::TimedOut => break,
+            EndStep::Running | EndStep::Ending => {}
+        }
+        while k < cycles && next < script.len() && script[next].tick <= k {
+            // Refused commands change nothing, as on the real-time cell (the cell's checks
+            // refuse a script with one at load).
+            if let Ok(command) = validator.validate(&script[next].request()) {
+                let _ = motion.apply(k, next as u64 + 1, &command);
+            }
+            next += 1;
+        }
+        let reference = motion.reference(k);
+        controller.step(reference, q, dq, &mut tau);
         if let Some(joint) = tau.iter().position(|v| !v.is_finite()) {
             error = Some(RunError::NonFiniteTorque { t_s: t, joint });
             break;
         }
-        limit.clamp(tau.as_mut_slice());
+        if limit.shape(previous.as_slice(), tau.as_mut_slice()) {
+            slewed += 1;
+        }
+        previous.copy_from(&tau);
         recorder.record(
             &mut trace,
             plant.robot(),
@@ -211,6 +261,7 @@ pub fn run_offline(
                 dq,
                 tau: plant.due_torque(&tau),
             },
+            reference,
             controller.telemetry(),
         );
         if let Err(e) = plant.step(&tau) {
@@ -224,6 +275,8 @@ pub fn run_offline(
     OfflineRun {
         trace,
         cycles,
+        slewed,
+        end: run_end.began().map(|b| (b, run_end.at_rest())),
         error,
     }
 }

@@ -7,6 +7,7 @@ use std::path::PathBuf;
 use nalgebra::DVector;
 use nerve_config::CellConfig;
 use nerve_control::Controller;
+use nerve_motion::{Motion, SpaceMap};
 use nerve_report::Trace;
 use nerve_sim::{SimPlant, Tick, TickRecorder};
 
@@ -20,10 +21,13 @@ fn config(name: &str) -> CellConfig {
     CellConfig::load(&path).unwrap_or_else(|e| panic!("{e}"))
 }
 
-/// Counts allocations over `ticks` closed-loop ticks of a cell, everything built beforehand.
+/// Counts allocations over `ticks` closed-loop ticks of a cell, everything built beforehand:
+/// the generator's reference and the controller's step count as the controller's.
 fn allocations_per_run(cell: &CellConfig, ticks: u64) -> (u64, u64, u64) {
     let mut plant = SimPlant::from_config(cell);
     let mut controller = Controller::from_config(cell);
+    let mut motion = Motion::new(cell);
+    let mut space = SpaceMap::new(cell);
     let mut recorder = TickRecorder::new(cell);
     let mut trace = Trace::with_capacity(cell.joints(), cell.space_dim(), ticks as usize);
     let mut tau = DVector::zeros(cell.joints());
@@ -32,7 +36,12 @@ fn allocations_per_run(cell: &CellConfig, ticks: u64) -> (u64, u64, u64) {
         let t = k as f64 / cell.timing.rate_hz;
         let before = allocations();
         let (q, dq) = plant.state();
-        controller.step(t, q, dq, &mut tau);
+        if k == 0 {
+            let (p, v) = space.map(q.as_slice(), dq.as_slice());
+            motion.start(0, &p, &v);
+        }
+        let reference = motion.reference(k);
+        controller.step(reference, q, dq, &mut tau);
         let after_controller = allocations();
         recorder.record(
             &mut trace,
@@ -43,6 +52,7 @@ fn allocations_per_run(cell: &CellConfig, ticks: u64) -> (u64, u64, u64) {
                 dq,
                 tau: &tau,
             },
+            reference,
             controller.telemetry(),
         );
         let after_recorder = allocations();

@@ -19,16 +19,17 @@ fn run(name: &str) -> (CellConfig, Trace) {
     let cell = config(name);
     let run = run_offline(&cell, 0, |_, _| {});
     assert!(run.error.is_none(), "{name}: {:?}", run.error);
-    assert_eq!(Some(run.trace.rows() as u64), cell.timing.cycles());
+    assert_eq!(Some(run.trace.tracked_rows() as u64), cell.timing.cycles());
     (cell, run.trace)
 }
 
-/// Largest error over t >= duration / 2.
+/// Largest error over t >= duration / 2 (up to the duration: the run's end is not tracked).
 fn max_error_second_half(cell: &CellConfig, trace: &Trace) -> f64 {
     let half = cell.timing.second_half_s();
     trace
         .series(Field::T, 0)
         .zip(trace.series(Field::ENorm, 0))
+        .take(trace.tracked_rows())
         .filter(|(t, _)| *t >= half)
         .map(|(_, e)| e)
         .fold(0.0, f64::max)
@@ -176,10 +177,11 @@ fn offline_runs_are_deterministic() {
 #[test]
 fn an_unstable_loop_ends_with_an_error_and_keeps_its_trace() {
     let mut cell = config("paper-two-link-pd.toml");
-    // A derivative gain far beyond the discrete-time limit at 1 kHz, and no torque limit to
-    // keep the arm within reach.
+    // A derivative gain far beyond the discrete-time limit at 1 kHz, and no torque limit or
+    // slew to keep the arm within reach.
     cell.controller.kd = Some(nerve_config::PerAxis::All(1e6));
     cell.robot.torque_limit = None;
+    cell.robot.torque_rate_limit = None;
     let run = run_offline(&cell, 0, |_, _| {});
     assert!(run.error.is_some());
     assert!(run.trace.rows() > 0 && (run.trace.rows() as u64) < cell.timing.cycles().unwrap());

@@ -1,6 +1,10 @@
 //! The supervisor's bounds: tracking error, joint position, velocity and applied torque,
-//! checked after a grace period and only when violated on `debounce` consecutive cycles; the
-//! first confirmed violation is latched for the rest of the run.
+//! checked after a grace period and only when violated on `debounce` consecutive cycles, and
+//! the controller's torque at `robot.torque_limit` for `max_saturated_s` in a row (a loop
+//! that only bangs between its limits has failed, whatever its error; the commanded torque,
+//! not the applied one, because the plant's slew limit moves the applied torque through the
+//! values between the limits of a loop that bangs); the first confirmed violation is latched
+//! for the rest of the run.
 
 use nerve_config::CellConfig;
 
@@ -11,7 +15,12 @@ pub enum BoundKind {
     JointPosition,
     JointVelocity,
     Torque,
+    TorqueSaturated,
 }
+
+/// A joint's torque counts as at its limit within this fraction of it (a drive's per-mille
+/// torque steps land just below the limit: 999 of 1000).
+pub const SATURATED_FRACTION: f64 = 0.995;
 
 /// A confirmed violation.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -51,6 +60,12 @@ impl Violation {
                 self.value,
                 self.bound
             ),
+            BoundKind::TorqueSaturated => format!(
+                "the controller's torque was at the limit ({:.2} N m, joint {} at the last of them) for {} answers in a row (supervisor.max_saturated_s)",
+                self.bound,
+                self.index + 1,
+                self.value
+            ),
         }
     }
 }
@@ -60,10 +75,12 @@ pub struct BoundChecker {
     position: Option<Vec<f64>>,
     velocity: Option<Vec<f64>>,
     torque: Option<Vec<f64>>,
+    /// `robot.torque_limit` per joint and the ticks in a row at it that stop the cell.
+    saturation: Option<(Vec<f64>, u32)>,
     grace_s: f64,
     debounce: u32,
     /// Consecutive violating cycles per bound kind.
-    streak: [u32; 4],
+    streak: [u32; 5],
     latched: Option<Violation>,
 }
 
@@ -76,9 +93,13 @@ impl BoundChecker {
             position: s.max_joint_position.as_ref().map(|v| v.resolve(n)),
             velocity: s.max_joint_velocity.as_ref().map(|v| v.resolve(n)),
             torque: s.max_torque.as_ref().map(|v| v.resolve(n)),
+            saturation: cell.robot.torque_limit.as_ref().map(|l| {
+                let ticks = (s.max_saturated_s * cell.timing.rate_hz).ceil().max(1.0);
+                (l.resolve(n), ticks.min(u32::MAX as f64) as u32)
+            }),
             grace_s: s.grace_s,
             debounce: s.debounce_cycles,
-            streak: [0; 4],
+            streak: [0; 5],
             latched: None,
         }
     }
@@ -143,6 +164,38 @@ impl BoundChecker {
         }
         self.latched.as_ref()
     }
+
+    /// Checks the controller's torque answering tick `seq`: saturated when some joint is at
+    /// its limit (within [`SATURATED_FRACTION`]), for `max_saturated_s` of answers in a row.
+    /// Returns the latched violation, if any. Allocation-free.
+    pub fn commanded(&mut self, seq: u64, t_s: f64, tau: &[f64]) -> Option<&Violation> {
+        if self.latched.is_some() || t_s < self.grace_s {
+            return self.latched.as_ref();
+        }
+        let (limits, ticks) = self.saturation.as_ref()?;
+        match tau
+            .iter()
+            .zip(limits)
+            // A NaN counts as saturated (the plant stops on it anyway).
+            .position(|(v, l)| v.is_nan() || v.abs() >= SATURATED_FRACTION * l)
+        {
+            Some(index) => {
+                self.streak[4] += 1;
+                if self.streak[4] >= *ticks {
+                    self.latched = Some(Violation {
+                        kind: BoundKind::TorqueSaturated,
+                        index,
+                        value: self.streak[4] as f64,
+                        bound: limits[index],
+                        seq,
+                        t_s,
+                    });
+                }
+            }
+            None => self.streak[4] = 0,
+        }
+        self.latched.as_ref()
+    }
 }
 
 #[cfg(test)]
@@ -150,8 +203,22 @@ mod tests {
     use super::*;
 
     fn checker(extra: &str) -> BoundChecker {
-        // Into the paper cell's own [supervisor] table.
-        let text = include_str!("../../../configs/paper-two-link.toml").replacen(
+        // Into the paper cell's own [supervisor] table, without its own bounds: each test
+        // sets the one it checks.
+        let paper: String = include_str!("../../../configs/paper-two-link.toml")
+            .lines()
+            .filter(|l| {
+                ![
+                    "max_tracking_error",
+                    "max_joint_position",
+                    "max_joint_velocity",
+                ]
+                .iter()
+                .any(|k| l.starts_with(k))
+            })
+            .map(|l| format!("{l}\n"))
+            .collect();
+        let text = paper.replacen(
             "\n[supervisor]\n",
             &format!("\n[supervisor]\ngrace_s = 1.0\ndebounce_cycles = 3\n{extra}\n"),
             1,

@@ -2,8 +2,11 @@
 //! sample it receives and publishes the verdicts it returns; everything the supervisor
 //! decides and counts is here, testable with scripted samples.
 //!
-//! Per state k it evaluates the tracking error from the true kinematics and its own copy of
-//! the reference (never the controller's), checks the bounds, and answers with a verdict
+//! Per state k it evaluates the tracking error from the true kinematics against its own
+//! reference (never the controller's): it runs the cell's motion generator itself, started
+//! from the first state it sees, and replays the commands the controller reports starting
+//! ([`MotionRecord`]s), so it follows the reference the cell is actually meant to follow and
+//! catches a controller that computes another. It checks the bounds and answers with a verdict
 //! (its heartbeat; a latched stop rides on every later one). The torque that acted over
 //! [t_k, t_k+1] arrives in state k+1, so tick k enters the metrics then: the metrics are of
 //! what really happened, equal to the offline runner's in lockstep. It counts what each
@@ -15,8 +18,12 @@
 use nalgebra::DVector;
 use nerve_config::{CellConfig, LoopMode};
 use nerve_control::ErrorEvaluator;
-use nerve_ipc::{MAX_JOINTS, StateSample, TelemetrySample, TorqueSample, VerdictSample, flags};
+use nerve_ipc::{
+    MAX_JOINTS, MotionRecord, ReferenceSample, StateSample, TelemetrySample, TorqueSample,
+    VerdictSample, flags,
+};
 use nerve_model::Robot;
+use nerve_motion::{Motion, MotionStatus, SpaceMap};
 use nerve_plant::StopReason;
 use nerve_report::metrics::MetricsAccumulator;
 use nerve_report::{SafeStop, SampleCounts, StreamCounts};
@@ -46,6 +53,7 @@ impl BoundKind {
             BoundKind::JointPosition => StopReason::JointPosition,
             BoundKind::JointVelocity => StopReason::JointVelocity,
             BoundKind::Torque => StopReason::Torque,
+            BoundKind::TorqueSaturated => StopReason::TorqueSaturated,
         }
     }
 }
@@ -129,13 +137,26 @@ pub struct Snapshot {
     stop: Option<SeenStop>,
     worst_error: f64,
     last_error: f64,
+    /// The run's end: the first ending state, and the last state if the arm came to rest.
+    end_began: Option<u64>,
+    end_at_rest: Option<u64>,
 }
+
+/// Records that arrive before the first state (a command at tick 0) wait this many at most.
+const EARLY_RECORDS: usize = 16;
 
 pub struct Supervision {
     joints: usize,
     dim: usize,
     realtime: bool,
     robot: Robot,
+    /// The supervisor's own reference generator and its start.
+    motion: Motion,
+    space: SpaceMap,
+    early: [Option<MotionRecord>; EARLY_RECORDS],
+    records: StreamCounter,
+    /// Ticks of the run's duration: the metrics' window (`None`: until stopped).
+    cycles: Option<u64>,
     evaluator: ErrorEvaluator,
     checker: BoundChecker,
     hists: TimingHistograms,
@@ -155,6 +176,11 @@ impl Supervision {
             dim: cell.space_dim(),
             realtime: cell.timing.mode == LoopMode::Realtime,
             robot: cell.plant_robot(),
+            motion: Motion::new(cell),
+            space: SpaceMap::new(cell),
+            early: [None; EARLY_RECORDS],
+            records: StreamCounter::default(),
+            cycles: cell.timing.cycles(),
             evaluator: ErrorEvaluator::new(cell),
             checker: BoundChecker::from_config(cell),
             hists: TimingHistograms::new(&HISTOGRAMS),
@@ -176,6 +202,8 @@ impl Supervision {
                 stop: None,
                 worst_error: 0.0,
                 last_error: 0.0,
+                end_began: None,
+                end_at_rest: None,
             },
         }
     }
@@ -187,7 +215,65 @@ impl Supervision {
         }
         self.snap.torques.arrived(t.index);
         self.hists.record(COMPUTE, t.compute_ns);
+        // The latched violation rides on the next verdict.
+        self.checker
+            .commanded(t.seq, t.seq as f64 / self.snap.rate, &t.tau[..self.joints]);
         true
+    }
+
+    /// A command the controller started: the supervisor's generator starts it at the same
+    /// tick. False for a record that is not this cell's (another dimension).
+    pub fn on_motion(&mut self, r: &MotionRecord) -> bool {
+        if r.dim as usize != self.dim {
+            self.records.rejected += 1;
+            return false;
+        }
+        self.records.arrived(r.index);
+        if !self.motion.started() {
+            if let Some(slot) = self.early.iter_mut().find(|s| s.is_none()) {
+                *slot = Some(*r);
+            }
+            return true;
+        }
+        self.replay(r);
+        true
+    }
+
+    fn replay(&mut self, r: &MotionRecord) {
+        // A command the generator refuses here was started by the controller from another
+        // reference: the tracking bound catches a controller that follows it.
+        if let Some(command) = r.command() {
+            let _ = self.motion.apply(r.seq, r.id, &command);
+        }
+    }
+
+    /// The reference the newest state was checked against, and the error found, for the
+    /// recording.
+    pub fn reference_sample(&self) -> ReferenceSample {
+        let r = self.motion.current();
+        let mut s = ReferenceSample {
+            seq: self.snap.last_state.map_or(0, |s| s.seq),
+            dim: self.dim as u32,
+            phase: self.motion.phase().code(),
+            error: self.snap.last_error,
+            ..Default::default()
+        };
+        for i in 0..self.dim {
+            s.p[i] = r.p[i];
+            s.v[i] = r.v[i];
+            s.a[i] = r.a[i];
+        }
+        s
+    }
+
+    /// Where the supervisor's generator stands.
+    pub fn motion_status(&self) -> MotionStatus {
+        self.motion.status()
+    }
+
+    /// The records the controller sent, as received.
+    pub fn records(&self) -> nerve_report::StreamCounts {
+        self.records.counts()
     }
 
     pub fn on_telemetry(&mut self, t: &TelemetrySample) -> bool {
@@ -240,16 +326,38 @@ impl Supervision {
                 own,
             });
         }
+        if s.flags & flags::ENDING != 0 && self.snap.end_began.is_none() {
+            self.snap.end_began = Some(s.seq);
+        }
         if s.flags & flags::END != 0 {
+            if self.snap.stop.is_none() && self.snap.end_began.is_some() {
+                self.snap.end_at_rest = Some(s.seq);
+            }
             return StateOutcome::Ended;
         }
         let t = s.seq as f64 / self.snap.rate;
         self.q.as_mut_slice().copy_from_slice(&s.q[..n]);
         self.dq.as_mut_slice().copy_from_slice(&s.dq[..n]);
-        let e = self.evaluator.evaluate(t, &self.robot, &self.q, &self.dq);
+        if !self.motion.started() {
+            let (p, v) = self.space.map(&s.q[..n], &s.dq[..n]);
+            self.motion.start(s.seq, &p, &v);
+            for i in 0..EARLY_RECORDS {
+                if let Some(r) = self.early[i].take() {
+                    self.replay(&r);
+                }
+            }
+        }
+        let reference = self.motion.reference(s.seq);
+        let e = self
+            .evaluator
+            .evaluate(reference, &self.robot, &self.q, &self.dq);
         self.snap.last_error = e;
         self.snap.worst_error = self.snap.worst_error.max(e);
-        self.pending = Some((t, e));
+        // The metrics cover the run's duration; its end (the arm brought to rest) is checked
+        // and recorded, not measured.
+        if self.cycles.is_none_or(|c| s.seq < c) {
+            self.pending = Some((t, e));
+        }
         let mut verdict = VerdictSample {
             seq: s.seq,
             ..Default::default()
@@ -336,6 +444,14 @@ impl Snapshot {
             worst_error: self.worst_error,
             stopped: self.stop.is_some(),
         }
+    }
+
+    /// The run's end: when it began and when the arm was at rest (s).
+    pub fn end(&self) -> Option<nerve_report::RunEndSummary> {
+        self.end_began.map(|b| nerve_report::RunEndSummary {
+            began_s: b as f64 / self.rate,
+            at_rest_s: self.end_at_rest.map(|k| k as f64 / self.rate),
+        })
     }
 
     pub fn metrics(&self) -> &MetricsAccumulator {

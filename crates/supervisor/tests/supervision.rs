@@ -18,7 +18,21 @@ fn supervision(keys: &str) -> Supervision {
         PAPER.contains("\n[supervisor]\n"),
         "the paper cell has a [supervisor] table"
     );
-    let text = PAPER.replacen("\n[supervisor]\n", &format!("\n[supervisor]\n{keys}"), 1);
+    // Without the cell's own bounds: each test states those it needs.
+    let paper: String = PAPER
+        .lines()
+        .filter(|l| {
+            ![
+                "max_tracking_error",
+                "max_joint_position",
+                "max_joint_velocity",
+            ]
+            .iter()
+            .any(|k| l.starts_with(k))
+        })
+        .map(|l| format!("{l}\n"))
+        .collect();
+    let text = paper.replacen("\n[supervisor]\n", &format!("\n[supervisor]\n{keys}"), 1);
     Supervision::new(&CellConfig::parse(&text, "test").unwrap())
 }
 

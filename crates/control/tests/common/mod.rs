@@ -7,7 +7,30 @@ use std::path::PathBuf;
 
 use nalgebra::{DMatrix, DVector};
 use nerve_config::CellConfig;
+use nerve_control::{Reference, Trajectory};
 use nerve_model::{Manipulator, Robot, cholesky_solve_in_place};
+
+/// A cell's trajectory as the references a controller tracks, sampled into one buffer (no
+/// allocation per tick).
+pub struct Refs {
+    trajectory: Trajectory,
+    reference: Reference,
+}
+
+impl Refs {
+    pub fn new(cell: &CellConfig) -> Self {
+        Self {
+            trajectory: Trajectory::from_config(cell).expect("a cell with a trajectory"),
+            reference: Reference::new(cell.space_dim()),
+        }
+    }
+
+    /// The reference at `t`.
+    pub fn at(&mut self, t: f64) -> &Reference {
+        self.reference.sample(&self.trajectory, t);
+        &self.reference
+    }
+}
 
 /// A cell from configs/, with `edit` applied to the parsed config.
 pub fn cell(name: &str, edit: impl FnOnce(&mut CellConfig)) -> CellConfig {
