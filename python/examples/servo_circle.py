@@ -1,12 +1,13 @@
 """Streams a circle to a running nerve cell with servo targets, at 250 Hz by default.
 
     python3 python/examples/servo_circle.py paper-two-link [--rate 250] [--seconds 4]
-        [--radius 0.05] [--socket /run/nerve/paper-two-link.sock]
+        [--radius 0.05] [--ramp 0.5] [--socket /run/nerve/paper-two-link.sock]
 
 Claims control, starts the circle where the arm's tip stands (its centre one radius to the
-side), sends one target a period with its velocity, then holds and releases control. Needs a
-task-space cell (the paper cell's). Prints what the cell reported: how far the arm was from
-each target, and the targets it refused as stale.
+side), comes up to speed smoothly, sends one target a period with the circle's velocity and
+acceleration there, then holds and releases control. Needs a task-space cell (the paper
+cell's). Prints what the cell reported: how far its reference and the arm's tip were from
+the path (at the time each status is for), and the targets it refused as stale.
 """
 import argparse
 import math
@@ -16,6 +17,23 @@ import time
 from nerve_client import Client
 
 
+def circle(centre, r, w, ramp, t):
+    """The point at t on a circle run up to w rad/s over `ramp` s, its velocity and its
+    acceleration: the angle's rate follows a smoothstep, so the stream starts at rest."""
+    if t < ramp:
+        u = t / ramp
+        th = w * ramp * (u ** 3 - u ** 4 / 2)
+        dth = w * (3 * u * u - 2 * u ** 3)
+        ddth = w * (6 * u - 6 * u * u) / ramp
+    else:
+        th, dth, ddth = w * (ramp / 2 + t - ramp), w, 0.0
+    c, s = math.cos(th), math.sin(th)
+    target = [centre[0] + r * c, centre[1] + r * s]
+    velocity = [-r * dth * s, r * dth * c]
+    acceleration = [-r * ddth * s - r * dth * dth * c, r * ddth * c - r * dth * dth * s]
+    return target, velocity, acceleration
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("namespace")
@@ -23,6 +41,8 @@ def main():
     ap.add_argument("--seconds", type=float, default=4.0)
     ap.add_argument("--radius", type=float, default=0.05)
     ap.add_argument("--frequency", type=float, default=0.5, help="turns per second")
+    ap.add_argument("--ramp", type=float, default=0.5,
+                    help="seconds to come up to speed (smoothly: no step in velocity)")
     ap.add_argument("--socket")
     a = ap.parse_args()
     cell = (Client.connect_socket(a.socket, name="servo_circle") if a.socket
@@ -34,26 +54,30 @@ def main():
         w = 2 * math.pi * a.frequency
         period = 1.0 / a.rate
         t0 = time.monotonic()
-        sent, worst = 0, 0.0
+        sent, worst, worst_ref = 0, 0.0, 0.0
         while True:
             t = time.monotonic() - t0
             if t > a.seconds:
                 break
-            target = [centre[0] + a.radius * math.cos(w * t), centre[1] + a.radius * math.sin(w * t)]
-            velocity = [-a.radius * w * math.sin(w * t), a.radius * w * math.cos(w * t)]
-            cell.servo(task=target, velocity=velocity)
+            target, velocity, acceleration = circle(centre, a.radius, w, a.ramp, t)
+            cell.servo(task=target, velocity=velocity, acceleration=acceleration)
             sent += 1
             s = cell.status()
-            if s is not None:
-                worst = max(worst, math.dist(s.position, target))
+            if s is not None and s.phase == "servo":
+                # The path at the status's tick (its measurement's time, the time its
+                # reference is for), beside the reference and the arm's tip.
+                on_path, _, _ = circle(centre, a.radius, w, a.ramp, s.raw.t_ns * 1e-9 - t0)
+                worst_ref = max(worst_ref, math.dist(s.reference, on_path))
+                worst = max(worst, math.dist(s.position, on_path))
             # The next period's start, not a fixed sleep: the stream keeps its rate.
             time.sleep(max(0.0, t0 + sent * period - time.monotonic()))
         refused = cell.refusals()
         cell.hold().wait(timeout=5.0)
         s = cell.state()
         cell.release()
-    print(f"servo_circle: {sent} targets at {sent / a.seconds:.0f} Hz, the tip at most "
-          f"{worst * 1000:.1f} mm from the newest target, {s.raw.stale} stale, "
+    print(f"servo_circle: {sent} targets at {sent / a.seconds:.0f} Hz, the reference at most "
+          f"{worst_ref * 1000:.3f} mm and the tip {worst * 1000:.1f} mm off the path, "
+          f"{s.raw.stale} stale, "
           f"{len(refused)} refused; holding at {[round(x, 4) for x in s.position]}")
     return 0
 

@@ -307,8 +307,8 @@ class Client:
             self._latest = newest
         self._replies.extend(r for r in replies if r.client == self.id)
 
-    def _send(self, kind, space=0, points=(), velocity=None, velocity_scaling=1.0,
-              acceleration_scaling=1.0, at_seq=wire.ASAP):
+    def _send(self, kind, space=0, points=(), velocity=None, acceleration=None,
+              velocity_scaling=1.0, acceleration_scaling=1.0, at_seq=wire.ASAP):
         c = CommandSample()
         c.client, c.seq, c.id = self.id, self._seq, self._next_id
         self._next_id += 1
@@ -317,15 +317,26 @@ class Client:
         c.velocity_scaling, c.acceleration_scaling = velocity_scaling, acceleration_scaling
         ctypes.memmove(c.name, self._name, len(self._name))
         points = [list(p) for p in points]
+        count = len(points[0]) if points else 0
+        if len(points) > wire.MAX_WAYPOINTS or count > wire.MAX_JOINTS:
+            raise ValueError(f"{len(points)} points of {count} values: at most "
+                             f"{wire.MAX_WAYPOINTS} points of {wire.MAX_JOINTS}")
+        if any(len(p) != count for p in points):
+            raise ValueError("every point needs the same number of values")
+        for name, values in (("velocity", velocity), ("acceleration", acceleration)):
+            if values is not None and len(values) != count:
+                raise ValueError(f"the {name} has {len(values)} values, the target {count}")
         c.points = len(points)
         c.count = len(points[0]) if points else 0
         for i, p in enumerate(points):
             for j, v in enumerate(p):
                 c.values[i * c.count + j] = v
-        if velocity is not None:
-            c.has_velocity = 1
-            for j, v in enumerate(velocity):
-                c.velocity[j] = v
+        for values, into, bit in ((velocity, c.velocity, wire.HAS_VELOCITY),
+                                  (acceleration, c.acceleration, wire.HAS_ACCELERATION)):
+            if values is not None:
+                c.derivatives |= bit
+                for j, v in enumerate(values):
+                    into[j] = v
         self._link.send(c)
         self._seq += 1
         self._last_sent = time.monotonic()
@@ -396,10 +407,14 @@ class Client:
                             velocity_scaling=velocity_scaling,
                             acceleration_scaling=acceleration_scaling)
 
-    def servo(self, joints=None, task=None, velocity=None):
-        """Towards the newest of a stream of targets; does not wait."""
+    def servo(self, joints=None, task=None, velocity=None, acceleration=None):
+        """The newest of a stream of targets on a path, with the path's velocity and
+        acceleration there where given (in the cell's space): the cell carries each on along
+        them to the tick it takes it and meets the path a lookahead on, so with both the
+        reference follows the path itself. Does not wait."""
         space, target = (wire.JOINT_SPACE, joints) if joints is not None else (wire.TASK_SPACE, task)
-        self._send(wire.SERVO, space=space, points=[target], velocity=velocity)
+        self._send(wire.SERVO, space=space, points=[target], velocity=velocity,
+                   acceleration=acceleration)
         self._pump()
         self._replies = [r for r in self._replies if r.result == wire.REFUSED][-64:]
 

@@ -16,6 +16,8 @@ QUEUED, STARTED, GRANTED, RELEASED, REFUSED = range(1, 6)
 SAFE_STOP, ENDING, DONE = 1, 2, 4
 # CommandSample.space
 JOINT_SPACE, TASK_SPACE = 0, 1
+# CommandSample.derivatives
+HAS_VELOCITY, HAS_ACCELERATION = 1, 2
 # StatusSample.at_seq: start as soon as the loop takes it
 ASAP = 2**64 - 1
 
@@ -25,7 +27,7 @@ REASONS = {
     5: "outside_joint_limits", 6: "unreachable", 7: "bad_scaling", 8: "unsupported",
     9: "too_many_points", 10: "no_points", 11: "velocity_outside_limits", 12: "cannot_plan",
     13: "stale", 14: "busy", 15: "stopped", 16: "late", 17: "unknown_kind",
-    18: "no_trajectory", 19: "too_many_clients",
+    18: "no_trajectory", 19: "too_many_clients", 20: "acceleration_outside_limits",
 }
 
 u64, u32, f64 = ctypes.c_uint64, ctypes.c_uint32, ctypes.c_double
@@ -46,11 +48,12 @@ class CommandSample(ctypes.Structure):
         ("points", u32),
         ("velocity_scaling", f64),
         ("acceleration_scaling", f64),
-        ("has_velocity", u32),
+        ("derivatives", u32),
         ("pid", u32),
         ("name", name),
         ("values", f64 * (MAX_WAYPOINTS * MAX_JOINTS)),
         ("velocity", joints),
+        ("acceleration", joints),
     ]
 
     @staticmethod

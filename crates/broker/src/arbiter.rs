@@ -10,7 +10,8 @@
 //! queued. Read-only clients (status only) send nothing and are always welcome.
 
 use nerve_ipc::{
-    CommandSample, MAX_JOINTS, MAX_WAYPOINTS, NAME_BYTES, ReplySample, StatusSample, reply, source,
+    CommandSample, MAX_JOINTS, MAX_WAYPOINTS, NAME_BYTES, ReplySample, StatusSample, derivatives,
+    reply, source,
 };
 use nerve_motion::{
     Command, CommandKind, Reason, Refusal, Request, RequestSpace, Scaling, Validator,
@@ -306,7 +307,7 @@ impl Arbiter {
     }
 
     /// The request as a motion, or why not.
-    fn motion(&mut self, c: &CommandSample, kind: CommandKind) -> Result<Command, Refusal> {
+    fn motion<'c>(&mut self, c: &'c CommandSample, kind: CommandKind) -> Result<Command, Refusal> {
         let space = match c.space {
             0 => RequestSpace::Joint,
             1 => RequestSpace::Task,
@@ -326,7 +327,11 @@ impl Arbiter {
                 Refusal::at(Reason::WrongDimension, 0, count as f64, MAX_JOINTS as f64)
             });
         }
-        let velocity = (c.has_velocity != 0).then(|| &c.velocity[..count.min(MAX_JOINTS)]);
+        let given = |bit: u32, values: &'c [f64; MAX_JOINTS]| {
+            (c.derivatives & bit != 0).then(|| &values[..count.min(MAX_JOINTS)])
+        };
+        let velocity = given(derivatives::VELOCITY, &c.velocity);
+        let acceleration = given(derivatives::ACCELERATION, &c.acceleration);
         let values = match kind {
             CommandKind::Hold | CommandKind::Trajectory => &c.values[..0],
             CommandKind::Waypoints if c.points == 0 => &c.values[..0],
@@ -338,6 +343,7 @@ impl Arbiter {
             count,
             values,
             velocity,
+            acceleration,
             scaling: Scaling {
                 velocity: c.velocity_scaling,
                 acceleration: c.acceleration_scaling,

@@ -37,7 +37,7 @@ use nerve_config::CellConfig;
 use nerve_ipc::clients::{ClientOpenError, ClientPorts};
 use nerve_ipc::{
     CellIdentity, CommandSample, MAX_JOINTS, MAX_WAYPOINTS, NAME_BYTES, ReplySample, StatusSample,
-    now_ns, reply, status_flags,
+    derivatives, now_ns, reply, status_flags,
 };
 use nerve_motion::{CommandKind, Phase, Reason, Refusal};
 
@@ -530,17 +530,42 @@ impl Client {
         self.motion(c)
     }
 
-    /// Towards the newest of a stream of targets (send them at any rate up to the loop's),
-    /// arriving with `velocity` if given (in the cell's own space). Does not wait: refusals
-    /// (a stale target, one outside the limits) show in [`Client::status`]'s counts and the
-    /// replies.
-    pub fn servo(&mut self, target: Target<'_>, velocity: Option<&[f64]>) -> Result<(), Error> {
+    /// The newest of a stream of targets on a path (send them at any rate up to the loop's),
+    /// with the path's `velocity` and `acceleration` there where given (in the cell's own
+    /// space; as many values as the target). The cell carries each target on along them to
+    /// the tick it takes it and meets the path `commands.servo_lookahead_ms` on: give both
+    /// and the reference follows the path itself, between targets too. Does not wait:
+    /// refusals (a stale target, one outside the limits) show in [`Client::refusals`] and
+    /// the status's counts.
+    pub fn servo(
+        &mut self,
+        target: Target<'_>,
+        velocity: Option<&[f64]>,
+        acceleration: Option<&[f64]>,
+    ) -> Result<(), Error> {
         let mut c = command(CommandKind::Servo, MoveOptions::default());
         put(&mut c, target.space(), &[target.values()])?;
-        if let Some(v) = velocity {
-            let n = v.len().min(MAX_JOINTS);
-            c.velocity[..n].copy_from_slice(&v[..n]);
-            c.has_velocity = 1;
+        let n = target.values().len();
+        for (name, values, into, bit) in [
+            ("velocity", velocity, &mut c.velocity, derivatives::VELOCITY),
+            (
+                "acceleration",
+                acceleration,
+                &mut c.acceleration,
+                derivatives::ACCELERATION,
+            ),
+        ] {
+            if let Some(v) = values {
+                if v.len() != n {
+                    return Err(Error::Refused {
+                        reason: Reason::WrongDimension,
+                        message: format!("the {name} has {} values, the target {n}", v.len()),
+                        holder: None,
+                    });
+                }
+                into[..n].copy_from_slice(v);
+                c.derivatives |= bit;
+            }
         }
         self.send(c)?;
         // Replies to servo targets pile up; keep only the refusals' latest.

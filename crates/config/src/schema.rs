@@ -743,9 +743,15 @@ pub struct CommandsConfig {
     /// Clients that may be connected at once (iceoryx2 and socket clients each).
     #[serde(default = "default_max_clients")]
     pub max_clients: u32,
-    /// A servo target older than this when it reaches the loop is dropped (counted).
+    /// A servo target older than this when it reaches the loop is dropped (counted); a
+    /// stream that stops goes on as its last target did for this long, then stops.
     #[serde(default = "default_servo_max_age")]
     pub servo_max_age_ms: f64,
+    /// The reference meets each servo target's path this far ahead of the target: longer
+    /// is smoother (a disagreement between targets is corrected over it), shorter follows
+    /// a path that turns suddenly sooner.
+    #[serde(default = "default_servo_lookahead")]
+    pub servo_lookahead_ms: f64,
     /// Commands played at their time (`nerve run` and `nerve sim`).
     #[serde(default)]
     pub script: Vec<ScriptCommand>,
@@ -759,6 +765,7 @@ impl Default for CommandsConfig {
             socket_dir: default_socket_dir(),
             max_clients: default_max_clients(),
             servo_max_age_ms: default_servo_max_age(),
+            servo_lookahead_ms: default_servo_lookahead(),
             script: Vec::new(),
         }
     }
@@ -774,6 +781,9 @@ fn default_max_clients() -> u32 {
     8
 }
 fn default_servo_max_age() -> f64 {
+    50.0
+}
+fn default_servo_lookahead() -> f64 {
     50.0
 }
 

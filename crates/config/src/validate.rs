@@ -868,6 +868,13 @@ fn commands(c: &mut Checker, cell: &CellConfig) {
         f64::MIN_POSITIVE,
         MAX_WAIT_MS,
     );
+    // At least two ticks: a servo segment is a polynomial sampled at its ticks.
+    c.in_range(
+        "commands.servo_lookahead_ms",
+        k.servo_lookahead_ms,
+        2e3 / cell.timing.rate_hz.max(1.0),
+        1000.0,
+    );
     c.count("commands.max_clients", k.max_clients, 1, 64);
     if let Some(g) = &k.group
         && (g.is_empty()

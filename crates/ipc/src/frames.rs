@@ -94,7 +94,7 @@ mod tests {
         // Each size is the sum of its fields' (what `Plain` promises).
         assert_eq!(
             std::mem::size_of::<CommandSample>(),
-            5 * 8 + 4 * 4 + 2 * 8 + 2 * 4 + 32 + 16 * 8 * 8 + 8 * 8
+            5 * 8 + 4 * 4 + 2 * 8 + 2 * 4 + 32 + 16 * 8 * 8 + 2 * 8 * 8
         );
         assert_eq!(
             std::mem::size_of::<ReplySample>(),

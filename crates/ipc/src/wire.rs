@@ -334,14 +334,22 @@ pub struct CommandSample {
     /// Fractions (0, 1] of the motion limits (move, waypoints, trajectory).
     pub velocity_scaling: f64,
     pub acceleration_scaling: f64,
-    /// Servo: 1 when `velocity` holds the velocity to arrive with.
-    pub has_velocity: u32,
+    /// Servo: bit 0 set when `velocity` holds the velocity to arrive with, bit 1 when
+    /// `acceleration` holds the acceleration (a path's own: a circle's centripetal one).
+    pub derivatives: u32,
     /// The client's process id (claim), for who holds control.
     pub pid: u32,
     /// The client's name (claim), UTF-8, NUL-padded.
     pub name: [u8; NAME_BYTES],
     pub values: [f64; MAX_WAYPOINTS * MAX_JOINTS],
     pub velocity: [f64; MAX_JOINTS],
+    pub acceleration: [f64; MAX_JOINTS],
+}
+
+/// [`CommandSample::derivatives`] bits.
+pub mod derivatives {
+    pub const VELOCITY: u32 = 1;
+    pub const ACCELERATION: u32 = 2;
 }
 
 /// The broker to clients: one per command, when it was refused or queued, and again when
@@ -398,7 +406,8 @@ pub struct StatusSample {
     pub seq: u64,
     /// Status samples published before this one.
     pub index: u64,
-    /// CLOCK_MONOTONIC when the loop made it.
+    /// CLOCK_MONOTONIC of the tick's measurement: the time `q`, `dq` and the reference are
+    /// for (a servo target is carried on along its path to it).
     pub t_ns: u64,
     /// The active command's id (0: the cell's own motion) and its client.
     pub command: u64,
@@ -476,6 +485,7 @@ pub struct MotionRecord {
     pub acceleration_scaling: f64,
     pub points: [f64; MAX_WAYPOINTS * MAX_JOINTS],
     pub velocity: [f64; MAX_JOINTS],
+    pub acceleration: [f64; MAX_JOINTS],
 }
 
 zeroed!(CommandSample, ReplySample, StatusSample, MotionRecord);
@@ -516,10 +526,15 @@ impl MotionRecord {
                 (r.velocity_scaling, r.acceleration_scaling) =
                     (scaling.velocity, scaling.acceleration);
             }
-            Command::Servo { target, velocity } => {
+            Command::Servo {
+                target,
+                velocity,
+                acceleration,
+            } => {
                 put(0, &target);
                 r.count = 1;
                 r.velocity = velocity;
+                r.acceleration = acceleration;
             }
             Command::Trajectory { scaling } => {
                 (r.velocity_scaling, r.acceleration_scaling) =
@@ -563,6 +578,7 @@ impl MotionRecord {
             CommandKind::Servo => Command::Servo {
                 target: point(0),
                 velocity: self.velocity,
+                acceleration: self.acceleration,
             },
             CommandKind::Trajectory => Command::Trajectory { scaling },
             CommandKind::Hold => Command::Hold,
@@ -590,6 +606,7 @@ impl Fields for MotionRecord {
         let (m, c) = (count(self.dim), (self.count as usize).min(MAX_WAYPOINTS));
         v.f64s("points", &mut self.points[..c * MAX_JOINTS]);
         v.f64s("velocity", &mut self.velocity[..m]);
+        v.f64s("acceleration", &mut self.acceleration[..m]);
     }
 }
 

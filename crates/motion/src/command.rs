@@ -31,9 +31,15 @@ pub enum Command {
         count: usize,
         scaling: Scaling,
     },
-    /// Towards the newest target of a stream, arriving with `velocity` (zero unless the
-    /// client gives one); a servo that is not followed by another comes to rest.
-    Servo { target: Point, velocity: Point },
+    /// The newest target of a stream at the tick it starts, with its path's `velocity` and
+    /// `acceleration` (zero unless the client gives them): the reference meets the path
+    /// where they carry it `commands.servo_lookahead_ms` on; after that it goes on as it
+    /// arrived for `commands.servo_max_age_ms`, then comes to rest.
+    Servo {
+        target: Point,
+        velocity: Point,
+        acceleration: Point,
+    },
     /// The cell's own trajectory, approached from where the reference is.
     Trajectory { scaling: Scaling },
     /// Decelerate within the limits and stay.
@@ -109,6 +115,37 @@ impl Command {
             Command::Hold => CommandKind::Hold,
         }
     }
+
+    /// A servo target carried `dt` s along its path (at its acceleration: position,
+    /// velocity; the acceleration stays): where the client's path is `dt` after the target
+    /// was taken. The controller carries each target from when its client sent it to the
+    /// tick it starts at, so targets that arrive early or late by a few milliseconds still
+    /// lie on one path. Any other command is returned as it is.
+    pub fn carried_on(&self, dt: f64) -> Command {
+        match *self {
+            Command::Servo {
+                mut target,
+                mut velocity,
+                acceleration,
+            } => {
+                carry(&mut target, &mut velocity, &acceleration, dt);
+                Command::Servo {
+                    target,
+                    velocity,
+                    acceleration,
+                }
+            }
+            other => other,
+        }
+    }
+}
+
+/// Position `p` and velocity `v` carried `dt` s on at the constant acceleration `a`.
+pub(crate) fn carry(p: &mut Point, v: &mut Point, a: &Point, dt: f64) {
+    for i in 0..MAX_JOINTS {
+        p[i] += (v[i] + 0.5 * a[i] * dt) * dt;
+        v[i] += a[i] * dt;
+    }
 }
 
 /// The space a request's values are in.
@@ -129,8 +166,10 @@ pub struct Request<'a> {
     pub count: usize,
     /// `points` x `count` values, point after point (one point for move and servo).
     pub values: &'a [f64],
-    /// Servo: the velocity to arrive with (`count` values), if the client gives one.
+    /// Servo: the velocity and acceleration to arrive with (`count` values each), if the
+    /// client gives them.
     pub velocity: Option<&'a [f64]>,
+    pub acceleration: Option<&'a [f64]>,
     pub scaling: Scaling,
 }
 
@@ -188,10 +227,12 @@ pub enum Reason {
     NoTrajectory = 18,
     /// The cell serves `bound` clients at once, all taken.
     TooManyClients = 19,
+    /// A servo acceleration of `value` on axis `index` beyond the limit `bound`.
+    AccelerationOutsideLimits = 20,
 }
 
 impl Reason {
-    pub const ALL: [Reason; 19] = [
+    pub const ALL: [Reason; 20] = [
         Reason::NotOwner,
         Reason::HeldByOther,
         Reason::WrongDimension,
@@ -211,6 +252,7 @@ impl Reason {
         Reason::UnknownKind,
         Reason::NoTrajectory,
         Reason::TooManyClients,
+        Reason::AccelerationOutsideLimits,
     ];
 
     pub fn code(self) -> u32 {
@@ -242,6 +284,7 @@ impl Reason {
             Reason::UnknownKind => "unknown_kind",
             Reason::NoTrajectory => "no_trajectory",
             Reason::TooManyClients => "too_many_clients",
+            Reason::AccelerationOutsideLimits => "acceleration_outside_limits",
         }
     }
 }
@@ -289,7 +332,7 @@ impl Refusal {
             Reason::TooManyPoints => format!("{v} waypoints, at most {b}"),
             Reason::NoPoints => "a waypoint command needs at least one point".into(),
             Reason::VelocityOutsideLimits => format!(
-                "a servo velocity of {v} on axis {i} is beyond the limit {b} (motion.max_velocity)"
+                "a servo velocity of {v} on axis {i} is beyond {b} (motion.max_velocity, less what its acceleration adds while it coasts to the next target)"
             ),
             Reason::CannotPlan => {
                 "the motion generator found no motion within the limits from here".into()
@@ -303,6 +346,9 @@ impl Refusal {
             Reason::UnknownKind => format!("unknown command kind {v}"),
             Reason::NoTrajectory => "this cell has no trajectory (kind = \"hold\")".into(),
             Reason::TooManyClients => format!("the cell serves {b} clients at once, all taken"),
+            Reason::AccelerationOutsideLimits => format!(
+                "a servo acceleration of {v} on axis {i} is beyond the limit {b} (motion.max_acceleration)"
+            ),
         }
     }
 }

@@ -12,7 +12,10 @@
 //!   experiment (the trajectory from t = 0 wherever the arm is).
 //! - **Commands.** A move, waypoints, a servo stream, the trajectory again, a hold: each
 //!   starts from the reference where it is, so position, velocity and acceleration stay
-//!   continuous whatever a client sends and whenever.
+//!   continuous whatever a client sends and whenever. A servo stream's targets, carried on
+//!   along their path to the tick they start at, are met a lookahead on by a quintic
+//!   (linear in its ends, so targets that disagree slightly make a slight correction;
+//!   Ruckig's bang-bang profiles turn that into a limit cycle), checked against the limits.
 //! - **Determinism.** The reference at tick k is a function of k and of the commands and
 //!   their ticks alone (segments are calculated once and sampled in closed form), so the
 //!   supervisor, replaying the controller's commands, computes the same reference bit for
@@ -31,6 +34,7 @@ mod command;
 mod limits;
 mod motion;
 mod planner;
+mod quintic;
 mod script;
 mod space;
 mod validator;

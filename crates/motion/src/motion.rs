@@ -16,9 +16,10 @@ use nerve_config::{CellConfig, StartKind};
 use nerve_control::{Reference, Trajectory};
 use nerve_model::MAX_JOINTS;
 
-use crate::command::{Command, CommandKind, MAX_WAYPOINTS, Point, Reason, Refusal};
+use crate::command::{Command, CommandKind, MAX_WAYPOINTS, Point, Reason, Refusal, carry};
 use crate::limits::{Limits, Scaling};
 use crate::planner::{Planner, State};
+use crate::quintic::Quintic;
 
 /// What the reference is doing.
 #[repr(u32)]
@@ -77,12 +78,16 @@ impl Phase {
 }
 
 /// What follows the active segment.
+/// The servo horizons tried, each twice the last from `commands.servo_lookahead_ms`.
+const SERVO_HORIZONS: usize = 5;
+
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Next {
     Trajectory,
     Held,
     Waypoint,
-    /// A servo target reached moving: stop, then hold.
+    /// A servo target reached moving: coast on at its velocity while the next target may
+    /// still come (`commands.servo_max_age_ms`), then stop and hold.
     StopIfMoving,
 }
 
@@ -118,6 +123,12 @@ pub struct Motion {
     waypoint_count: usize,
     waypoint: usize,
     waypoint_scaling: Scaling,
+    /// How long a servo segment that arrived moving coasts on before it stops, s.
+    coast_s: f64,
+    /// How far ahead of a servo target the reference meets its path, s.
+    lookahead_s: f64,
+    /// The active servo segment, when it is a quintic (else the planner's segment is).
+    quintic: Option<Quintic>,
     command: u64,
     kind: Option<CommandKind>,
     held: Point,
@@ -152,6 +163,9 @@ impl Motion {
             waypoint_count: 0,
             waypoint: 0,
             waypoint_scaling: Scaling::FULL,
+            coast_s: cell.commands.servo_max_age_ms * 1e-3,
+            lookahead_s: cell.commands.servo_lookahead_ms * 1e-3,
+            quintic: None,
             command: 0,
             kind: None,
             held: [0.0; MAX_JOINTS],
@@ -230,6 +244,7 @@ impl Motion {
     }
 
     fn begin(&mut self, k: u64, phase: Phase, duration: f64, next: Next) {
+        self.quintic = None;
         self.phase = phase;
         self.k0 = k;
         self.offset = 0.0;
@@ -273,8 +288,8 @@ impl Motion {
                 }
                 _ => {
                     let t = self.local_time(k);
-                    if t < self.duration {
-                        self.planner.sample(t, &mut self.state);
+                    if t < self.segment_end() {
+                        self.state = self.segment_state(t);
                         return;
                     }
                     self.end_segment();
@@ -283,10 +298,36 @@ impl Motion {
         }
     }
 
+    /// When the active segment hands over: at its end, or a servo segment's coast's end.
+    fn segment_end(&self) -> f64 {
+        if self.next == Next::StopIfMoving {
+            self.duration + self.coast_s
+        } else {
+            self.duration
+        }
+    }
+
+    /// The active segment at its own time `t` (up to [`Motion::segment_end`]).
+    fn segment_state(&mut self, t: f64) -> State {
+        let mut s = State::ZERO;
+        match &self.quintic {
+            Some(q) => q.sample(t, &mut s),
+            None => self.planner.sample(t, &mut s),
+        }
+        if t > self.duration {
+            // Between servo targets: on as it arrived, at constant acceleration (no jerk).
+            let dt = t - self.duration;
+            for i in 0..self.dim {
+                s.p[i] += (s.v[i] + 0.5 * s.a[i] * dt) * dt;
+                s.v[i] += s.a[i] * dt;
+            }
+        }
+        s
+    }
+
     /// The active segment has ended: its successor starts at its end.
     fn end_segment(&mut self) {
-        let mut end = State::ZERO;
-        self.planner.sample(self.duration, &mut end);
+        let end = self.segment_state(self.duration);
         let ended = self.duration;
         match self.next {
             Next::Trajectory => {
@@ -313,14 +354,18 @@ impl Motion {
                 }
             }
             Next::StopIfMoving => {
-                if end.v[..self.dim].iter().all(|v| *v == 0.0) {
+                let moving = |x: &[f64]| x.iter().any(|v| *v != 0.0);
+                if !moving(&end.v[..self.dim]) && !moving(&end.a[..self.dim]) {
                     self.hold_at(end.p);
                     return;
                 }
+                // No target came while it coasted: stop from where the coast ended.
+                let end = self.segment_state(self.duration + self.coast_s);
                 match self.planner.plan_stop(&end, &self.limits) {
                     Ok(duration) => {
+                        self.quintic = None;
                         self.phase = Phase::Stopping;
-                        self.offset += ended;
+                        self.offset += ended + self.coast_s;
                         self.duration = duration;
                         self.next = Next::Held;
                     }
@@ -366,7 +411,8 @@ impl Motion {
             return Err(Refusal::new(Reason::Stopped));
         }
         let (k, from) = self.state_for(k);
-        let plan = |s: &mut Self| -> Result<(f64, Phase, Next), Refusal> {
+        let mut quintic = None;
+        let mut plan = |s: &mut Self| -> Result<(f64, Phase, Next), Refusal> {
             let cannot = |_| Refusal::new(Reason::CannotPlan);
             Ok(match *command {
                 Command::Move { target, scaling } => (
@@ -394,14 +440,39 @@ impl Motion {
                     s.waypoint_scaling = scaling;
                     (d, Phase::Waypoints, Next::Waypoint)
                 }
-                Command::Servo { target, velocity } => {
-                    let to = State {
+                Command::Servo {
+                    target,
+                    velocity,
+                    acceleration,
+                } => {
+                    // The target is where the client's path is at this tick: meet the path
+                    // a lookahead on, in exactly the lookahead, by the quintic between the
+                    // two states. Where that breaks a limit (a stream that starts moving
+                    // beside a reference at rest), meet it further on: twice, four, eight,
+                    // sixteen times the lookahead. A target beyond even that (a jump)
+                    // gets Ruckig's time-optimal plan to its path a lookahead on.
+                    let at = State {
                         p: target,
                         v: velocity,
-                        a: [0.0; MAX_JOINTS],
+                        a: acceleration,
                     };
+                    let mut horizon = s.lookahead_s;
+                    for _ in 0..SERVO_HORIZONS {
+                        let mut to = at;
+                        carry(&mut to.p, &mut to.v, &to.a, horizon);
+                        let q = Quintic::between(s.dim, &from, &to, horizon);
+                        if q.within(&s.limits, 1.0 / s.rate) {
+                            quintic = Some(q);
+                            return Ok((horizon, Phase::Servo, Next::StopIfMoving));
+                        }
+                        horizon *= 2.0;
+                    }
+                    let mut to = at;
+                    carry(&mut to.p, &mut to.v, &to.a, s.lookahead_s);
                     (
-                        s.planner.plan_to(&from, &to, &s.limits).map_err(cannot)?,
+                        s.planner
+                            .plan_each_to(&from, &to, &s.limits)
+                            .map_err(cannot)?,
                         Phase::Servo,
                         Next::StopIfMoving,
                     )
@@ -428,6 +499,7 @@ impl Motion {
         };
         let (duration, phase, next) = plan(self)?;
         self.begin(k, phase, duration, next);
+        self.quintic = quintic;
         self.command = id;
         self.kind = Some(command.kind());
         // The reference at k is the new segment's start, the same state it was.
@@ -448,11 +520,9 @@ impl Motion {
             Phase::Trajectory if t >= 0.0 => (k, self.trajectory_state(t)),
             Phase::Held if t >= 0.0 => (k, State::at_rest(self.held)),
             Phase::Approach | Phase::Move | Phase::Waypoints | Phase::Servo | Phase::Stopping
-                if t >= 0.0 =>
+                if t >= 0.0 && t < self.segment_end() =>
             {
-                let mut s = State::ZERO;
-                self.planner.sample(t, &mut s);
-                (k, s)
+                (k, self.segment_state(t))
             }
             _ => (self.last_k, self.state),
         }

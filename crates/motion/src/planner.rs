@@ -118,6 +118,27 @@ impl Planner {
         to: &State,
         limits: &Limits,
     ) -> Result<f64, CannotPlan> {
+        self.plan(from, to, limits, Synchronization::Time)
+    }
+
+    /// As [`Planner::plan_to`], each axis arriving as soon as it can (a servo target the
+    /// quintic cannot reach within the limits: no axis waits for another).
+    pub fn plan_each_to(
+        &mut self,
+        from: &State,
+        to: &State,
+        limits: &Limits,
+    ) -> Result<f64, CannotPlan> {
+        self.plan(from, to, limits, Synchronization::None)
+    }
+
+    fn plan(
+        &mut self,
+        from: &State,
+        to: &State,
+        limits: &Limits,
+        synchronization: Synchronization,
+    ) -> Result<f64, CannotPlan> {
         for i in 0..self.dim {
             let (v_max, a_max, j_max) =
                 (limits.velocity[i], limits.acceleration[i], limits.jerk[i]);
@@ -139,7 +160,7 @@ impl Planner {
             }
         }
         self.input.control_interface = ControlInterface::Position;
-        self.input.synchronization = Synchronization::Time;
+        self.input.synchronization = synchronization;
         self.set(from, limits);
         for i in 0..self.dim {
             self.input.target_position[i] = to.p[i];

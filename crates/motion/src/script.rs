@@ -27,6 +27,7 @@ impl Scripted {
             count: self.count,
             values: &self.values,
             velocity: None,
+            acceleration: None,
             scaling: self.scaling,
         }
     }

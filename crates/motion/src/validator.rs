@@ -35,6 +35,8 @@ pub struct Validator {
     /// A two-joint arm's link lengths and elbow sign, for the inverse kinematics.
     two_joint: Option<(f64, f64, f64)>,
     has_trajectory: bool,
+    /// How long a servo target may be carried on along its path, s.
+    carried_s: f64,
     /// Scratch for the forward kinematics (sized at construction).
     q: DVector<f64>,
 }
@@ -65,6 +67,8 @@ impl Validator {
             robot: cell.nominal_robot(),
             two_joint,
             has_trajectory: cell.trajectory.kind != nerve_config::TrajectoryKind::Hold,
+            carried_s: (2.0 * cell.commands.servo_max_age_ms + cell.commands.servo_lookahead_ms)
+                * 1e-3,
             q: DVector::zeros(n),
         }
     }
@@ -102,37 +106,37 @@ impl Validator {
             }
             CommandKind::Servo => {
                 let target = self.point(r, 0)?;
-                let mut velocity = [0.0; MAX_JOINTS];
-                if let Some(v) = r.velocity {
-                    if r.space != self.request_space() {
-                        // A velocity maps through the Jacobian at a pose the target does not
-                        // fix for a moving arm; keep servo velocities in the cell's space.
-                        return Err(Refusal::new(Reason::Unsupported));
-                    }
-                    if v.len() != self.dim {
+                let acceleration = self.derivative(r, r.acceleration)?;
+                let velocity = self.derivative(r, r.velocity)?;
+                for i in 0..self.dim {
+                    let (a_max, v_max) = (self.limits.acceleration[i], self.limits.velocity[i]);
+                    if acceleration[i].abs() > a_max {
                         return Err(Refusal::at(
-                            Reason::WrongDimension,
-                            0,
-                            v.len() as f64,
-                            self.dim as f64,
+                            Reason::AccelerationOutsideLimits,
+                            i,
+                            acceleration[i],
+                            a_max,
                         ));
                     }
-                    for (i, &x) in v.iter().enumerate() {
-                        if !x.is_finite() {
-                            return Err(Refusal::at(Reason::NonFinite, i, x, 0.0));
-                        }
-                        if x.abs() > self.limits.velocity[i] {
-                            return Err(Refusal::at(
-                                Reason::VelocityOutsideLimits,
-                                i,
-                                x,
-                                self.limits.velocity[i],
-                            ));
-                        }
-                        velocity[i] = x;
+                    // The target is carried on at its acceleration: to the tick it starts at
+                    // (up to the oldest a target may be), a lookahead further, and through
+                    // the coast after it: its velocity must stay within the limit all that
+                    // while.
+                    let room = v_max - acceleration[i].abs() * self.carried_s;
+                    if velocity[i].abs() > room {
+                        return Err(Refusal::at(
+                            Reason::VelocityOutsideLimits,
+                            i,
+                            velocity[i],
+                            room,
+                        ));
                     }
                 }
-                Ok(Command::Servo { target, velocity })
+                Ok(Command::Servo {
+                    target,
+                    velocity,
+                    acceleration,
+                })
             }
             CommandKind::Waypoints => {
                 if r.count == 0 || r.values.is_empty() {
@@ -170,6 +174,34 @@ impl Validator {
                 0.0,
             )),
         }
+    }
+
+    /// A servo target's velocity or acceleration (zero when not given), in the cell's space.
+    fn derivative(&self, r: &Request<'_>, values: Option<&[f64]>) -> Result<Point, Refusal> {
+        let mut out = [0.0; MAX_JOINTS];
+        let Some(v) = values else {
+            return Ok(out);
+        };
+        if r.space != self.request_space() {
+            // A velocity maps through the Jacobian at a pose the target does not fix for a
+            // moving arm; keep servo velocities in the cell's space.
+            return Err(Refusal::new(Reason::Unsupported));
+        }
+        if v.len() != self.dim {
+            return Err(Refusal::at(
+                Reason::WrongDimension,
+                0,
+                v.len() as f64,
+                self.dim as f64,
+            ));
+        }
+        for (i, &x) in v.iter().enumerate() {
+            if !x.is_finite() {
+                return Err(Refusal::at(Reason::NonFinite, i, x, 0.0));
+            }
+            out[i] = x;
+        }
+        Ok(out)
     }
 
     fn request_space(&self) -> RequestSpace {

@@ -232,6 +232,7 @@ fn a_servo_target_reached_moving_is_followed_by_a_stop() {
         &Command::Servo {
             target: point(&[1.05, 1.0]),
             velocity: point(&[0.3, 0.0]),
+            acceleration: point(&[0.0, 0.0]),
         },
     )
     .unwrap();
@@ -258,6 +259,7 @@ fn scripted(m: &mut Motion, k: u64) {
         1300 => Some(Command::Servo {
             target: point(&[0.95, 1.05]),
             velocity: point(&[0.2, -0.1]),
+            acceleration: point(&[0.0, 0.0]),
         }),
         1900 => Some(Command::Trajectory {
             scaling: Scaling::FULL,
@@ -388,6 +390,7 @@ fn nothing_allocates_after_construction() {
                 count: 2,
                 values: &values,
                 velocity: None,
+                acceleration: None,
                 scaling: Scaling::FULL,
             };
             let command = validator.validate(&request).unwrap();
@@ -414,6 +417,7 @@ fn request(kind: CommandKind, space: RequestSpace, values: &[f64]) -> Request<'_
         count: values.len(),
         values,
         velocity: None,
+        acceleration: None,
         scaling: Scaling::FULL,
     }
 }
@@ -525,4 +529,69 @@ fn an_approached_trajectory_beyond_the_limits_and_a_refused_script_are_named_at_
             .any(|p| p.key == "commands.script[0]" && p.message.contains("outside_joint_limits")),
         "{problems:#?}"
     );
+}
+
+/// A 0.05 rad circle in joint space at half a turn a second: its point, velocity and
+/// acceleration at `t`.
+fn circle(t: f64) -> ([f64; MAX_JOINTS], [f64; MAX_JOINTS], [f64; MAX_JOINTS]) {
+    let (r, w) = (0.05, std::f64::consts::PI);
+    let (c, s) = ((w * t).cos(), (w * t).sin());
+    (
+        point(&[0.95 + r * c, 1.0 + r * s]),
+        point(&[-r * w * s, r * w * c]),
+        point(&[-r * w * w * c, -r * w * w * s]),
+    )
+}
+
+#[test]
+fn a_servo_stream_is_followed_on_its_path_through_late_targets_and_clock_noise() {
+    let cell = config("paper-two-link-approach.toml");
+    let mut m = Motion::new(&cell);
+    m.start(0, &[1.0, 1.0], &[0.0, 0.0]);
+    // As a client on another process sends them: a target every 3 to 5 ticks (250 Hz),
+    // each up to 2 ms old when the loop takes it, carried on to its tick by its age as the
+    // controller does, with the two processes' clocks disagreeing by up to 0.1 ms.
+    let mut seed = 12345u64;
+    let mut random = move || {
+        seed = seed
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        (seed >> 11) as f64 / (1u64 << 53) as f64
+    };
+    let (mut worst, mut next): (f64, u64) = (0.0, 0);
+    let mut refs = Vec::new();
+    for k in 0..4000u64 {
+        let t = k as f64 * 1e-3;
+        if k == next {
+            let sent = t - 0.002 * random();
+            let (target, velocity, acceleration) = circle(sent);
+            let age = t - sent + 1e-4 * (random() - 0.5);
+            let servo = Command::Servo {
+                target,
+                velocity,
+                acceleration,
+            };
+            m.apply(k, k, &servo.carried_on(age)).unwrap();
+            next = k + 3 + (random() * 3.0) as u64;
+        }
+        let reference = m.reference(k).clone();
+        // The stream starts at full speed beside a reference at rest: the first second
+        // is the catching up (by Ruckig's plans, the quintic being beyond the limits).
+        if t > 1.0 {
+            let (p, _, _) = circle(t);
+            worst = worst.max((reference.p[0] - p[0]).hypot(reference.p[1] - p[1]));
+        }
+        refs.push(reference);
+    }
+    // Time-optimal replanning at each target wobbles by centimetres here; a quintic to the
+    // path 50 ms on stays on it.
+    assert!(worst < 1e-4, "{worst} rad off the stream");
+    assert_within(&refs, m.limits(), 1e-3, "servo stream");
+    assert_eq!(m.phase(), Phase::Servo);
+    // The stream stops: a coast of commands.servo_max_age_ms, then a stop, then held.
+    for k in 4000..6000 {
+        refs.push(m.reference(k).clone());
+    }
+    assert_eq!(m.phase(), Phase::Held);
+    assert_within(&refs[3900..], m.limits(), 1e-3, "the stream's end");
 }

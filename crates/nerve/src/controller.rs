@@ -244,7 +244,15 @@ pub fn run(args: &CellArgs, out: Option<&std::path::Path>) -> Result<ExitCode, S
                         refusal,
                     });
                 }
-                None => start(&ports, &mut motion, &mut counts, &mut queue, k, &inbound),
+                None => {
+                    // A servo target is where its client's path was when it was sent:
+                    // carried on to this tick's measurement (one clock, CLOCK_MONOTONIC), so
+                    // targets that took longer or shorter to arrive still lie on one path.
+                    let mut inbound = inbound;
+                    let age_s = (state.t_ns as i128 - inbound.sent_ns as i128) as f64 * 1e-9;
+                    inbound.command = inbound.command.carried_on(age_s);
+                    start(&ports, &mut motion, &mut counts, &mut queue, k, &inbound)
+                }
             }
         }
         if commanding && !silent_at.is_some_and(|s| t >= s) {
@@ -391,7 +399,7 @@ fn status(
     let error = tm.e.norm();
     let mut s = StatusSample {
         seq: state.seq,
-        t_ns: now_ns(),
+        t_ns: state.t_ns,
         command: m.command,
         command_client: if m.command == 0 { 0 } else { counts.client },
         joints: n as u32,
