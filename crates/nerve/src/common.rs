@@ -15,6 +15,7 @@ use nerve_rt::{RtGuard, RtRequest, WaitStrategy, now_ns};
 use crate::log::say;
 
 pub use nerve_alloc_count::{AllocationCounter, CountingAllocator};
+pub use nerve_report::write_json;
 
 /// Cycles before a process starts counting its loop's allocations: iceoryx2 sets up its
 /// connections lazily on the first samples.
@@ -212,21 +213,6 @@ pub fn plant_timeout_ns(cell: &CellConfig) -> u64 {
     } else {
         timeout
     }
-}
-
-/// Writes `value` as pretty JSON to `dir/name`.
-pub fn write_json(
-    dir: &std::path::Path,
-    name: &str,
-    value: &impl serde::Serialize,
-) -> Result<(), String> {
-    std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
-    let path = dir.join(name);
-    std::fs::write(
-        &path,
-        serde_json::to_string_pretty(value).expect("serialises"),
-    )
-    .map_err(|e| format!("cannot write {}: {e}", path.display()))
 }
 
 /// Whether `role` blocks on an iceoryx2 event (so its peer must notify it).

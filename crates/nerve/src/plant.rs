@@ -9,50 +9,14 @@ use std::process::ExitCode;
 use nerve_config::{CellConfig, LoopMode};
 use nerve_ipc::{MAX_JOINTS, NO_JOINT, Ports, Role, StateSample, VerdictSample, flags};
 use nerve_plant::{PlantAdapter, SafetyParams, SafetyPolicy, SupervisorStop, TorqueOffer, Verdict};
-use nerve_report::SafeStop;
+use nerve_report::{HealthReport, PlantStatus, SafeStop};
 use nerve_rt::{PeriodicClock, now_ns};
-use serde::{Deserialize, Serialize};
 
 use crate::common::{
     AllocationCounter, CellArgs, Service, WARMUP_CYCLES, Wait, identity, secs_to_ns, setup_rt,
     stop_flag, stopped, write_json,
 };
 use crate::log::say;
-
-/// What the plant reports at the end (plant-status.json in the run directory).
-#[derive(Debug, Serialize, Deserialize)]
-pub struct PlantStatus {
-    pub adapter: String,
-    pub cycles: u64,
-    /// Torques that were missing or late at their deadline.
-    pub deadline_misses: u64,
-    /// Of those, the ones that arrived later (dropped, never applied).
-    pub late_torques: u64,
-    /// Torque samples that were not this cell's (another joint count, a future tick).
-    pub rejected_torques: u64,
-    /// Overruns of the plant's own clock (it woke more than a period late) and the ticks
-    /// they dropped.
-    pub overruns: u64,
-    pub skipped_ticks: u64,
-    pub safe_stop: Option<SafeStop>,
-    pub at_rest: bool,
-    pub health: HealthReport,
-    /// Heap allocations on the loop thread from cycle 10 to the end of the loop (must be 0;
-    /// null for a run shorter than that).
-    pub cycle_allocations: Option<u64>,
-    /// States iceoryx2 refused to send (a peer died mid-delivery).
-    pub publish_failures: u64,
-    pub final_q: Vec<f64>,
-    pub final_dq: Vec<f64>,
-}
-
-#[derive(Debug, Serialize, Deserialize)]
-pub struct HealthReport {
-    pub status: String,
-    pub incomplete_measurements: u64,
-    pub transport_errors: u64,
-    pub fault: Option<String>,
-}
 
 pub fn run(args: &CellArgs, out: Option<&PathBuf>) -> Result<ExitCode, String> {
     let cell = args.load_for_plant()?;
@@ -138,7 +102,7 @@ pub fn run(args: &CellArgs, out: Option<&PathBuf>) -> Result<ExitCode, String> {
             .unwrap_or_default()
     );
     if let Some(dir) = out {
-        write_json(dir, "plant-status.json", &status)?;
+        write_json(dir, PlantStatus::FILE, &status)?;
     }
     if let Err(e) = disabled {
         return Err(format!("the plant adapter did not disable: {e}"));

@@ -15,12 +15,11 @@ use std::time::{Duration, Instant};
 
 use indicatif::{ProgressBar, ProgressStyle};
 
-use nerve_report::{Summary, create_run_dir, remove_previous_run};
+use nerve_report::{PlantStatus, Summary, create_run_dir, remove_previous_run};
 use nix::sys::signal::{Signal, kill};
 use nix::unistd::Pid;
 
 use crate::common::{CellArgs, plant_timeout_ns, stop_flag, stopped};
-use crate::plant::PlantStatus;
 
 /// A child process that is killed if this one lets go of it.
 struct Guarded {
@@ -235,9 +234,7 @@ pub fn run(args: &CellArgs, out: Option<&Path>, no_check: bool) -> Result<ExitCo
     let summary: Option<Summary> = std::fs::read_to_string(dir.join("summary.json"))
         .ok()
         .and_then(|s| Summary::from_json(&s).ok());
-    let plant_status: Option<PlantStatus> = std::fs::read_to_string(dir.join("plant-status.json"))
-        .ok()
-        .and_then(|s| serde_json::from_str(&s).ok());
+    let plant_status = PlantStatus::read(&dir);
     match &summary {
         Some(s) => print_run_summary(s, &dir),
         None => eprintln!(

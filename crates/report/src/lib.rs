@@ -4,17 +4,19 @@
 //!   CSV (`timeseries.csv`);
 //! - [`metrics`]: tracking and torque metrics with shared/MODEL.md's definitions, the same for
 //!   offline, lockstep and realtime runs;
-//! - [`Summary`], summary.json;
+//! - [`Summary`], summary.json, and [`PlantStatus`], the plant's plant-status.json;
 //! - [`plots`]: PNG figures like the paper's figure 4 plus the tracking error on a log scale,
 //!   drawn with plotters and a bundled font, so no system font libraries are needed.
 
 pub mod metrics;
+mod plant_status;
 pub mod plots;
 pub mod recording;
 mod run_dir;
 mod summary;
 mod trace;
 
-pub use run_dir::{create_run_dir, remove_previous_run};
+pub use plant_status::{HealthReport, PlantStatus};
+pub use run_dir::{create_run_dir, remove_previous_run, write_json};
 pub use summary::{PlantHealth, SafeStop, SampleCounts, StreamCounts, Summary, TimingSummary};
 pub use trace::{Field, RowMut, Trace};

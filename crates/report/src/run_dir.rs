@@ -1,4 +1,5 @@
-//! Run directories: `<base>/<cell>-<UTC time>/` unless the user names one.
+//! Run directories: `<base>/<cell>-<UTC time>/` unless the user names one, and the JSON files
+//! written into them.
 
 use std::io;
 use std::path::{Path, PathBuf};
@@ -46,6 +47,18 @@ pub fn remove_previous_run(dir: &Path, names: &[&str], segments: bool) -> io::Re
     }
     removed.sort();
     Ok(removed)
+}
+
+/// Writes `value` as pretty JSON to `dir/name`, creating `dir` if needed: the status files
+/// of the processes and the bench's bench.json.
+pub fn write_json(dir: &Path, name: &str, value: &impl serde::Serialize) -> Result<(), String> {
+    std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    let path = dir.join(name);
+    std::fs::write(
+        &path,
+        serde_json::to_string_pretty(value).expect("serialises"),
+    )
+    .map_err(|e| format!("cannot write {}: {e}", path.display()))
 }
 
 /// `<name>-NNNN.mcap` or `<name>-NNNN.hlog`: a finished recording segment.

@@ -11,7 +11,7 @@ use nerve_config::{CellConfig, LoopMode, ProcessLoopConfig};
 use nerve_ipc::{Fields, StateSample, TorqueSample, cdr, flags};
 use nerve_report::recording::read_messages;
 
-use crate::plant::PlantStatus;
+use nerve_report::PlantStatus;
 
 /// How the variant's processes wait for their input.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -191,9 +191,7 @@ pub fn run(cell: &Path, dir: &Path, namespace: &str, duration_s: f64) -> Result<
         }
         std::thread::sleep(Duration::from_millis(50));
     };
-    let plant: Option<PlantStatus> = std::fs::read_to_string(dir.join("plant-status.json"))
-        .ok()
-        .and_then(|s| serde_json::from_str(&s).ok());
+    let plant = PlantStatus::read(dir);
     let mut problem = (!status.success())
         .then(|| format!("nerve run exited with {status}; see {}", log_path.display()));
     let (states, torques) = match recording(dir) {

@@ -1,0 +1,99 @@
+//! plant-status.json: what the plant process reports at the end of a run, written by the
+//! plant and read back by `nerve run` (a safe stop the supervisor did not see) and by
+//! `nerve bench` (overruns, skipped ticks, late torques).
+
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+use crate::SafeStop;
+
+/// What the plant reports at the end (plant-status.json in the run directory).
+#[derive(Debug, Serialize, Deserialize)]
+pub struct PlantStatus {
+    pub adapter: String,
+    pub cycles: u64,
+    /// Torques that were missing or late at their deadline.
+    pub deadline_misses: u64,
+    /// Of those, the ones that arrived later (dropped, never applied).
+    pub late_torques: u64,
+    /// Torque samples that were not this cell's (another joint count, a future tick).
+    pub rejected_torques: u64,
+    /// Overruns of the plant's own clock (it woke more than a period late) and the ticks
+    /// they dropped.
+    pub overruns: u64,
+    pub skipped_ticks: u64,
+    pub safe_stop: Option<SafeStop>,
+    pub at_rest: bool,
+    pub health: HealthReport,
+    /// Heap allocations on the loop thread from cycle 10 to the end of the loop (must be 0;
+    /// null for a run shorter than that).
+    pub cycle_allocations: Option<u64>,
+    /// States iceoryx2 refused to send (a peer died mid-delivery).
+    pub publish_failures: u64,
+    pub final_q: Vec<f64>,
+    pub final_dq: Vec<f64>,
+}
+
+/// The plant adapter's health at the end, as plant-status.json has it (with the fault, which
+/// summary.json's [`crate::PlantHealth`] leaves out).
+#[derive(Debug, Serialize, Deserialize)]
+pub struct HealthReport {
+    pub status: String,
+    pub incomplete_measurements: u64,
+    pub transport_errors: u64,
+    pub fault: Option<String>,
+}
+
+impl PlantStatus {
+    /// The file's name in the run directory.
+    pub const FILE: &str = "plant-status.json";
+
+    /// Reads `<dir>/plant-status.json`; `None` when the plant left none (it failed before
+    /// its end, or ran without `--out`) or it does not parse.
+    pub fn read(dir: &Path) -> Option<Self> {
+        std::fs::read_to_string(dir.join(Self::FILE))
+            .ok()
+            .and_then(|s| serde_json::from_str(&s).ok())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_status_reads_back_as_written() {
+        let dir = std::env::temp_dir().join(format!("nerve-plant-status-{}", std::process::id()));
+        assert!(PlantStatus::read(&dir).is_none());
+        let status = PlantStatus {
+            adapter: "sim".into(),
+            cycles: 10_000,
+            deadline_misses: 3,
+            late_torques: 1,
+            rejected_torques: 0,
+            overruns: 2,
+            skipped_ticks: 5,
+            safe_stop: None,
+            at_rest: false,
+            health: HealthReport {
+                status: "ok".into(),
+                incomplete_measurements: 0,
+                transport_errors: 0,
+                fault: None,
+            },
+            cycle_allocations: Some(0),
+            publish_failures: 0,
+            final_q: vec![0.1, 0.2],
+            final_dq: vec![0.0, 0.0],
+        };
+        crate::write_json(&dir, PlantStatus::FILE, &status).unwrap();
+        let back = PlantStatus::read(&dir).unwrap();
+        assert_eq!(
+            (back.cycles, back.overruns, back.skipped_ticks),
+            (10_000, 2, 5)
+        );
+        assert_eq!(back.final_q, [0.1, 0.2]);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}
