@@ -7,7 +7,7 @@ use std::fmt::Write as _;
 use nerve_report::TimingSummary;
 use serde::Serialize;
 
-use super::decompose::{self, DecompositionReport};
+use crate::decompose::{self, DecompositionReport};
 
 /// How a figure came out against its goal.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]

@@ -9,8 +9,8 @@ use std::path::{Path, PathBuf};
 use nerve_report::TimingSummary;
 use serde::Serialize;
 
-use super::cell_run::Tick;
-use super::series::{Series, plot};
+use crate::cell_run::Tick;
+use crate::series::{Series, plot};
 
 pub const STAGES: [&str; 6] = [
     "plant_wake",
@@ -193,7 +193,7 @@ impl Decomposition {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::bench::cell_run::Answer;
+    use crate::cell_run::Answer;
 
     fn tick(seq: u64, answered: bool, missed: bool) -> Tick {
         let t0 = seq * 1_000_000;

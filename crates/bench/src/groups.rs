@@ -7,12 +7,12 @@ use nerve_rt::RtRequest;
 use serde::Serialize;
 use serde_json::json;
 
-use super::baseline::{self, PingPongSetup, PingPongWaits};
-use super::cell_run::{self, CellRun, Variant, Waits};
-use super::decompose::{Decomposition, DecompositionReport};
-use super::report::{self, Ratio, Row, Verdict, grouped, percentiles, ratio, us, within};
-use super::series::{Series, plot};
-use super::{
+use crate::baseline::{self, PingPongSetup, PingPongWaits};
+use crate::cell_run::{self, CellRun, Variant, Waits};
+use crate::decompose::{Decomposition, DecompositionReport};
+use crate::report::{self, Ratio, Row, Verdict, grouped, percentiles, ratio, us, within};
+use crate::series::{Series, plot};
+use crate::{
     Bench, Group, Outcome, RATE_NERVE, RATE_PROBE, RATES_HZ, Window, cycles_per_s, median,
     note_plot, per_10k, plant_wakeups, ratio_or_zero,
 };

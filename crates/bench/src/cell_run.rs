@@ -152,16 +152,21 @@ impl Drop for KillOnDrop {
     }
 }
 
-/// Runs `nerve run CELL --out DIR --namespace NS --no-check`, its output in
-/// `DIR/nerve-run.log`, and reads the run directory back.
-pub fn run(cell: &Path, dir: &Path, namespace: &str, duration_s: f64) -> Result<CellRun, String> {
+/// Runs `nerve run CELL --out DIR --namespace NS --no-check` (`nerve` is the executable),
+/// its output in `DIR/nerve-run.log`, and reads the run directory back.
+pub fn run(
+    nerve: &Path,
+    cell: &Path,
+    dir: &Path,
+    namespace: &str,
+    duration_s: f64,
+) -> Result<CellRun, String> {
     std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
     let log_path = dir.join("nerve-run.log");
     let log =
         std::fs::File::create(&log_path).map_err(|e| format!("{}: {e}", log_path.display()))?;
     let err_log = log.try_clone().map_err(|e| e.to_string())?;
-    let exe = std::env::current_exe().map_err(|e| format!("cannot find nerve: {e}"))?;
-    let child = Command::new(exe)
+    let child = Command::new(nerve)
         .arg("run")
         .arg(cell)
         .arg("--out")
