@@ -13,6 +13,7 @@ const ROWS: &[&str] = &[
     "roundtrip_spin_p50",
     "roundtrip_event_p50",
     "lockstep_cycles_per_s",
+    "lockstep_whole_process_cycles_per_s",
     "highest_sustained_rate",
 ];
 
@@ -110,8 +111,9 @@ fn a_quick_bench_measures_every_figure_beside_its_baseline_and_leaves_its_files(
     let root = nerve_testkit::is_root();
     let windows = bench["windows"].as_array().unwrap();
     // cell: nerve, nerve on one CPU, probe (, cyclictest); spin: nerve, raw; event: nerve
-    // and two raw; lockstep: nerve, raw; rates: nerve and probe at each of four rates.
-    let expected = if cyclictest { 4 } else { 3 } + 2 + 3 + 2 + 8;
+    // and two raw; lockstep: nerve, raw and the two whole processes; rates: nerve and probe
+    // at each of four rates.
+    let expected = if cyclictest { 4 } else { 3 } + 2 + 3 + 4 + 8;
     assert_eq!(windows.len(), expected, "{windows:#?}");
     let mut last_start = -1.0;
     for w in windows {
@@ -230,6 +232,16 @@ fn a_quick_bench_measures_every_figure_beside_its_baseline_and_leaves_its_files(
     let lockstep = &bench["details"]["lockstep"];
     assert!(lockstep["nerve_cycles_per_s"].as_f64().unwrap() > 0.0);
     assert!(lockstep["raw_cycles_per_s"].as_f64().unwrap() > 0.0);
+    // The whole processes, --quick's 1 s and 5 s of simulated time, timed from start to exit.
+    let whole = &lockstep["whole_process"];
+    for (length, seconds, cycles) in [("short", 1.0, 1000), ("long", 5.0, 5000)] {
+        assert_eq!(whole[length]["seconds"], seconds, "{whole:#}");
+        let runs = whole[length]["runs"].as_array().unwrap();
+        assert_eq!(runs.len(), 1, "{whole:#}");
+        assert_eq!(runs[0]["cycles"], cycles, "{whole:#}");
+        assert!(runs[0]["wall_s"].as_f64().unwrap() > 0.0, "{whole:#}");
+    }
+    assert!(whole["marginal_cycles_per_s"].as_f64().unwrap() > 0.0);
     // The built-in paper cell, written where the variants extend it.
     assert!(dir.join("cells/paper-two-link.toml").exists());
     assert!(
@@ -257,6 +269,8 @@ fn bench_runs_only_the_groups_asked_for() {
             "2",
             "--lockstep-cycles",
             "2000",
+            "--process-seconds",
+            "1,2",
             "--out",
             dir.to_str().unwrap(),
         ],
@@ -264,8 +278,18 @@ fn bench_runs_only_the_groups_asked_for() {
     assert!(out.status.success(), "{}", text(&out.stderr));
     let bench = json(&dir.join("bench.json"));
     let rows = bench["rows"].as_array().unwrap();
-    assert_eq!(rows.len(), 1);
-    assert_eq!(rows[0]["id"], "lockstep_cycles_per_s");
+    let ids: Vec<&str> = rows.iter().map(|r| r["id"].as_str().unwrap()).collect();
+    assert_eq!(
+        ids,
+        [
+            "lockstep_cycles_per_s",
+            "lockstep_whole_process_cycles_per_s"
+        ]
+    );
+    assert_eq!(
+        bench["plan"]["process_seconds"],
+        serde_json::json!([1.0, 2.0])
+    );
     // Two rounds, each side once a round, the order flipped in the second.
     let sides: Vec<&str> = bench["windows"]
         .as_array()
@@ -273,7 +297,19 @@ fn bench_runs_only_the_groups_asked_for() {
         .iter()
         .map(|w| w["side"].as_str().unwrap())
         .collect();
-    assert_eq!(sides, ["nerve", "raw", "raw", "nerve"]);
+    assert_eq!(
+        sides,
+        [
+            "nerve",
+            "raw",
+            "nerve_whole_short",
+            "nerve_whole_long",
+            "nerve_whole_long",
+            "nerve_whole_short",
+            "raw",
+            "nerve"
+        ]
+    );
     assert_eq!(intervals(&dir.join("lockstep/nerve.hlog")).len(), 2);
     assert!(!dir.join("wake_latency").exists());
 }
@@ -290,6 +326,11 @@ fn bench_refuses_bad_options_by_name() {
         (
             &["--lockstep-cycles", "5"][..],
             "--lockstep-cycles must be 100 to 10 000 000, got 5",
+        ),
+        (
+            &["--process-seconds", "60,6"][..],
+            "--process-seconds must be two lengths, the shorter first, each 0.1 to 3600 \
+             seconds, got [60.0, 6.0]",
         ),
     ] {
         let mut all = vec!["bench", "--out", "unused"];

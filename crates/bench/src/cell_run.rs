@@ -1,17 +1,22 @@
 //! The nerve side of a window: a variant of the cell written into the bench's directory,
 //! run as a user runs it (`nerve run VARIANT.toml --out DIR --no-check`), and read back from
-//! its recording, tick by tick, with the timestamps every sample carries.
+//! its recording, tick by tick, with the timestamps every sample carries; or timed as a whole
+//! process, start-up and the outputs after the loop included.
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, ExitStatus, Stdio};
+use std::sync::mpsc::{self, RecvTimeoutError};
 use std::time::{Duration, Instant};
 
 use nerve_config::{CellConfig, LoopMode, ProcessLoopConfig};
 use nerve_ipc::{Fields, StateSample, TorqueSample, cdr, flags};
 use nerve_report::recording::read_messages;
 
-use nerve_report::PlantStatus;
+use nerve_report::{PlantStatus, Summary};
+use nix::sys::signal::{Signal, kill};
+use nix::unistd::Pid;
+use serde::Serialize;
 
 /// How the variant's processes wait for their input.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -140,33 +145,47 @@ pub struct CellRun {
     pub problem: Option<String>,
 }
 
-/// A child killed if the bench lets go of it still running (an error, Ctrl-C).
-struct KillOnDrop(Child);
+/// How a `nerve run` ended: its exit status, and the wall time from just before it was
+/// started to its exit, which is what a user waits for.
+struct Ended {
+    status: ExitStatus,
+    wall_s: f64,
+    log_path: PathBuf,
+}
 
-impl Drop for KillOnDrop {
-    fn drop(&mut self) {
-        if let Ok(None) = self.0.try_wait() {
-            let _ = self.0.kill();
-            let _ = self.0.wait();
-        }
+impl Ended {
+    /// Why the run did not end normally, if it did not.
+    fn problem(&self) -> Option<String> {
+        (!self.status.success()).then(|| {
+            format!(
+                "nerve run exited with {}; see {}",
+                self.status,
+                self.log_path.display()
+            )
+        })
     }
 }
 
 /// Runs `nerve run CELL --out DIR --namespace NS --no-check` (`nerve` is the executable),
-/// its output in `DIR/nerve-run.log`, and reads the run directory back.
-pub fn run(
+/// its output in `DIR/nerve-run.log`, until it exits. The bench blocks in `wait`, so the exit
+/// is seen when it happens; a watchdog thread kills a run that outlasts its patience.
+fn start_and_wait(
     nerve: &Path,
     cell: &Path,
     dir: &Path,
     namespace: &str,
     duration_s: f64,
-) -> Result<CellRun, String> {
+) -> Result<Ended, String> {
     std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
     let log_path = dir.join("nerve-run.log");
     let log =
         std::fs::File::create(&log_path).map_err(|e| format!("{}: {e}", log_path.display()))?;
     let err_log = log.try_clone().map_err(|e| e.to_string())?;
-    let child = Command::new(nerve)
+    // Start-up, the handshake, and the outputs after the loop (plots, the CSV) on top of
+    // the run itself.
+    let patience = Duration::from_secs_f64(duration_s * 2.0 + 60.0);
+    let started = Instant::now();
+    let mut child = Command::new(nerve)
         .arg("run")
         .arg(cell)
         .arg("--out")
@@ -179,26 +198,50 @@ pub fn run(
         .stderr(err_log)
         .spawn()
         .map_err(|e| format!("cannot start nerve run: {e}"))?;
-    let mut child = KillOnDrop(child);
-    // Start-up, the handshake, and the outputs after the loop (plots, the CSV) on top of
-    // the run itself.
-    let patience = Duration::from_secs_f64(duration_s * 2.0 + 60.0);
-    let started = Instant::now();
-    let status = loop {
-        if let Some(status) = child.0.try_wait().map_err(|e| e.to_string())? {
-            break status;
+    let pid = Pid::from_raw(child.id() as i32);
+    let (exited, exit_seen) = mpsc::channel::<()>();
+    let watchdog = std::thread::spawn(move || {
+        let late = exit_seen.recv_timeout(patience) == Err(RecvTimeoutError::Timeout);
+        if late {
+            let _ = kill(pid, Signal::SIGKILL);
         }
-        if started.elapsed() > patience {
-            return Err(format!(
-                "nerve run did not end within {patience:?} (see {})",
-                log_path.display()
-            ));
+        late
+    });
+    let status = child.wait();
+    let wall_s = started.elapsed().as_secs_f64();
+    let _ = exited.send(());
+    if watchdog.join().unwrap_or(false) {
+        return Err(format!(
+            "nerve run did not end within {patience:?} (see {})",
+            log_path.display()
+        ));
+    }
+    let status = match status {
+        Ok(status) => status,
+        Err(e) => {
+            let _ = child.kill();
+            let _ = child.wait();
+            return Err(format!("cannot wait for nerve run: {e}"));
         }
-        std::thread::sleep(Duration::from_millis(50));
     };
+    Ok(Ended {
+        status,
+        wall_s,
+        log_path,
+    })
+}
+
+/// Runs `nerve run` on `cell` (see [`start_and_wait`]) and reads the run directory back.
+pub fn run(
+    nerve: &Path,
+    cell: &Path,
+    dir: &Path,
+    namespace: &str,
+    duration_s: f64,
+) -> Result<CellRun, String> {
+    let ended = start_and_wait(nerve, cell, dir, namespace, duration_s)?;
     let plant = PlantStatus::read(dir);
-    let mut problem = (!status.success())
-        .then(|| format!("nerve run exited with {status}; see {}", log_path.display()));
+    let mut problem = ended.problem();
     let (states, torques) = match recording(dir) {
         Ok(r) => r,
         Err(e) => return Err(problem.take().map_or(e.clone(), |p| format!("{p}; {e}"))),
@@ -211,6 +254,44 @@ pub fn run(
             .map(|s| s.t_ns)
             .collect(),
         plant,
+        problem,
+    })
+}
+
+/// A whole `nerve run` as a user waits for it.
+#[derive(Debug, Clone, Serialize)]
+pub struct WholeRun {
+    /// The cycles it ran, as its summary.json counts them.
+    pub cycles: u64,
+    /// From just before it was started to its exit.
+    pub wall_s: f64,
+    /// Why it did not end normally, if it did not.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub problem: Option<String>,
+}
+
+/// Runs `nerve run` on `cell` (see [`start_and_wait`]) and times the whole process; reads
+/// only its summary.json back, after the clock stopped.
+pub fn whole_run(
+    nerve: &Path,
+    cell: &Path,
+    dir: &Path,
+    namespace: &str,
+    duration_s: f64,
+) -> Result<WholeRun, String> {
+    let ended = start_and_wait(nerve, cell, dir, namespace, duration_s)?;
+    let problem = ended.problem();
+    let path = dir.join("summary.json");
+    let summary = std::fs::read_to_string(&path)
+        .map_err(|e| e.to_string())
+        .and_then(|text| Summary::from_json(&text).map_err(|e| e.to_string()))
+        .map_err(|e| {
+            let e = format!("{}: {e}", path.display());
+            problem.clone().map_or(e.clone(), |p| format!("{p}; {e}"))
+        })?;
+    Ok(WholeRun {
+        cycles: summary.cycles,
+        wall_s: ended.wall_s,
         problem,
     })
 }

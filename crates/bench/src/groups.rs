@@ -8,7 +8,7 @@ use serde::Serialize;
 use serde_json::json;
 
 use crate::baseline::{self, PingPongSetup, PingPongWaits};
-use crate::cell_run::{self, CellRun, Variant, Waits};
+use crate::cell_run::{self, CellRun, Variant, Waits, WholeRun};
 use crate::decompose::{Decomposition, DecompositionReport};
 use crate::report::{self, Ratio, Row, Verdict, grouped, percentiles, ratio, us, within};
 use crate::series::{Series, plot};
@@ -547,7 +547,8 @@ impl Bench {
         })
     }
 
-    /// Lockstep cycles per second, beside a raw lockstep ping-pong.
+    /// Lockstep cycles per second: in a window inside the loop beside a raw lockstep
+    /// ping-pong, and over the whole process a user waits for, at two lengths.
     pub(super) fn lockstep_group(&mut self) -> Result<Outcome, String> {
         let cycles = self.plan.lockstep_cycles;
         let rate = self.cell.timing.rate_hz;
@@ -557,12 +558,37 @@ impl Bench {
         ];
         let mut spans = [(0u64, 0u64); 2];
         let mut problems = Vec::new();
+        let mut whole = WholeProcesses {
+            seconds: self.plan.process_seconds,
+            ..WholeProcesses::default()
+        };
         for round in 0..self.plan.rounds {
-            let mut order = [0, 1];
+            // The window inside the loop, the raw ping-pong, the shorter and the longer
+            // whole process; every other round backwards.
+            let mut order = [0, 1, 2, 3];
             if round % 2 == 1 {
                 order.reverse();
             }
             for side in order {
+                if side >= 2 {
+                    let i = side - 2;
+                    let seconds = whole.seconds[i];
+                    let variant = Variant {
+                        name: format!("whole-{seconds}s"),
+                        mode: LoopMode::Lockstep,
+                        rate_hz: rate,
+                        duration_s: seconds,
+                        waits: Waits::AsConfigured,
+                    };
+                    match self.whole_window(round, WHOLE_SIDES[i], &variant) {
+                        Ok(run) => {
+                            whole.problems.extend(run.problem.clone());
+                            whole.runs[i].push(run);
+                        }
+                        Err(e) => whole.problems.push(e),
+                    }
+                    continue;
+                }
                 let (times, start_s) = if side == 0 {
                     let variant = Variant {
                         name: "lockstep".into(),
@@ -652,22 +678,26 @@ impl Bench {
         details.insert(
             "lockstep".into(),
             json!({"nerve_cycles_per_s": nerve, "raw_cycles_per_s": raw,
-                   "nerve_cycle": n, "raw_cycle": w, "problems": problems}),
+                   "nerve_cycle": n, "raw_cycle": w, "problems": problems,
+                   "whole_process": whole.details()}),
         );
         Ok(Outcome {
-            rows: vec![Row {
-                id: "lockstep_cycles_per_s",
-                figure: "lockstep cycles per second".into(),
-                nerve: grouped(nerve),
-                baseline: format!("raw 4-message lockstep ping-pong: {}", grouped(raw)),
-                ratios: vec![Ratio {
-                    baseline: "raw".into(),
-                    ratio: r,
-                }],
-                goal: "at least 1/3 of raw, and at least 100 000".into(),
-                verdict,
-                notes,
-            }],
+            rows: vec![
+                Row {
+                    id: "lockstep_cycles_per_s",
+                    figure: "lockstep cycles per second, a window inside the loop".into(),
+                    nerve: grouped(nerve),
+                    baseline: format!("raw 4-message lockstep ping-pong: {}", grouped(raw)),
+                    ratios: vec![Ratio {
+                        baseline: "raw".into(),
+                        ratio: r,
+                    }],
+                    goal: "at least 1/3 of raw, and at least 100 000".into(),
+                    verdict,
+                    notes,
+                },
+                whole.row(nerve),
+            ],
             details,
             ..Outcome::default()
         })
@@ -925,4 +955,163 @@ struct RateRow {
     rate_hz: f64,
     nerve: Option<MissCount>,
     probe: Option<ProbeCount>,
+}
+
+/// The window sides of the two whole lockstep processes, shorter first.
+const WHOLE_SIDES: [&str; 2] = ["nerve_whole_short", "nerve_whole_long"];
+
+/// The whole `nerve run --mode lockstep` processes of the lockstep group: the runs of each
+/// of the two lengths.
+#[derive(Debug, Default)]
+struct WholeProcesses {
+    /// The simulated lengths, shorter first.
+    seconds: [f64; 2],
+    runs: [Vec<WholeRun>; 2],
+    problems: Vec<String>,
+}
+
+impl WholeProcesses {
+    /// Per length, the mean cycles and wall time of its runs (`None` without a run).
+    fn means(&self) -> [Option<(f64, f64)>; 2] {
+        self.runs.each_ref().map(|runs| {
+            let n = runs.len() as f64;
+            (!runs.is_empty()).then(|| {
+                (
+                    runs.iter().map(|r| r.cycles as f64).sum::<f64>() / n,
+                    runs.iter().map(|r| r.wall_s).sum::<f64>() / n,
+                )
+            })
+        })
+    }
+
+    /// The marginal cycles per second: what the longer process's extra cycles cost in wall
+    /// time, the start-up and every other fixed cost cancelled (0 when not measured).
+    fn marginal(&self) -> f64 {
+        match self.means() {
+            [Some((c0, t0)), Some((c1, t1))] if c1 > c0 && t1 > t0 => (c1 - c0) / (t1 - t0),
+            _ => 0.0,
+        }
+    }
+
+    /// The row, beside the rate of the window inside the loop (`in_loop`).
+    fn row(&self, in_loop: f64) -> Row {
+        let [short, long] = self.seconds;
+        let marginal = self.marginal();
+        let means = self.means();
+        let wall = |i: usize| {
+            means[i].map_or(format!("{} s not measured", self.seconds[i]), |(_, t)| {
+                format!("{} s in {t:.3} s", self.seconds[i])
+            })
+        };
+        let runs = match self.runs.each_ref().map(Vec::len) {
+            [1, 1] => "one run each".to_owned(),
+            [n0, n1] if n0 == n1 => format!("mean of {n0} runs each"),
+            [n0, n1] => format!("mean of {n0} and {n1} runs"),
+        };
+        let each = |i: usize| {
+            self.runs[i]
+                .iter()
+                .map(|r| format!("{:.3}", r.wall_s))
+                .collect::<Vec<_>>()
+                .join(", ")
+        };
+        let mut notes = vec![format!(
+            "the whole process, run by run: {short} s {} s; {long} s {} s. Marginal: (cycles of \
+             the longer - cycles of the shorter) / (wall time of the longer - wall time of the \
+             shorter), so the start-up and every other fixed cost cancel; what remains is the \
+             loop and whatever after it grows with the run's length",
+            each(0),
+            each(1)
+        )];
+        notes.extend(self.problems.iter().cloned());
+        Row {
+            id: "lockstep_whole_process_cycles_per_s",
+            figure: format!(
+                "lockstep cycles per second, the whole process a user waits for (`nerve run`, \
+                 {short} s against {long} s simulated, marginal)"
+            ),
+            nerve: format!("{} ({}, {}; {runs})", grouped(marginal), wall(0), wall(1)),
+            baseline: format!("a window inside the loop: {}", grouped(in_loop)),
+            ratios: vec![Ratio {
+                baseline: "window inside the loop".into(),
+                ratio: ratio(marginal, in_loop),
+            }],
+            goal: "report both".into(),
+            verdict: if marginal > 0.0 && in_loop > 0.0 {
+                Verdict::Reported
+            } else {
+                Verdict::NotMeasured
+            },
+            notes,
+        }
+    }
+
+    /// For bench.json.
+    fn details(&self) -> serde_json::Value {
+        let means = self.means();
+        let length = |i: usize| {
+            json!({"seconds": self.seconds[i], "runs": self.runs[i],
+                   "mean_cycles": means[i].map(|m| m.0), "mean_wall_s": means[i].map(|m| m.1)})
+        };
+        json!({"short": length(0), "long": length(1),
+               "marginal_cycles_per_s": self.marginal(), "problems": self.problems})
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn run(cycles: u64, wall_s: f64) -> WholeRun {
+        WholeRun {
+            cycles,
+            wall_s,
+            problem: None,
+        }
+    }
+
+    #[test]
+    fn the_whole_process_figure_is_the_marginal_cycle() {
+        // Issue 13's figures: 6 s of simulated time in 0.22 s, 60 s in 1.42 s (at 1 kHz).
+        let whole = WholeProcesses {
+            seconds: [6.0, 60.0],
+            runs: [
+                vec![run(6_000, 0.21), run(6_000, 0.23)],
+                vec![run(60_000, 1.40), run(60_000, 1.44)],
+            ],
+            problems: Vec::new(),
+        };
+        assert_eq!(whole.means()[0], Some((6_000.0, 0.22)));
+        assert!(
+            (whole.marginal() - 45_000.0).abs() < 1e-6,
+            "{}",
+            whole.marginal()
+        );
+        let row = whole.row(95_000.0);
+        assert_eq!(row.verdict, Verdict::Reported);
+        assert_eq!(
+            row.nerve,
+            "45 000 (6 s in 0.220 s, 60 s in 1.420 s; mean of 2 runs each)"
+        );
+        assert!(row.figure.contains("the whole process"), "{}", row.figure);
+        assert!((row.ratios[0].ratio.unwrap() - 45.0 / 95.0).abs() < 1e-9);
+        assert!(row.notes[0].contains("6 s 0.210, 0.230 s; 60 s 1.400, 1.440 s"));
+        let details = whole.details();
+        assert_eq!(details["long"]["mean_cycles"], 60_000.0);
+        assert_eq!(details["short"]["runs"][1]["wall_s"], 0.23);
+    }
+
+    #[test]
+    fn a_length_without_a_run_is_not_measured() {
+        let whole = WholeProcesses {
+            seconds: [6.0, 60.0],
+            runs: [vec![run(6_000, 0.22)], Vec::new()],
+            problems: vec!["nerve run did not end".into()],
+        };
+        assert_eq!(whole.marginal(), 0.0);
+        let row = whole.row(95_000.0);
+        assert_eq!(row.verdict, Verdict::NotMeasured);
+        assert!(row.nerve.contains("60 s not measured"), "{}", row.nerve);
+        assert!(row.notes.iter().any(|n| n == "nerve run did not end"));
+    }
 }

@@ -24,8 +24,12 @@
 //!   with spin waits (configs/bench-spin.toml's) and with event waits, plant on CPU 0 and
 //!   controller on CPU 1, against the raw ping-pong waiting the same way on the same CPUs
 //!   (p50; with events both iceoryx2's own wait and nerve's ppoll on its descriptor);
-//! - `lockstep`: cycles per second against a raw lockstep ping-pong of the same four
-//!   messages (state to the controller and the supervisor, torque, verdict);
+//! - `lockstep`: cycles per second in a window inside the loop (from the recorded states'
+//!   times) against a raw lockstep ping-pong of the same four messages (state to the
+//!   controller and the supervisor, torque, verdict); and the whole `nerve run --mode
+//!   lockstep` process a user waits for, timed from its start to its exit at two lengths
+//!   (`--process-seconds`, 6 and 60 s simulated), whose difference gives the marginal cycles
+//!   per second (start-up and every fixed cost cancelled), beside the window's rate;
 //! - `rates`: the highest of 1, 2, 5 and 10 kHz the cell holds without a miss for
 //!   `--rate-seconds`, and the highest the doctor's thread wakes within the budget.
 //!
@@ -59,7 +63,7 @@ use nerve_rt::probe::Request;
 use serde::Serialize;
 use serde_json::json;
 
-use cell_run::{CellRun, Variant, Waits};
+use cell_run::{CellRun, Variant, Waits, WholeRun};
 use decompose::DecompositionReport;
 use report::{Machine, Row, decomposition_text, grouped, us};
 use series::Series;
@@ -116,6 +120,9 @@ const RATE_PROBE: [&str; 4] = ["probe_1khz", "probe_2khz", "probe_5khz", "probe_
 /// The longest window accepted (a window's samples are kept in memory).
 const MAX_WINDOW_S: f64 = 600.0;
 
+/// The longest simulated length of a whole lockstep process: an hour.
+const MAX_PROCESS_S: f64 = 3600.0;
+
 /// The bench's options as the user gave them (`None`, empty: the default); the messages of
 /// [`Plan::new`] name them as the command line does.
 #[derive(Debug, Clone, Default)]
@@ -128,6 +135,9 @@ pub struct Options {
     pub rate_seconds: Option<f64>,
     /// `--lockstep-cycles`: the cycles of each lockstep window.
     pub lockstep_cycles: Option<u64>,
+    /// `--process-seconds`: the simulated lengths, shorter first, of the two whole
+    /// `nerve run --mode lockstep` processes of the lockstep group (empty: the default).
+    pub process_seconds: Vec<f64>,
     /// `--quick`: the short defaults.
     pub quick: bool,
     /// `--only`: these groups (empty: all).
@@ -141,23 +151,43 @@ pub struct Plan {
     rounds: u32,
     rate_seconds: f64,
     lockstep_cycles: u64,
+    /// The simulated lengths of the two whole lockstep processes, shorter first.
+    process_seconds: [f64; 2],
     groups: Vec<Group>,
 }
 
 impl Plan {
-    /// The defaults filled in (`quick`: one 1 s window each, 5000 lockstep cycles) and every
-    /// value checked against its range.
+    /// The defaults filled in (`quick`: one 1 s window each, 5000 lockstep cycles, whole
+    /// lockstep processes of 1 and 5 s) and every value checked against its range.
     pub fn new(a: &Options) -> Result<Self, String> {
-        let (seconds, rounds, rate_seconds, cycles) = if a.quick {
-            (1.0, 1, 1.0, 5_000)
+        let (seconds, rounds, rate_seconds, cycles, process) = if a.quick {
+            (1.0, 1, 1.0, 5_000, [1.0, 5.0])
         } else {
-            (5.0, 3, 10.0, 100_000)
+            (5.0, 3, 10.0, 100_000, [6.0, 60.0])
+        };
+        let process_seconds = match a.process_seconds[..] {
+            [] => process,
+            [short, long]
+                if short < long
+                    && [short, long]
+                        .iter()
+                        .all(|s| (0.1..=MAX_PROCESS_S).contains(s)) =>
+            {
+                [short, long]
+            }
+            ref other => {
+                return Err(format!(
+                    "--process-seconds must be two lengths, the shorter first, each 0.1 to \
+                     {MAX_PROCESS_S} seconds, got {other:?}"
+                ));
+            }
         };
         let plan = Plan {
             seconds: a.seconds.unwrap_or(seconds),
             rounds: a.rounds.unwrap_or(rounds),
             rate_seconds: a.rate_seconds.unwrap_or(rate_seconds),
             lockstep_cycles: a.lockstep_cycles.unwrap_or(cycles),
+            process_seconds,
             groups: if a.only.is_empty() {
                 Group::ALL.to_vec()
             } else {
@@ -196,7 +226,9 @@ impl Plan {
             .iter()
             .map(|g| match g {
                 Group::Cell => r * if cyclictest { 4 } else { 3 },
-                Group::Spin | Group::Lockstep => r * 2,
+                Group::Spin => r * 2,
+                // The window inside the loop, the raw ping-pong, the two whole processes.
+                Group::Lockstep => r * 4,
                 Group::Event => r * 3,
                 Group::Rates => RATES_HZ.len() * 2,
             })
@@ -391,6 +423,31 @@ impl Bench {
         format!("bench-{}-{}", std::process::id(), self.windows.len())
     }
 
+    /// Writes `variant`'s cell and announces its window (`what` after the variant): the
+    /// cell's path and the window's run directory.
+    fn prepare(
+        &self,
+        round: u32,
+        variant: &Variant,
+        what: &str,
+    ) -> Result<(PathBuf, PathBuf), String> {
+        let path = cell_run::write_variant(
+            &self.dir.join("cells"),
+            &self.cell_path,
+            &self.cell,
+            variant,
+        )?;
+        self.announce(&format!(
+            "nerve run {} ({} {} s at {} Hz){what}",
+            variant.name, variant.mode, variant.duration_s, variant.rate_hz
+        ));
+        let dir = self
+            .dir
+            .join("runs")
+            .join(format!("{}-{round}", variant.name));
+        Ok((path, dir))
+    }
+
     /// A window of the cell's own processes on `variant`.
     fn nerve_window(
         &mut self,
@@ -399,21 +456,10 @@ impl Bench {
         variant: &Variant,
     ) -> (Result<CellRun, String>, f64) {
         let start_s = self.elapsed_s();
-        let path = match cell_run::write_variant(
-            &self.dir.join("cells"),
-            &self.cell_path,
-            &self.cell,
-            variant,
-        ) {
+        let (path, dir) = match self.prepare(round, variant, "") {
             Ok(p) => p,
             Err(e) => return (Err(e), start_s),
         };
-        let label = format!("{}-{round}", variant.name);
-        self.announce(&format!(
-            "nerve run {} ({} {} s at {} Hz)",
-            variant.name, variant.mode, variant.duration_s, variant.rate_hz
-        ));
-        let dir = self.dir.join("runs").join(&label);
         let result = cell_run::run(
             &self.nerve,
             &path,
@@ -471,6 +517,50 @@ impl Bench {
             dir: Some(dir),
         });
         (result, start_s)
+    }
+
+    /// A whole `nerve run` of `variant`, timed as a user waits for it: start-up, the loop
+    /// and the outputs after it. Its window is the process's wall time.
+    fn whole_window(
+        &mut self,
+        round: u32,
+        side: &'static str,
+        variant: &Variant,
+    ) -> Result<WholeRun, String> {
+        let start_s = self.elapsed_s();
+        let (path, dir) = self.prepare(round, variant, ", the whole process")?;
+        let result = cell_run::whole_run(
+            &self.nerve,
+            &path,
+            &dir,
+            &self.namespace(),
+            variant.duration_s,
+        );
+        let (summary, seconds) = match &result {
+            Ok(r) => (
+                format!(
+                    "{} cycles, the whole process {:.3} s{}",
+                    r.cycles,
+                    r.wall_s,
+                    r.problem
+                        .as_ref()
+                        .map(|p| format!(" ({p})"))
+                        .unwrap_or_default()
+                ),
+                r.wall_s,
+            ),
+            Err(e) => (format!("failed: {e}"), self.elapsed_s() - start_s),
+        };
+        self.done(Window {
+            group: Group::Lockstep,
+            side,
+            round,
+            start_s,
+            seconds,
+            result: summary,
+            dir: Some(dir),
+        });
+        result
     }
 
     /// The doctor's thread for the cell at `rate_hz`.
@@ -651,7 +741,25 @@ mod tests {
         .unwrap();
         assert_eq!((quick.seconds, quick.rounds), (1.0, 2));
         assert_eq!(quick.groups, [Group::Cell, Group::Rates]);
+        assert_eq!(full.process_seconds, [6.0, 60.0]);
+        assert_eq!(quick.process_seconds, [1.0, 5.0]);
         for (options, says) in [
+            (
+                Options {
+                    process_seconds: vec![60.0, 6.0],
+                    ..Options::default()
+                },
+                "--process-seconds must be two lengths, the shorter first, each 0.1 to 3600 \
+                 seconds, got [60.0, 6.0]",
+            ),
+            (
+                Options {
+                    process_seconds: vec![6.0],
+                    ..Options::default()
+                },
+                "--process-seconds must be two lengths, the shorter first, each 0.1 to 3600 \
+                 seconds, got [6.0]",
+            ),
             (
                 Options {
                     rate_seconds: Some(601.0),
@@ -674,9 +782,9 @@ mod tests {
     #[test]
     fn windows_are_counted_per_group() {
         let plan = Plan::new(&Options::default()).unwrap();
-        // cell 3 x 4 (3 x 3 without cyclictest), spin 3 x 2, event 3 x 3, lockstep 3 x 2,
+        // cell 3 x 4 (3 x 3 without cyclictest), spin 3 x 2, event 3 x 3, lockstep 3 x 4,
         // rates 4 x 2.
-        assert_eq!(plan.windows(true), 12 + 6 + 9 + 6 + 8);
-        assert_eq!(plan.windows(false), 9 + 6 + 9 + 6 + 8);
+        assert_eq!(plan.windows(true), 12 + 6 + 9 + 12 + 8);
+        assert_eq!(plan.windows(false), 9 + 6 + 9 + 12 + 8);
     }
 }

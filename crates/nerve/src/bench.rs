@@ -27,6 +27,10 @@ pub struct BenchArgs {
     /// Cycles of each lockstep window [default: 100000; --quick: 5000].
     #[arg(long)]
     pub lockstep_cycles: Option<u64>,
+    /// Simulated lengths of the two whole `nerve run --mode lockstep` processes the lockstep
+    /// group times, seconds [default: 6,60; --quick: 1,5].
+    #[arg(long, value_delimiter = ',', value_name = "SHORT,LONG")]
+    pub process_seconds: Vec<f64>,
     /// A short smoke run: every figure, one 1 s window each (5000 lockstep cycles).
     #[arg(long)]
     pub quick: bool,
@@ -59,6 +63,7 @@ pub fn run(args: &BenchArgs) -> Result<ExitCode, String> {
         rounds: args.rounds,
         rate_seconds: args.rate_seconds,
         lockstep_cycles: args.lockstep_cycles,
+        process_seconds: args.process_seconds.clone(),
         quick: args.quick,
         only: args.only.clone(),
     })?;
