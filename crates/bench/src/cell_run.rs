@@ -248,14 +248,19 @@ pub fn run(
     };
     Ok(CellRun {
         ticks: ticks(&states, &torques),
-        state_times_ns: states
-            .iter()
-            .filter(|s| s.seq > 0 && s.flags & flags::END == 0)
-            .map(|s| s.t_ns)
-            .collect(),
+        state_times_ns: state_times(&states),
         plant,
         problem,
     })
+}
+
+/// When each state after the handshake went out, the last (the run's end) left out.
+fn state_times(states: &[StateSample]) -> Vec<u64> {
+    states
+        .iter()
+        .filter(|s| s.seq > 0 && s.flags & flags::END == 0)
+        .map(|s| s.t_ns)
+        .collect()
 }
 
 /// A whole `nerve run` as a user waits for it.
@@ -265,13 +270,16 @@ pub struct WholeRun {
     pub cycles: u64,
     /// From just before it was started to its exit.
     pub wall_s: f64,
+    /// Of that, the loop: from the first state after the handshake to the last, as the
+    /// recording has them (`None` when it cannot be read).
+    pub loop_s: Option<f64>,
     /// Why it did not end normally, if it did not.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub problem: Option<String>,
 }
 
-/// Runs `nerve run` on `cell` (see [`start_and_wait`]) and times the whole process; reads
-/// only its summary.json back, after the clock stopped.
+/// Runs `nerve run` on `cell` (see [`start_and_wait`]) and times the whole process; then,
+/// the clock stopped, reads its summary.json and its recording's first and last states.
 pub fn whole_run(
     nerve: &Path,
     cell: &Path,
@@ -289,9 +297,14 @@ pub fn whole_run(
             let e = format!("{}: {e}", path.display());
             problem.clone().map_or(e.clone(), |p| format!("{p}; {e}"))
         })?;
+    let loop_s = recording(dir).ok().and_then(|(states, _)| {
+        let times = state_times(&states);
+        Some((times.last()? - times.first()?) as f64 * 1e-9)
+    });
     Ok(WholeRun {
         cycles: summary.cycles,
         wall_s: ended.wall_s,
+        loop_s,
         problem,
     })
 }

@@ -970,16 +970,33 @@ struct WholeProcesses {
     problems: Vec<String>,
 }
 
+/// The mean of one length's runs.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+struct Mean {
+    cycles: f64,
+    wall_s: f64,
+    /// The loop's part, over the runs whose recording could be read (`None`: none).
+    loop_s: Option<f64>,
+}
+
+/// Cycles per second from the differences between two lengths (0 when not measured).
+fn marginal_rate(cycles: [f64; 2], seconds: [f64; 2]) -> f64 {
+    let (dc, dt) = (cycles[1] - cycles[0], seconds[1] - seconds[0]);
+    if dc > 0.0 && dt > 0.0 { dc / dt } else { 0.0 }
+}
+
 impl WholeProcesses {
-    /// Per length, the mean cycles and wall time of its runs (`None` without a run).
-    fn means(&self) -> [Option<(f64, f64)>; 2] {
+    /// Per length, the mean of its runs (`None` without a run).
+    fn means(&self) -> [Option<Mean>; 2] {
         self.runs.each_ref().map(|runs| {
-            let n = runs.len() as f64;
-            (!runs.is_empty()).then(|| {
-                (
-                    runs.iter().map(|r| r.cycles as f64).sum::<f64>() / n,
-                    runs.iter().map(|r| r.wall_s).sum::<f64>() / n,
-                )
+            let mean = |v: Vec<f64>| {
+                let n = v.len() as f64;
+                (n > 0.0).then(|| v.into_iter().sum::<f64>() / n)
+            };
+            Some(Mean {
+                cycles: mean(runs.iter().map(|r| r.cycles as f64).collect())?,
+                wall_s: mean(runs.iter().map(|r| r.wall_s).collect())?,
+                loop_s: mean(runs.iter().filter_map(|r| r.loop_s).collect()),
             })
         })
     }
@@ -988,8 +1005,19 @@ impl WholeProcesses {
     /// time, the start-up and every other fixed cost cancelled (0 when not measured).
     fn marginal(&self) -> f64 {
         match self.means() {
-            [Some((c0, t0)), Some((c1, t1))] if c1 > c0 && t1 > t0 => (c1 - c0) / (t1 - t0),
+            [Some(a), Some(b)] => marginal_rate([a.cycles, b.cycles], [a.wall_s, b.wall_s]),
             _ => 0.0,
+        }
+    }
+
+    /// The same for the loop's part of each run alone (`None` when not measured).
+    fn marginal_in_loop(&self) -> Option<f64> {
+        match self.means() {
+            [Some(a), Some(b)] => {
+                let rate = marginal_rate([a.cycles, b.cycles], [a.loop_s?, b.loop_s?]);
+                (rate > 0.0).then_some(rate)
+            }
+            _ => None,
         }
     }
 
@@ -999,8 +1027,8 @@ impl WholeProcesses {
         let marginal = self.marginal();
         let means = self.means();
         let wall = |i: usize| {
-            means[i].map_or(format!("{} s not measured", self.seconds[i]), |(_, t)| {
-                format!("{} s in {t:.3} s", self.seconds[i])
+            means[i].map_or(format!("{} s not measured", self.seconds[i]), |m| {
+                format!("{} s in {:.3} s", self.seconds[i], m.wall_s)
             })
         };
         let runs = match self.runs.each_ref().map(Vec::len) {
@@ -1023,6 +1051,18 @@ impl WholeProcesses {
             each(0),
             each(1)
         )];
+        if let ([Some(a), Some(b)], Some(rate)) = (means, self.marginal_in_loop())
+            && let (Some(l0), Some(l1)) = (a.loop_s, b.loop_s)
+        {
+            notes.push(format!(
+                "of which in the loop (the recording's first state to its last), mean: {short} s \
+                 {l0:.3} s, {long} s {l1:.3} s, {} cycles/s marginal; outside it (start-up, and \
+                 the outputs after the loop): {:.3} s and {:.3} s",
+                grouped(rate),
+                a.wall_s - l0,
+                b.wall_s - l1
+            ));
+        }
         notes.extend(self.problems.iter().cloned());
         Row {
             id: "lockstep_whole_process_cycles_per_s",
@@ -1049,12 +1089,12 @@ impl WholeProcesses {
     /// For bench.json.
     fn details(&self) -> serde_json::Value {
         let means = self.means();
-        let length = |i: usize| {
-            json!({"seconds": self.seconds[i], "runs": self.runs[i],
-                   "mean_cycles": means[i].map(|m| m.0), "mean_wall_s": means[i].map(|m| m.1)})
-        };
+        let length =
+            |i: usize| json!({"seconds": self.seconds[i], "runs": self.runs[i], "mean": means[i]});
         json!({"short": length(0), "long": length(1),
-               "marginal_cycles_per_s": self.marginal(), "problems": self.problems})
+               "marginal_cycles_per_s": self.marginal(),
+               "marginal_in_loop_cycles_per_s": self.marginal_in_loop(),
+               "problems": self.problems})
     }
 }
 
@@ -1062,10 +1102,11 @@ impl WholeProcesses {
 mod tests {
     use super::*;
 
-    fn run(cycles: u64, wall_s: f64) -> WholeRun {
+    fn run(cycles: u64, wall_s: f64, loop_s: Option<f64>) -> WholeRun {
         WholeRun {
             cycles,
             wall_s,
+            loop_s,
             problem: None,
         }
     }
@@ -1076,12 +1117,18 @@ mod tests {
         let whole = WholeProcesses {
             seconds: [6.0, 60.0],
             runs: [
-                vec![run(6_000, 0.21), run(6_000, 0.23)],
-                vec![run(60_000, 1.40), run(60_000, 1.44)],
+                vec![run(6_000, 0.21, Some(0.06)), run(6_000, 0.23, None)],
+                vec![run(60_000, 1.40, Some(0.60)), run(60_000, 1.44, Some(0.62))],
             ],
             problems: Vec::new(),
         };
-        assert_eq!(whole.means()[0], Some((6_000.0, 0.22)));
+        let [short, long] = whole.means().map(Option::unwrap);
+        assert_eq!((short.cycles, short.wall_s), (6_000.0, 0.22));
+        // The loop's part over the runs whose recording was read.
+        assert_eq!((short.loop_s, long.loop_s), (Some(0.06), Some(0.61)));
+        // 54 000 more cycles in 0.55 s more of loop.
+        let in_loop = whole.marginal_in_loop().unwrap();
+        assert!((in_loop - 54_000.0 / 0.55).abs() < 1e-6, "{in_loop}");
         assert!(
             (whole.marginal() - 45_000.0).abs() < 1e-6,
             "{}",
@@ -1097,7 +1144,14 @@ mod tests {
         assert!((row.ratios[0].ratio.unwrap() - 45.0 / 95.0).abs() < 1e-9);
         assert!(row.notes[0].contains("6 s 0.210, 0.230 s; 60 s 1.400, 1.440 s"));
         let details = whole.details();
-        assert_eq!(details["long"]["mean_cycles"], 60_000.0);
+        assert!(
+            row.notes[1].contains(
+                "outside it (start-up, and the outputs after the loop): 0.160 s and 0.810 s"
+            ),
+            "{}",
+            row.notes[1]
+        );
+        assert_eq!(details["long"]["mean"]["cycles"], 60_000.0);
         assert_eq!(details["short"]["runs"][1]["wall_s"], 0.23);
     }
 
@@ -1105,10 +1159,10 @@ mod tests {
     fn a_length_without_a_run_is_not_measured() {
         let whole = WholeProcesses {
             seconds: [6.0, 60.0],
-            runs: [vec![run(6_000, 0.22)], Vec::new()],
+            runs: [vec![run(6_000, 0.22, Some(0.06))], Vec::new()],
             problems: vec!["nerve run did not end".into()],
         };
-        assert_eq!(whole.marginal(), 0.0);
+        assert_eq!((whole.marginal(), whole.marginal_in_loop()), (0.0, None));
         let row = whole.row(95_000.0);
         assert_eq!(row.verdict, Verdict::NotMeasured);
         assert!(row.nerve.contains("60 s not measured"), "{}", row.nerve);
