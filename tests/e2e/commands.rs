@@ -8,20 +8,18 @@ use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use nerve_client::{Client, Error, MoveOptions, Target};
-use nerve_ipc::{Fields, MotionRecord, ReferenceSample, cdr};
+use nerve_ipc::{Fields, MotionRecord, cdr};
 use nerve_motion::Reason;
 use nerve_report::recording::read_messages;
 
 use crate::harness::{
-    Proc, SIGKILL, SIGTERM, Scratch, config, json, namespace, nerve, realtime_lock, text,
+    Proc, SIGKILL, SIGTERM, Scratch, TOLERANT, assert_no_loop_allocations, assert_within_limits,
+    config, json, namespace, nerve, realtime_lock, references, text,
 };
 
 /// The paper arm on the simulator as a service: it holds where it stands until commanded,
 /// until stopped.
 const SERVICE: &str = "[trajectory]\nkind = \"hold\"\n[loop]\nduration_s = \"until_stopped\"\n";
-
-/// Generous loop budgets for this VM's stalls: only what a test does stops a run.
-const TOLERANT: &str = "[plant]\nmax_missed_cycles = 200\n[supervisor]\nheartbeat_timeout_ms = 1000.0\nplant_timeout_ms = 2000.0\n";
 
 /// A cell run by `nerve run` in the background, killed if the test lets go of it.
 struct RunningCell {
@@ -91,47 +89,6 @@ fn events_named<'a>(events: &'a [serde_json::Value], name: &str) -> Vec<&'a serd
     events.iter().filter(|e| e["event"] == name).collect()
 }
 
-/// Every cell process made no allocation in its loop.
-fn assert_no_loop_allocations(out: &Path) {
-    for s in [
-        "plant-status.json",
-        "controller-status.json",
-        "supervisor-status.json",
-    ] {
-        assert_eq!(json(&out.join(s))["cycle_allocations"], 0, "{s}");
-    }
-}
-
-/// The supervisor's references, tick by tick, from the recording.
-fn references(out: &Path) -> Vec<ReferenceSample> {
-    let mut refs: Vec<ReferenceSample> = read_messages(&out.join("recording.mcap"))
-        .unwrap()
-        .into_iter()
-        .filter(|m| m.topic == ReferenceSample::TOPIC)
-        .map(|m| cdr::decode::<ReferenceSample>(&m.data).unwrap())
-        .collect();
-    refs.sort_by_key(|r| r.seq);
-    refs
-}
-
-/// The reference within the paper cell's [motion] limits (1 m/s, 8 m/s^2, 40 m/s^3 in the
-/// approach cell) over every pair of consecutive ticks recorded.
-fn assert_within_limits(refs: &[ReferenceSample]) {
-    let (v_max, a_max, j_max) = (1.0, 8.0, 40.0);
-    let (mut a_worst, mut j_worst) = (0.0f64, 0.0f64);
-    for w in refs.windows(2) {
-        for i in 0..2 {
-            assert!(w[1].v[i].abs() <= v_max * (1.0 + 1e-9), "{:?}", w[1]);
-            a_worst = a_worst.max(w[1].a[i].abs());
-            if w[1].seq == w[0].seq + 1 {
-                j_worst = j_worst.max(((w[1].a[i] - w[0].a[i]) / 1e-3).abs());
-            }
-        }
-    }
-    assert!(a_worst <= a_max * (1.0 + 1e-9), "acceleration {a_worst}");
-    assert!(j_worst <= j_max * (1.0 + 1e-6), "jerk {j_worst}");
-}
-
 fn python_ready() -> bool {
     Command::new("python3")
         .args(["-c", "import nerve_client, iceoryx2"])
@@ -186,6 +143,7 @@ fn a_move_ends_done_within_tolerance_and_waypoints_pass_each_point() {
         "{done:?}"
     );
     c.release().unwrap();
+    let cell_file = cell.file.clone();
     let (code, stderr, out) = cell.stop();
     assert_eq!(code, Some(0), "{stderr}");
     let ev = events(&out);
@@ -210,7 +168,7 @@ fn a_move_ends_done_within_tolerance_and_waypoints_pass_each_point() {
         motions.len() >= 4,
         "move, waypoints, release's hold, the end's hold"
     );
-    assert_within_limits(&references(&out));
+    assert_within_limits(&cell_file, &references(&out));
     assert_no_loop_allocations(&out);
 }
 
@@ -504,6 +462,7 @@ fn python_servos_a_circle_at_250_hz_and_1_khz() {
         assert!(number("the reference at most ") < 1.0, "{stdout}");
         assert!(number("and the tip ") < 10.0, "{stdout}");
     }
+    let cell_file = cell.file.clone();
     let (code, stderr, out) = cell.stop();
     assert_eq!(code, Some(0), "{stderr}");
     let ev = events(&out);
@@ -515,7 +474,7 @@ fn python_servos_a_circle_at_250_hz_and_1_khz() {
             > 2000,
         "{ev:?}"
     );
-    assert_within_limits(&references(&out));
+    assert_within_limits(&cell_file, &references(&out));
     assert_no_loop_allocations(&out);
 }
 
@@ -559,6 +518,7 @@ fn a_client_killed_mid_servo_leaves_the_cell_holding_within_the_limits() {
     };
     assert!(held.dq().iter().all(|v| v.abs() < 0.05), "{held:?}");
     drop(servo);
+    let cell_file = cell.file.clone();
     let (code, stderr, out) = cell.stop();
     assert_eq!(code, Some(0), "{stderr}");
     let ev = events(&out);
@@ -567,7 +527,7 @@ fn a_client_killed_mid_servo_leaves_the_cell_holding_within_the_limits() {
     assert_eq!(lost[0]["owner"]["name"], "servo_circle");
     let silent = lost[0]["silent_ms"].as_f64().unwrap();
     assert!(silent < 1000.0, "{silent} ms");
-    assert_within_limits(&references(&out));
+    assert_within_limits(&cell_file, &references(&out));
     assert!(json(&out.join("summary.json"))["safe_stop"].is_null());
     assert_no_loop_allocations(&out);
 }

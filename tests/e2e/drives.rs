@@ -6,7 +6,8 @@ use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use crate::harness::{
-    Proc, SIGKILL, Scratch, json, kill_child, namespace, nerve, realtime_lock, text, wait_for_file,
+    Proc, SIGKILL, Scratch, TOLERANT, json, kill_child, namespace, nerve, nerve_run, realtime_lock,
+    text, wait_for_file,
 };
 
 /// A port no other test (or run of the suite) uses: the process id spread over a range,
@@ -44,23 +45,10 @@ fn run(
     extra: &[&str],
 ) -> (std::process::Output, PathBuf) {
     let out = scratch.path("run");
-    let mut args = vec![
-        "run",
-        cell.to_str().unwrap(),
-        "--namespace",
-        ns,
-        "--out",
-        out.to_str().unwrap(),
-        "--no-check",
-    ];
+    let mut args = vec!["--no-check"];
     args.extend_from_slice(extra);
-    (nerve(&scratch.dir, &args), out)
+    (nerve_run(scratch, cell, ns, &out, &args), out)
 }
-
-/// Generous deadlines (this VM stalls a vCPU for tens of milliseconds now and then, once in
-/// a while for hundreds), so only the injected faults stop a run: the loop's budgets, and
-/// the drives' own watch on the master's heartbeat.
-const TOLERANT: &str = "[plant]\nmax_missed_cycles = 200\n[supervisor]\nheartbeat_timeout_ms = 1000.0\nplant_timeout_ms = 2000.0\n";
 
 #[test]
 fn lockstep_on_drives_matches_the_simulator_with_one_period_of_delay() {

@@ -4,6 +4,10 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 use std::sync::atomic::{AtomicU32, Ordering};
 
+/// Generous deadline handling, so a loaded CI machine (or this VM's 10-130 ms stalls) does
+/// not safe-stop a run that tests something else.
+pub const TOLERANT: &str = "[plant]\nmax_missed_cycles = 200\n[supervisor]\nheartbeat_timeout_ms = 1000.0\nplant_timeout_ms = 2000.0\n";
+
 /// A directory removed when the test ends (pass or fail).
 pub struct Scratch {
     pub dir: PathBuf,
@@ -47,6 +51,31 @@ pub fn nerve(cwd: &Path, args: &[&str]) -> Output {
         .expect("nerve runs")
 }
 
+/// `ROLE CELL --namespace NS --out OUT EXTRA...`: how every test starts a cell's process.
+fn role_args<'a>(
+    role: &'a str,
+    cell: &'a Path,
+    ns: &'a str,
+    out: &'a Path,
+    extra: &[&'a str],
+) -> Vec<&'a str> {
+    let mut args = vec![
+        role,
+        cell.to_str().unwrap(),
+        "--namespace",
+        ns,
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    args.extend_from_slice(extra);
+    args
+}
+
+/// `nerve run CELL --namespace NS --out OUT EXTRA...`, to its end.
+pub fn nerve_run(scratch: &Scratch, cell: &Path, ns: &str, out: &Path, extra: &[&str]) -> Output {
+    nerve(&scratch.dir, &role_args("run", cell, ns, out, extra))
+}
+
 pub fn text(bytes: &[u8]) -> String {
     String::from_utf8_lossy(bytes).into_owned()
 }
@@ -83,16 +112,7 @@ pub fn start(
     out: &Path,
     extra: &[&str],
 ) -> Proc {
-    let mut args = vec![
-        role,
-        cell.to_str().unwrap(),
-        "--namespace",
-        ns,
-        "--out",
-        out.to_str().unwrap(),
-    ];
-    args.extend_from_slice(extra);
-    Proc::start(&scratch.dir, &args)
+    Proc::start(&scratch.dir, &role_args(role, cell, ns, out, extra))
 }
 
 /// A child process killed (SIGKILL) if the test lets go of it still running.
@@ -203,5 +223,62 @@ pub fn wait_for_file(path: &Path, patience: std::time::Duration) {
             path.display()
         );
         std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+}
+
+/// Every cell process made no allocation in its loop.
+pub fn assert_no_loop_allocations(out: &Path) {
+    for s in [
+        "plant-status.json",
+        "controller-status.json",
+        "supervisor-status.json",
+    ] {
+        assert_eq!(json(&out.join(s))["cycle_allocations"], 0, "{s}");
+    }
+}
+
+/// Every sample of type `T` in a run's recording, ordered by `seq`.
+pub fn recorded<T: nerve_ipc::Fields>(out: &Path, seq: impl Fn(&T) -> u64) -> Vec<T> {
+    let mut all: Vec<T> = nerve_report::recording::read_messages(&out.join("recording.mcap"))
+        .unwrap()
+        .into_iter()
+        .filter(|m| m.topic == T::TOPIC)
+        .map(|m| nerve_ipc::cdr::decode::<T>(&m.data).unwrap())
+        .collect();
+    all.sort_by_key(seq);
+    all
+}
+
+/// The supervisor's references, tick by tick, from a run's recording.
+pub fn references(out: &Path) -> Vec<nerve_ipc::ReferenceSample> {
+    recorded(out, |r: &nerve_ipc::ReferenceSample| r.seq)
+}
+
+/// The references within the `[motion]` limits of the cell in `cell_file`: velocity and
+/// acceleration at every tick, jerk over every pair of consecutive ticks.
+pub fn assert_within_limits(cell_file: &Path, refs: &[nerve_ipc::ReferenceSample]) {
+    let cell = nerve_config::CellConfig::load(cell_file).unwrap_or_else(|e| panic!("{e}"));
+    let limits = nerve_motion::Limits::from_cell(&cell);
+    let tick = 1.0 / cell.timing.rate_hz;
+    let (mut v_worst, mut a_worst, mut j_worst) = ([0.0f64; 8], [0.0f64; 8], [0.0f64; 8]);
+    for w in refs.windows(2) {
+        for i in 0..limits.dim {
+            v_worst[i] = v_worst[i].max(w[1].v[i].abs());
+            a_worst[i] = a_worst[i].max(w[1].a[i].abs());
+            if w[1].seq == w[0].seq + 1 {
+                j_worst[i] = j_worst[i].max(((w[1].a[i] - w[0].a[i]) / tick).abs());
+            }
+        }
+    }
+    for i in 0..limits.dim {
+        assert!(
+            v_worst[i] <= limits.velocity[i] * (1.0 + 1e-9)
+                && a_worst[i] <= limits.acceleration[i] * (1.0 + 1e-9)
+                && j_worst[i] <= limits.jerk[i] * (1.0 + 1e-6),
+            "axis {i}: velocity {}, acceleration {}, jerk {} against {limits:?}",
+            v_worst[i],
+            a_worst[i],
+            j_worst[i]
+        );
     }
 }

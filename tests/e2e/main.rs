@@ -9,5 +9,6 @@ mod notify;
 mod ops;
 mod recording;
 mod run;
+mod safety;
 mod sim;
 mod sweep;

@@ -5,9 +5,7 @@ use std::os::unix::net::UnixDatagram;
 use std::path::Path;
 use std::time::Duration;
 
-use crate::harness::{Proc, SIGTERM, Scratch, cell, namespace, realtime_lock};
-
-const TOLERANT: &str = "[plant]\nmax_missed_cycles = 200\n[supervisor]\nheartbeat_timeout_ms = 1000.0\nplant_timeout_ms = 2000.0\n";
+use crate::harness::{Proc, SIGTERM, Scratch, TOLERANT, cell, namespace, realtime_lock};
 
 /// A fake `$NOTIFY_SOCKET`.
 fn socket(dir: &Path, role: &str) -> (UnixDatagram, String) {

@@ -8,13 +8,10 @@ use nerve_ipc::{StateSample, TelemetrySample, TorqueSample, VerdictSample, cdr};
 use nerve_report::recording::read_messages;
 
 use crate::harness::{
-    Proc, SIGCONT, SIGKILL, SIGSTOP, SIGTERM, Scratch, cell, config, json, kill_child, namespace,
-    nerve, realtime_lock, start, text, wait_for_file,
+    Proc, SIGCONT, SIGKILL, SIGSTOP, SIGTERM, Scratch, TOLERANT, assert_no_loop_allocations,
+    assert_within_limits, cell, config, json, kill_child, namespace, nerve, nerve_run,
+    realtime_lock, references, start, text, wait_for_file,
 };
-
-/// Generous deadline handling, so a loaded CI machine (or this VM's 10-50 ms stalls) does
-/// not safe-stop a run that tests something else.
-const TOLERANT: &str = "[plant]\nmax_missed_cycles = 200\n[supervisor]\nheartbeat_timeout_ms = 1000.0\nplant_timeout_ms = 2000.0\n";
 
 fn seqs(recording: &Path, topic: &str) -> Vec<u64> {
     read_messages(recording)
@@ -146,25 +143,46 @@ fn lockstep_equals_offline_with_an_active_torque_limit_and_an_actuation_delay() 
 }
 
 #[test]
+fn a_command_script_replayed_offline_and_through_the_command_stream_gives_equal_metrics() {
+    let _one_at_a_time = realtime_lock();
+    let scratch = Scratch::new("lockstep-script");
+    // Offline, `nerve sim` applies each command at its tick; in lockstep `nerve run` sends
+    // them through the broker as a client does, scheduled for their ticks.
+    let script = "[loop]\nduration_s = 6.0\n\
+        [[commands.script]]\nat_s = 1.0\nkind = \"move\"\ntask = [0.9, 1.1]\nvelocity_scaling = 0.5\n\
+        [[commands.script]]\nat_s = 2.0\nkind = \"waypoints\"\ntask_points = [[1.0, 1.0], [0.95, 1.05]]\n\
+        [[commands.script]]\nat_s = 3.0\nkind = \"trajectory\"\n\
+        [[commands.script]]\nat_s = 4.5\nkind = \"hold\"\n";
+    let cell = cell(&scratch, "scripted", "paper-two-link-approach.toml", script);
+    let (offline, lockstep) = offline_and_lockstep(&scratch, &cell, &namespace("lockstep-script"));
+    assert_eq!(lockstep["tracking"], offline["tracking"]);
+    assert_eq!(lockstep["torque"], offline["torque"]);
+    assert_eq!(lockstep["cycles"], offline["cycles"]);
+    assert_eq!(lockstep["end"], offline["end"]);
+    assert!(lockstep["safe_stop"].is_null(), "{lockstep}");
+    // Every command started, at its tick, in the run's events.
+    let events = std::fs::read_to_string(scratch.path("run").join("events.jsonl")).unwrap();
+    let started: Vec<serde_json::Value> = events
+        .lines()
+        .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap())
+        .filter(|e| e["event"] == "started")
+        .collect();
+    let ticks: Vec<u64> = started
+        .iter()
+        .map(|e| e["at_seq"].as_u64().unwrap())
+        .collect();
+    // The last is the run's own end: a hold at its duration.
+    assert_eq!(ticks, [1000, 2000, 3000, 4500, 6000], "{started:?}");
+}
+
+#[test]
 fn a_realtime_run_loses_no_sample_ends_normally_and_never_allocates_in_its_cycles() {
     let _one_at_a_time = realtime_lock();
     let scratch = Scratch::new("realtime");
     let ns = namespace("realtime");
     let cell = cell(&scratch, "rt", "paper-two-link.toml", TOLERANT);
     let out = scratch.path("run");
-    let run = nerve(
-        &scratch.dir,
-        &[
-            "run",
-            cell.to_str().unwrap(),
-            "--duration",
-            "3",
-            "--namespace",
-            &ns,
-            "--out",
-            out.to_str().unwrap(),
-        ],
-    );
+    let run = nerve_run(&scratch, &cell, &ns, &out, &["--duration", "3"]);
     assert_eq!(run.status.code(), Some(0), "{}", text(&run.stderr));
     let stdout = text(&run.stdout);
     assert!(
@@ -458,19 +476,7 @@ fn a_tracking_bound_exceeded_safe_stops_with_reason_and_seq() {
         &format!("{TOLERANT}max_tracking_error = 0.002\ngrace_s = 2.0\n"),
     );
     let out = scratch.path("run");
-    let run = nerve(
-        &scratch.dir,
-        &[
-            "run",
-            cell.to_str().unwrap(),
-            "--namespace",
-            &ns,
-            "--out",
-            out.to_str().unwrap(),
-            "--mode",
-            "lockstep",
-        ],
-    );
+    let run = nerve_run(&scratch, &cell, &ns, &out, &["--mode", "lockstep"]);
     assert_eq!(run.status.code(), Some(2), "{}", text(&run.stderr));
     let summary = json(&out.join("summary.json"));
     let stop = &summary["safe_stop"];
@@ -499,19 +505,7 @@ fn a_non_finite_torque_safe_stops() {
         &format!("{TOLERANT}[faults]\nnan_torque_at_s = 0.5\n"),
     );
     let out = scratch.path("run");
-    let run = nerve(
-        &scratch.dir,
-        &[
-            "run",
-            cell.to_str().unwrap(),
-            "--duration",
-            "3",
-            "--namespace",
-            &ns,
-            "--out",
-            out.to_str().unwrap(),
-        ],
-    );
+    let run = nerve_run(&scratch, &cell, &ns, &out, &["--duration", "3"]);
     assert_eq!(run.status.code(), Some(2), "{}", text(&run.stderr));
     let summary = json(&out.join("summary.json"));
     assert_eq!(summary["safe_stop"]["reason"], "non_finite_torque");
@@ -539,19 +533,7 @@ fn a_controller_that_stops_answering_is_a_deadline_miss() {
         &format!("{TOLERANT}[faults]\ncontroller_silent_at_s = 0.5\n"),
     );
     let out = scratch.path("run");
-    let run = nerve(
-        &scratch.dir,
-        &[
-            "run",
-            cell.to_str().unwrap(),
-            "--duration",
-            "3",
-            "--namespace",
-            &ns,
-            "--out",
-            out.to_str().unwrap(),
-        ],
-    );
+    let run = nerve_run(&scratch, &cell, &ns, &out, &["--duration", "3"]);
     assert_eq!(run.status.code(), Some(2), "{}", text(&run.stderr));
     let summary = json(&out.join("summary.json"));
     assert_eq!(summary["safe_stop"]["reason"], "deadline_miss");
@@ -696,6 +678,28 @@ fn sigterm_to_nerve_run_ends_it_in_order_with_a_summary() {
         "{}",
         text(&done.stdout)
     );
+    // The signal began the end: the arm brought to rest under control (the references
+    // decelerating within [motion]) before the plant let go.
+    let plant = json(&out.join("plant-status.json"));
+    let began = plant["end"]["began_seq"]
+        .as_u64()
+        .expect("an end under control");
+    let at_rest = plant["end"]["at_rest_seq"].as_u64().expect("at rest");
+    assert!(began <= cycles && at_rest > began, "{plant}");
+    assert_eq!(plant["at_rest"], true, "{plant}");
+    for v in plant["final_dq"].as_array().unwrap() {
+        assert!(v.as_f64().unwrap().abs() < 0.01, "{plant}");
+    }
+    let refs = references(&out);
+    let ending: Vec<_> = refs.iter().filter(|r| r.seq >= began).copied().collect();
+    assert!(
+        ending.len() as u64 > at_rest - began - 10,
+        "{}",
+        ending.len()
+    );
+    assert_eq!(ending.last().unwrap().v[..2], [0.0, 0.0]);
+    assert_within_limits(&cell, &refs);
+    assert_no_loop_allocations(&out);
 }
 
 #[test]

@@ -240,3 +240,91 @@ fn the_paper_cell_still_converges_with_one_period_of_actuation_delay() {
     let worst = max_error_second_half(&cell, &run.trace);
     assert!(worst < 1e-3, "max error over the second half {worst:e} m");
 }
+
+#[test]
+fn the_approached_paper_cell_starts_at_gravity_and_stays_within_its_bound_and_its_limits() {
+    let (cell, trace) = run("paper-two-link-approach.toml");
+    let robot = cell.plant_robot();
+    let rows = trace.tracked_rows();
+    let column = |f: Field, i: usize| -> Vec<f64> { trace.series(f, i).take(rows).collect() };
+    let (q, dq, tau) = (
+        [column(Field::Q, 0), column(Field::Q, 1)],
+        [column(Field::Dq, 0), column(Field::Dq, 1)],
+        [column(Field::Tau, 0), column(Field::Tau, 1)],
+    );
+    let at = |k: usize| {
+        (
+            DVector::from_vec(vec![q[0][k], q[1][k]]),
+            DVector::from_vec(vec![dq[0][k], dq[1][k]]),
+            [tau[0][k], tau[1][k]],
+        )
+    };
+    // The bound holds from the first tick: no grace.
+    let bound = cell.supervisor.max_tracking_error.unwrap();
+    assert_eq!(cell.supervisor.grace_s, 0.0);
+    let worst = column(Field::ENorm, 0).into_iter().fold(0.0, f64::max);
+    assert!(worst < bound, "|e| reached {worst} m, bound {bound} m");
+    // The first tick holds the arm against gravity where it stands, and moves it no more.
+    let (q0, _, tau0) = at(0);
+    let mut g = DVector::zeros(2);
+    robot.gravity(&q0, &mut g);
+    let g0 = g.clone();
+    for i in 0..2 {
+        assert!(
+            (tau0[i] - g0[i]).abs() < 1.0,
+            "joint {i}: {} N m at the first tick, gravity {} N m",
+            tau0[i],
+            g0[i]
+        );
+    }
+    // The approach, tick by tick as the controller's generator plays it.
+    let mut motion = nerve_motion::Motion::new(&cell);
+    let x0 = robot.end_effector(&q0);
+    motion.start(0, &[x0[0], x0[1]], &[0.0, 0.0]);
+    let end = (0..rows as u64)
+        .find(|&k| {
+            motion.reference(k);
+            motion.phase() == nerve_motion::Phase::Trajectory
+        })
+        .expect("the approach ends") as usize;
+    // What the limits imply at each tick: gravity, plus the inertia of the largest task-space
+    // acceleration [motion] allows, plus the velocity terms, at the measured state
+    // (M q'' + C q' + G with q'' = J^-1 (x'' - J' q')).
+    let a_max = motion.limits().acceleration;
+    let (mut m, mut c, mut j, mut jd) = (
+        DMatrix::zeros(2, 2),
+        DMatrix::zeros(2, 2),
+        DMatrix::zeros(2, 2),
+        DMatrix::zeros(2, 2),
+    );
+    let (mut implied, mut peak) = ([0.0f64; 2], [0.0f64; 2]);
+    for k in 0..end {
+        let (qk, dqk, tau_k) = at(k);
+        robot.mass_matrix(&qk, &mut m);
+        robot.coriolis_matrix(&qk, &dqk, &mut c);
+        robot.gravity(&qk, &mut g);
+        robot.jacobian(&qk, &mut j);
+        robot.jacobian_dot(&qk, &dqk, &mut jd);
+        let m_jinv = &m * j.clone().try_inverse().expect("away from a singularity");
+        let velocity_terms = &c * &dqk + &m_jinv * (&jd * &dqk);
+        for i in 0..2 {
+            let inertia: f64 = (0..2).map(|l| m_jinv[(i, l)].abs() * a_max[l]).sum();
+            implied[i] = implied[i].max(g[i].abs() + velocity_terms[i].abs() + inertia);
+            peak[i] = peak[i].max(tau_k[i].abs());
+        }
+    }
+    eprintln!(
+        "approach of {end} ticks: peak torque {peak:?} N m, the limits imply {implied:?} N m, \
+         first tick {:?}, gravity there {:?}",
+        tau0,
+        (g0[0], g0[1])
+    );
+    for i in 0..2 {
+        assert!(
+            peak[i] <= implied[i],
+            "joint {i}: {} N m during the approach, the limits imply at most {} N m",
+            peak[i],
+            implied[i]
+        );
+    }
+}
