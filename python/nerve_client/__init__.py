@@ -66,6 +66,12 @@ class Status:
         return list(self.raw.dq[: self.raw.joints])
 
     @property
+    def space(self):
+        """The controller's space, "joint" or "task": that of position and reference, and
+        the one a servo target's velocity and acceleration must be given in."""
+        return "task" if self.raw.space == wire.TASK_SPACE else "joint"
+
+    @property
     def position(self):
         return list(self.raw.p[: self.raw.dim])
 
@@ -116,27 +122,33 @@ class _Shared:
             .create(iox.ServiceType.Ipc)
         )
 
-        def service(topic, payload):
+        def open_raw(topic, payload):
             builder = self.node.service_builder(
                 iox.ServiceName.new(f"nerve/{namespace}/{topic}")
             ).publish_subscribe(payload)
-            try:
-                if fingerprint is None:
-                    return builder.open()
-                verifier = iox.AttributeVerifier.new().require(
-                    iox.AttributeKey.new("nerve.fingerprint"),
-                    iox.AttributeValue.new(f"{fingerprint:016x}"),
+            if fingerprint is None:
+                return builder.open()
+            verifier = iox.AttributeVerifier.new().require(
+                iox.AttributeKey.new("nerve.fingerprint"),
+                iox.AttributeValue.new(f"{fingerprint:016x}"),
+            )
+            return builder.open_with_attributes(verifier)
+
+        def explain(topic, e):
+            text = str(e)
+            if "DoesNotExist" in text:
+                return Error(f"no cell in namespace {namespace}: nothing serves its commands")
+            if "IncompatibleAttributes" in text:
+                return Error(
+                    f"namespace {namespace} runs another cell (its fingerprint is not {fingerprint:016x})"
                 )
-                return builder.open_with_attributes(verifier)
+            return Error(f"cannot open nerve/{namespace}/{topic}: {text}")
+
+        def service(topic, payload):
+            try:
+                return open_raw(topic, payload)
             except iox.PublishSubscribeOpenError as e:
-                text = str(e)
-                if "DoesNotExist" in text:
-                    raise Error(f"no cell in namespace {namespace}: nothing serves its commands") from e
-                if "IncompatibleAttributes" in text:
-                    raise Error(
-                        f"namespace {namespace} runs another cell (its fingerprint is not {fingerprint:016x})"
-                    ) from e
-                raise Error(f"cannot open nerve/{namespace}/{topic}: {text}") from e
+                raise explain(topic, e) from e
 
         self.status_service = service("status", StatusSample)
         self.reply_service = service("reply", ReplySample)
@@ -144,20 +156,39 @@ class _Shared:
             self.status = self.status_service.subscriber_builder().buffer_size(512).create()
             self.replies = self.reply_service.subscriber_builder().buffer_size(512).create()
         except iox.SubscriberCreateError as e:
-            raise Error(f"the cell in namespace {namespace} serves no more clients: {e}") from e
+            raise Error(f"the cell in namespace {namespace} serves no more clients "
+                        f"(commands.max_clients): {e}") from e
         self.publisher = None
         self.notifier = None
         if commanding:
-            self.command_service = service("command", CommandSample)
+            # The first free command slot (one publisher each, read by the broker in turn).
+            slot = 0
+            while self.publisher is None:
+                try:
+                    command_service = open_raw(f"command-{slot}", CommandSample)
+                except iox.PublishSubscribeOpenError as e:
+                    if "DoesNotExist" in str(e) and slot > 0:
+                        raise Error(f"the cell in namespace {namespace} serves no more clients "
+                                    f"(commands.max_clients): every command slot is taken") from e
+                    if "ExceedsMaxNumberOfNodes" in str(e):
+                        slot += 1
+                        continue
+                    raise explain(f"command-{slot}", e) from e
+                try:
+                    self.publisher = command_service.publisher_builder().create()
+                    self.command_service = command_service
+                except iox.PublisherCreateError:
+                    del command_service
+                    slot += 1
             ready = self.node.service_builder(
                 iox.ServiceName.new(f"nerve/{namespace}/command-ready")
             ).event()
             self.ready_service = ready.open()
             try:
-                self.publisher = self.command_service.publisher_builder().create()
                 self.notifier = self.ready_service.notifier_builder().create()
-            except (iox.PublisherCreateError, iox.NotifierCreateError) as e:
-                raise Error(f"the cell in namespace {namespace} serves no more clients: {e}") from e
+            except iox.NotifierCreateError as e:
+                raise Error(f"the cell in namespace {namespace} serves no more clients "
+                            f"(commands.max_clients): {e}") from e
 
     def send(self, command):
         self.publisher.send_copy(command)

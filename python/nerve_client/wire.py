@@ -1,6 +1,7 @@
 """ctypes mirrors of nerve's client wire types (crates/ipc/src/wire.rs), under the same
-iceoryx2 type names. crates/ipc/tests/python_mirror.rs checks every field's offset and size
-against the Rust types, so a change on one side that the other lacks fails a test.
+iceoryx2 type names, and the codes they carry. crates/ipc/tests/python_mirror.rs checks
+every field's offset and size and every code against the Rust side, so a change on one side
+that the other lacks fails a test.
 """
 import ctypes
 
@@ -10,6 +11,7 @@ NAME_BYTES = 32
 
 # nerve_motion::CommandKind
 CLAIM, RELEASE, KEEP_ALIVE, MOVE, WAYPOINTS, SERVO, TRAJECTORY, HOLD = range(1, 9)
+KINDS = ["claim", "release", "keep_alive", "move", "waypoints", "servo", "trajectory", "hold"]
 # ReplySample.result
 QUEUED, STARTED, GRANTED, RELEASED, REFUSED = range(1, 6)
 # StatusSample.flags
@@ -28,6 +30,7 @@ REASONS = {
     9: "too_many_points", 10: "no_points", 11: "velocity_outside_limits", 12: "cannot_plan",
     13: "stale", 14: "busy", 15: "stopped", 16: "late", 17: "unknown_kind",
     18: "no_trajectory", 19: "too_many_clients", 20: "acceleration_outside_limits",
+    21: "superseded",
 }
 
 u64, u32, f64 = ctypes.c_uint64, ctypes.c_uint32, ctypes.c_double
@@ -97,6 +100,7 @@ class StatusSample(ctypes.Structure):
         ("flags", u32),
         ("kind", u32),
         ("owner_pid", u32),
+        ("space", u32),
         ("progress", f64),
         ("error", f64),
         ("accepted", u64),
@@ -132,6 +136,23 @@ def layout():
             "fields": [[f, getattr(t, f).offset, getattr(t, f).size] for f, _ in t._fields_],
         }
         for t in MIRRORS
+    }
+
+
+def codes():
+    """Every code this module knows, by name, for the test against the Rust side."""
+    return {
+        "kinds": {name: code for code, name in enumerate(KINDS, start=1)},
+        "reasons": {name: code for code, name in REASONS.items()},
+        "phases": {name: code for code, name in enumerate(PHASES)},
+        "results": {"queued": QUEUED, "started": STARTED, "granted": GRANTED,
+                    "released": RELEASED, "refused": REFUSED},
+        "flags": {"safe_stop": SAFE_STOP, "ending": ENDING, "done": DONE},
+        "derivatives": {"velocity": HAS_VELOCITY, "acceleration": HAS_ACCELERATION},
+        "spaces": {"joint": JOINT_SPACE, "task": TASK_SPACE},
+        "asap": ASAP,
+        "sizes": {"max_joints": MAX_JOINTS, "max_waypoints": MAX_WAYPOINTS,
+                  "name_bytes": NAME_BYTES},
     }
 
 

@@ -19,19 +19,20 @@ use crate::harness::{
 
 /// The paper arm on the simulator as a service: it holds where it stands until commanded,
 /// until stopped.
-const SERVICE: &str = "[trajectory]\nkind = \"hold\"\n[loop]\nduration_s = \"until_stopped\"\n";
+pub(crate) const SERVICE: &str =
+    "[trajectory]\nkind = \"hold\"\n[loop]\nduration_s = \"until_stopped\"\n";
 
 /// A cell run by `nerve run` in the background, killed if the test lets go of it.
-struct RunningCell {
-    run: Proc,
-    ns: String,
-    out: PathBuf,
-    file: PathBuf,
+pub(crate) struct RunningCell {
+    pub run: Proc,
+    pub ns: String,
+    pub out: PathBuf,
+    pub file: PathBuf,
 }
 
 impl RunningCell {
     /// `nerve run` of `base` with `extra`, waiting until its command broker serves.
-    fn start(scratch: &Scratch, test: &str, base: &str, extra: &str, args: &[&str]) -> Self {
+    pub fn start(scratch: &Scratch, test: &str, base: &str, extra: &str, args: &[&str]) -> Self {
         let file = crate::harness::cell(scratch, test, base, extra);
         let ns = namespace(test);
         let out = scratch.path(&format!("{test}-run"));
@@ -65,19 +66,19 @@ impl RunningCell {
         }
     }
 
-    fn client(&self, name: &str) -> Client {
+    pub fn client(&self, name: &str) -> Client {
         Client::connect(&self.ns, name).unwrap_or_else(|e| panic!("{e}"))
     }
 
     /// Ends the run (SIGTERM, as systemd would) and returns its exit code and stderr.
-    fn stop(self) -> (Option<i32>, String, PathBuf) {
+    pub fn stop(self) -> (Option<i32>, String, PathBuf) {
         self.run.signal(SIGTERM);
         let out = self.run.wait(Duration::from_secs(30));
         (out.status.code(), text(&out.stderr), self.out)
     }
 }
 
-fn events(out: &Path) -> Vec<serde_json::Value> {
+pub(crate) fn events(out: &Path) -> Vec<serde_json::Value> {
     std::fs::read_to_string(out.join("events.jsonl"))
         .unwrap()
         .lines()
@@ -85,7 +86,10 @@ fn events(out: &Path) -> Vec<serde_json::Value> {
         .collect()
 }
 
-fn events_named<'a>(events: &'a [serde_json::Value], name: &str) -> Vec<&'a serde_json::Value> {
+pub(crate) fn events_named<'a>(
+    events: &'a [serde_json::Value],
+    name: &str,
+) -> Vec<&'a serde_json::Value> {
     events.iter().filter(|e| e["event"] == name).collect()
 }
 
@@ -380,15 +384,20 @@ fn the_cli_moves_holds_and_watches() {
 
 /// The approach cell as a service, for a Python client (None: no Python peer installed,
 /// where that may be skipped).
-struct PythonCell {
+pub(crate) struct PythonCell {
     // Dropped in this order: the cell killed, its directory removed, the next test let in.
-    cell: RunningCell,
-    scratch: Scratch,
-    _one_at_a_time: std::sync::MutexGuard<'static, ()>,
+    pub cell: RunningCell,
+    pub scratch: Scratch,
+    pub _one_at_a_time: std::sync::MutexGuard<'static, ()>,
 }
 
 impl PythonCell {
     fn start(test: &str) -> Option<Self> {
+        Self::start_with(test, "")
+    }
+
+    /// With `extra` config after the service's.
+    pub fn start_with(test: &str, extra: &str) -> Option<Self> {
         if !nerve_testkit::precondition(
             python_ready(),
             "python3 with nerve_client and iceoryx2 0.9.3 (tools/setup.sh)",
@@ -401,7 +410,7 @@ impl PythonCell {
             &scratch,
             test,
             "paper-two-link-approach.toml",
-            &format!("{SERVICE}{TOLERANT}"),
+            &format!("{SERVICE}{TOLERANT}{extra}"),
             &[],
         );
         Some(Self {
@@ -530,4 +539,105 @@ fn a_client_killed_mid_servo_leaves_the_cell_holding_within_the_limits() {
     assert_within_limits(&cell_file, &references(&out));
     assert!(json(&out.join("summary.json"))["safe_stop"].is_null());
     assert_no_loop_allocations(&out);
+}
+
+/// nerve-client's example (built by `cargo test`), run against a live cell as a user runs it.
+#[test]
+fn the_rust_example_moves_servos_holds_and_releases() {
+    let _one_at_a_time = realtime_lock();
+    let example = Path::new(env!("CARGO_BIN_EXE_nerve"))
+        .parent()
+        .unwrap()
+        .join("examples/move_and_servo");
+    assert!(
+        example.exists(),
+        "{} is not built (cargo build -p nerve-client --example move_and_servo)",
+        example.display()
+    );
+    let scratch = Scratch::new("cmd-example");
+    let cell = RunningCell::start(
+        &scratch,
+        "cmd-example",
+        "paper-two-link-approach.toml",
+        &format!("{SERVICE}{TOLERANT}"),
+        &[],
+    );
+    let start = Client::read_only(&cell.ns)
+        .unwrap()
+        .state(Duration::from_secs(2))
+        .unwrap()
+        .q()
+        .to_vec();
+    // The broker serves clients off the loop's CPU: the cell pins its controller to CPU 0.
+    let controller = crate::harness::child_pid(cell.run.pid(), "controller").unwrap();
+    let broker = std::fs::read_dir(format!("/proc/{controller}/task"))
+        .unwrap()
+        .filter_map(|t| t.ok())
+        .find(|t| {
+            std::fs::read_to_string(t.path().join("comm")).is_ok_and(|c| c.trim() == "broker")
+        })
+        .expect("a broker thread");
+    let status = std::fs::read_to_string(broker.path().join("status")).unwrap();
+    let allowed = status
+        .lines()
+        .find_map(|l| l.strip_prefix("Cpus_allowed_list:"))
+        .unwrap()
+        .trim()
+        .to_owned();
+    if std::thread::available_parallelism().unwrap().get() > 1 {
+        assert!(
+            !allowed.split([',', '-']).any(|c| c == "0"),
+            "the broker may run on CPU 0: {allowed}"
+        );
+    }
+    let out = Command::new(&example)
+        .arg(&cell.ns)
+        .stdin(Stdio::null())
+        .output()
+        .unwrap();
+    let stdout = text(&out.stdout);
+    assert!(out.status.success(), "{stdout}\n{}", text(&out.stderr));
+    assert!(stdout.contains("move_and_servo: moved to"), "{stdout}");
+    assert!(
+        stdout.contains("in task space (0 refused, 0 stale)"),
+        "{stdout}"
+    );
+    // The move took every joint 0.1 rad on; the stream then took the tip 2 cm back along x
+    // (the paper cell works in task space). It let go: nobody holds control, and the cell
+    // holds where the stream ended.
+    let vectors: Vec<Vec<f64>> = stdout
+        .split('[')
+        .skip(1)
+        .map(|v| {
+            let inside = v.split(']').next().unwrap();
+            inside.split(", ").map(|x| x.parse().unwrap()).collect()
+        })
+        .collect();
+    let [moved, from, held] = &vectors[..] else {
+        panic!("{stdout}")
+    };
+    for (m, s) in moved.iter().zip(&start) {
+        assert!((m - s - 0.1).abs() < 2e-3, "{moved:?} from {start:?}");
+    }
+    assert!(
+        (held[0] - from[0] + 0.02).abs() < 2e-3,
+        "{held:?} from {from:?}"
+    );
+    assert!((held[1] - from[1]).abs() < 2e-3, "{held:?} from {from:?}");
+    let mut watch = Client::read_only(&cell.ns).unwrap();
+    let s = watch.state(Duration::from_secs(2)).unwrap();
+    assert!(s.holder().is_none(), "{s:?}");
+    assert!(s.task_space(), "{s:?}");
+    for (p, h) in s.position().iter().zip(held) {
+        assert!((p - h).abs() < 2e-3, "{:?} against {held:?}", s.position());
+    }
+    let (code, stderr, out) = cell.stop();
+    assert_eq!(code, Some(0), "{stderr}");
+    let events = events(&out);
+    assert_eq!(events_named(&events, "claim").len(), 1, "{events:#?}");
+    assert_eq!(events_named(&events, "release").len(), 1, "{events:#?}");
+    assert!(
+        events_named(&events, "client_lost").is_empty(),
+        "{events:#?}"
+    );
 }

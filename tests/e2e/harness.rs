@@ -175,8 +175,19 @@ impl Proc {
 }
 
 impl Drop for Proc {
+    /// Kills a `nerve` the test let go of, and its children: `nerve run` starts each of its
+    /// processes in a process group of its own, so they would outlive it.
     fn drop(&mut self) {
         if let Ok(None) = self.child.try_wait() {
+            let pid = self.pid();
+            let children = std::fs::read_to_string(format!("/proc/{pid}/task/{pid}/children"))
+                .unwrap_or_default();
+            // The children first, while their parent is alive to keep their pids theirs
+            // (reaped by nobody else).
+            for child in children.split_whitespace().filter_map(|p| p.parse().ok()) {
+                // SAFETY: kill(2) on a child of our own child.
+                unsafe { libc_kill(child, SIGKILL) };
+            }
             let _ = self.child.kill();
             let _ = self.child.wait();
         }
@@ -186,6 +197,16 @@ impl Drop for Proc {
 unsafe extern "C" {
     #[link_name = "kill"]
     fn libc_kill(pid: i32, sig: i32) -> i32;
+}
+
+/// The pid of `nerve <role>`, a child of `parent` (a `nerve run`).
+pub fn child_pid(parent: i32, role: &str) -> Option<i32> {
+    let children = std::fs::read_to_string(format!("/proc/{parent}/task/{parent}/children"))
+        .unwrap_or_default();
+    children.split_whitespace().find_map(|pid| {
+        let cmdline = std::fs::read_to_string(format!("/proc/{pid}/cmdline")).unwrap_or_default();
+        (cmdline.split('\0').nth(1) == Some(role)).then(|| pid.parse().ok())?
+    })
 }
 
 /// Sends `signal` to `nerve <role>`, a child of `parent` (a `nerve run`).

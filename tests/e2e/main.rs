@@ -1,6 +1,7 @@
 //! End-to-end tests: the `nerve` executable run as a user runs it.
 
 mod bench;
+mod clients;
 mod commands;
 mod drives;
 mod harness;

@@ -11,7 +11,7 @@
 
 use nerve_ipc::{
     CommandSample, MAX_JOINTS, MAX_WAYPOINTS, NAME_BYTES, ReplySample, StatusSample, derivatives,
-    reply, source,
+    reply, source, space,
 };
 use nerve_motion::{
     Command, CommandKind, Reason, Refusal, Request, RequestSpace, Scaling, Validator,
@@ -264,6 +264,7 @@ impl Arbiter {
                                 at_seq: c.at_seq,
                                 source: source::CLIENT,
                                 command,
+                                generation: 0,
                             }),
                             None,
                         )
@@ -303,14 +304,15 @@ impl Arbiter {
             at_seq: ASAP,
             source: why,
             command: Command::Hold,
+            generation: 0,
         }
     }
 
     /// The request as a motion, or why not.
     fn motion<'c>(&mut self, c: &'c CommandSample, kind: CommandKind) -> Result<Command, Refusal> {
         let space = match c.space {
-            0 => RequestSpace::Joint,
-            1 => RequestSpace::Task,
+            space::JOINT => RequestSpace::Joint,
+            space::TASK => RequestSpace::Task,
             other => return Err(Refusal::at(Reason::Unsupported, 0, other as f64, 0.0)),
         };
         let count = c.count as usize;

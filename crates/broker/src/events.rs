@@ -114,14 +114,9 @@ impl EventLog {
                 kind,
                 refusal,
             } => {
-                if now_ns.saturating_sub(self.window_start_ns) >= 1_000_000_000 {
-                    self.flush_window(now_ns);
-                }
-                if self.listed >= REFUSALS_PER_S {
-                    self.suppressed += 1;
+                if !self.listing_refusal(now_ns) {
                     return;
                 }
-                self.listed += 1;
                 self.line(
                     now_ns,
                     "refused",
@@ -175,6 +170,9 @@ impl EventLog {
             // Counted in the status (`stale`); a stream's stale targets would fill the log.
             return;
         }
+        if !self.listing_refusal(now_ns) {
+            return;
+        }
         self.line(
             now_ns,
             "refused",
@@ -186,6 +184,20 @@ impl EventLog {
                 "by": "loop",
             }),
         );
+    }
+
+    /// Whether a refusal at `now_ns` is listed (the first [`REFUSALS_PER_S`] of a second,
+    /// the broker's and the loop's together); else it is counted for the summary line.
+    fn listing_refusal(&mut self, now_ns: u64) -> bool {
+        if now_ns.saturating_sub(self.window_start_ns) >= 1_000_000_000 {
+            self.flush_window(now_ns);
+        }
+        if self.listed >= REFUSALS_PER_S {
+            self.suppressed += 1;
+            return false;
+        }
+        self.listed += 1;
+        true
     }
 
     /// The once-a-second summary lines of what was counted, not listed.

@@ -21,6 +21,7 @@ pub mod events;
 pub mod queue;
 pub mod socket;
 
+use std::collections::HashMap;
 use std::os::fd::AsRawFd;
 use std::path::Path;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -42,6 +43,20 @@ use queue::{BrokerEnd, Outbound};
 /// clients within this of the tick, and an owner's silence is noticed within it.
 const WAKE: Duration = Duration::from_micros(500);
 
+/// Refusals one client gets answered in a second at most (the rest are counted). Replies go
+/// out on one service every client reads: a client that floods would otherwise push the
+/// others' replies out of their buffers (`nerve_ipc::CLIENT_BUFFER`). Servo targets, fire
+/// and forget, are answered only when refused; the other answers (queued, started, granted)
+/// are bounded by what the loop takes, and always sent.
+pub const REPLIES_PER_S: u32 = 1000;
+
+/// Requests read from one client's command slot in a wake at most (a wake every [`WAKE`] at
+/// the least: 256 000 a second a client, beyond any loop's use).
+const REQUESTS_PER_SLOT: usize = 128;
+
+/// Clients whose replies are counted in a second at most (ids are the clients' own choice).
+const COUNTED_CLIENTS: usize = 1024;
+
 /// What the broker did, for controller-status.json.
 #[derive(Debug, Clone, Serialize)]
 pub struct BrokerReport {
@@ -53,6 +68,8 @@ pub struct BrokerReport {
     pub socket: Option<SocketReport>,
     /// Commands refused because the loop's queue was full.
     pub busy: u64,
+    /// Refusals not answered: their client had had its [`REPLIES_PER_S`] this second.
+    pub replies_suppressed: u64,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -137,6 +154,7 @@ pub fn serve(
             dropped: 0,
         }),
         busy: 0,
+        replies_suppressed: 0,
     };
     let mut io = Io {
         ports,
@@ -145,8 +163,11 @@ pub fn serve(
         report: &mut report,
         reply_index: 0,
         ending: false,
+        replies: HashMap::with_capacity(COUNTED_CLIENTS),
+        replies_since_ns: now_ns(),
     };
     let mut status_index = 0u64;
+    let mut first_slot = 0usize;
     let mut socket_commands = Vec::new();
     let mut fds: Vec<libc::pollfd> = Vec::new();
     while !stop.load(Ordering::Relaxed) {
@@ -180,10 +201,22 @@ pub fn serve(
         if fds[0].revents != 0 {
             io.ports.drain_wake();
         }
-        // Requests over iceoryx2.
-        while let Ok(Some(c)) = io.ports.receive_command() {
-            io.handle(&c, Transport::Shared, &mut arbiter, &mut end);
+        // A hold of our own the loop had no room for last time.
+        end.retry();
+        // Requests over iceoryx2: each client's slot in turn, a bounded number from each a
+        // wake, so that a client that sends faster than the broker reads keeps it neither
+        // from the others nor from the loop's news and the status.
+        let slots = io.ports.slots();
+        for n in 0..slots {
+            let slot = (first_slot + n) % slots;
+            for _ in 0..REQUESTS_PER_SLOT {
+                let Ok(Some(c)) = io.ports.receive_command(slot) else {
+                    break;
+                };
+                io.handle(&c, Transport::Shared, &mut arbiter, &mut end);
+            }
         }
+        first_slot = (first_slot + 1) % slots.max(1);
         // Requests over the socket, and its comings and goings.
         if let Some(s) = io.server.as_mut() {
             let (accepted, refused) = s.accept();
@@ -226,9 +259,7 @@ pub fn serve(
                     && let Some((hold, event)) = arbiter.disconnected(now_ns(), client)
                 {
                     io.log.record(now_ns(), &event);
-                    if !end.push(hold) {
-                        io.report.busy += 1;
-                    }
+                    end.push_own_hold(hold);
                 }
             } else {
                 i += 1;
@@ -237,9 +268,7 @@ pub fn serve(
         // An owner that fell silent or died: the cell holds.
         if let Some((hold, event)) = arbiter.check_owner(now_ns(), alive) {
             io.log.record(now_ns(), &event);
-            if !end.push(hold) {
-                io.report.busy += 1;
-            }
+            end.push_own_hold(hold);
         }
         // The loop's news.
         while let Some(m) = end.pop() {
@@ -263,8 +292,12 @@ pub fn serve(
                     seq,
                     kind,
                 } => {
-                    io.log
-                        .started(now_ns(), client, id, CommandKind::from_code(kind), seq);
+                    let kind = CommandKind::from_code(kind);
+                    io.log.started(now_ns(), client, id, kind, seq);
+                    // A servo target's start is counted in the status, not answered.
+                    if kind == Some(CommandKind::Servo) {
+                        continue;
+                    }
                     io.reply(&mut ReplySample {
                         client,
                         id,
@@ -324,10 +357,17 @@ struct Io<'a> {
     reply_index: u64,
     /// The cell is ending or stopped: no more motions.
     ending: bool,
+    /// Refusals answered per client in the second since `replies_since_ns`.
+    replies: HashMap<u64, u32>,
+    replies_since_ns: u64,
 }
 
 impl Io<'_> {
     fn reply(&mut self, r: &mut ReplySample) {
+        if r.result == reply::REFUSED && !self.refusal_within_budget(r.client) {
+            self.report.replies_suppressed += 1;
+            return;
+        }
         r.index = self.reply_index;
         r.t_ns = now_ns();
         self.reply_index += 1;
@@ -336,6 +376,28 @@ impl Io<'_> {
         }
         if let Some(s) = self.server.as_mut() {
             s.reply(r);
+        }
+    }
+
+    /// Whether `client` may have one more refusal answered this second.
+    fn refusal_within_budget(&mut self, client: u64) -> bool {
+        let now = now_ns();
+        if now.saturating_sub(self.replies_since_ns) >= 1_000_000_000 {
+            self.replies.clear();
+            self.replies_since_ns = now;
+        }
+        let room = self.replies.len() < COUNTED_CLIENTS;
+        match self.replies.get_mut(&client) {
+            Some(n) if *n < REPLIES_PER_S => {
+                *n += 1;
+                true
+            }
+            Some(_) => false,
+            None if room => {
+                self.replies.insert(client, 1);
+                true
+            }
+            None => false,
         }
     }
 
@@ -375,6 +437,10 @@ impl Io<'_> {
                     refusal: busy,
                 },
             );
+        }
+        // A servo target taken is counted in the status, not answered.
+        if c.kind == CommandKind::Servo.code() && reply.result == reply::QUEUED {
+            return;
         }
         self.reply(&mut reply);
     }

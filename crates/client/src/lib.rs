@@ -37,7 +37,7 @@ use nerve_config::CellConfig;
 use nerve_ipc::clients::{ClientOpenError, ClientPorts};
 use nerve_ipc::{
     CellIdentity, CommandSample, MAX_JOINTS, MAX_WAYPOINTS, NAME_BYTES, ReplySample, StatusSample,
-    derivatives, now_ns, reply, status_flags,
+    derivatives, now_ns, reply, space, status_flags,
 };
 use nerve_motion::{CommandKind, Phase, Reason, Refusal};
 
@@ -51,8 +51,8 @@ pub enum Target<'a> {
 impl Target<'_> {
     fn space(&self) -> u32 {
         match self {
-            Target::Joints(_) => 0,
-            Target::Task(_) => 1,
+            Target::Joints(_) => space::JOINT,
+            Target::Task(_) => space::TASK,
         }
     }
 
@@ -181,6 +181,13 @@ impl Status {
     pub fn dq(&self) -> &[f64] {
         &self.0.dq[..self.joints()]
     }
+    /// Whether the controller works in task space (else joint space): the space of
+    /// [`Status::position`] and the reference, and the one a servo target's velocity and
+    /// acceleration must be given in.
+    pub fn task_space(&self) -> bool {
+        self.0.space == space::TASK
+    }
+
     /// The arm and the reference in the controller's space.
     pub fn position(&self) -> &[f64] {
         &self.0.p[..self.dim()]

@@ -1,12 +1,16 @@
-//! The services clients use, apart from the loop's: `command` (clients to the broker),
-//! `command-ready` (their wake-up call to it), `status` and `reply` (the broker to clients),
-//! all under the cell's namespace and carrying its identity.
+//! The services clients use, apart from the loop's: `command-0` to `command-<max_clients - 1>`
+//! (one commanding client each, to the broker), `command-ready` (their wake-up call to it),
+//! `status` and `reply` (the broker to clients), all under the cell's namespace and carrying
+//! its identity.
 //!
 //! The broker (in the controller's process, on a thread of its own under normal
 //! scheduling) creates them; clients only open them. Each admits `max_clients` clients and
-//! no more: one more is refused by iceoryx2 itself, and told so. Whatever clients do here,
-//! attach, flood or die, reaches no loop thread: the loop's own services admit only the
-//! cell's processes ([`crate::Ports`]).
+//! no more: one more is refused by iceoryx2 itself, and told so. A command slot takes one
+//! publisher: a commanding client takes the first free one, and the broker reads the slots
+//! in turn, a bounded number from each, so a client that floods its slot cannot crowd out
+//! another's (one shared service would hand the broker one publisher's samples before the
+//! next's). Whatever clients do here, attach, flood or die, reaches no loop thread: the
+//! loop's own services admit only the cell's processes ([`crate::Ports`]).
 
 use std::time::Duration;
 
@@ -33,16 +37,21 @@ pub const CLIENT_BUFFER: usize = 512;
 /// The broker's side: creates the services (or opens them after a restart) for
 /// `max_clients` clients.
 pub struct BrokerPorts {
-    command_sub: Subscriber<Svc, CommandSample, ()>,
+    command_subs: Vec<Subscriber<Svc, CommandSample, ()>>,
     status_pub: Publisher<Svc, StatusSample, ()>,
     reply_pub: Publisher<Svc, ReplySample, ()>,
     listener: Listener<Svc>,
     listener_fd: i32,
     _ready: EventFactory,
-    _command: PubSubFactory<Svc, CommandSample, ()>,
+    _commands: Vec<PubSubFactory<Svc, CommandSample, ()>>,
     _status: PubSubFactory<Svc, StatusSample, ()>,
     _reply: PubSubFactory<Svc, ReplySample, ()>,
     _node: Node<Svc>,
+}
+
+/// The service of command slot `i`.
+fn command_slot(i: usize) -> String {
+    format!("command-{i}")
 }
 
 /// `max_clients` of one side, one of the other (the broker), and the nodes of both.
@@ -63,8 +72,11 @@ impl BrokerPorts {
     ) -> Result<Self, OpenError> {
         let node = create_node(&format!("nerve-broker-{namespace}"))?;
         let (many, one) = (max_clients, 1);
-        let command =
-            pubsub::<CommandSample>(&node, namespace, "command", cell, for_clients(many, one))?;
+        let commands = (0..max_clients)
+            .map(|i| {
+                pubsub::<CommandSample>(&node, namespace, &command_slot(i), cell, for_clients(1, 1))
+            })
+            .collect::<Result<Vec<_>, _>>()?;
         let status =
             pubsub::<StatusSample>(&node, namespace, "status", cell, for_clients(one, many))?;
         let reply = pubsub::<ReplySample>(&node, namespace, "reply", cell, for_clients(one, many))?;
@@ -77,24 +89,32 @@ impl BrokerPorts {
             one,
             Some(many + 2),
         )?;
-        let command_sub = new_subscriber(&command, CLIENT_BUFFER, "command")?;
+        let command_subs = commands
+            .iter()
+            .map(|c| new_subscriber(c, CLIENT_BUFFER, "command"))
+            .collect::<Result<Vec<_>, _>>()?;
         let status_pub = new_publisher(&status, "status")?;
         let reply_pub = new_publisher(&reply, "reply")?;
         let listener = new_listener(&ready, "command-ready")?;
         // SAFETY: the raw fd is only polled, never closed; the listener lives as long as self.
         let listener_fd = unsafe { listener.file_descriptor().native_handle() };
         Ok(Self {
-            command_sub,
+            command_subs,
             status_pub,
             reply_pub,
             listener,
             listener_fd,
             _ready: ready,
-            _command: command,
+            _commands: commands,
             _status: status,
             _reply: reply,
             _node: node,
         })
+    }
+
+    /// Command slots (`commands.max_clients`).
+    pub fn slots(&self) -> usize {
+        self.command_subs.len()
     }
 
     /// The descriptor to poll for clients' wake-up calls.
@@ -107,9 +127,9 @@ impl BrokerPorts {
         let _ = self.listener.try_wait_all(|_| {});
     }
 
-    pub fn receive_command(&self) -> Result<Option<CommandSample>, ReceiveError> {
-        Ok(self
-            .command_sub
+    /// The next command in slot `slot` (below [`BrokerPorts::slots`]).
+    pub fn receive_command(&self, slot: usize) -> Result<Option<CommandSample>, ReceiveError> {
+        Ok(self.command_subs[slot]
             .receive()
             .map_err(ReceiveError)?
             .map(|s| *s))
@@ -183,7 +203,7 @@ pub struct ClientPorts {
     reply_sub: Subscriber<Svc, ReplySample, ()>,
     identity: CellIdentity,
     _ready: EventFactory,
-    _command: PubSubFactory<Svc, CommandSample, ()>,
+    _command: Option<PubSubFactory<Svc, CommandSample, ()>>,
     _status: PubSubFactory<Svc, StatusSample, ()>,
     _reply: PubSubFactory<Svc, ReplySample, ()>,
     _node: Node<Svc>,
@@ -192,7 +212,7 @@ pub struct ClientPorts {
 fn open_only<T: std::fmt::Debug + ZeroCopySend>(
     node: &Node<Svc>,
     ns: &str,
-    topic: &'static str,
+    topic: &str,
     cell: Option<&CellIdentity>,
 ) -> Result<PubSubFactory<Svc, T, ()>, ClientOpenError> {
     let (_, service) = service_name(ns, topic).map_err(ClientOpenError::Open)?;
@@ -261,6 +281,38 @@ fn full_or(e: OpenError, ns: &str, what: &'static str) -> ClientOpenError {
     }
 }
 
+type CommandSlot = PubSubFactory<Svc, CommandSample, ()>;
+
+/// The first command slot with no publisher yet, and this client's publisher there.
+fn free_slot(
+    node: &Node<Svc>,
+    namespace: &str,
+    identity: &CellIdentity,
+) -> Result<(CommandSlot, Publisher<Svc, CommandSample, ()>), ClientOpenError> {
+    for i in 0.. {
+        let slot =
+            match open_only::<CommandSample>(node, namespace, &command_slot(i), Some(identity)) {
+                Ok(slot) => slot,
+                // Past the last slot: all taken.
+                Err(ClientOpenError::NoCell { .. }) if i > 0 => break,
+                // A slot whose nodes are full (a dead client not yet cleaned up): the next.
+                Err(ClientOpenError::Full { .. }) => continue,
+                Err(e) => return Err(e),
+            };
+        match new_publisher(&slot, "command") {
+            Ok(publisher) => return Ok((slot, publisher)),
+            Err(e) => match full_or(e, namespace, "command slots") {
+                ClientOpenError::Full { .. } => continue,
+                e => return Err(e),
+            },
+        }
+    }
+    Err(ClientOpenError::Full {
+        namespace: namespace.to_owned(),
+        what: "command slots",
+    })
+}
+
 impl ClientPorts {
     /// Joins the cell in `namespace`: as the cell `cell` (refused when the namespace runs
     /// another), or, with `None`, whichever cell runs there. `commanding`: with a command
@@ -276,7 +328,6 @@ impl ClientPorts {
         let identity = identity_of(status.attributes()).ok_or_else(|| ClientOpenError::NoCell {
             namespace: namespace.to_owned(),
         })?;
-        let command = open_only::<CommandSample>(&node, namespace, "command", Some(&identity))?;
         let reply = open_only::<ReplySample>(&node, namespace, "reply", Some(&identity))?;
         let (_, ready_name) =
             service_name(namespace, "command-ready").map_err(ClientOpenError::Open)?;
@@ -297,19 +348,18 @@ impl ClientPorts {
             .map_err(|e| full_or(e, namespace, "status stream"))?;
         let reply_sub = new_subscriber(&reply, CLIENT_BUFFER, "reply")
             .map_err(|e| full_or(e, namespace, "reply stream"))?;
-        let (command_pub, notifier) = if commanding {
+        let (command, command_pub, notifier) = if commanding {
+            let (command, publisher) = free_slot(&node, namespace, &identity)?;
             (
-                Some(
-                    new_publisher(&command, "command")
-                        .map_err(|e| full_or(e, namespace, "command stream"))?,
-                ),
+                Some(command),
+                Some(publisher),
                 Some(
                     new_notifier(&ready, "command-ready")
                         .map_err(|e| full_or(e, namespace, "command stream"))?,
                 ),
             )
         } else {
-            (None, None)
+            (None, None, None)
         };
         Ok(Self {
             command_pub,

@@ -346,6 +346,14 @@ pub struct CommandSample {
     pub acceleration: [f64; MAX_JOINTS],
 }
 
+/// [`CommandSample::space`] codes: what the values are.
+pub mod space {
+    /// Joint angles, rad (one per joint).
+    pub const JOINT: u32 = 0;
+    /// The end effector's position, m (x, y).
+    pub const TASK: u32 = 1;
+}
+
 /// [`CommandSample::derivatives`] bits.
 pub mod derivatives {
     pub const VELOCITY: u32 = 1;
@@ -423,6 +431,9 @@ pub struct StatusSample {
     /// `nerve_motion::CommandKind` code of the active command (0: the cell's own motion).
     pub kind: u32,
     pub owner_pid: u32,
+    /// The controller's space ([`space`] code): the space of `p` and the reference, and the
+    /// one a servo target's velocity and acceleration must be given in.
+    pub space: u32,
     /// The active motion's progress 0..1 (NaN while the trajectory plays).
     pub progress: f64,
     /// |e| as the controller measures it (m or rad).

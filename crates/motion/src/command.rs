@@ -184,6 +184,10 @@ pub struct Refusal {
     pub bound: f64,
 }
 
+/// The [`Refusal::index`] of an [`Reason::Unsupported`] refusal of a servo target whose
+/// velocity or acceleration is in another space than the cell's.
+pub const UNSUPPORTED_DERIVATIVE_SPACE: usize = 1;
+
 /// Every reason a request is refused, with its wire code (never reuse one).
 #[repr(u32)]
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -203,7 +207,8 @@ pub enum Reason {
     /// A scaling of `value`, outside (0, 1].
     BadScaling = 7,
     /// A task-space target for an arm whose task space nerve cannot invert (more than two
-    /// joints in joint space).
+    /// joints in joint space); or, with index [`UNSUPPORTED_DERIVATIVE_SPACE`], a servo
+    /// target's velocity or acceleration given in another space than the cell's.
     Unsupported = 8,
     /// `value` waypoints, more than `bound`.
     TooManyPoints = 9,
@@ -229,10 +234,12 @@ pub enum Reason {
     TooManyClients = 19,
     /// A servo acceleration of `value` on axis `index` beyond the limit `bound`.
     AccelerationOutsideLimits = 20,
+    /// A hold (the client's, a release's, a lost client's) came after it was queued.
+    Superseded = 21,
 }
 
 impl Reason {
-    pub const ALL: [Reason; 20] = [
+    pub const ALL: [Reason; 21] = [
         Reason::NotOwner,
         Reason::HeldByOther,
         Reason::WrongDimension,
@@ -253,6 +260,7 @@ impl Reason {
         Reason::NoTrajectory,
         Reason::TooManyClients,
         Reason::AccelerationOutsideLimits,
+        Reason::Superseded,
     ];
 
     pub fn code(self) -> u32 {
@@ -285,6 +293,7 @@ impl Reason {
             Reason::NoTrajectory => "no_trajectory",
             Reason::TooManyClients => "too_many_clients",
             Reason::AccelerationOutsideLimits => "acceleration_outside_limits",
+            Reason::Superseded => "superseded",
         }
     }
 }
@@ -326,6 +335,11 @@ impl Refusal {
                 "the target is {v:.4} m from the base, outside the arm's reach (the nearest reachable distance is {b:.4} m)"
             ),
             Reason::BadScaling => format!("a scaling of {v} is outside (0, 1]"),
+            Reason::Unsupported if self.index == UNSUPPORTED_DERIVATIVE_SPACE as u32 => {
+                "a servo target's velocity and acceleration must be in the cell's own space \
+                 (the status's space): give the target in that space too"
+                    .into()
+            }
             Reason::Unsupported => {
                 "task-space targets need a task-space cell or a two-joint arm".into()
             }
@@ -349,6 +363,9 @@ impl Refusal {
             Reason::AccelerationOutsideLimits => format!(
                 "a servo acceleration of {v} on axis {i} is beyond the limit {b} (motion.max_acceleration)"
             ),
+            Reason::Superseded => {
+                "a hold came after it was queued (the client's, a release, a lost client)".into()
+            }
         }
     }
 }

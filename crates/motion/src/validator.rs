@@ -14,6 +14,7 @@ use nerve_model::{MAX_JOINTS, Manipulator, Robot};
 
 use crate::command::{
     Command, CommandKind, MAX_WAYPOINTS, Point, Reason, Refusal, Request, RequestSpace,
+    UNSUPPORTED_DERIVATIVE_SPACE,
 };
 use crate::limits::Limits;
 
@@ -185,7 +186,12 @@ impl Validator {
         if r.space != self.request_space() {
             // A velocity maps through the Jacobian at a pose the target does not fix for a
             // moving arm; keep servo velocities in the cell's space.
-            return Err(Refusal::new(Reason::Unsupported));
+            return Err(Refusal::at(
+                Reason::Unsupported,
+                UNSUPPORTED_DERIVATIVE_SPACE,
+                0.0,
+                0.0,
+            ));
         }
         if v.len() != self.dim {
             return Err(Refusal::at(

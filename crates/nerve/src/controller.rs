@@ -14,6 +14,7 @@ use std::sync::atomic::AtomicBool;
 
 use nalgebra::DVector;
 use nerve_broker::queue::{ASAP, Inbound, LoopEnd, MAX_PER_TICK, Outbound};
+use nerve_config::Space;
 use nerve_control::Controller;
 use nerve_ipc::{
     MAX_JOINTS, MotionRecord, Ports, Role, StateSample, StatusSample, TelemetrySample,
@@ -92,7 +93,13 @@ pub fn run(args: &CellArgs, out: Option<&std::path::Path>) -> Result<ExitCode, S
     let broker = {
         let (cell, out, stop) = (cell.clone(), out.map(|d| d.to_owned()), broker_stop.clone());
         let (ready_tx, ready) = std::sync::mpsc::sync_channel(1);
+        // Off the loop's CPU (it inherited the pinning): clients never wait for the loop to
+        // sleep, and the loop's CPU is the loop's.
+        let pinned: Vec<usize> = cell.timing.controller.cpu.into_iter().collect();
         let handle = nerve_rt::spawn_normal_thread("broker", BROKER_STACK_BYTES, move || {
+            if let Err(e) = nerve_rt::leave_cpus(&pinned) {
+                eprintln!("nerve controller: the broker stays on the loop's CPU: {e}");
+            }
             nerve_broker::serve(&cell, broker_end, out.as_deref(), &stop, ready_tx)
         })
         .map_err(|e| format!("cannot start the command broker's thread: {e}"))?;
@@ -204,6 +211,7 @@ pub fn run(args: &CellArgs, out: Option<&std::path::Path>) -> Result<ExitCode, S
                     at_seq: ASAP,
                     source: source::END,
                     command: Command::Hold,
+                    generation: 0,
                 },
             );
         }
@@ -215,6 +223,8 @@ pub fn run(args: &CellArgs, out: Option<&std::path::Path>) -> Result<ExitCode, S
             counts.last = (inbound.sent_ns, inbound.brokered_ns, taken_ns);
             let refusal = if ending || !commanding {
                 Some(Refusal::new(Reason::Stopped))
+            } else if queue.superseded(&inbound) {
+                Some(Refusal::new(Reason::Superseded))
             } else if inbound.at_seq != ASAP && inbound.at_seq < k {
                 Some(Refusal::at(
                     Reason::Late,
@@ -404,6 +414,10 @@ fn status(
         command_client: if m.command == 0 { 0 } else { counts.client },
         joints: n as u32,
         dim: dim as u32,
+        space: match controller.space() {
+            Space::Joint => nerve_ipc::space::JOINT,
+            Space::Task => nerve_ipc::space::TASK,
+        },
         phase: m.phase.code(),
         kind: m.kind.map_or(0, CommandKind::code),
         progress: m.progress,

@@ -50,6 +50,30 @@ where
         })
 }
 
+/// Moves the calling thread off `cpus` (the CPUs its process pinned its loop to) onto every
+/// other online CPU, so that a helper thread a pinned loop thread spawned (and which
+/// inherited its pinning) never waits for the loop's CPU nor takes it. With no CPU left
+/// (every online CPU pinned) it may run anywhere. Returns the CPUs it now runs on, or the
+/// error of `sched_setaffinity`.
+pub fn leave_cpus(cpus: &[usize]) -> io::Result<Vec<usize>> {
+    use nix::sched::{CpuSet, sched_setaffinity};
+    use nix::unistd::Pid;
+    // SAFETY: sysconf reads a value.
+    let online = unsafe { libc::sysconf(libc::_SC_NPROCESSORS_ONLN) }.max(1) as usize;
+    let mut free: Vec<usize> = (0..online.min(CpuSet::count()))
+        .filter(|c| !cpus.contains(c))
+        .collect();
+    if free.is_empty() {
+        free = (0..online.min(CpuSet::count())).collect();
+    }
+    let mut set = CpuSet::new();
+    for &c in &free {
+        set.set(c).map_err(io::Error::from)?;
+    }
+    sched_setaffinity(Pid::from_raw(0), &set).map_err(io::Error::from)?;
+    Ok(free)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -61,6 +85,25 @@ mod tests {
         })
         .expect("spawn");
         assert_eq!(handle.join().unwrap().as_deref(), Some("helper-test"));
+    }
+
+    #[test]
+    fn a_helper_leaves_the_loops_cpu() {
+        let handle = spawn_normal_thread("leave-test", DEFAULT_STACK_BYTES, || {
+            let now = leave_cpus(&[0]).expect("sched_setaffinity");
+            let set = nix::sched::sched_getaffinity(nix::unistd::Pid::from_raw(0)).unwrap();
+            (now, set.is_set(0).unwrap())
+        })
+        .expect("spawn");
+        let (now, on_zero) = handle.join().unwrap();
+        // SAFETY: sysconf reads a value.
+        let cpus = unsafe { libc::sysconf(libc::_SC_NPROCESSORS_ONLN) } as usize;
+        if cpus > 1 {
+            assert!(!now.contains(&0) && !on_zero, "{now:?}");
+            assert_eq!(now.len(), cpus - 1, "{now:?}");
+        } else {
+            assert_eq!(now, [0]);
+        }
     }
 
     #[test]
