@@ -360,6 +360,14 @@ fn start_fails(test: &str, offset: u16, fault: &str, words: &[&str]) {
     for w in words {
         assert!(stderr.contains(w), "expected {w:?} in:\n{stderr}");
     }
+    // The plant never ticked: the summary has no tracking error to give, not a zero.
+    let summary = json(&dir.join("summary.json"));
+    assert_eq!(summary["cycles"], 0, "{summary}");
+    let stdout = text(&out.stdout);
+    assert!(
+        stdout.contains("tracking error  rms n/a   second half n/a   max n/a"),
+        "{stdout}"
+    );
     let status = json(&dir.join("drive-sim-status.json"));
     for d in status["drives"].as_array().unwrap() {
         assert_ne!(d["state"], "operation enabled", "{d}");

@@ -32,6 +32,9 @@ use crate::frame::Frame;
 /// How often the writer thread looks for new entries when the queue was empty.
 const WRITER_POLL: Duration = Duration::from_millis(5);
 
+/// The writer's stack: it formats one line at a time into a buffered file.
+const WRITER_STACK_BYTES: usize = 256 * 1024;
+
 #[derive(Debug, thiserror::Error)]
 pub enum RecorderError {
     #[error("candump channel name {0:?} must be non-empty and without whitespace")]
@@ -120,14 +123,16 @@ impl Recorder {
         let thread_stop = Arc::clone(&stop);
         // start returns once the writer has left any real-time policy it inherited.
         let (ready, running) = std::sync::mpsc::sync_channel(0);
-        let handle = std::thread::Builder::new()
-            .name("can-recorder".into())
-            .spawn(move || {
-                run_at_normal_scheduling();
-                let _ = ready.send(());
-                writer.run(consumer, &thread_stop)
-            })
-            .map_err(RecorderError::Spawn)?;
+        // Normal scheduling from its first instruction (a thread inherits its creator's
+        // policy, and the plant's loop thread may be SCHED_FIFO; nerve-rt sets it through
+        // thread-priority), a small stack (under mlockall(MCL_FUTURE) a thread's whole stack
+        // is locked), and any CPU rather than the loop's pinned one.
+        let handle = nerve_rt::spawn_normal_thread("can-recorder", WRITER_STACK_BYTES, move || {
+            let _ = nerve_rt::leave_cpus(&[]);
+            let _ = ready.send(());
+            writer.run(consumer, &thread_stop)
+        })
+        .map_err(RecorderError::Spawn)?;
         let _ = running.recv();
         Ok((
             Recorder {
@@ -174,18 +179,6 @@ fn realtime_ns() -> u64 {
     clock_gettime(ClockId::CLOCK_REALTIME)
         .map(|t| t.tv_sec() as u64 * 1_000_000_000 + t.tv_nsec() as u64)
         .unwrap_or(0)
-}
-
-/// Leaves the real-time policy and CPU pinning a spawning thread may have passed on.
-fn run_at_normal_scheduling() {
-    let param = libc::sched_param { sched_priority: 0 };
-    // SAFETY: sched_setscheduler reads `param` only; pid 0 is the calling thread.
-    unsafe { libc::sched_setscheduler(0, libc::SCHED_OTHER, &param) };
-    let mut all = nix::sched::CpuSet::new();
-    for cpu in 0..nix::sched::CpuSet::count() {
-        let _ = all.set(cpu);
-    }
-    let _ = nix::sched::sched_setaffinity(nix::unistd::Pid::from_raw(0), &all);
 }
 
 struct Writer {

@@ -337,11 +337,13 @@ fn print_run_summary(s: &Summary, dir: &Path) {
         s.cell, s.controller, s.mode, s.cycles, s.rate_hz
     );
     let t = &s.tracking;
+    // A run whose plant never ticked has no tracking error to speak of.
+    let measured = |v: f64| (s.cycles > 0).then_some(v);
     println!(
-        "  tracking error  rms {:.3e} {unit}   second half {}   max {:.3e} {unit}",
-        t.rms,
-        nerve_report::metrics::format_metric(t.rms_second_half, unit),
-        t.max
+        "  tracking error  rms {}   second half {}   max {}",
+        nerve_report::metrics::format_metric(measured(t.rms), unit),
+        nerve_report::metrics::format_metric(t.rms_second_half.filter(|_| s.cycles > 0), unit),
+        nerve_report::metrics::format_metric(measured(t.max), unit),
     );
     for (name, h) in s.timing.iter().flatten() {
         let us = |ns: u64| ns as f64 / 1e3;
