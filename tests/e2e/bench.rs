@@ -15,6 +15,8 @@ const ROWS: &[&str] = &[
     "lockstep_cycles_per_s",
     "lockstep_whole_process_cycles_per_s",
     "highest_sustained_rate",
+    "command_to_broker",
+    "command_to_loop",
 ];
 
 fn cyclictest_installed() -> bool {
@@ -103,7 +105,13 @@ fn a_quick_bench_measures_every_figure_beside_its_baseline_and_leaves_its_files(
         }
         assert!(stdout.contains(r["figure"].as_str().unwrap()), "{stdout}");
     }
-    assert_eq!(row(&bench, "highest_sustained_rate")["verdict"], "reported");
+    for id in [
+        "highest_sustained_rate",
+        "command_to_broker",
+        "command_to_loop",
+    ] {
+        assert_eq!(row(&bench, id)["verdict"], "reported", "{bench:#}");
+    }
 
     // Every window ran, in order, and says what it measured (cyclictest runs at the
     // plant's priority, which needs root).
@@ -112,8 +120,8 @@ fn a_quick_bench_measures_every_figure_beside_its_baseline_and_leaves_its_files(
     let windows = bench["windows"].as_array().unwrap();
     // cell: nerve, nerve on one CPU, probe (, cyclictest); spin: nerve, raw; event: nerve
     // and two raw; lockstep: nerve, raw and the two whole processes; rates: nerve and probe
-    // at each of four rates.
-    let expected = if cyclictest { 4 } else { 3 } + 2 + 3 + 4 + 8;
+    // at each of four rates; commands: the cell with its two clients, the raw one-way.
+    let expected = if cyclictest { 4 } else { 3 } + 2 + 3 + 4 + 8 + 2;
     assert_eq!(windows.len(), expected, "{windows:#?}");
     let mut last_start = -1.0;
     for w in windows {
@@ -147,6 +155,8 @@ fn a_quick_bench_measures_every_figure_beside_its_baseline_and_leaves_its_files(
         "decomposition_one_cpu",
         "decomposition_spin",
         "decomposition_event",
+        "command_to_broker",
+        "command_to_loop",
     ] {
         assert_png(&dir.join(figure).join("latency.png"));
     }
@@ -163,6 +173,11 @@ fn a_quick_bench_measures_every_figure_beside_its_baseline_and_leaves_its_files(
         ("rates", "nerve_10khz"),
         ("rates", "probe_10khz"),
         ("decomposition", "controller_wake"),
+        ("command_to_broker", "rust"),
+        ("command_to_broker", "python"),
+        ("command_to_broker", "raw"),
+        ("command_to_loop", "rust"),
+        ("command_to_loop", "python"),
     ] {
         let log = dir.join(figure).join(format!("{side}.hlog"));
         assert_eq!(intervals(&log).len(), 1, "{}", log.display());
@@ -242,6 +257,33 @@ fn a_quick_bench_measures_every_figure_beside_its_baseline_and_leaves_its_files(
         assert!(runs[0]["wall_s"].as_f64().unwrap() > 0.0, "{whole:#}");
     }
     assert!(whole["marginal_cycles_per_s"].as_f64().unwrap() > 0.0);
+    // The command path: both clients' targets taken by the loop and seen in the status, the
+    // raw stream's received; per target the broker reads it before the loop takes it.
+    let commands = &bench["details"]["commands"];
+    for client in ["rust", "python"] {
+        let (sent, seen) = (
+            commands[client]["sent"].as_u64().unwrap(),
+            commands[client]["seen"].as_u64().unwrap(),
+        );
+        assert!(
+            sent >= 200 && seen > sent / 2 && seen <= sent,
+            "{commands:#}"
+        );
+        let (broker, to_loop) = (&commands["to_broker"][client], &commands["to_loop"][client]);
+        assert_eq!(broker["count"], seen, "{commands:#}");
+        assert!(
+            broker["p50_ns"].as_u64().unwrap() <= to_loop["p50_ns"].as_u64().unwrap(),
+            "{commands:#}"
+        );
+    }
+    assert!(
+        commands["raw"]["received"].as_u64().unwrap() >= 200,
+        "{commands:#}"
+    );
+    assert!(
+        commands["problems"].as_array().unwrap().is_empty(),
+        "{commands:#}"
+    );
     // The built-in paper cell, written where the variants extend it.
     assert!(dir.join("cells/paper-two-link.toml").exists());
     assert!(

@@ -466,6 +466,88 @@ fn drive_lockstep(ports: &PingPong, cycles: u64) -> Result<LockstepWindow, Strin
     })
 }
 
+/// A window of the raw one-way stream of command samples (nerve-ipc's `OneWay`): what a
+/// client's command costs to reach a thread that waits for it as the broker does.
+pub struct OneWayWindow {
+    /// Per command received: its publish (the stamp the sender put in it) to its receipt.
+    pub latencies_ns: Vec<u64>,
+    pub sent: u64,
+}
+
+/// The broker's wait between looks (`nerve_broker`'s): the receiver waits the same.
+const BROKER_WAKE: Duration = Duration::from_micros(500);
+
+/// Sends a command sample every `1 / rate_hz` for `seconds` from one thread to another that
+/// waits in ppoll on the event's descriptor, both under normal scheduling and unpinned, as a
+/// client process and the broker's thread run.
+pub fn oneway(namespace: &str, rate_hz: f64, seconds: f64) -> Result<OneWayWindow, String> {
+    use nerve_ipc::CommandSample;
+    use nerve_ipc::pingpong::{End, OneWay};
+    use std::sync::Arc;
+    use std::sync::atomic::{AtomicBool, Ordering};
+
+    let stop = Arc::new(AtomicBool::new(false));
+    let (ns, stopped) = (namespace.to_owned(), Arc::clone(&stop));
+    let (ready, opened) = std::sync::mpsc::sync_channel::<Result<(), String>>(1);
+    let receiver = spawn_normal_thread("bench-oneway-rx", STACK_BYTES, move || {
+        let ports = match OneWay::open(&ns, End::Receiver) {
+            Ok(p) => p,
+            Err(e) => {
+                let _ = ready.send(Err(e.to_string()));
+                return Ok(Vec::new());
+            }
+        };
+        let _ = ready.send(Ok(()));
+        let mut latencies = Vec::new();
+        while !stopped.load(Ordering::Relaxed) {
+            ports.wait(BROKER_WAKE).map_err(|e| e.to_string())?;
+            while let Some(c) = ports.receive().map_err(|e| e.to_string())? {
+                latencies.push(now_ns().saturating_sub(c.sent_ns));
+            }
+        }
+        Ok::<_, String>(latencies)
+    })
+    .map_err(|e| format!("cannot start the receiving thread: {e}"))?;
+    let received = |r: std::thread::JoinHandle<Result<Vec<u64>, String>>| {
+        r.join()
+            .map_err(|_| "the receiving thread panicked".to_owned())?
+    };
+    if let Err(e) = opened.recv().unwrap_or_else(|_| Err("no receiver".into())) {
+        stop.store(true, Ordering::Relaxed);
+        let _ = received(receiver);
+        return Err(format!("raw one-way: {e}"));
+    }
+    let sent = (|| {
+        let ports = OneWay::open(namespace, End::Sender).map_err(|e| e.to_string())?;
+        let period = Duration::from_secs_f64(1.0 / rate_hz);
+        let start = std::time::Instant::now();
+        let mut sent = 0u64;
+        while start.elapsed().as_secs_f64() < seconds {
+            let c = CommandSample {
+                id: sent + 1,
+                sent_ns: now_ns(),
+                ..Default::default()
+            };
+            ports.send(&c).map_err(|e| e.to_string())?;
+            sent += 1;
+            if let Some(rest) =
+                (start + period * sent as u32).checked_duration_since(std::time::Instant::now())
+            {
+                std::thread::sleep(rest);
+            }
+        }
+        // The last one's way through.
+        std::thread::sleep(Duration::from_millis(20));
+        Ok::<u64, String>(sent)
+    })();
+    stop.store(true, Ordering::Relaxed);
+    let latencies = received(receiver);
+    Ok(OneWayWindow {
+        latencies_ns: latencies.map_err(|e| format!("raw one-way: {e}"))?,
+        sent: sent.map_err(|e| format!("raw one-way: {e}"))?,
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -42,6 +42,8 @@ pub struct Variant {
     pub rate_hz: f64,
     pub duration_s: f64,
     pub waits: Waits,
+    /// TOML appended to the variant (tables of its own, such as `[trajectory]`).
+    pub extra: &'static str,
 }
 
 /// Writes `<dir>/<name>.toml`, extending the cell at `base_path` (`base`, loaded). A
@@ -104,6 +106,7 @@ pub fn write_variant(
             &supervisor,
         );
     }
+    text.push_str(v.extra);
     let path = dir.join(format!("{}.toml", v.name));
     std::fs::write(&path, text).map_err(|e| format!("{}: {e}", path.display()))?;
     Ok(path)

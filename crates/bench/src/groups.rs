@@ -71,6 +71,7 @@ impl Bench {
                             rate_hz: rate,
                             duration_s: seconds,
                             waits: Waits::OneCpu,
+                            extra: "",
                         };
                         let (run, start_s) = self.nerve_window(Group::Cell, round, &variant);
                         match run {
@@ -96,6 +97,7 @@ impl Bench {
                             rate_hz: rate,
                             duration_s: seconds,
                             waits: Waits::AsConfigured,
+                            extra: "",
                         };
                         let (run, start_s) = self.nerve_window(Group::Cell, round, &variant);
                         match run {
@@ -383,6 +385,7 @@ impl Bench {
                         rate_hz: rate,
                         duration_s: seconds,
                         waits,
+                        extra: "",
                     };
                     let (run, start_s) = self.nerve_window(group, round, &variant);
                     match run {
@@ -579,6 +582,7 @@ impl Bench {
                         rate_hz: rate,
                         duration_s: seconds,
                         waits: Waits::AsConfigured,
+                        extra: "",
                     };
                     match self.whole_window(round, WHOLE_SIDES[i], &variant) {
                         Ok(run) => {
@@ -596,6 +600,7 @@ impl Bench {
                         rate_hz: rate,
                         duration_s: cycles as f64 / rate,
                         waits: Waits::AsConfigured,
+                        extra: "",
                     };
                     let (run, start_s) = self.nerve_window(Group::Lockstep, round, &variant);
                     (
@@ -734,6 +739,7 @@ impl Bench {
                         rate_hz: rate,
                         duration_s: seconds,
                         waits: Waits::AsConfigured,
+                        extra: "",
                     };
                     let (run, start_s) = self.nerve_window(Group::Rates, 0, &variant);
                     match run {

@@ -31,7 +31,11 @@
 //!   (`--process-seconds`, 6 and 60 s simulated), whose difference gives the marginal cycles
 //!   per second (start-up and every fixed cost cancelled), beside the window's rate;
 //! - `rates`: the highest of 1, 2, 5 and 10 kHz the cell holds without a miss for
-//!   `--rate-seconds`, and the highest the doctor's thread wakes within the budget.
+//!   `--rate-seconds`, and the highest the doctor's thread wakes within the budget;
+//! - `commands`: a servo target at 250 Hz from a client's publish to the command broker's
+//!   receipt, and on to the loop's take, from a Rust and a Python client servoing the cell
+//!   as it holds its pose, against a raw iceoryx2 one-way stream of the same samples waited
+//!   for as the broker waits (p50 and p99, reported: `commands`).
 //!
 //! Each figure is a ratio against a goal, met only when it holds against every baseline that
 //! measured something (`report` makes the rows). The realtime groups also take the cycle
@@ -50,6 +54,7 @@
 
 mod baseline;
 mod cell_run;
+mod commands;
 mod decompose;
 mod groups;
 mod report;
@@ -77,16 +82,18 @@ pub enum Group {
     Event,
     Lockstep,
     Rates,
+    Commands,
 }
 
 impl Group {
     /// Every group, in the order they run.
-    pub const ALL: [Group; 5] = [
+    pub const ALL: [Group; 6] = [
         Group::Cell,
         Group::Spin,
         Group::Event,
         Group::Lockstep,
         Group::Rates,
+        Group::Commands,
     ];
 
     /// The group's name, as `--only` and bench.json spell it.
@@ -97,6 +104,7 @@ impl Group {
             Group::Event => "event",
             Group::Lockstep => "lockstep",
             Group::Rates => "rates",
+            Group::Commands => "commands",
         }
     }
 
@@ -108,6 +116,7 @@ impl Group {
             Group::Event => "Round trip with event waits",
             Group::Lockstep => "Lockstep cycles per second",
             Group::Rates => "Highest sustained rate",
+            Group::Commands => "Command path from a Rust and a Python client",
         }
     }
 }
@@ -231,6 +240,8 @@ impl Plan {
                 Group::Lockstep => r * 4,
                 Group::Event => r * 3,
                 Group::Rates => RATES_HZ.len() * 2,
+                // The cell with both clients, the raw one-way stream.
+                Group::Commands => r * 2,
             })
             .sum()
     }
@@ -378,6 +389,7 @@ pub fn run(setup: Setup) -> Result<String, String> {
             Group::Event => bench.roundtrip_group(Waits::Event),
             Group::Lockstep => bench.lockstep_group(),
             Group::Rates => bench.rates_group(),
+            Group::Commands => bench.commands_group(),
         }?;
         outcome.rows.extend(part.rows);
         outcome.details.extend(part.details);
@@ -783,8 +795,8 @@ mod tests {
     fn windows_are_counted_per_group() {
         let plan = Plan::new(&Options::default()).unwrap();
         // cell 3 x 4 (3 x 3 without cyclictest), spin 3 x 2, event 3 x 3, lockstep 3 x 4,
-        // rates 4 x 2.
-        assert_eq!(plan.windows(true), 12 + 6 + 9 + 12 + 8);
-        assert_eq!(plan.windows(false), 9 + 6 + 9 + 12 + 8);
+        // rates 4 x 2, commands 3 x 2.
+        assert_eq!(plan.windows(true), 12 + 6 + 9 + 12 + 8 + 6);
+        assert_eq!(plan.windows(false), 9 + 6 + 9 + 12 + 8 + 6);
     }
 }

@@ -25,7 +25,7 @@ use crate::error::{PublishError, ReceiveError, WaitError};
 use crate::ports::{
     new_listener, new_notifier, new_publisher, new_subscriber, notify, publish, receive,
 };
-use crate::wire::{StateSample, TorqueSample, VerdictSample};
+use crate::wire::{CommandSample, StateSample, TorqueSample, VerdictSample};
 
 type Svc = ipc::Service;
 type EventFactory = iceoryx2::service::port_factory::event::PortFactory<Svc>;
@@ -259,6 +259,103 @@ impl PingPong {
     }
 }
 
+/// Which end of a [`OneWay`] a thread holds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum End {
+    Sender,
+    Receiver,
+}
+
+/// A raw one-way stream of nerve's command samples: a publisher that notifies an event, a
+/// subscriber that waits for it in ppoll on the listener's descriptor, as the command
+/// broker waits for its clients. No cell identity, no command slots, no broker: the
+/// baseline of the command path (a client's publish to the broker's receipt).
+pub struct OneWay {
+    // Field order is drop order: ports, then services, then the node.
+    publisher: Option<Publisher<Svc, CommandSample, ()>>,
+    subscriber: Option<Subscriber<Svc, CommandSample, ()>>,
+    notifier: Option<Notifier<Svc>>,
+    listener: Option<Listener<Svc>>,
+    listener_fd: i32,
+    service: PubSubFactory<Svc, CommandSample, ()>,
+    _ready: EventFactory,
+    _node: Node<Svc>,
+}
+
+impl OneWay {
+    /// Opens (or creates) the stream's services under `nerve-bench/<namespace>/` and
+    /// `end`'s ports. The receiver's buffer holds what a broker's command slot holds.
+    pub fn open(namespace: &str, end: End) -> Result<Self, PingPongError> {
+        set_log_level(LogLevel::Error);
+        let node = NodeBuilder::new()
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<Svc>()
+            .map_err(|e| failed("node", e))?;
+        let name = |topic: &str| format!("nerve-bench/{namespace}/{topic}");
+        let command: ServiceName = name("command")
+            .as_str()
+            .try_into()
+            .map_err(|e| failed("command", e))?;
+        let service = node
+            .service_builder(&command)
+            .publish_subscribe::<CommandSample>()
+            .subscriber_max_buffer_size(crate::clients::CLIENT_BUFFER)
+            .open_or_create()
+            .map_err(|e| failed("command", e))?;
+        let ready = event(&node, &name("command-ready"))?;
+        let port = |e: crate::OpenError| PingPongError(e.to_string());
+        let mut w = OneWay {
+            publisher: None,
+            subscriber: None,
+            notifier: None,
+            listener: None,
+            listener_fd: -1,
+            service,
+            _ready: ready,
+            _node: node,
+        };
+        match end {
+            End::Sender => {
+                w.publisher = Some(new_publisher(&w.service, "command").map_err(port)?);
+                w.notifier = Some(new_notifier(&w._ready, "command-ready").map_err(port)?);
+            }
+            End::Receiver => {
+                w.subscriber = Some(
+                    new_subscriber(&w.service, crate::clients::CLIENT_BUFFER, "command")
+                        .map_err(port)?,
+                );
+                let listener = new_listener(&w._ready, "command-ready").map_err(port)?;
+                // SAFETY: the descriptor is only polled, never closed, and its listener
+                // lives as long as `w`.
+                w.listener_fd = unsafe { listener.file_descriptor().native_handle() };
+                w.listener = Some(listener);
+            }
+        }
+        Ok(w)
+    }
+
+    /// Sender: whether a receiver is connected.
+    pub fn receiver_present(&self) -> bool {
+        self.service.dynamic_config().number_of_subscribers() > 0
+    }
+
+    /// Sender: publishes `c` and notifies.
+    pub fn send(&self, c: &CommandSample) -> Result<(), PublishError> {
+        publish(&self.publisher, c)?;
+        notify(&self.notifier)
+    }
+
+    /// Receiver: blocks in ppoll up to `timeout` for a notification.
+    pub fn wait(&self, timeout: Duration) -> Result<bool, WaitError> {
+        crate::ports::wait(&self.listener, self.listener_fd, timeout)
+    }
+
+    /// Receiver: the next command, if one is there.
+    pub fn receive(&self) -> Result<Option<CommandSample>, ReceiveError> {
+        receive(&self.subscriber)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -303,5 +400,23 @@ mod tests {
         assert_eq!(plant.receive_torque().unwrap().map(|t| t.seq), Some(7));
         assert_eq!(plant.receive_verdict().unwrap().map(|v| v.seq), Some(7));
         assert_eq!(plant.receive_torque().unwrap(), None);
+    }
+
+    #[test]
+    fn a_command_goes_one_way_and_wakes_the_receiver() {
+        let ns = format!("unit-oneway-{}", std::process::id());
+        let receiver = OneWay::open(&ns, End::Receiver).unwrap();
+        let sender = OneWay::open(&ns, End::Sender).unwrap();
+        assert!(sender.receiver_present());
+        assert!(!receiver.wait(Duration::from_millis(1)).unwrap());
+        sender
+            .send(&CommandSample {
+                id: 9,
+                ..Default::default()
+            })
+            .unwrap();
+        assert!(receiver.wait(Duration::from_secs(1)).unwrap());
+        assert_eq!(receiver.receive().unwrap().map(|c| c.id), Some(9));
+        assert_eq!(receiver.receive().unwrap(), None);
     }
 }
