@@ -101,6 +101,7 @@ class StatusSample(ctypes.Structure):
         ("kind", u32),
         ("owner_pid", u32),
         ("space", u32),
+        ("reserved", u32),
         ("progress", f64),
         ("error", f64),
         ("accepted", u64),

@@ -47,7 +47,7 @@ pub struct Inbound {
 }
 
 /// From the loop to the broker.
-// The status makes it 624 bytes: copied into a ring buffer allocated at start (a box would
+// The status makes it 632 bytes: copied into a ring buffer allocated at start (a box would
 // allocate on the loop thread).
 #[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone, Copy, PartialEq)]

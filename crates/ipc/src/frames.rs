@@ -102,7 +102,7 @@ mod tests {
         );
         assert_eq!(
             std::mem::size_of::<StatusSample>(),
-            6 * 8 + 6 * 4 + 2 * 8 + 7 * 8 + 7 * 8 * 8 + 32
+            6 * 8 + 8 * 4 + 2 * 8 + 7 * 8 + 7 * 8 * 8 + 32
         );
     }
 }

@@ -434,6 +434,8 @@ pub struct StatusSample {
     /// The controller's space ([`space`] code): the space of `p` and the reference, and the
     /// one a servo target's velocity and acceleration must be given in.
     pub space: u32,
+    /// Zero: keeps the sample free of padding (every byte a field's).
+    pub reserved: u32,
     /// The active motion's progress 0..1 (NaN while the trajectory plays).
     pub progress: f64,
     /// |e| as the controller measures it (m or rad).

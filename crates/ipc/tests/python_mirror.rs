@@ -64,7 +64,7 @@ fn the_python_mirror_matches_every_field_and_code() {
             holder, holder_name),
         "nerve::StatusSample": layout!(StatusSample;
             seq, index, t_ns, command, command_client, owner, joints, dim, phase, flags, kind,
-            owner_pid, progress, error, accepted, refused, stale, lost, last_sent_ns,
+            owner_pid, space, reserved, progress, error, accepted, refused, stale, lost, last_sent_ns,
             last_brokered_ns, last_taken_ns, q, dq, p, ref_p, ref_v, ref_a, tau, owner_name),
     });
     for (name, rust) in rust_layout.as_object().unwrap() {
