@@ -385,6 +385,107 @@ fn a_drive_that_rejects_cyclic_synchronous_torque_fails_the_start_naming_it() {
 }
 
 #[test]
+fn drives_with_two_pdos_and_a_static_mapping_start_and_run() {
+    let _one_at_a_time = realtime_lock();
+    let scratch = Scratch::new("drives-layouts");
+    // Two RPDOs and two TPDOs each (CiA 301 leaves the number to the device), and joint
+    // 1's TPDO1 mapping fixed, as the cell needs it.
+    let cell = drive_cell(
+        &scratch,
+        "layouts",
+        port(9),
+        &format!(
+            "[loop]\nduration_s = 2.0\n{TOLERANT}[drive_sim.faults]\npdos = 2\n\
+             static_tpdo1_joint = 1\n"
+        ),
+    );
+    let (out, dir) = run(&scratch, &cell, &namespace("drives-layouts"), &[]);
+    let stderr = text(&out.stderr);
+    assert_eq!(out.status.code(), Some(0), "{stderr}");
+    let absent = "has no 0x1402:01, 0x1403:01, 0x1802:01, 0x1803:01 (PDOs the cell does not use)";
+    for line in [
+        format!("drive 1: {absent}; TPDO1 mapped static, as the cell needs"),
+        format!("drive 2: {absent}"),
+    ] {
+        assert!(stderr.contains(&line), "expected {line:?} in:\n{stderr}");
+    }
+    let summary = json(&dir.join("summary.json"));
+    assert!(summary["safe_stop"].is_null(), "{summary}");
+    assert_eq!(summary["cycles"], 2000, "{summary}");
+    // What the drives answered, as can.log has it: 0x1402:01 does not exist (0x06020000),
+    // and 0x1a00:00 of drive 1 is read only (0x06010002), then read back.
+    let log = std::fs::read_to_string(dir.join("can.log")).unwrap();
+    for frame in [
+        "581#8002140100000206",
+        "582#8002140100000206",
+        "581#80001A0002000106",
+        "601#40001A0000000000",
+    ] {
+        assert!(log.contains(frame), "no {frame} in can.log");
+    }
+}
+
+#[test]
+fn noise_on_the_bus_is_counted_by_kind_and_drive_and_stops_nothing() {
+    let _one_at_a_time = realtime_lock();
+    let scratch = Scratch::new("drives-noise");
+    // 1600 frames a second the master must leave alone (nerve_cia402::noise), from 0.5 s.
+    let cell = drive_cell(
+        &scratch,
+        "noise",
+        port(11),
+        &format!(
+            "[loop]\nduration_s = 4.0\n{TOLERANT}[drive_sim.faults]\nnoise_per_s = 1600.0\n\
+             noise_from_s = 0.5\n"
+        ),
+    );
+    let (out, dir) = run(&scratch, &cell, &namespace("drives-noise"), &[]);
+    let stdout = text(&out.stdout);
+    assert_eq!(out.status.code(), Some(0), "{}", text(&out.stderr));
+    let summary = json(&dir.join("summary.json"));
+    assert!(summary["safe_stop"].is_null(), "{summary}");
+    let plant = json(&dir.join("plant-status.json"));
+    let sim = json(&dir.join("drive-sim-status.json"));
+    let sent = sim["noise"].as_object().unwrap();
+    let counted = plant["health"]["unused_frames"].as_object().unwrap();
+    let total: u64 = sent.values().map(|v| v.as_u64().unwrap()).sum();
+    assert!(total > 4000, "{sim}");
+    // Every kind counted as what it is; the frames of the last SYNC or two may reach a
+    // master that has ended.
+    for (kind, n) in sent {
+        let (n, c) = (n.as_u64().unwrap(), counted[kind].as_u64().unwrap_or(0));
+        assert!(
+            c <= n && n - c <= 8,
+            "{kind}: sent {n}, counted {c}\n{plant}"
+        );
+    }
+    assert_eq!(counted.len(), sent.len(), "{plant}");
+    let by_joint = plant["health"]["unused_frames_by_joint"]
+        .as_array()
+        .unwrap();
+    for (j, n) in sim["noise_by_joint"].as_array().unwrap().iter().enumerate() {
+        let (n, c) = (n.as_u64().unwrap(), by_joint[j].as_u64().unwrap());
+        assert!(n > 0 && c <= n && n - c <= 8, "joint {}: {n} {c}", j + 1);
+    }
+    assert!(stdout.contains("frames not used "), "{stdout}");
+    assert_eq!(plant["cycle_allocations"], 0, "{plant}");
+    assert_eq!(sim["cycle_allocations"], 0, "{sim}");
+}
+
+#[test]
+fn a_static_mapping_without_what_the_cell_needs_fails_the_start_naming_the_objects() {
+    start_fails(
+        "drives-static",
+        10,
+        "static_tpdo1_joint = 2\nstatic_tpdo1 = \"without_torque\"",
+        &[
+            "drive 2: TPDO1's mapping (0x1a00) is static (read only)",
+            "the cell needs 0x6041:00 (16 bit), 0x6064:00 (32 bit), 0x6077:00 (16 bit)",
+        ],
+    );
+}
+
+#[test]
 fn a_device_that_is_not_a_cia402_drive_fails_the_start() {
     start_fails(
         "drives-not-402",

@@ -15,7 +15,7 @@ use std::time::Duration;
 use nerve_can::{AnyBus, CanBus, Recorder, RecordingBus};
 use nerve_config::CellConfig;
 use nerve_plant::{
-    FaultKind, Health, HealthStatus, Measurement, PlantAdapter, PlantFault, StartError,
+    Diagnostics, FaultKind, Health, HealthStatus, Measurement, PlantAdapter, PlantFault, StartError,
 };
 
 use crate::cell;
@@ -171,6 +171,9 @@ impl PlantAdapter for Cia402Adapter {
                     message: e.to_string(),
                 })?;
             let StartProgress::Pending { next_poll_ns } = progress else {
+                for note in self.master.start_notes() {
+                    eprintln!("{note}");
+                }
                 return Ok(());
             };
             let wait = next_poll_ns.saturating_sub(now).min(10_000_000);
@@ -319,6 +322,20 @@ impl PlantAdapter for Cia402Adapter {
             incomplete_measurements: self.incomplete,
             transport_errors,
             fault: self.fault,
+        }
+    }
+
+    fn diagnostics(&self) -> Diagnostics {
+        let unused = self.master.unused_frames();
+        Diagnostics {
+            unused_frames: unused
+                .by_kind()
+                .into_iter()
+                .filter(|(_, n)| *n > 0)
+                .collect(),
+            unused_frames_by_joint: (0..self.q.len())
+                .map(|j| self.master.unused_frames_of(j))
+                .collect(),
         }
     }
 

@@ -5,10 +5,10 @@
 use std::time::Duration;
 
 use nerve_can::{BusSpec, UdpMulticastConfig};
-use nerve_config::{BusKind, CellConfig, Cia402Config, Problem};
+use nerve_config::{BusKind, CellConfig, Cia402Config, Problem, StaticTpdo1};
 
 use crate::codec::NodeId;
-use crate::drive::{DriveConfig, DriveFaults, EmcyFault};
+use crate::drive::{DriveConfig, DriveFaults, EmcyFault, StaticMapping};
 use crate::master::{DriveParams, MasterParams};
 use crate::units::{BusLoad, Direction, JointGeometry, JointScaling};
 
@@ -140,6 +140,13 @@ pub fn sim_drives(cell: &CellConfig, cfg: &Cia402Config, run_start_ns: u64) -> V
                 tpdo_drop_fraction: f.tpdo_drop_fraction,
                 drop_seed: d.node as u64,
                 reject_mode_cst: f.reject_mode_joint == this,
+                pdos: f.pdos,
+                static_tpdo1: (f.static_tpdo1_joint == this).then(|| {
+                    match f.static_tpdo1.unwrap_or(StaticTpdo1::AsTheCellNeeds) {
+                        StaticTpdo1::AsTheCellNeeds => StaticMapping::AsTheCellNeeds,
+                        StaticTpdo1::WithoutTorque => StaticMapping::WithoutTorque,
+                    }
+                }),
             };
             if f.not_a_drive_joint == this {
                 drive.device_type = IO_MODULE_DEVICE_TYPE;

@@ -66,6 +66,30 @@ pub struct DriveFaults {
     pub drop_seed: u64,
     /// Abort the write of mode 10 to 0x6060 with 0x06090030.
     pub reject_mode_cst: bool,
+    /// RPDOs and TPDOs the drive has, each (1 to 4; `None`: 4). Those beyond do not exist
+    /// (0x06020000), as CiA 301 leaves the number to the device.
+    pub pdos: Option<u8>,
+    /// TPDO1's mapping is fixed (read only, 0x06010002), with these entries.
+    pub static_tpdo1: Option<StaticMapping>,
+}
+
+/// A fixed TPDO1 mapping, as simple drives have.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum StaticMapping {
+    /// Statusword, position actual, torque actual: nerve's own layout.
+    AsTheCellNeeds,
+    /// Statusword and position actual only.
+    WithoutTorque,
+}
+
+impl StaticMapping {
+    fn entries(self) -> &'static [u32] {
+        const WITHOUT_TORQUE: [u32; 2] = [TPDO1_MAPPING[0], TPDO1_MAPPING[1]];
+        match self {
+            Self::AsTheCellNeeds => &TPDO1_MAPPING,
+            Self::WithoutTorque => &WITHOUT_TORQUE,
+        }
+    }
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -294,7 +318,7 @@ struct Communication {
 }
 
 impl Communication {
-    fn defaults(node: NodeId) -> Self {
+    fn defaults(node: NodeId, faults: &DriveFaults) -> Self {
         let id = u32::from(node.get());
         let pdo = |base: u16| Pdo {
             comm: PdoComm {
@@ -303,13 +327,19 @@ impl Communication {
             },
             map: PdoMap::default(),
         };
-        Self {
+        let mut c = Self {
             cycle_period_us: 0,
             producer_heartbeat_ms: 0,
             consumer_heartbeat: 0,
             rpdo: cob::RPDO.map(pdo),
             tpdo: cob::TPDO.map(pdo),
+        };
+        if let Some(fixed) = faults.static_tpdo1 {
+            let map = &mut c.tpdo[0].map;
+            map.count = fixed.entries().len() as u8;
+            map.entries[..fixed.entries().len()].copy_from_slice(fixed.entries());
         }
+        c
     }
 
     fn pdos(&self, direction: Mappable) -> &[Pdo; 4] {
@@ -392,7 +422,7 @@ impl SimDrive {
         Ok(Self {
             scaling,
             nmt: NodeState::Initialising,
-            comm: Communication::defaults(config.node),
+            comm: Communication::defaults(config.node, &config.faults),
             app: Application::default(),
             state: DriveState::NotReadyToSwitchOn,
             error_register: 0,
@@ -432,7 +462,7 @@ impl SimDrive {
     }
 
     fn boot(&mut self, now_ns: u64, tx: &mut impl FrameSink) {
-        self.comm = Communication::defaults(self.config.node);
+        self.comm = Communication::defaults(self.config.node, &self.config.faults);
         self.pending = [None; 4];
         self.master_seen_ns = None;
         self.next_heartbeat_ns = None;
@@ -747,9 +777,25 @@ impl SimDrive {
         }
     }
 
+    /// [`object_info`] of this drive: without the PDOs beyond its count, and with its static
+    /// mapping read only.
+    fn info(&self, at: Address) -> Result<ObjectInfo, AbortCode> {
+        let mut info = object_info(at)?;
+        if let Some((direction, part, n)) = pdo_record(at.index) {
+            if n >= usize::from(self.config.faults.pdos.unwrap_or(4)) {
+                return Err(AbortCode::NO_OBJECT);
+            }
+            let fixed = self.config.faults.static_tpdo1.is_some();
+            if fixed && direction == Mappable::Transmit && part == PdoPart::Mapping && n == 0 {
+                info.access = Access::ReadOnly;
+            }
+        }
+        Ok(info)
+    }
+
     /// The raw value of an object, little-endian bits in a u32.
     fn read(&self, at: Address) -> Result<u32, AbortCode> {
-        object_info(at)?;
+        self.info(at)?;
         let c = &self.comm;
         let a = &self.app;
         Ok(match (at.index, at.sub) {
@@ -792,7 +838,7 @@ impl SimDrive {
         value: u32,
         tx: &mut impl FrameSink,
     ) -> Result<(), AbortCode> {
-        let info = object_info(at)?;
+        let info = self.info(at)?;
         if info.access == Access::ReadOnly {
             return Err(AbortCode::READ_ONLY);
         }
@@ -871,7 +917,7 @@ impl SimDrive {
         tx: &mut impl FrameSink,
     ) -> Option<SdoResponse> {
         Some(match request {
-            SdoRequest::Upload { at } => match (self.read(at), object_info(at)) {
+            SdoRequest::Upload { at } => match (self.read(at), self.info(at)) {
                 (Ok(value), Ok(info)) => SdoResponse::Upload {
                     at,
                     data: Expedited::new(value, info.size),
@@ -883,7 +929,7 @@ impl SimDrive {
                 data,
                 size_indicated,
             } => {
-                let result = object_info(at).and_then(|info| {
+                let result = self.info(at).and_then(|info| {
                     if size_indicated && data.size() != info.size && info.access != Access::ReadOnly
                     {
                         Err(AbortCode::LENGTH_MISMATCH)

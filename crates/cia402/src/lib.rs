@@ -90,6 +90,7 @@ pub mod cell;
 pub mod codec;
 mod drive;
 mod master;
+pub mod noise;
 pub mod objects;
 mod sink;
 pub mod state;
@@ -99,11 +100,11 @@ pub use adapter::Cia402Adapter;
 pub use codec::{AbortCode, Address, NodeId};
 pub use drive::{
     Actuation, DriveConfig, DriveFaults, DriveStatus, EmcyFault, JointMeasurement, NodeState,
-    SERVO_DRIVE_DEVICE_TYPE, SimDrive, emcy_code,
+    SERVO_DRIVE_DEVICE_TYPE, SimDrive, StaticMapping, emcy_code,
 };
 pub use master::{
-    CommandError, CycleFault, DriveParams, JointState, Master, MasterParams, NodeSet, ParamsError,
-    StartError, StartProgress,
+    CommandError, CycleFault, DriveParams, JointState, MappingList, Master, MasterParams, NodeSet,
+    ParamsError, StartError, StartProgress, UsedPdo,
 };
 pub use sink::{BusSink, FrameSink};
 pub use state::DriveState;

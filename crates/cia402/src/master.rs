@@ -175,6 +175,79 @@ pub enum StartError {
     },
     #[error("CAN bus error during start: {0:?}")]
     Bus(ErrorFrame),
+    #[error(
+        "drive {node}: {pdo}'s mapping ({index:#06x}) is static (read only) and maps {maps}; \
+         the cell needs {needs}, in that order"
+    )]
+    StaticMapping {
+        node: NodeId,
+        pdo: &'static str,
+        index: u16,
+        maps: MappingList,
+        needs: MappingList,
+    },
+}
+
+/// Frames the master received and did not use, by kind: each counted, none a stop (those
+/// that mean a drive's answers are missing are counted as such, by the cycle).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct UnusedFrames {
+    /// A TPDO of one of the cell's drives whose length is not its mapping's.
+    pub tpdo_length: u64,
+    /// A TPDO the cell does not use (3 or 4) from one of its drives.
+    pub tpdo_unused: u64,
+    /// An SDO response nobody asked for (none outstanding, or about another object).
+    pub sdo_unsolicited: u64,
+    /// A frame at a drive's heartbeat, EMCY or SDO response id that does not decode (a bad
+    /// state byte, a wrong length, an unknown command).
+    pub malformed: u64,
+    /// A frame of a node that is none of the cell's drives, or at an id CANopen's
+    /// predefined connection set does not use.
+    pub unknown_node: u64,
+    /// Another master's traffic: SYNC, NMT, RPDOs, SDO requests.
+    pub foreign: u64,
+    /// Remote and extended-id frames (nerve's CANopen uses neither).
+    pub not_canopen: u64,
+    /// Error frames that do not mean the bus is lost (warnings, lost arbitration, ...).
+    pub error_frames: u64,
+}
+
+impl UnusedFrames {
+    /// Each kind by name, as plant-status.json and the run's summary show them.
+    pub fn by_kind(&self) -> [(&'static str, u64); 8] {
+        [
+            ("tpdo_length", self.tpdo_length),
+            ("tpdo_unused", self.tpdo_unused),
+            ("sdo_unsolicited", self.sdo_unsolicited),
+            ("malformed", self.malformed),
+            ("unknown_node", self.unknown_node),
+            ("foreign", self.foreign),
+            ("not_canopen", self.not_canopen),
+            ("error_frames", self.error_frames),
+        ]
+    }
+
+    pub fn total(&self) -> u64 {
+        self.by_kind().iter().map(|(_, n)| n).sum()
+    }
+}
+
+/// PDO mapping entries, shown as the objects they map: `0x6041:00 (16 bit), ...`.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct MappingList(pub Vec<u32>);
+
+impl std::fmt::Display for MappingList {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        if self.0.is_empty() {
+            return write!(f, "nothing");
+        }
+        for (i, &entry) in self.0.iter().enumerate() {
+            let (at, bits) = crate::objects::mapped(entry);
+            let sep = if i == 0 { "" } else { ", " };
+            write!(f, "{sep}{at} ({bits} bit)")?;
+        }
+        Ok(())
+    }
 }
 
 fn describe_statusword(statusword: Option<u16>) -> String {
@@ -302,12 +375,77 @@ enum Check {
     DeviceType,
     RatedTorque,
     ModeDisplay,
+    /// A static mapping's entry count (read back instead of written).
+    StaticCount(UsedPdo),
+    /// A static mapping's entry `n` (from 1) of `count`.
+    StaticEntry {
+        pdo: UsedPdo,
+        n: u8,
+        count: u8,
+    },
+}
+
+/// The PDOs the cell uses, each with the mapping it needs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum UsedPdo {
+    Rpdo1,
+    Tpdo1,
+    Tpdo2,
+}
+
+impl UsedPdo {
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Rpdo1 => "RPDO1",
+            Self::Tpdo1 => "TPDO1",
+            Self::Tpdo2 => "TPDO2",
+        }
+    }
+
+    /// Its mapping parameter's index.
+    pub fn mapping_index(self) -> u16 {
+        match self {
+            Self::Rpdo1 => RPDO_MAPPING,
+            Self::Tpdo1 => TPDO_MAPPING,
+            Self::Tpdo2 => TPDO_MAPPING + 1,
+        }
+    }
+
+    /// The entries the master reads (or writes) its frames by, in order.
+    pub fn entries(self) -> &'static [u32] {
+        match self {
+            Self::Rpdo1 => &RPDO1_MAPPING,
+            Self::Tpdo1 => &TPDO1_MAPPING,
+            Self::Tpdo2 => &TPDO2_MAPPING,
+        }
+    }
+}
+
+/// What an SDO abort of a write means.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum OnAbort {
+    /// The start fails naming the abort.
+    Fail,
+    /// An object the drive need not have (a PDO the cell does not use): "object does not
+    /// exist" (0x06020000) or "sub-index does not exist" (0x06090011) skip the write.
+    Absent,
+    /// The first write of a mapping the cell uses: "read only" (0x06010002) means a static
+    /// mapping, read back instead and accepted when it is the one the cell needs.
+    Static(UsedPdo),
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Step {
-    Read { at: Address, check: Check },
-    Write { at: Address, value: u32, size: u8 },
+    Read {
+        at: Address,
+        check: Check,
+    },
+    Write {
+        at: Address,
+        value: u32,
+        size: u8,
+        on_abort: OnAbort,
+    },
 }
 
 impl Step {
@@ -342,6 +480,7 @@ fn setup_script(node: NodeId, params: &MasterParams) -> Vec<Step> {
         at: Address { index, sub },
         value,
         size,
+        on_abort: OnAbort::Fail,
     };
     let mut steps = vec![
         Step::Read {
@@ -353,9 +492,19 @@ fn setup_script(node: NodeId, params: &MasterParams) -> Vec<Step> {
             check: Check::RatedTorque,
         },
     ];
-    let mut map = |communication: u16, mapping_index: u16, cob_id: u32, entries: &[u32]| {
+    let mut map = |communication: u16, pdo: UsedPdo, cob_id: u32| {
+        let (mapping_index, entries) = (pdo.mapping_index(), pdo.entries());
         steps.push(write(communication, 1, PDO_DISABLED | cob_id, 4));
-        steps.push(write(mapping_index, 0, 0, 1));
+        // The steps from here to the count are the mapping's (see `Master::read_back`).
+        steps.push(Step::Write {
+            at: Address {
+                index: mapping_index,
+                sub: 0,
+            },
+            value: 0,
+            size: 1,
+            on_abort: OnAbort::Static(pdo),
+        });
         for (i, entry) in entries.iter().enumerate() {
             steps.push(write(mapping_index, i as u8 + 1, *entry, 4));
         }
@@ -365,32 +514,32 @@ fn setup_script(node: NodeId, params: &MasterParams) -> Vec<Step> {
     };
     let rpdo = |n: usize| u32::from(cob::RPDO[n]) + id;
     let tpdo = |n: usize| PDO_NO_RTR | (u32::from(cob::TPDO[n]) + id);
-    map(RPDO_COMMUNICATION, RPDO_MAPPING, rpdo(0), &RPDO1_MAPPING);
-    map(TPDO_COMMUNICATION, TPDO_MAPPING, tpdo(0), &TPDO1_MAPPING);
-    map(
-        TPDO_COMMUNICATION + 1,
-        TPDO_MAPPING + 1,
-        tpdo(1),
-        &TPDO2_MAPPING,
-    );
-    // The PDOs a drive may have enabled by default would only load the bus.
+    map(RPDO_COMMUNICATION, UsedPdo::Rpdo1, rpdo(0));
+    map(TPDO_COMMUNICATION, UsedPdo::Tpdo1, tpdo(0));
+    map(TPDO_COMMUNICATION + 1, UsedPdo::Tpdo2, tpdo(1));
+    // The PDOs a drive may have enabled by default would only load the bus; CiA 301 leaves
+    // the number of PDOs to the device, so one it does not have is fine.
+    let disable = |communication: u16, cob_id: u32| Step::Write {
+        at: Address {
+            index: communication,
+            sub: 1,
+        },
+        value: PDO_DISABLED | cob_id,
+        size: 4,
+        on_abort: OnAbort::Absent,
+    };
     for n in 1..4 {
-        steps.push(write(
-            RPDO_COMMUNICATION + n as u16,
-            1,
-            PDO_DISABLED | rpdo(n),
-            4,
-        ));
+        steps.push(disable(RPDO_COMMUNICATION + n as u16, rpdo(n)));
     }
     for n in 2..4 {
-        steps.push(write(
-            TPDO_COMMUNICATION + n as u16,
-            1,
-            PDO_DISABLED | tpdo(n),
-            4,
-        ));
+        steps.push(disable(TPDO_COMMUNICATION + n as u16, tpdo(n)));
     }
-    let at = |a: Address, value: u32, size: u8| Step::Write { at: a, value, size };
+    let at = |a: Address, value: u32, size: u8| Step::Write {
+        at: a,
+        value,
+        size,
+        on_abort: OnAbort::Fail,
+    };
     steps.extend([
         at(CYCLE_PERIOD, params.cycle_period.as_micros() as u32, 4),
         at(
@@ -437,6 +586,14 @@ struct Drive {
     tpdo2: Option<(Tpdo2, u64)>,
     statusword: Option<u16>,
     last_emcy: Option<u16>,
+    /// The entries of the static mapping being read back.
+    static_read: Vec<u32>,
+    /// PDO parameters the drive does not have (the writes that disable unused PDOs,
+    /// skipped), and the mappings it has static (read back, as the cell needs them).
+    absent: Vec<Address>,
+    static_pdos: Vec<UsedPdo>,
+    /// Frames of this drive the master did not use (counted in [`UnusedFrames`] too).
+    unused_frames: u64,
 }
 
 impl Drive {
@@ -486,9 +643,37 @@ pub struct Master {
     /// Drives whose TPDOs were all there at the last `end_cycle`.
     fresh: NodeSet,
     state: JointState,
+    unused: UnusedFrames,
 }
 
 impl Master {
+    /// What the start found a drive to be other than nerve's default (PDOs it does not
+    /// have, mappings it has static), a line per drive, for the plant's log.
+    pub fn start_notes(&self) -> Vec<String> {
+        self.drives
+            .iter()
+            .filter(|d| !d.absent.is_empty() || !d.static_pdos.is_empty())
+            .map(|d| {
+                let mut parts = Vec::new();
+                if !d.absent.is_empty() {
+                    let list: Vec<String> = d.absent.iter().map(|a| a.to_string()).collect();
+                    parts.push(format!(
+                        "has no {} (PDOs the cell does not use)",
+                        list.join(", ")
+                    ));
+                }
+                if !d.static_pdos.is_empty() {
+                    let list: Vec<&str> = d.static_pdos.iter().map(|p| p.name()).collect();
+                    parts.push(format!(
+                        "{} mapped static, as the cell needs",
+                        list.join(", ")
+                    ));
+                }
+                format!("drive {}: {}", d.node(), parts.join("; "))
+            })
+            .collect()
+    }
+
     pub fn new(params: MasterParams) -> Result<Self, ParamsError> {
         validate(&params)?;
         let mut index_of = [None; 128];
@@ -512,6 +697,10 @@ impl Master {
                     tpdo2: None,
                     statusword: None,
                     last_emcy: None,
+                    static_read: Vec::with_capacity(8),
+                    absent: Vec::new(),
+                    static_pdos: Vec::new(),
+                    unused_frames: 0,
                 }
             })
             .collect();
@@ -534,6 +723,7 @@ impl Master {
                 sync_ns: 0,
                 tpdo_latency_ns: None,
             },
+            unused: UnusedFrames::default(),
         })
     }
 
@@ -723,7 +913,9 @@ impl Master {
             };
             let request = match step {
                 Step::Read { at, .. } => SdoRequest::Upload { at },
-                Step::Write { at, value, size } => SdoRequest::Download {
+                Step::Write {
+                    at, value, size, ..
+                } => SdoRequest::Download {
                     at,
                     data: Expedited::new(value, size),
                     size_indicated: true,
@@ -798,49 +990,96 @@ impl Master {
     /// Takes one received frame, during start and during cycles. `received_ns` is its
     /// receive time on the clock `now_ns` comes from.
     pub fn on_frame(&mut self, received_ns: u64, frame: &Frame) {
-        if let Frame::Error(e) = frame {
-            if e.is_bus_off() || e.is_error_passive() {
-                self.on_bus_error(*e);
+        let cob_id = match frame {
+            Frame::Error(e) => {
+                if e.is_bus_off() || e.is_error_passive() {
+                    self.on_bus_error(*e);
+                } else {
+                    self.unused.error_frames += 1;
+                }
+                return;
             }
-            return;
-        }
-        let Ok(message) = Message::decode(frame) else {
-            return;
+            Frame::Data(f) if !f.id().is_extended() => f.id().raw() as u16,
+            _ => {
+                self.unused.not_canopen += 1;
+                return;
+            }
+        };
+        let message = match Message::decode(frame) {
+            Ok(m) => m,
+            Err(_) => {
+                // Whose it was, by its id: a drive's frame that does not decode, or one at
+                // an id of nobody the cell knows.
+                let (function, node) = (cob_id & 0x780, (cob_id & 0x7F) as usize);
+                match self.index_of.get(node).copied().flatten() {
+                    Some(i) if function != 0 => {
+                        self.unused_of(usize::from(i), |u| &mut u.malformed)
+                    }
+                    _ if cob_id == cob::NMT || cob_id == cob::SYNC => self.unused.foreign += 1,
+                    _ => self.unused.unknown_node += 1,
+                }
+                return;
+            }
         };
         let node = match message {
             Message::Tpdo { node, .. }
             | Message::SdoResponse { node, .. }
             | Message::Heartbeat(Heartbeat { node, .. })
             | Message::Emcy(Emcy { node, .. }) => node,
-            _ => return,
+            _ => {
+                // SYNC, NMT, RPDOs and SDO requests: a master's frames, another's.
+                self.unused.foreign += 1;
+                return;
+            }
         };
         let Some(i) = self.index_of[usize::from(node.get())] else {
+            self.unused.unknown_node += 1;
             return;
         };
         let i = usize::from(i);
         match message {
             Message::Tpdo {
                 number: 1, data, ..
-            } => {
-                if let Ok(t) = Tpdo1::from_data(data.as_slice()) {
+            } => match Tpdo1::from_data(data.as_slice()) {
+                Ok(t) => {
                     self.drives[i].tpdo1 = Some((t, received_ns));
                     if self.phase != Phase::Operational {
                         self.drives[i].statusword = Some(t.statusword);
                     }
                 }
-            }
+                Err(_) => self.unused_of(i, |u| &mut u.tpdo_length),
+            },
             Message::Tpdo {
                 number: 2, data, ..
-            } => {
-                if let Ok(t) = Tpdo2::from_data(data.as_slice()) {
-                    self.drives[i].tpdo2 = Some((t, received_ns));
-                }
+            } => match Tpdo2::from_data(data.as_slice()) {
+                Ok(t) => self.drives[i].tpdo2 = Some((t, received_ns)),
+                Err(_) => self.unused_of(i, |u| &mut u.tpdo_length),
+            },
+            Message::Tpdo { .. } => self.unused_of(i, |u| &mut u.tpdo_unused),
+            // The guard takes the response; it is counted when nobody asked for it.
+            Message::SdoResponse { response, .. } if !self.on_sdo_response(i, response) => {
+                self.unused_of(i, |u| &mut u.sdo_unsolicited);
             }
-            Message::SdoResponse { response, .. } => self.on_sdo_response(i, response),
             Message::Heartbeat(h) => self.on_heartbeat(i, h),
             Message::Emcy(e) => self.on_emcy(i, e),
             _ => {}
         }
+    }
+
+    /// Counts a frame of drive `i` the master did not use, as `kind`.
+    fn unused_of(&mut self, i: usize, kind: impl FnOnce(&mut UnusedFrames) -> &mut u64) {
+        *kind(&mut self.unused) += 1;
+        self.drives[i].unused_frames += 1;
+    }
+
+    /// The frames received and not used so far, by kind.
+    pub fn unused_frames(&self) -> UnusedFrames {
+        self.unused
+    }
+
+    /// The frames of drive `i` (by the cell's order) received and not used so far.
+    pub fn unused_frames_of(&self, i: usize) -> u64 {
+        self.drives.get(i).map_or(0, |d| d.unused_frames)
     }
 
     fn on_bus_error(&mut self, e: ErrorFrame) {
@@ -908,10 +1147,11 @@ impl Master {
         }
     }
 
-    fn on_sdo_response(&mut self, i: usize, response: SdoResponse) {
+    /// Takes an SDO response of drive `i`; false when nobody asked for it.
+    fn on_sdo_response(&mut self, i: usize, response: SdoResponse) -> bool {
         let d = &mut self.drives[i];
         let Some(out) = d.outstanding else {
-            return;
+            return false;
         };
         let at = out.step.at();
         let answered = match response {
@@ -921,11 +1161,33 @@ impl Master {
         // An answer about another object is a stale one (to a request from before the
         // drive's set-up restarted); the real answer, or the timeout, is still to come.
         if answered != at {
-            return;
+            return false;
         }
         d.outstanding = None;
         let node = d.node();
         let result = match (out.step, response) {
+            (
+                Step::Write {
+                    on_abort: OnAbort::Absent,
+                    ..
+                },
+                SdoResponse::Abort { code, .. },
+            ) if code == AbortCode::NO_OBJECT || code == AbortCode::NO_SUB_INDEX => {
+                if !d.absent.contains(&at) {
+                    d.absent.push(at);
+                }
+                Ok(true)
+            }
+            (
+                Step::Write {
+                    on_abort: OnAbort::Static(pdo),
+                    ..
+                },
+                SdoResponse::Abort { code, .. },
+            ) if code == AbortCode::READ_ONLY => {
+                read_back(d, pdo);
+                Ok(false)
+            }
             (_, SdoResponse::Abort { code, .. }) => Err(StartError::SdoAbort {
                 node,
                 at,
@@ -946,6 +1208,7 @@ impl Master {
                 d.failure.get_or_insert(failure);
             }
         }
+        true
     }
 
     /// Emits SYNC (and the master's heartbeat when due) and opens a cycle.
@@ -1110,9 +1373,68 @@ impl Master {
 }
 
 /// Applies a read value's check; `Ok(false)` asks for the read to be repeated.
+/// A static mapping: the writes of `pdo`'s mapping (from the current step: its count
+/// cleared, its entries, its count set) become a read of its count, which adds the reads of
+/// its entries (`Check::StaticCount`).
+fn read_back(d: &mut Drive, pdo: UsedPdo) {
+    let writes = pdo.entries().len() + 2;
+    let end = (d.next_step + writes).min(d.script.len());
+    d.script.splice(
+        d.next_step..end,
+        [Step::Read {
+            at: Address {
+                index: pdo.mapping_index(),
+                sub: 0,
+            },
+            check: Check::StaticCount(pdo),
+        }],
+    );
+    if !d.static_pdos.contains(&pdo) {
+        d.static_pdos.push(pdo);
+    }
+}
+
+/// A static mapping read back whole: the one the cell needs, or the start fails naming it.
+fn static_mapping_checked(d: &Drive, pdo: UsedPdo) -> Result<bool, StartError> {
+    if d.static_read == pdo.entries() {
+        return Ok(true);
+    }
+    Err(StartError::StaticMapping {
+        node: d.node(),
+        pdo: pdo.name(),
+        index: pdo.mapping_index(),
+        maps: MappingList(d.static_read.clone()),
+        needs: MappingList(pdo.entries().to_vec()),
+    })
+}
+
 fn check_value(d: &mut Drive, check: Check, value: u32) -> Result<bool, StartError> {
     let node = d.node();
     match check {
+        Check::StaticCount(pdo) => {
+            let count = (value as u8).min(8);
+            d.static_read.clear();
+            if count == 0 {
+                return static_mapping_checked(d, pdo);
+            }
+            let at = d.next_step + 1;
+            d.script.splice(
+                at..at,
+                (1..=count).map(|n| Step::Read {
+                    at: Address {
+                        index: pdo.mapping_index(),
+                        sub: n,
+                    },
+                    check: Check::StaticEntry { pdo, n, count },
+                }),
+            );
+        }
+        Check::StaticEntry { pdo, n, count } => {
+            d.static_read.push(value);
+            if n == count {
+                return static_mapping_checked(d, pdo);
+            }
+        }
         Check::DeviceType => {
             if value & 0xFFFF != PROFILE_402 {
                 return Err(StartError::NotCia402 {

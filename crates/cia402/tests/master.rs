@@ -10,7 +10,7 @@ use nerve_cia402::codec::{Heartbeat, Message, Nmt, NmtCommand, NmtState};
 use nerve_cia402::state::controlword;
 use nerve_cia402::{
     AbortCode, Actuation, Address, CycleFault, DriveFaults, DriveState, EmcyFault, NodeSet,
-    NodeState, ParamsError, StartError, UnitError,
+    NodeState, ParamsError, StartError, StaticMapping, UnitError,
 };
 
 fn cell(ids: &[u8]) -> Cell {
@@ -307,6 +307,80 @@ fn a_drive_that_rejects_mode_10_fails_start_naming_node_object_and_abort_code() 
 }
 
 #[test]
+fn a_drive_with_fewer_pdos_starts_and_its_missing_ones_are_noted() {
+    for pdos in [2, 3] {
+        let mut configs = vec![drive_config(1), drive_config(2)];
+        configs[0].faults.pdos = Some(pdos);
+        let mut c = Cell::new(master_params(&[1, 2]), configs);
+        c.start().unwrap();
+        let notes = c.master.start_notes();
+        // Disabled in order, the RPDOs 2-4, then the TPDOs 3-4.
+        let missing: Vec<String> = (pdos..4)
+            .map(|n| 0x1400 + u16::from(n))
+            .chain((pdos..4).map(|n| 0x1800 + u16::from(n)))
+            .map(|index| Address { index, sub: 1 }.to_string())
+            .collect();
+        assert_eq!(
+            notes,
+            [format!(
+                "drive 1: has no {} (PDOs the cell does not use)",
+                missing.join(", ")
+            )],
+            "{pdos} PDOs"
+        );
+        let state = c.cycle(&[1.0, -1.0]).unwrap();
+        assert_eq!(state.statusword.len(), 2);
+    }
+}
+
+#[test]
+fn a_drive_without_the_tpdos_the_cell_uses_fails_naming_the_object() {
+    let mut configs = vec![drive_config(1)];
+    configs[0].faults.pdos = Some(1);
+    let mut c = Cell::new(master_params(&[1]), configs);
+    let err = c.start().unwrap_err().to_string();
+    assert_eq!(
+        err,
+        "drive 1: SDO write of 0x1801:01 aborted: 0x06020000 (object does not exist in the object dictionary)"
+    );
+}
+
+#[test]
+fn a_static_mapping_is_read_back_and_taken_when_it_is_the_cells() {
+    let mut configs = vec![drive_config(1)];
+    configs[0].faults.static_tpdo1 = Some(StaticMapping::AsTheCellNeeds);
+    let mut c = Cell::new(master_params(&[1]), configs);
+    c.start().unwrap();
+    assert_eq!(
+        c.master.start_notes(),
+        ["drive 1: TPDO1 mapped static, as the cell needs"]
+    );
+    // It measures: the drive's torque comes back through its fixed TPDO1.
+    for _ in 0..3 {
+        c.cycle(&[2.0]).unwrap();
+    }
+    let state = c.cycle(&[2.0]).unwrap();
+    assert!((state.torque[0] - 2.0).abs() < 0.05, "{:?}", state.torque);
+}
+
+#[test]
+fn a_static_mapping_without_what_the_cell_needs_fails_naming_the_objects() {
+    let mut configs = vec![drive_config(1), drive_config(2)];
+    configs[1].faults.static_tpdo1 = Some(StaticMapping::WithoutTorque);
+    let mut c = Cell::new(master_params(&[1, 2]), configs);
+    let err = c.start().unwrap_err();
+    assert_eq!(
+        err.to_string(),
+        "drive 2: TPDO1's mapping (0x1a00) is static (read only) and maps 0x6041:00 (16 bit), \
+         0x6064:00 (32 bit); the cell needs 0x6041:00 (16 bit), 0x6064:00 (32 bit), 0x6077:00 \
+         (16 bit), in that order"
+    );
+    for n in &c.nodes {
+        assert_eq!(n.drive.status().state, DriveState::SwitchOnDisabled);
+    }
+}
+
+#[test]
 fn a_device_that_is_not_402_fails_start() {
     let mut configs = vec![drive_config(1)];
     configs[0].device_type = 0x0000_0191;
@@ -508,10 +582,54 @@ fn a_drive_that_resets_during_the_run_is_reported() {
 #[test]
 fn frames_from_strangers_and_garbage_are_ignored() {
     let mut c = started(&[1]);
+    let before = c.master.unused_frames();
+    assert_eq!(before.total(), 0, "a start uses every frame: {before:?}");
     c.inject(Frame::data(CanId::standard(0x123).unwrap(), &[1, 2, 3]).unwrap());
     c.inject(Frame::data(CanId::standard(0x181).unwrap(), &[1]).unwrap());
     c.inject(Frame::data(CanId::extended(0x181).unwrap(), &[0; 8]).unwrap());
     c.cycle(&[0.0]).unwrap();
+    // Each counted as what it is: 0x123 at an id the predefined connection set gives
+    // nobody, 0x181 of one byte a short TPDO1 of drive 1, the extended frame no CANopen.
+    let u = c.master.unused_frames();
+    assert_eq!(
+        (u.unknown_node, u.tpdo_length, u.not_canopen),
+        (1, 1, 1),
+        "{u:?}"
+    );
+    assert_eq!(u.total(), 3, "{u:?}");
+    assert_eq!(c.master.unused_frames_of(0), 1);
+}
+
+#[test]
+fn every_kind_of_noise_is_counted_as_its_kind_and_the_cycle_goes_on() {
+    let mut c = started(&[1, 2]);
+    let mut noise = nerve_cia402::noise::Noise::new(&[node(1), node(2)]);
+    let mut sent = std::collections::BTreeMap::new();
+    let mut of_drive = [0u64; 2];
+    for _ in 0..10 {
+        for _ in 0..7 {
+            let f = noise.next_frame();
+            *sent.entry(f.kind).or_insert(0u64) += 1;
+            if let Some(d) = f.drive {
+                of_drive[d] += 1;
+            }
+            c.inject(f.frame);
+        }
+        c.cycle(&[1.0, -1.0]).unwrap();
+    }
+    let counted: std::collections::BTreeMap<&str, u64> = c
+        .master
+        .unused_frames()
+        .by_kind()
+        .into_iter()
+        .filter(|(_, n)| *n > 0)
+        .collect();
+    assert_eq!(counted, sent);
+    assert_eq!(
+        [c.master.unused_frames_of(0), c.master.unused_frames_of(1)],
+        of_drive
+    );
+    assert!(c.master.is_operational());
 }
 
 #[test]

@@ -327,6 +327,33 @@ pub struct DriveSimFaults {
     /// This joint's device is not a CiA 402 drive (0x1000 reads an I/O module, 401).
     #[serde(default)]
     pub not_a_drive_joint: Option<usize>,
+    /// RPDOs and TPDOs every drive has, each (1 to 4; default 4): those beyond do not
+    /// exist, as CiA 301 leaves their number to the device. The cell uses RPDO1, TPDO1 and
+    /// TPDO2.
+    #[serde(default)]
+    pub pdos: Option<u8>,
+    /// This joint's drive has TPDO1's mapping fixed (read only), as `static_tpdo1` says.
+    #[serde(default)]
+    pub static_tpdo1_joint: Option<usize>,
+    /// `"as_the_cell_needs"` (statusword, position, torque: nerve's layout, the default) or
+    /// `"without_torque"` (statusword and position only).
+    #[serde(default)]
+    pub static_tpdo1: Option<StaticTpdo1>,
+    /// Frames a second of noise on the bus from `noise_from_s` (after the first SYNC):
+    /// frames the master must count and leave alone (nerve_cia402::noise: TPDOs of the
+    /// wrong length, unsolicited SDO responses, bad heartbeats, strangers' frames, ...).
+    #[serde(default)]
+    pub noise_per_s: Option<f64>,
+    #[serde(default)]
+    pub noise_from_s: f64,
+}
+
+/// A fixed TPDO1 mapping of a simulated drive.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum StaticTpdo1 {
+    AsTheCellNeeds,
+    WithoutTorque,
 }
 
 fn default_max_missed() -> u32 {

@@ -1242,6 +1242,7 @@ fn cia402(c: &mut Checker, cell: &CellConfig, n: usize) {
         ("drive_sim.faults.emcy_joint", f.emcy_joint),
         ("drive_sim.faults.reject_mode_joint", f.reject_mode_joint),
         ("drive_sim.faults.not_a_drive_joint", f.not_a_drive_joint),
+        ("drive_sim.faults.static_tpdo1_joint", f.static_tpdo1_joint),
     ] {
         if let Some(j) = joint
             && (j == 0 || j > n)
@@ -1288,6 +1289,26 @@ fn cia402(c: &mut Checker, cell: &CellConfig, n: usize) {
         0.0,
         1.0,
     );
+    if let Some(rate) = f.noise_per_s {
+        c.in_range("drive_sim.faults.noise_per_s", rate, 0.0, 100_000.0);
+    }
+    c.in_range(
+        "drive_sim.faults.noise_from_s",
+        f.noise_from_s,
+        0.0,
+        MAX_DURATION_S,
+    );
+    if let Some(p) = f.pdos
+        && !(1..=4).contains(&p)
+    {
+        c.fail("drive_sim.faults.pdos", format!("must be 1 to 4, got {p}"));
+    }
+    if f.static_tpdo1.is_some() && f.static_tpdo1_joint.is_none() {
+        c.fail(
+            "drive_sim.faults.static_tpdo1_joint",
+            "missing: required with drive_sim.faults.static_tpdo1",
+        );
+    }
 }
 
 /// An offline run (`nerve sim`, `compare`, `sweep`) simulates a given length.

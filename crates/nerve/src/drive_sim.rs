@@ -47,6 +47,10 @@ struct DriveSimStatus {
     cycle_allocations: Option<u64>,
     final_q: Vec<f64>,
     final_dq: Vec<f64>,
+    /// The noise it put on the bus (`[drive_sim.faults] noise_per_s`), by the master's
+    /// count each frame lands in, and of those the frames of each joint's drive.
+    noise: std::collections::BTreeMap<&'static str, u64>,
+    noise_by_joint: Vec<u64>,
 }
 
 #[derive(Debug, Serialize)]
@@ -190,7 +194,21 @@ pub fn run(args: &CellArgs, out: Option<&Path>) -> Result<ExitCode, String> {
     let (mut syncs, mut by_clock) = (0u64, 0u64);
     let mut allocations = crate::common::AllocationCounter::new();
     let mut last_sync_ns: Option<u64> = None;
+    let mut first_sync_ns: Option<u64> = None;
     let mut next_clock_period: Option<u64> = None;
+    // Noise: frames a second, from a time after the first SYNC; counted without allocating.
+    let faults = &cell.drive_sim.faults;
+    let nodes: Vec<_> = arm.drives.iter().map(|d| d.node()).collect();
+    let mut noise = faults.noise_per_s.map(|rate| {
+        (
+            nerve_cia402::noise::Noise::new(&nodes),
+            rate / cell.timing.rate_hz,
+            0.0f64,
+        )
+    });
+    let noise_from_ns = (faults.noise_from_s * 1e9) as u64;
+    let mut noise_sent = [0u64; 16];
+    let mut noise_by_joint = vec![0u64; n];
     while !stopped(&stop) {
         let _ = bus.wait_readable(Duration::from_micros(500));
         let now = now_ns();
@@ -203,6 +221,21 @@ pub fn run(args: &CellArgs, out: Option<&Path>) -> Result<ExitCode, String> {
                     for (d, config) in arm.drives.iter_mut().zip(cell::sim_drives(&cell, cfg, now))
                     {
                         d.set_faults(config.faults);
+                    }
+                }
+                let first = *first_sync_ns.get_or_insert(now);
+                if let Some((frames, per_sync, budget)) = noise.as_mut()
+                    && now.saturating_sub(first) >= noise_from_ns
+                {
+                    *budget += *per_sync;
+                    while *budget >= 1.0 {
+                        *budget -= 1.0;
+                        let f = frames.next_frame();
+                        let _ = bus.send(&f.frame);
+                        noise_sent[f.kind_index] += 1;
+                        if let Some(j) = f.drive {
+                            noise_by_joint[j] += 1;
+                        }
                     }
                 }
                 syncs += 1;
@@ -252,6 +285,11 @@ pub fn run(args: &CellArgs, out: Option<&Path>) -> Result<ExitCode, String> {
         cycle_allocations,
         final_q: q.iter().copied().collect(),
         final_dq: dq.iter().copied().collect(),
+        noise: nerve_cia402::noise::Noise::kinds()
+            .zip(noise_sent)
+            .filter(|(_, n)| *n > 0)
+            .collect(),
+        noise_by_joint,
     };
     say!(
         "drive-sim",

@@ -385,6 +385,7 @@ fn state_sample(
 fn status_of(cell: &CellConfig, o: &LoopOutcome, adapter: &dyn PlantAdapter) -> PlantStatus {
     let p = &o.policy;
     let health = adapter.health();
+    let diagnostics = adapter.diagnostics();
     let (q, dq) = adapter.state();
     PlantStatus {
         adapter: adapter.kind().into(),
@@ -411,6 +412,12 @@ fn status_of(cell: &CellConfig, o: &LoopOutcome, adapter: &dyn PlantAdapter) -> 
             incomplete_measurements: health.incomplete_measurements,
             transport_errors: health.transport_errors,
             fault: health.fault.map(|f| f.to_string()),
+            unused_frames: diagnostics
+                .unused_frames
+                .iter()
+                .map(|(kind, n)| ((*kind).to_owned(), *n))
+                .collect(),
+            unused_frames_by_joint: diagnostics.unused_frames_by_joint,
         },
         cycle_allocations: o.cycle_allocations,
         publish_failures: o.publish_failures,

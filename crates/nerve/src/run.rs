@@ -265,6 +265,26 @@ pub fn run(args: &CellArgs, out: Option<&Path>, no_check: bool) -> Result<ExitCo
             how_it_ended(plant.status)
         );
     }
+    if let Some(h) = plant_status.as_ref().map(|p| &p.health)
+        && !h.unused_frames.is_empty()
+    {
+        let kinds: Vec<String> = h
+            .unused_frames
+            .iter()
+            .map(|(k, n)| format!("{k} {n}"))
+            .collect();
+        let joints: Vec<String> = h
+            .unused_frames_by_joint
+            .iter()
+            .enumerate()
+            .map(|(j, n)| format!("joint {}: {n}", j + 1))
+            .collect();
+        println!(
+            "  frames not used {} ({})",
+            kinds.join(", "),
+            joints.join(", ")
+        );
+    }
     let plant_stop = plant_status.as_ref().and_then(|p| p.safe_stop.as_ref());
     if let Some(stop) = plant_stop
         && summary.as_ref().is_none_or(|s| s.safe_stop.is_none())

@@ -46,6 +46,11 @@ pub trait PlantAdapter {
     /// Disables the plant at the end of a run (drives: disable voltage).
     fn stop(&mut self) -> Result<(), PlantFault>;
 
+    /// What the adapter counted beyond its health, read once after the loop.
+    fn diagnostics(&self) -> Diagnostics {
+        Diagnostics::default()
+    }
+
     /// How the adapter is doing, read every cycle and published with the state.
     fn health(&self) -> Health;
 
@@ -216,6 +221,17 @@ impl HealthStatus {
         .into_iter()
         .find(|s| *s as u32 == code)
     }
+}
+
+/// What an adapter counted beyond its [`Health`], read once after the loop (allocates):
+/// counts by name, for the whole plant and per joint.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct Diagnostics {
+    /// Frames the adapter received and did not use, by kind (CAN: a TPDO of the wrong
+    /// length, an SDO response nobody asked for, ...); kinds with none left out.
+    pub unused_frames: Vec<(&'static str, u64)>,
+    /// Of those, per joint (frames of its drive), one per joint.
+    pub unused_frames_by_joint: Vec<u64>,
 }
 
 /// An adapter's health: `Copy`, read every cycle.

@@ -29,7 +29,7 @@ mod reason;
 mod safety;
 
 pub use adapter::{
-    FaultKind, Health, HealthStatus, Measurement, PlantAdapter, PlantFault, StartError,
+    Diagnostics, FaultKind, Health, HealthStatus, Measurement, PlantAdapter, PlantFault, StartError,
 };
 pub use end::{EndStep, RunEnd};
 pub use limits::TorqueLimit;

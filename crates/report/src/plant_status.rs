@@ -57,6 +57,13 @@ pub struct HealthReport {
     pub incomplete_measurements: u64,
     pub transport_errors: u64,
     pub fault: Option<String>,
+    /// Frames the adapter received and did not use, by kind (drives: a TPDO of the wrong
+    /// length, an SDO response nobody asked for, a frame of an unknown node, ...), and of
+    /// those the frames of each joint's drive. Empty for the simulator.
+    #[serde(default)]
+    pub unused_frames: std::collections::BTreeMap<String, u64>,
+    #[serde(default)]
+    pub unused_frames_by_joint: Vec<u64>,
 }
 
 impl PlantStatus {
@@ -100,6 +107,8 @@ mod tests {
                 incomplete_measurements: 0,
                 transport_errors: 0,
                 fault: None,
+                unused_frames: [("tpdo_length".to_owned(), 3)].into_iter().collect(),
+                unused_frames_by_joint: vec![3, 0],
             },
             cycle_allocations: Some(0),
             publish_failures: 0,
