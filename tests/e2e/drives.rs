@@ -473,6 +473,53 @@ fn noise_on_the_bus_is_counted_by_kind_and_drive_and_stops_nothing() {
 }
 
 #[test]
+fn a_drive_that_answers_after_the_measurement_window_is_never_taken_for_this_tick_and_stops_the_arm()
+ {
+    let _one_at_a_time = realtime_lock();
+    let scratch = Scratch::new("drives-late");
+    // From 1 s on, joint 2's drive answers every SYNC 0.5 ms late, after the plant's
+    // measurement window (a fifth of the 1 ms period) has closed: its TPDOs describe the
+    // tick before when they come. The plant must count them late, never take them as the
+    // next tick's, and stop after max_missed_cycles ticks without joint 2 (200 here).
+    let cell = drive_cell(
+        &scratch,
+        "late",
+        port(12),
+        &format!(
+            "[loop]\nduration_s = 4.0\n{TOLERANT}[drive_sim.faults]\nlate_joint = 2\n\
+             late_by_us = 500.0\nlate_at_s = 1.0\n"
+        ),
+    );
+    let (out, dir) = run(&scratch, &cell, &namespace("drives-late"), &[]);
+    let stdout = text(&out.stdout);
+    assert_eq!(
+        out.status.code(),
+        Some(2),
+        "{stdout}\n{}",
+        text(&out.stderr)
+    );
+    let plant = json(&dir.join("plant-status.json"));
+    assert_eq!(
+        plant["safe_stop"]["reason"], "measurement_missing",
+        "{plant}"
+    );
+    let detail = plant["safe_stop"]["detail"].as_str().unwrap();
+    assert!(detail.contains("joint 2"), "{detail}");
+    let t = plant["safe_stop"]["t_s"].as_f64().unwrap();
+    assert!(t > 1.0 && t < 3.0, "{plant}");
+    let late: Vec<u64> = plant["health"]["late_tpdos_by_joint"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_u64().unwrap())
+        .collect();
+    assert!(late[1] >= 200 && late[0] * 4 < late[1], "{late:?}");
+    let sim = json(&dir.join("drive-sim-status.json"));
+    assert!(sim["frames_sent_late"].as_u64().unwrap() >= 400, "{sim}");
+    assert!(stdout.contains("late TPDOs"), "{stdout}");
+}
+
+#[test]
 fn a_static_mapping_without_what_the_cell_needs_fails_the_start_naming_the_objects() {
     start_fails(
         "drives-static",

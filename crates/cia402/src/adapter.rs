@@ -196,6 +196,9 @@ impl PlantAdapter for Cia402Adapter {
             }
         }
         self.last_sync_ns = now;
+        // What came since the last measurement answered an earlier SYNC: the master must
+        // see it before this one's, or a late TPDO would pass for this tick's.
+        self.drain();
         let mut sink = BusSink::new(&mut self.bus);
         let _ = self.master.begin_cycle(now, &mut sink);
         loop {
@@ -335,6 +338,12 @@ impl PlantAdapter for Cia402Adapter {
                 .collect(),
             unused_frames_by_joint: (0..self.q.len())
                 .map(|j| self.master.unused_frames_of(j))
+                .collect(),
+            late_tpdos_by_joint: (0..self.q.len())
+                .map(|j| self.master.late_and_stale_tpdos_of(j).0)
+                .collect(),
+            stale_tpdos_by_joint: (0..self.q.len())
+                .map(|j| self.master.late_and_stale_tpdos_of(j).1)
                 .collect(),
         }
     }

@@ -106,6 +106,6 @@ pub use master::{
     CommandError, CycleFault, DriveParams, JointState, MappingList, Master, MasterParams, NodeSet,
     ParamsError, StartError, StartProgress, UsedPdo,
 };
-pub use sink::{BusSink, FrameSink};
+pub use sink::{BusSink, DelayLine, FrameSink};
 pub use state::DriveState;
 pub use units::{BusLoad, BusLoadError, Direction, JointGeometry, JointScaling, UnitError};

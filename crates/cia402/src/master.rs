@@ -594,6 +594,12 @@ struct Drive {
     static_pdos: Vec<UsedPdo>,
     /// Frames of this drive the master did not use (counted in [`UnusedFrames`] too).
     unused_frames: u64,
+    /// TPDOs that came while no cycle was open (after its measurement ended, before the
+    /// next SYNC): answers to an earlier SYNC, never taken.
+    late_tpdos: u64,
+    /// TPDOs that came twice in one cycle: the first answered an earlier SYNC (the newer
+    /// one is taken).
+    stale_tpdos: u64,
 }
 
 impl Drive {
@@ -644,6 +650,9 @@ pub struct Master {
     fresh: NodeSet,
     state: JointState,
     unused: UnusedFrames,
+    /// Between `begin_cycle` and `end_cycle`: a TPDO that comes outside answered an earlier
+    /// SYNC.
+    window_open: bool,
 }
 
 impl Master {
@@ -701,6 +710,8 @@ impl Master {
                     absent: Vec::new(),
                     static_pdos: Vec::new(),
                     unused_frames: 0,
+                    late_tpdos: 0,
+                    stale_tpdos: 0,
                 }
             })
             .collect();
@@ -724,6 +735,7 @@ impl Master {
                 tpdo_latency_ns: None,
             },
             unused: UnusedFrames::default(),
+            window_open: false,
         })
     }
 
@@ -1037,14 +1049,33 @@ impl Master {
             return;
         };
         let i = usize::from(i);
+        // Running, a TPDO is this cycle's only while its window is open, and only once.
+        let operational = self.phase == Phase::Operational;
+        let window_open = self.window_open;
+        let fresh = |d: &mut Drive, taken: bool| {
+            if !operational {
+                true
+            } else if !window_open {
+                d.late_tpdos += 1;
+                false
+            } else {
+                if taken {
+                    d.stale_tpdos += 1;
+                }
+                true
+            }
+        };
         match message {
             Message::Tpdo {
                 number: 1, data, ..
             } => match Tpdo1::from_data(data.as_slice()) {
                 Ok(t) => {
-                    self.drives[i].tpdo1 = Some((t, received_ns));
-                    if self.phase != Phase::Operational {
-                        self.drives[i].statusword = Some(t.statusword);
+                    let d = &mut self.drives[i];
+                    if fresh(d, d.tpdo1.is_some()) {
+                        d.tpdo1 = Some((t, received_ns));
+                        if !operational {
+                            d.statusword = Some(t.statusword);
+                        }
                     }
                 }
                 Err(_) => self.unused_of(i, |u| &mut u.tpdo_length),
@@ -1052,7 +1083,12 @@ impl Master {
             Message::Tpdo {
                 number: 2, data, ..
             } => match Tpdo2::from_data(data.as_slice()) {
-                Ok(t) => self.drives[i].tpdo2 = Some((t, received_ns)),
+                Ok(t) => {
+                    let d = &mut self.drives[i];
+                    if fresh(d, d.tpdo2.is_some()) {
+                        d.tpdo2 = Some((t, received_ns));
+                    }
+                }
                 Err(_) => self.unused_of(i, |u| &mut u.tpdo_length),
             },
             Message::Tpdo { .. } => self.unused_of(i, |u| &mut u.tpdo_unused),
@@ -1080,6 +1116,14 @@ impl Master {
     /// The frames of drive `i` (by the cell's order) received and not used so far.
     pub fn unused_frames_of(&self, i: usize) -> u64 {
         self.drives.get(i).map_or(0, |d| d.unused_frames)
+    }
+
+    /// Drive `i`'s TPDOs so far that came after their cycle's measurement had ended (never
+    /// taken), and those that came twice in a cycle (the first answered an earlier SYNC).
+    pub fn late_and_stale_tpdos_of(&self, i: usize) -> (u64, u64) {
+        self.drives
+            .get(i)
+            .map_or((0, 0), |d| (d.late_tpdos, d.stale_tpdos))
     }
 
     fn on_bus_error(&mut self, e: ErrorFrame) {
@@ -1211,7 +1255,10 @@ impl Master {
         true
     }
 
-    /// Emits SYNC (and the master's heartbeat when due) and opens a cycle.
+    /// Emits SYNC (and the master's heartbeat when due) and opens a cycle: the TPDOs that
+    /// come from now to [`Master::end_cycle`] are this cycle's (one of each per drive; a
+    /// second means the first answered an earlier SYNC). Give the master every frame that
+    /// came before the SYNC first ([`Master::on_frame`]): those are an earlier SYNC's, late.
     pub fn begin_cycle(
         &mut self,
         now_ns: u64,
@@ -1224,6 +1271,7 @@ impl Master {
             d.tpdo1 = None;
             d.tpdo2 = None;
         }
+        self.window_open = true;
         self.state.sync_ns = now_ns;
         tx.send(Sync { counter: None }.encode());
         self.heartbeat_if_due(now_ns, tx);
@@ -1248,6 +1296,7 @@ impl Master {
     /// [`CycleFault`]). Joints whose TPDOs are missing keep their previous values in
     /// [`Master::state`].
     pub fn end_cycle(&mut self) -> Result<&JointState, CycleFault> {
+        self.window_open = false;
         let mut missing = NodeSet::default();
         let mut fresh = NodeSet::default();
         let mut last_ns = self.state.sync_ns;

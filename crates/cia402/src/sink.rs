@@ -50,3 +50,82 @@ impl<B: CanBus> FrameSink for BusSink<'_, B> {
         }
     }
 }
+
+/// Frames held back by a fixed delay, as a drive that answers late puts them on the bus: a
+/// sink that queues each frame with its due time, and [`DelayLine::flush`] sends the due
+/// ones. Fixed capacity, allocation-free; a frame beyond it is sent at once (counted).
+pub struct DelayLine {
+    delay_ns: u64,
+    now_ns: u64,
+    queue: [Option<(u64, Frame)>; 32],
+    /// Frames that found the line full and went out without their delay.
+    pub overflowed: u64,
+    /// Frames the line delayed.
+    pub delayed: u64,
+    overflow: Option<Frame>,
+}
+
+impl DelayLine {
+    pub fn new(delay_ns: u64) -> Self {
+        Self {
+            delay_ns,
+            now_ns: 0,
+            queue: [None; 32],
+            overflowed: 0,
+            delayed: 0,
+            overflow: None,
+        }
+    }
+
+    /// The time the frames sent from now on were emitted at (their delay counts from it).
+    pub fn at(&mut self, now_ns: u64) -> &mut Self {
+        self.now_ns = now_ns;
+        self
+    }
+
+    /// Sends the frames due by `now_ns`, in order of their due times.
+    pub fn flush(&mut self, now_ns: u64, out: &mut impl FrameSink) {
+        if let Some(f) = self.overflow.take() {
+            out.send(f);
+        }
+        loop {
+            let next = self
+                .queue
+                .iter()
+                .enumerate()
+                .filter_map(|(i, e)| e.map(|(due, _)| (due, i)))
+                .filter(|(due, _)| *due <= now_ns)
+                .min();
+            let Some((_, i)) = next else {
+                break;
+            };
+            if let Some((_, f)) = self.queue[i].take() {
+                out.send(f);
+            }
+        }
+    }
+
+    /// When the next held frame is due, if one is held.
+    pub fn next_due_ns(&self) -> Option<u64> {
+        self.queue
+            .iter()
+            .filter_map(|e| e.map(|(due, _)| due))
+            .min()
+    }
+}
+
+impl FrameSink for DelayLine {
+    fn send(&mut self, frame: Frame) {
+        let due = self.now_ns.saturating_add(self.delay_ns);
+        match self.queue.iter_mut().find(|e| e.is_none()) {
+            Some(slot) => {
+                *slot = Some((due, frame));
+                self.delayed += 1;
+            }
+            None => {
+                self.overflowed += 1;
+                self.overflow = Some(frame);
+            }
+        }
+    }
+}

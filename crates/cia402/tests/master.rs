@@ -601,6 +601,35 @@ fn frames_from_strangers_and_garbage_are_ignored() {
 }
 
 #[test]
+fn a_tpdo_after_its_cycle_is_late_and_never_taken_and_a_second_in_a_cycle_is_stale() {
+    let mut c = started(&[1, 2]);
+    c.cycle(&[0.0, 0.0]).unwrap();
+    // Drive 2's TPDOs after the cycle's measurement ended: they answered that SYNC, late.
+    let tpdo1 = |node: u16, position: u8| {
+        Frame::data(
+            CanId::standard(0x180 + node).unwrap(),
+            &[0x27, 0x16, position, 0, 0, 0, 0, 0],
+        )
+        .unwrap()
+    };
+    c.inject(tpdo1(2, 0x55));
+    c.inject(Frame::data(CanId::standard(0x282).unwrap(), &[0; 4]).unwrap());
+    assert_eq!(c.master.late_and_stale_tpdos_of(1), (2, 0));
+    assert_eq!(c.master.late_and_stale_tpdos_of(0), (0, 0));
+    // The next cycle takes only what answers its own SYNC: not the late position.
+    let state = c.cycle(&[0.0, 0.0]).unwrap();
+    let scaling = c.master.scaling(1).unwrap();
+    assert_ne!(state.position[1], scaling.increments_to_angle(0x55));
+    // A second TPDO1 of drive 1 inside a cycle: the first answered an earlier SYNC.
+    c.open_cycle();
+    c.inject(tpdo1(1, 0x66));
+    let state = c.master.end_cycle().unwrap().clone();
+    assert_eq!(c.master.late_and_stale_tpdos_of(0), (0, 1));
+    let scaling = c.master.scaling(0).unwrap();
+    assert_eq!(state.position[0], scaling.increments_to_angle(0x66));
+}
+
+#[test]
 fn every_kind_of_noise_is_counted_as_its_kind_and_the_cycle_goes_on() {
     let mut c = started(&[1, 2]);
     let mut noise = nerve_cia402::noise::Noise::new(&[node(1), node(2)]);

@@ -346,6 +346,14 @@ pub struct DriveSimFaults {
     pub noise_per_s: Option<f64>,
     #[serde(default)]
     pub noise_from_s: f64,
+    /// This joint's drive answers `late_by_us` late (every frame it sends) from `late_at_s`
+    /// after the first SYNC on: a drive that needs more of the period than the cell allows.
+    #[serde(default)]
+    pub late_joint: Option<usize>,
+    #[serde(default)]
+    pub late_by_us: Option<f64>,
+    #[serde(default)]
+    pub late_at_s: f64,
 }
 
 /// A fixed TPDO1 mapping of a simulated drive.

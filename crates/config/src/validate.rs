@@ -1243,6 +1243,7 @@ fn cia402(c: &mut Checker, cell: &CellConfig, n: usize) {
         ("drive_sim.faults.reject_mode_joint", f.reject_mode_joint),
         ("drive_sim.faults.not_a_drive_joint", f.not_a_drive_joint),
         ("drive_sim.faults.static_tpdo1_joint", f.static_tpdo1_joint),
+        ("drive_sim.faults.late_joint", f.late_joint),
     ] {
         if let Some(j) = joint
             && (j == 0 || j > n)
@@ -1298,6 +1299,30 @@ fn cia402(c: &mut Checker, cell: &CellConfig, n: usize) {
         0.0,
         MAX_DURATION_S,
     );
+    c.in_range(
+        "drive_sim.faults.late_at_s",
+        f.late_at_s,
+        0.0,
+        MAX_DURATION_S,
+    );
+    match (f.late_joint, f.late_by_us) {
+        (Some(_), Some(us)) => {
+            c.in_range("drive_sim.faults.late_by_us", us, 0.0, 1e6);
+        }
+        (Some(_), None) => {
+            c.fail(
+                "drive_sim.faults.late_by_us",
+                "missing: required with drive_sim.faults.late_joint",
+            );
+        }
+        (None, Some(_)) => {
+            c.fail(
+                "drive_sim.faults.late_joint",
+                "missing: required with drive_sim.faults.late_by_us",
+            );
+        }
+        (None, None) => {}
+    }
     if let Some(p) = f.pdos
         && !(1..=4).contains(&p)
     {

@@ -23,7 +23,9 @@ use std::time::Duration;
 use nalgebra::DVector;
 use nerve_can::{AnyBus, CanBus};
 use nerve_cia402::codec::is_sync;
-use nerve_cia402::{Actuation, BusSink, DriveStatus, JointMeasurement, NodeState, SimDrive, cell};
+use nerve_cia402::{
+    Actuation, BusSink, DelayLine, DriveStatus, JointMeasurement, NodeState, SimDrive, cell,
+};
 use nerve_config::LoopMode;
 use nerve_rt::now_ns;
 use nerve_sim::SimPlant;
@@ -51,6 +53,8 @@ struct DriveSimStatus {
     /// count each frame lands in, and of those the frames of each joint's drive.
     noise: std::collections::BTreeMap<&'static str, u64>,
     noise_by_joint: Vec<u64>,
+    /// Frames the late drive (`[drive_sim.faults] late_joint`) sent late.
+    frames_sent_late: u64,
 }
 
 #[derive(Debug, Serialize)]
@@ -207,11 +211,20 @@ pub fn run(args: &CellArgs, out: Option<&Path>) -> Result<ExitCode, String> {
         )
     });
     let noise_from_ns = (faults.noise_from_s * 1e9) as u64;
+    // A drive that answers late: every frame it sends held back by the delay line.
+    let late_drive = faults.late_joint.map(|j| j - 1);
+    let late_at_ns = (faults.late_at_s * 1e9) as u64;
+    let mut delay = DelayLine::new((faults.late_by_us.unwrap_or(0.0) * 1e3) as u64);
     let mut noise_sent = [0u64; 16];
     let mut noise_by_joint = vec![0u64; n];
     while !stopped(&stop) {
-        let _ = bus.wait_readable(Duration::from_micros(500));
+        let wait = delay
+            .next_due_ns()
+            .map_or(500_000, |due| due.saturating_sub(now_ns()).min(500_000));
+        let _ = bus.wait_readable(Duration::from_nanos(wait));
         let now = now_ns();
+        let late = late_drive
+            .filter(|_| first_sync_ns.is_some_and(|first| now.saturating_sub(first) >= late_at_ns));
         while let Ok(Some(r)) = bus.try_receive() {
             if is_sync(&r.frame) {
                 // The period that ends at this SYNC (none before the first one).
@@ -248,13 +261,22 @@ pub fn run(args: &CellArgs, out: Option<&Path>) -> Result<ExitCode, String> {
                 next_clock_period = None;
             }
             // Every drive sees every frame, as on a real bus.
-            for d in &mut arm.drives {
-                d.on_frame(now, &r.frame, &mut BusSink::new(&mut bus));
+            for (j, d) in arm.drives.iter_mut().enumerate() {
+                if late == Some(j) {
+                    d.on_frame(now, &r.frame, delay.at(now));
+                } else {
+                    d.on_frame(now, &r.frame, &mut BusSink::new(&mut bus));
+                }
             }
         }
-        for d in &mut arm.drives {
-            d.poll(now, &mut BusSink::new(&mut bus));
+        for (j, d) in arm.drives.iter_mut().enumerate() {
+            if late == Some(j) {
+                d.poll(now, delay.at(now));
+            } else {
+                d.poll(now, &mut BusSink::new(&mut bus));
+            }
         }
+        delay.flush(now_ns(), &mut BusSink::new(&mut bus));
         // The master is gone: time goes on by the clock, and the drives' own reaction
         // (quick stop after their heartbeat consumer time) brakes the arm.
         if realtime
@@ -290,6 +312,7 @@ pub fn run(args: &CellArgs, out: Option<&Path>) -> Result<ExitCode, String> {
             .filter(|(_, n)| *n > 0)
             .collect(),
         noise_by_joint,
+        frames_sent_late: delay.delayed,
     };
     say!(
         "drive-sim",

@@ -418,6 +418,8 @@ fn status_of(cell: &CellConfig, o: &LoopOutcome, adapter: &dyn PlantAdapter) -> 
                 .map(|(kind, n)| ((*kind).to_owned(), *n))
                 .collect(),
             unused_frames_by_joint: diagnostics.unused_frames_by_joint,
+            late_tpdos_by_joint: diagnostics.late_tpdos_by_joint,
+            stale_tpdos_by_joint: diagnostics.stale_tpdos_by_joint,
         },
         cycle_allocations: o.cycle_allocations,
         publish_failures: o.publish_failures,

@@ -285,6 +285,24 @@ pub fn run(args: &CellArgs, out: Option<&Path>, no_check: bool) -> Result<ExitCo
             joints.join(", ")
         );
     }
+    if let Some(h) = plant_status.as_ref().map(|p| &p.health) {
+        for (what, counts) in [
+            ("late TPDOs     ", &h.late_tpdos_by_joint),
+            ("stale TPDOs    ", &h.stale_tpdos_by_joint),
+        ] {
+            if counts.iter().any(|&n| n > 0) {
+                let joints: Vec<String> = counts
+                    .iter()
+                    .enumerate()
+                    .map(|(j, n)| format!("joint {}: {n}", j + 1))
+                    .collect();
+                println!(
+                    "  {what} {} (answers to an earlier SYNC, never taken as this tick's)",
+                    joints.join(", ")
+                );
+            }
+        }
+    }
     let plant_stop = plant_status.as_ref().and_then(|p| p.safe_stop.as_ref());
     if let Some(stop) = plant_stop
         && summary.as_ref().is_none_or(|s| s.safe_stop.is_none())

@@ -232,6 +232,11 @@ pub struct Diagnostics {
     pub unused_frames: Vec<(&'static str, u64)>,
     /// Of those, per joint (frames of its drive), one per joint.
     pub unused_frames_by_joint: Vec<u64>,
+    /// Per joint, measurements that came after their tick's measurement had ended (never
+    /// taken: the tick counted the joint missing), and those that came twice in a tick (the
+    /// first answered an earlier one).
+    pub late_tpdos_by_joint: Vec<u64>,
+    pub stale_tpdos_by_joint: Vec<u64>,
 }
 
 /// An adapter's health: `Copy`, read every cycle.

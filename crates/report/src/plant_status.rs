@@ -64,6 +64,12 @@ pub struct HealthReport {
     pub unused_frames: std::collections::BTreeMap<String, u64>,
     #[serde(default)]
     pub unused_frames_by_joint: Vec<u64>,
+    /// Drives: per joint, TPDOs that came after their tick's measurement had ended (never
+    /// taken) and TPDOs that came twice in a tick (the first answered an earlier SYNC).
+    #[serde(default)]
+    pub late_tpdos_by_joint: Vec<u64>,
+    #[serde(default)]
+    pub stale_tpdos_by_joint: Vec<u64>,
 }
 
 impl PlantStatus {
@@ -109,6 +115,8 @@ mod tests {
                 fault: None,
                 unused_frames: [("tpdo_length".to_owned(), 3)].into_iter().collect(),
                 unused_frames_by_joint: vec![3, 0],
+                late_tpdos_by_joint: vec![0, 4],
+                stale_tpdos_by_joint: vec![0, 1],
             },
             cycle_allocations: Some(0),
             publish_failures: 0,

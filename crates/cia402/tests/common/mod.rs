@@ -194,6 +194,13 @@ impl Cell {
         self.cycle_in_place(torques).cloned()
     }
 
+    /// Opens a cycle (SYNC) and passes its frames around, leaving it open.
+    pub fn open_cycle(&mut self) {
+        let mut sink = BusSink::new(&mut self.master_bus);
+        self.master.begin_cycle(self.now_ns, &mut sink).unwrap();
+        self.deliver();
+    }
+
     /// [`Cell::cycle`] without copying the state out (allocation-free).
     pub fn cycle_in_place(&mut self, torques: &[f64]) -> Result<&JointState, CycleFault> {
         let mut sink = BusSink::new(&mut self.master_bus);
