@@ -269,7 +269,10 @@ class Pending:
     def wait(self, timeout=10.0):
         c = self.client
         until = time.monotonic() + timeout
-        started = False
+        # The tick the loop started it at: the status and the replies travel apart, so a
+        # status of an earlier tick (the motion it replaced still active) can come after the
+        # reply and says nothing of this motion.
+        started_seq = None
         while True:
             c._pump()
             for r in list(c._replies):
@@ -278,8 +281,9 @@ class Pending:
                     if r.result == wire.REFUSED:
                         raise Refused(r)
                     if r.result == wire.STARTED:
-                        started = True
+                        started_seq = r.seq
             s = c._latest
+            started = started_seq is not None and s is not None and s.seq >= started_seq
             if s is not None:
                 ours = s.command == self.id and s.command_client == c.id
                 if started and ours and s.flags & wire.DONE:

@@ -705,18 +705,22 @@ impl Pending<'_> {
     pub fn wait(self, timeout: Duration) -> Result<Status, Error> {
         let client = self.client;
         let until = Instant::now() + timeout;
-        let mut started = false;
+        // The tick the loop started it at: the status and the replies travel apart, so a
+        // status of an earlier tick (the motion it replaced still active) can come after the
+        // reply and says nothing of this motion.
+        let mut started: Option<u64> = None;
         loop {
             client.pump()?;
             if let Some(i) = client.replies.iter().position(|r| r.id == self.id) {
                 let r = client.replies.remove(i);
                 match r.result {
                     reply::REFUSED => return Err(refused(&r)),
-                    reply::STARTED => started = true,
+                    reply::STARTED => started = Some(r.seq),
                     _ => {}
                 }
                 continue;
             }
+            let started = started.is_some_and(|seq| client.latest.is_some_and(|s| s.seq >= seq));
             if let Some(s) = client.latest.map(Status) {
                 let ours = s.0.command == self.id && s.0.command_client == client.id;
                 if started && ours && s.done() {
