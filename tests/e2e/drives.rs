@@ -13,7 +13,7 @@ use crate::harness::{
 /// A port no other test (or run of the suite) uses: the process id spread over a range,
 /// plus the test's own offset.
 fn port(offset: u16) -> u16 {
-    44_000 + (std::process::id() % 500) as u16 * 16 + offset
+    44_000 + (std::process::id() % 500) as u16 * 32 + offset
 }
 
 /// The paper cell on drives, on `port`, with `extra` TOML appended. The drives watch the
@@ -388,15 +388,15 @@ fn a_drive_that_rejects_cyclic_synchronous_torque_fails_the_start_naming_it() {
 fn drives_with_two_pdos_and_a_static_mapping_start_and_run() {
     let _one_at_a_time = realtime_lock();
     let scratch = Scratch::new("drives-layouts");
-    // Two RPDOs and two TPDOs each (CiA 301 leaves the number to the device), and joint
-    // 1's TPDO1 mapping fixed, as the cell needs it.
+    // Two RPDOs and two TPDOs each (CiA 301 leaves the number to the device), joint 1's
+    // TPDO1 mapping fixed, as the cell needs it, and joint 2's drive in a fault it kept.
     let cell = drive_cell(
         &scratch,
         "layouts",
         port(9),
         &format!(
             "[loop]\nduration_s = 2.0\n{TOLERANT}[drive_sim.faults]\npdos = 2\n\
-             static_tpdo1_joint = 1\n"
+             static_tpdo1_joint = 1\nboot_fault_joint = 2\nboot_fault_code = 0x2310\n"
         ),
     );
     let (out, dir) = run(&scratch, &cell, &namespace("drives-layouts"), &[]);
@@ -405,7 +405,10 @@ fn drives_with_two_pdos_and_a_static_mapping_start_and_run() {
     let absent = "has no 0x1402:01, 0x1403:01, 0x1802:01, 0x1803:01 (PDOs the cell does not use)";
     for line in [
         format!("drive 1: {absent}; TPDO1 mapped static, as the cell needs"),
-        format!("drive 2: {absent}"),
+        format!(
+            "drive 2: {absent}; came to the start in fault (error code 0x2310), reset by 1 \
+             fault reset(s)"
+        ),
     ] {
         assert!(stderr.contains(&line), "expected {line:?} in:\n{stderr}");
     }
@@ -528,6 +531,32 @@ fn a_static_mapping_without_what_the_cell_needs_fails_the_start_naming_the_objec
         &[
             "drive 2: TPDO1's mapping (0x1a00) is static (read only)",
             "the cell needs 0x6041:00 (16 bit), 0x6064:00 (32 bit), 0x6077:00 (16 bit)",
+        ],
+    );
+}
+
+#[test]
+fn a_drive_whose_fault_will_not_reset_fails_the_start_naming_its_code() {
+    start_fails(
+        "drives-fault",
+        14,
+        "boot_fault_joint = 2\nboot_fault_code = 0x2310\nfault_reset_refused = true",
+        &[
+            "drive 2: in fault from before the start, and still after 3 fault resets",
+            "error code 0x2310",
+        ],
+    );
+}
+
+#[test]
+fn a_second_device_on_a_drives_node_id_fails_the_start_saying_so() {
+    start_fails(
+        "drives-twin",
+        13,
+        "duplicate_node_joint = 2",
+        &[
+            "drive 2: most likely a second device with node id 2 on the bus",
+            "SDO answers came twice",
         ],
     );
 }

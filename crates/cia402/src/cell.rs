@@ -141,6 +141,10 @@ pub fn sim_drives(cell: &CellConfig, cfg: &Cia402Config, run_start_ns: u64) -> V
                 drop_seed: d.node as u64,
                 reject_mode_cst: f.reject_mode_joint == this,
                 pdos: f.pdos,
+                boot_fault: (f.boot_fault_joint == this)
+                    .then_some(f.boot_fault_code)
+                    .flatten(),
+                fault_reset_refused: f.boot_fault_joint == this && f.fault_reset_refused,
                 static_tpdo1: (f.static_tpdo1_joint == this).then(|| {
                     match f.static_tpdo1.unwrap_or(StaticTpdo1::AsTheCellNeeds) {
                         StaticTpdo1::AsTheCellNeeds => StaticMapping::AsTheCellNeeds,

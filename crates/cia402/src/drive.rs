@@ -71,6 +71,11 @@ pub struct DriveFaults {
     pub pdos: Option<u8>,
     /// TPDO1's mapping is fixed (read only, 0x06010002), with these entries.
     pub static_tpdo1: Option<StaticMapping>,
+    /// The drive powers on in fault, with this EMCY code latched (a fault of the last run
+    /// it kept).
+    pub boot_fault: Option<u16>,
+    /// A fault reset (controlword bit 7 rising) leaves it in fault.
+    pub fault_reset_refused: bool,
 }
 
 /// A fixed TPDO1 mapping, as simple drives have.
@@ -216,6 +221,7 @@ fn object_info(at: Address) -> Result<ObjectInfo, AbortCode> {
             _ => return Err(AbortCode::NO_SUB_INDEX),
         },
         (0x6007, 0) => info(2, ReadWrite, No),
+        (0x603F, 0) => info(2, ReadOnly, No),
         (0x6040, 0) => info(2, ReadWrite, Receive),
         (0x6041, 0) => info(2, ReadOnly, Transmit),
         (0x6060, 0) => info(1, ReadWrite, No),
@@ -227,7 +233,8 @@ fn object_info(at: Address) -> Result<ObjectInfo, AbortCode> {
         (0x6077, 0) => info(2, ReadOnly, Transmit),
         (0x1000 | 0x1001 | 0x1006 | 0x1016 | 0x1017, _) => return Err(AbortCode::NO_SUB_INDEX),
         (
-            0x6007 | 0x6040 | 0x6041 | 0x6060 | 0x6061 | 0x6064 | 0x606C | 0x6071 | 0x6076 | 0x6077,
+            0x6007 | 0x603F | 0x6040 | 0x6041 | 0x6060 | 0x6061 | 0x6064 | 0x606C | 0x6071 | 0x6076
+            | 0x6077,
             _,
         ) => {
             return Err(AbortCode::NO_SUB_INDEX);
@@ -459,6 +466,10 @@ impl SimDrive {
         self.app = Application::default();
         self.state = DriveState::SwitchOnDisabled;
         self.boot(now_ns, tx);
+        if let Some(code) = self.config.faults.boot_fault {
+            self.enter_fault(code, tx);
+            self.state = DriveState::Fault;
+        }
     }
 
     fn boot(&mut self, now_ns: u64, tx: &mut impl FrameSink) {
@@ -806,6 +817,7 @@ impl SimDrive {
             (0x1016, 1) => c.consumer_heartbeat,
             (0x1017, 0) => u32::from(c.producer_heartbeat_ms),
             (0x6007, 0) => a.abort_connection as u16 as u32,
+            (0x603F, 0) => u32::from(self.emergency.unwrap_or(0)),
             (0x6040, 0) => u32::from(a.controlword),
             (0x6041, 0) => u32::from(self.statusword()),
             (0x6060, 0) => a.mode as u8 as u32,
@@ -898,6 +910,12 @@ impl SimDrive {
         let rising = command == Command::FaultReset && !self.fault_reset_bit;
         self.fault_reset_bit = command == Command::FaultReset;
         match self.state {
+            DriveState::Fault if rising && self.config.faults.fault_reset_refused => {
+                // The cause is still there: the fault stays, said again.
+                if let Some(code) = self.emergency {
+                    self.send(tx, self.emcy(code).encode());
+                }
+            }
             DriveState::Fault if rising => {
                 self.state = DriveState::SwitchOnDisabled;
                 self.error_register = 0;

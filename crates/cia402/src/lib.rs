@@ -104,7 +104,7 @@ pub use drive::{
 };
 pub use master::{
     CommandError, CycleFault, DriveParams, JointState, MappingList, Master, MasterParams, NodeSet,
-    ParamsError, StartError, StartProgress, UsedPdo,
+    ParamsError, SecondDeviceEvidence, StartError, StartProgress, UsedPdo,
 };
 pub use sink::{BusSink, DelayLine, FrameSink};
 pub use state::DriveState;

@@ -124,6 +124,16 @@ pub enum StartError {
     NoBootUp { node: NodeId },
     #[error("drive {node}: kept booting again during start")]
     UnexpectedBootUp { node: NodeId },
+    #[error(
+        "drive {node}: most likely a second device with node id {node} on the bus: {evidence}{}",
+        .failure.as_ref().map(|f| format!(" (the start failed: {f})")).unwrap_or_default()
+    )]
+    SecondDevice {
+        node: NodeId,
+        evidence: SecondDeviceEvidence,
+        /// What went wrong at start because of it, if anything did.
+        failure: Option<Box<StartError>>,
+    },
     #[error("drive {node}: SDO {} of {at} aborted: {code}", if *.write { "write" } else { "read" })]
     SdoAbort {
         node: NodeId,
@@ -168,6 +178,17 @@ pub enum StartError {
     },
     #[error("drive {node}: fault during start (statusword {statusword:#06x})")]
     DriveFault { node: NodeId, statusword: u16 },
+    #[error(
+        "drive {node}: in fault from before the start, and still after {resets} fault resets \
+         (statusword {statusword:#06x}{})",
+        .emcy_code.map(|c| format!(", error code {c:#06x}")).unwrap_or_default()
+    )]
+    FaultNotReset {
+        node: NodeId,
+        statusword: u16,
+        emcy_code: Option<u16>,
+        resets: u8,
+    },
     #[error("drive {node}: not in operation enabled within the enable timeout ({})", describe_statusword(*.statusword))]
     EnableTimeout {
         node: NodeId,
@@ -229,6 +250,31 @@ impl UnusedFrames {
 
     pub fn total(&self) -> u64 {
         self.by_kind().iter().map(|(_, n)| n).sum()
+    }
+}
+
+/// What says that two devices answer as one node id: a server answers each SDO request
+/// once. (Boot-ups say nothing: a boot-up from before the master's reset may come right
+/// before the reset's own.)
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct SecondDeviceEvidence {
+    /// SDO responses that came again, the same, after the one the master took.
+    pub sdo_answered_twice: u32,
+}
+
+impl SecondDeviceEvidence {
+    pub fn any(&self) -> bool {
+        self.sdo_answered_twice > 0
+    }
+}
+
+impl std::fmt::Display for SecondDeviceEvidence {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "{} SDO answers came twice (a device answers each request once)",
+            self.sdo_answered_twice
+        )
     }
 }
 
@@ -383,6 +429,8 @@ enum Check {
         n: u8,
         count: u8,
     },
+    /// 0x603F, the fault the drive is in (0: none); a drive without it is fine.
+    ErrorCode,
 }
 
 /// The PDOs the cell uses, each with the mapping it needs.
@@ -464,6 +512,8 @@ impl Step {
 const MODE_DISPLAY_READS: u8 = 10;
 /// Boot-ups during set-up after which a drive's set-up starts over, before start fails.
 const MAX_REBOOTS: u8 = 2;
+/// Fault resets of a drive that came to the start in fault, before start fails.
+const MAX_FAULT_RESETS: u8 = 3;
 
 fn ms(d: Duration) -> u64 {
     d.as_millis() as u64
@@ -490,6 +540,10 @@ fn setup_script(node: NodeId, params: &MasterParams) -> Vec<Step> {
         Step::Read {
             at: MOTOR_RATED_TORQUE,
             check: Check::RatedTorque,
+        },
+        Step::Read {
+            at: ERROR_CODE,
+            check: Check::ErrorCode,
         },
     ];
     let mut map = |communication: u16, pdo: UsedPdo, cob_id: u32| {
@@ -600,6 +654,18 @@ struct Drive {
     /// TPDOs that came twice in one cycle: the first answered an earlier SYNC (the newer
     /// one is taken).
     stale_tpdos: u64,
+    /// The last SDO response taken and when: what a second device with this node id is
+    /// seen by.
+    last_answer: Option<(SdoResponse, u64)>,
+    twin: SecondDeviceEvidence,
+    /// Fault resets sent to a drive that came to the walk in fault, whether bit 7 is high
+    /// now (a reset is its rising edge), and the fault's EMCY code when it cleared.
+    fault_resets: u8,
+    reset_bit_high: bool,
+    walk_began: bool,
+    reset_from: Option<Option<u16>>,
+    /// 0x603F as set-up read it (None: no such object, or 0: no fault).
+    error_code: Option<u16>,
 }
 
 impl Drive {
@@ -661,7 +727,7 @@ impl Master {
     pub fn start_notes(&self) -> Vec<String> {
         self.drives
             .iter()
-            .filter(|d| !d.absent.is_empty() || !d.static_pdos.is_empty())
+            .filter(|d| !d.absent.is_empty() || !d.static_pdos.is_empty() || d.fault_resets > 0)
             .map(|d| {
                 let mut parts = Vec::new();
                 if !d.absent.is_empty() {
@@ -669,6 +735,17 @@ impl Master {
                     parts.push(format!(
                         "has no {} (PDOs the cell does not use)",
                         list.join(", ")
+                    ));
+                }
+                if d.fault_resets > 0 {
+                    let code = d
+                        .reset_from
+                        .flatten()
+                        .map(|c| format!(" (error code {c:#06x})"))
+                        .unwrap_or_default();
+                    parts.push(format!(
+                        "came to the start in fault{code}, reset by {} fault reset(s)",
+                        d.fault_resets
                     ));
                 }
                 if !d.static_pdos.is_empty() {
@@ -712,6 +789,13 @@ impl Master {
                     unused_frames: 0,
                     late_tpdos: 0,
                     stale_tpdos: 0,
+                    last_answer: None,
+                    twin: SecondDeviceEvidence::default(),
+                    fault_resets: 0,
+                    reset_bit_high: false,
+                    walk_began: false,
+                    reset_from: None,
+                    error_code: None,
                 }
             })
             .collect();
@@ -766,7 +850,22 @@ impl Master {
         if let Some(failure) = &self.failure {
             return Err(failure.clone());
         }
-        if let Some(failure) = self.drives.iter().find_map(|d| d.failure.clone()) {
+        if let Some(failure) = self.drives.iter().find_map(|d| {
+            // Whatever went wrong, two devices answering as one explain it first; and two
+            // answers to two requests are enough to stop: both devices would take the
+            // torque.
+            let twin = |failure: Option<StartError>| StartError::SecondDevice {
+                node: d.node(),
+                evidence: d.twin,
+                failure: failure.map(Box::new),
+            };
+            match d.failure.clone() {
+                Some(f) if d.twin.any() => Some(twin(Some(f))),
+                Some(f) => Some(f),
+                None if d.twin.sdo_answered_twice >= 2 => Some(twin(None)),
+                None => None,
+            }
+        }) {
             return Err(self.fail(failure, tx));
         }
         match self.phase {
@@ -952,7 +1051,46 @@ impl Master {
                 all_enabled = false;
                 continue;
             };
-            let cw = match DriveState::from_statusword(statusword) {
+            let state = DriveState::from_statusword(statusword);
+            let first = !d.walk_began;
+            let in_fault = matches!(
+                state,
+                Some(DriveState::Fault | DriveState::FaultReactionActive)
+            );
+            // A drive that comes to the walk in fault kept it from before: reset it (bit 7
+            // rising), a few times; one that faults during the walk fails the start.
+            let d = &mut self.drives[i];
+            d.walk_began = true;
+            if in_fault && (first || d.fault_resets > 0) {
+                if d.fault_resets >= MAX_FAULT_RESETS && !d.reset_bit_high {
+                    let failure = StartError::FaultNotReset {
+                        node: d.node(),
+                        statusword,
+                        emcy_code: d.error_code.or(d.last_emcy),
+                        resets: d.fault_resets,
+                    };
+                    return Err(self.fail(failure, tx));
+                }
+                let cw = if d.reset_bit_high {
+                    controlword::DISABLE_VOLTAGE
+                } else {
+                    d.fault_resets += 1;
+                    controlword::FAULT_RESET
+                };
+                d.reset_bit_high = !d.reset_bit_high;
+                all_enabled = false;
+                let rpdo = Rpdo1 {
+                    controlword: cw,
+                    target_torque: 0,
+                };
+                tx.send(rpdo.encode(d.node()));
+                continue;
+            }
+            if d.fault_resets > 0 && d.reset_from.is_none() {
+                d.reset_from = Some(d.error_code.or(d.last_emcy));
+            }
+            let d = &self.drives[i];
+            let cw = match state {
                 Some(DriveState::OperationEnabled) => controlword::ENABLE_OPERATION,
                 Some(DriveState::Fault | DriveState::FaultReactionActive) => {
                     let failure = StartError::DriveFault {
@@ -1092,8 +1230,18 @@ impl Master {
                 Err(_) => self.unused_of(i, |u| &mut u.tpdo_length),
             },
             Message::Tpdo { .. } => self.unused_of(i, |u| &mut u.tpdo_unused),
-            // The guard takes the response; it is counted when nobody asked for it.
-            Message::SdoResponse { response, .. } if !self.on_sdo_response(i, response) => {
+            // The guard takes the response; it is counted when nobody asked for it, and as
+            // a second device's when it is the one just taken again.
+            Message::SdoResponse { response, .. }
+                if !self.on_sdo_response(i, response, received_ns) =>
+            {
+                let d = &mut self.drives[i];
+                if d.last_answer.is_some_and(|(last, at)| {
+                    last == response
+                        && received_ns.saturating_sub(at) <= ns(self.params.sdo_timeout)
+                }) {
+                    d.twin.sdo_answered_twice += 1;
+                }
                 self.unused_of(i, |u| &mut u.sdo_unsolicited);
             }
             Message::Heartbeat(h) => self.on_heartbeat(i, h),
@@ -1181,6 +1329,11 @@ impl Master {
                 });
             }
             Phase::Idle | Phase::Failed => {}
+            // Before the walk an EMCY is a fault the drive kept from before (the walk resets
+            // it, or fails naming it), or a warning; while it resets that fault, the fault
+            // said again.
+            Phase::Booting { .. } | Phase::Configuring => {}
+            Phase::Enabling { .. } if d.fault_resets > 0 => {}
             _ => {
                 d.failure.get_or_insert(StartError::Emergency {
                     node: e.node,
@@ -1192,7 +1345,7 @@ impl Master {
     }
 
     /// Takes an SDO response of drive `i`; false when nobody asked for it.
-    fn on_sdo_response(&mut self, i: usize, response: SdoResponse) -> bool {
+    fn on_sdo_response(&mut self, i: usize, response: SdoResponse, received_ns: u64) -> bool {
         let d = &mut self.drives[i];
         let Some(out) = d.outstanding else {
             return false;
@@ -1208,6 +1361,7 @@ impl Master {
             return false;
         }
         d.outstanding = None;
+        d.last_answer = Some((response, received_ns));
         let node = d.node();
         let result = match (out.step, response) {
             (
@@ -1232,6 +1386,13 @@ impl Master {
                 read_back(d, pdo);
                 Ok(false)
             }
+            (
+                Step::Read {
+                    check: Check::ErrorCode,
+                    ..
+                },
+                SdoResponse::Abort { code, .. },
+            ) if code == AbortCode::NO_OBJECT || code == AbortCode::NO_SUB_INDEX => Ok(true),
             (_, SdoResponse::Abort { code, .. }) => Err(StartError::SdoAbort {
                 node,
                 at,
@@ -1460,6 +1621,7 @@ fn static_mapping_checked(d: &Drive, pdo: UsedPdo) -> Result<bool, StartError> {
 fn check_value(d: &mut Drive, check: Check, value: u32) -> Result<bool, StartError> {
     let node = d.node();
     match check {
+        Check::ErrorCode => d.error_code = (value as u16 != 0).then_some(value as u16),
         Check::StaticCount(pdo) => {
             let count = (value as u8).min(8);
             d.static_read.clear();

@@ -34,6 +34,8 @@ pub const EVERY_SYNC: u8 = 1;
 
 /// Abort connection option code (i16): the reaction to losing the master.
 pub const ABORT_CONNECTION_OPTION: Address = at(0x6007, 0);
+/// CiA 402's error code: the fault a drive is in (u16; optional, read when present).
+pub const ERROR_CODE: Address = at(0x603F, 0);
 pub const CONTROLWORD: Address = at(0x6040, 0);
 pub const STATUSWORD: Address = at(0x6041, 0);
 /// Modes of operation (i8) and its display.

@@ -381,6 +381,63 @@ fn a_static_mapping_without_what_the_cell_needs_fails_naming_the_objects() {
 }
 
 #[test]
+fn a_second_device_with_a_drives_node_id_fails_the_start_saying_so() {
+    // Two devices answer as node 2: each SDO request is answered twice, the boot-ups come
+    // together.
+    let configs = vec![drive_config(1), drive_config(2), drive_config(2)];
+    let mut c = Cell::new(master_params(&[1, 2]), configs);
+    let err = c.start().unwrap_err();
+    let StartError::SecondDevice {
+        node: n, evidence, ..
+    } = &err
+    else {
+        panic!("{err}");
+    };
+    assert_eq!(*n, node(2));
+    assert!(evidence.sdo_answered_twice >= 2, "{evidence:?}");
+    let text = err.to_string();
+    assert!(
+        text.starts_with("drive 2: most likely a second device with node id 2 on the bus: "),
+        "{text}"
+    );
+    assert!(text.contains("SDO answers came twice"), "{text}");
+    // Nothing was enabled.
+    for n in &c.nodes {
+        assert_eq!(n.drive.status().state, DriveState::SwitchOnDisabled);
+    }
+}
+
+#[test]
+fn a_drive_in_fault_from_before_is_reset_at_start_and_one_that_stays_fails_naming_its_code() {
+    let mut configs = vec![drive_config(1), drive_config(2)];
+    configs[1].faults.boot_fault = Some(0x2310);
+    let mut c = Cell::new(master_params(&[1, 2]), configs);
+    c.start().unwrap();
+    assert_eq!(
+        c.master.start_notes(),
+        ["drive 2: came to the start in fault (error code 0x2310), reset by 1 fault reset(s)"]
+    );
+    c.cycle(&[1.0, 1.0]).unwrap();
+    assert_eq!(
+        c.nodes[1].drive.status().state,
+        DriveState::OperationEnabled
+    );
+
+    let mut configs = vec![drive_config(1)];
+    configs[0].faults.boot_fault = Some(0x2310);
+    configs[0].faults.fault_reset_refused = true;
+    let mut c = Cell::new(master_params(&[1]), configs);
+    let err = c.start().unwrap_err().to_string();
+    assert!(
+        err.starts_with(
+            "drive 1: in fault from before the start, and still after 3 fault resets (statusword"
+        ) && err.ends_with(", error code 0x2310)"),
+        "{err}"
+    );
+    assert_eq!(c.nodes[0].drive.status().state, DriveState::Fault);
+}
+
+#[test]
 fn a_device_that_is_not_402_fails_start() {
     let mut configs = vec![drive_config(1)];
     configs[0].device_type = 0x0000_0191;

@@ -354,6 +354,18 @@ pub struct DriveSimFaults {
     pub late_by_us: Option<f64>,
     #[serde(default)]
     pub late_at_s: f64,
+    /// A second device answers as this joint's drive (the same node id): it hears and
+    /// answers everything that drive does.
+    #[serde(default)]
+    pub duplicate_node_joint: Option<usize>,
+    /// This joint's drive powers on in fault with EMCY code `boot_fault_code` latched (a
+    /// fault it kept from before); with `fault_reset_refused` a fault reset leaves it there.
+    #[serde(default)]
+    pub boot_fault_joint: Option<usize>,
+    #[serde(default)]
+    pub boot_fault_code: Option<u16>,
+    #[serde(default)]
+    pub fault_reset_refused: bool,
 }
 
 /// A fixed TPDO1 mapping of a simulated drive.

@@ -1244,6 +1244,11 @@ fn cia402(c: &mut Checker, cell: &CellConfig, n: usize) {
         ("drive_sim.faults.not_a_drive_joint", f.not_a_drive_joint),
         ("drive_sim.faults.static_tpdo1_joint", f.static_tpdo1_joint),
         ("drive_sim.faults.late_joint", f.late_joint),
+        (
+            "drive_sim.faults.duplicate_node_joint",
+            f.duplicate_node_joint,
+        ),
+        ("drive_sim.faults.boot_fault_joint", f.boot_fault_joint),
     ] {
         if let Some(j) = joint
             && (j == 0 || j > n)
@@ -1305,6 +1310,12 @@ fn cia402(c: &mut Checker, cell: &CellConfig, n: usize) {
         0.0,
         MAX_DURATION_S,
     );
+    if f.boot_fault_joint.is_some() && f.boot_fault_code.is_none() {
+        c.fail(
+            "drive_sim.faults.boot_fault_code",
+            "missing: required with drive_sim.faults.boot_fault_joint (e.g. 0x2310, over-current)",
+        );
+    }
     match (f.late_joint, f.late_by_us) {
         (Some(_), Some(us)) => {
             c.in_range("drive_sim.faults.late_by_us", us, 0.0, 1e6);

@@ -98,6 +98,10 @@ fn report(joint: usize, s: &DriveStatus, started_ns: u64) -> DriveReport {
 /// The arm and the drives that move it.
 struct Cell {
     drives: Vec<SimDrive>,
+    /// A second device answering as joint `.0`'s drive (`[drive_sim.faults]
+    /// duplicate_node_joint`): it hears and answers everything, measures that joint, and
+    /// moves nothing.
+    twin: Option<(usize, SimDrive)>,
     plant: SimPlant,
     tau: DVector<f64>,
     brake_deceleration: f64,
@@ -129,6 +133,13 @@ impl Cell {
                 torque_nm: applied[j],
             });
         }
+        if let Some((j, twin)) = &mut self.twin {
+            twin.set_measured(JointMeasurement {
+                position_rad: q[*j],
+                velocity_rad_s: dq[*j],
+                torque_nm: applied[*j],
+            });
+        }
     }
 
     fn measure_initial(&mut self) {
@@ -137,6 +148,13 @@ impl Cell {
             d.set_measured(JointMeasurement {
                 position_rad: q[j],
                 velocity_rad_s: dq[j],
+                torque_nm: 0.0,
+            });
+        }
+        if let Some((j, twin)) = &mut self.twin {
+            twin.set_measured(JointMeasurement {
+                position_rad: q[*j],
+                velocity_rad_s: dq[*j],
                 torque_nm: 0.0,
             });
         }
@@ -166,8 +184,17 @@ pub fn run(args: &CellArgs, out: Option<&Path>) -> Result<ExitCode, String> {
         dynamics.robot.q0 = q.clone();
     }
     let n = cell.joints();
+    let twin = match cell.drive_sim.faults.duplicate_node_joint {
+        Some(j) => {
+            let config = cell::sim_drives(&cell, cfg, u64::MAX / 2)[j - 1];
+            let drive = SimDrive::new(config).map_err(|e| format!("[plant.cia402] drive: {e}"))?;
+            Some((j - 1, drive))
+        }
+        None => None,
+    };
     let mut arm = Cell {
         drives,
+        twin,
         plant: SimPlant::from_config(&dynamics),
         tau: DVector::zeros(n),
         brake_deceleration: cell.sim().brake_deceleration,
@@ -180,7 +207,11 @@ pub fn run(args: &CellArgs, out: Option<&Path>) -> Result<ExitCode, String> {
 
     let started = now_ns();
     arm.measure_initial();
-    for d in &mut arm.drives {
+    for d in arm
+        .drives
+        .iter_mut()
+        .chain(arm.twin.as_mut().map(|(_, t)| t))
+    {
         d.power_on(started, &mut BusSink::new(&mut bus));
     }
     say!(
@@ -268,6 +299,9 @@ pub fn run(args: &CellArgs, out: Option<&Path>) -> Result<ExitCode, String> {
                     d.on_frame(now, &r.frame, &mut BusSink::new(&mut bus));
                 }
             }
+            if let Some((_, twin)) = &mut arm.twin {
+                twin.on_frame(now, &r.frame, &mut BusSink::new(&mut bus));
+            }
         }
         for (j, d) in arm.drives.iter_mut().enumerate() {
             if late == Some(j) {
@@ -275,6 +309,9 @@ pub fn run(args: &CellArgs, out: Option<&Path>) -> Result<ExitCode, String> {
             } else {
                 d.poll(now, &mut BusSink::new(&mut bus));
             }
+        }
+        if let Some((_, twin)) = &mut arm.twin {
+            twin.poll(now, &mut BusSink::new(&mut bus));
         }
         delay.flush(now_ns(), &mut BusSink::new(&mut bus));
         // The master is gone: time goes on by the clock, and the drives' own reaction
