@@ -155,6 +155,21 @@ fn lockstep_on_drives_matches_the_simulator_with_one_period_of_delay() {
         status["drives"][0]["state"], "switch on disabled",
         "{status}"
     );
+    // Each drive left operation enabled by disable operation (RPDO1 controlword 0x07),
+    // then had its voltage disabled (0x00): never disable voltage straight from operation.
+    let lines: Vec<&str> = log.lines().collect();
+    for node in [1, 2] {
+        let has = |l: &str, cw: &str| l.contains(&format!(" 2{node:02X}#{cw}"));
+        let last_enable = lines.iter().rposition(|l| has(l, "0F00")).unwrap();
+        let end = &lines[last_enable..];
+        let disable_operation = end.iter().position(|l| has(l, "0700"));
+        let disable_voltage = end.iter().position(|l| has(l, "0000"));
+        assert!(
+            matches!((disable_operation, disable_voltage), (Some(a), Some(b)) if a < b),
+            "drive {node}: {:?}",
+            &end[..end.len().min(12)]
+        );
+    }
     // The run ended with the arm brought to rest before the drives were disabled.
     let plant = json(&dir.join("plant-status.json"));
     assert_eq!(plant["at_rest"], true, "{plant}");

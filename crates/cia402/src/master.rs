@@ -1525,7 +1525,7 @@ impl Master {
         }
         match self.intent {
             Intent::QuickStop => self.send_to_all(controlword::QUICK_STOP, tx),
-            Intent::Disable => self.send_to_all(controlword::DISABLE_VOLTAGE, tx),
+            Intent::Disable => self.send_disable(tx),
             Intent::Torque => {
                 if torques.len() != self.drives.len() {
                     return Err(CommandError::WrongLength {
@@ -1555,10 +1555,29 @@ impl Master {
         self.send_to_all(controlword::QUICK_STOP, tx);
     }
 
-    /// Disable voltage to every drive, now and in every later [`Master::command`].
+    /// Disables every drive, now and in every later [`Master::command`]: a drive in
+    /// operation enabled is first taken to switched on (disable operation, controlword
+    /// 0x07: the drive stops producing torque by its own disable-operation reaction, its
+    /// brake engaging where it has one), then its voltage disabled (0x00); never straight
+    /// from operation enabled to disable voltage, which lets a drive coast.
     pub fn disable(&mut self, tx: &mut impl FrameSink) {
         self.intent = Intent::Disable;
-        self.send_to_all(controlword::DISABLE_VOLTAGE, tx);
+        self.send_disable(tx);
+    }
+
+    fn send_disable(&self, tx: &mut impl FrameSink) {
+        for d in &self.drives {
+            let controlword = if d.state() == Some(DriveState::OperationEnabled) {
+                controlword::SWITCH_ON
+            } else {
+                controlword::DISABLE_VOLTAGE
+            };
+            let rpdo = Rpdo1 {
+                controlword,
+                target_torque: 0,
+            };
+            tx.send(rpdo.encode(d.node()));
+        }
     }
 
     /// Every drive answered the last cycle, none is producing torque (no longer operation
