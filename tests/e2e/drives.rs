@@ -155,6 +155,14 @@ fn lockstep_on_drives_matches_the_simulator_with_one_period_of_delay() {
         status["drives"][0]["state"], "switch on disabled",
         "{status}"
     );
+    // The cell's stop reactions, written at start.
+    for d in status["drives"].as_array().unwrap() {
+        assert_eq!(
+            (&d["quick_stop_option"], &d["fault_reaction_option"]),
+            (&serde_json::json!(6), &serde_json::json!(2)),
+            "{d}"
+        );
+    }
     // Each drive left operation enabled by disable operation (RPDO1 controlword 0x07),
     // then had its voltage disabled (0x00): never disable voltage straight from operation.
     let lines: Vec<&str> = log.lines().collect();

@@ -89,6 +89,8 @@ pub fn master_params(cell: &CellConfig, cfg: &Cia402Config) -> MasterParams {
             geometry: geometry(d),
             expected_rated_torque_mnm: d.rated_torque_mnm,
             torque_limit_nm: limits.as_ref().map(|l| l[d.joint - 1]),
+            quick_stop_option: d.quick_stop_option,
+            fault_reaction_option: d.fault_reaction_option,
         })
         .collect();
     let period = Duration::from_secs_f64(1.0 / cell.timing.rate_hz);

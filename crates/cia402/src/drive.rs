@@ -164,6 +164,9 @@ pub struct DriveStatus {
     pub emergency: Option<u16>,
     pub silent: bool,
     pub tpdos_dropped: u64,
+    /// 0x605A and 0x605E as they stand (what the master wrote, or CiA 402's defaults).
+    pub quick_stop_option: i16,
+    pub fault_reaction_option: i16,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -222,6 +225,8 @@ fn object_info(at: Address) -> Result<ObjectInfo, AbortCode> {
         },
         (0x6007, 0) => info(2, ReadWrite, No),
         (0x603F, 0) => info(2, ReadOnly, No),
+        (0x605A, 0) => info(2, ReadWrite, No),
+        (0x605E, 0) => info(2, ReadWrite, No),
         (0x6040, 0) => info(2, ReadWrite, Receive),
         (0x6041, 0) => info(2, ReadOnly, Transmit),
         (0x6060, 0) => info(1, ReadWrite, No),
@@ -233,8 +238,8 @@ fn object_info(at: Address) -> Result<ObjectInfo, AbortCode> {
         (0x6077, 0) => info(2, ReadOnly, Transmit),
         (0x1000 | 0x1001 | 0x1006 | 0x1016 | 0x1017, _) => return Err(AbortCode::NO_SUB_INDEX),
         (
-            0x6007 | 0x603F | 0x6040 | 0x6041 | 0x6060 | 0x6061 | 0x6064 | 0x606C | 0x6071 | 0x6076
-            | 0x6077,
+            0x6007 | 0x603F | 0x605A | 0x605E | 0x6040 | 0x6041 | 0x6060 | 0x6061 | 0x6064 | 0x606C
+            | 0x6071 | 0x6076 | 0x6077,
             _,
         ) => {
             return Err(AbortCode::NO_SUB_INDEX);
@@ -376,6 +381,8 @@ impl Communication {
 #[derive(Debug, Clone, Copy)]
 struct Application {
     abort_connection: i16,
+    quick_stop_option: i16,
+    fault_reaction_option: i16,
     controlword: u16,
     mode: i8,
     mode_display: i8,
@@ -390,6 +397,10 @@ impl Default for Application {
         Self {
             // CiA 402's default: a lost master is a fault.
             abort_connection: 1,
+            // CiA 402's defaults: a quick stop ramps down to switch on disabled; a fault
+            // disables the drive, the motor free to rotate.
+            quick_stop_option: 2,
+            fault_reaction_option: 0,
             controlword: 0,
             mode: 0,
             mode_display: 0,
@@ -511,6 +522,8 @@ impl SimDrive {
             emergency: self.emergency,
             silent: self.silent,
             tpdos_dropped: self.tpdos_dropped,
+            quick_stop_option: self.app.quick_stop_option,
+            fault_reaction_option: self.app.fault_reaction_option,
         }
     }
 
@@ -818,6 +831,8 @@ impl SimDrive {
             (0x1017, 0) => u32::from(c.producer_heartbeat_ms),
             (0x6007, 0) => a.abort_connection as u16 as u32,
             (0x603F, 0) => u32::from(self.emergency.unwrap_or(0)),
+            (0x605A, 0) => a.quick_stop_option as u16 as u32,
+            (0x605E, 0) => a.fault_reaction_option as u16 as u32,
             (0x6040, 0) => u32::from(a.controlword),
             (0x6041, 0) => u32::from(self.statusword()),
             (0x6060, 0) => a.mode as u8 as u32,
@@ -866,6 +881,20 @@ impl SimDrive {
             (0x1017, 0) => {
                 self.comm.producer_heartbeat_ms = value as u16;
                 self.schedule_heartbeat(now_ns);
+            }
+            (0x605A, 0) => {
+                let code = value as u16 as i16;
+                if !(0..=8).contains(&code) {
+                    return Err(AbortCode::VALUE_RANGE);
+                }
+                self.app.quick_stop_option = code;
+            }
+            (0x605E, 0) => {
+                let code = value as u16 as i16;
+                if !(0..=4).contains(&code) {
+                    return Err(AbortCode::VALUE_RANGE);
+                }
+                self.app.fault_reaction_option = code;
             }
             (0x6007, 0) => {
                 let option = value as u16 as i16;

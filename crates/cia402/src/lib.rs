@@ -47,6 +47,8 @@
 //!     geometry,
 //!     expected_rated_torque_mnm: Some(2500),
 //!     torque_limit_nm: Some(300.0),
+//!     quick_stop_option: Some(6),
+//!     fault_reaction_option: None,
 //! };
 //! let params = MasterParams::new(NodeId::new(127).unwrap(), Duration::from_millis(1), vec![drive_params]);
 //! let mut master = Master::new(params).unwrap();

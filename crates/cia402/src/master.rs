@@ -45,6 +45,9 @@ pub struct DriveParams {
     pub expected_rated_torque_mnm: Option<u32>,
     /// When set, start fails unless it fits i16 per mille of the rated torque read.
     pub torque_limit_nm: Option<f64>,
+    /// 0x605A and 0x605E written at start when set; read (and reported) when not.
+    pub quick_stop_option: Option<i16>,
+    pub fault_reaction_option: Option<i16>,
 }
 
 /// The master and its drives.
@@ -431,6 +434,10 @@ enum Check {
     },
     /// 0x603F, the fault the drive is in (0: none); a drive without it is fine.
     ErrorCode,
+    /// 0x605A / 0x605E, the drive's own stop reactions (the cell did not state them); a
+    /// drive without them is fine, and said to be.
+    QuickStopOption,
+    FaultReactionOption,
 }
 
 /// The PDOs the cell uses, each with the mapping it needs.
@@ -524,7 +531,7 @@ fn ns(d: Duration) -> u64 {
 }
 
 /// The SDO transfers that set one drive up, in order.
-fn setup_script(node: NodeId, params: &MasterParams) -> Vec<Step> {
+fn setup_script(node: NodeId, drive: &DriveParams, params: &MasterParams) -> Vec<Step> {
     let id = u32::from(node.get());
     let write = |index: u16, sub: u8, value: u32, size: u8| Step::Write {
         at: Address { index, sub },
@@ -611,6 +618,21 @@ fn setup_script(node: NodeId, params: &MasterParams) -> Vec<Step> {
             ABORT_CONNECTION_QUICK_STOP as u16 as u32,
             2,
         ),
+        // The stop reactions: the cell's, written, or the drive's own, read and reported.
+        match drive.quick_stop_option {
+            Some(code) => at(QUICK_STOP_OPTION, code as u16 as u32, 2),
+            None => Step::Read {
+                at: QUICK_STOP_OPTION,
+                check: Check::QuickStopOption,
+            },
+        },
+        match drive.fault_reaction_option {
+            Some(code) => at(FAULT_REACTION_OPTION, code as u16 as u32, 2),
+            None => Step::Read {
+                at: FAULT_REACTION_OPTION,
+                check: Check::FaultReactionOption,
+            },
+        },
         at(MODES_OF_OPERATION, MODE_CST as u8 as u32, 1),
         Step::Read {
             at: MODES_OF_OPERATION_DISPLAY,
@@ -666,6 +688,9 @@ struct Drive {
     reset_from: Option<Option<u16>>,
     /// 0x603F as set-up read it (None: no such object, or 0: no fault).
     error_code: Option<u16>,
+    /// The drive's own stop reactions as set-up read them (the cell stated none): the code,
+    /// or None when the drive has no such object.
+    own_reactions: [Option<Option<i16>>; 2],
 }
 
 impl Drive {
@@ -727,7 +752,12 @@ impl Master {
     pub fn start_notes(&self) -> Vec<String> {
         self.drives
             .iter()
-            .filter(|d| !d.absent.is_empty() || !d.static_pdos.is_empty() || d.fault_resets > 0)
+            .filter(|d| {
+                !d.absent.is_empty()
+                    || !d.static_pdos.is_empty()
+                    || d.fault_resets > 0
+                    || d.own_reactions.iter().any(Option::is_some)
+            })
             .map(|d| {
                 let mut parts = Vec::new();
                 if !d.absent.is_empty() {
@@ -747,6 +777,30 @@ impl Master {
                         "came to the start in fault{code}, reset by {} fault reset(s)",
                         d.fault_resets
                     ));
+                }
+                for (reaction, at, text) in [
+                    (
+                        d.own_reactions[0],
+                        QUICK_STOP_OPTION,
+                        "on a quick stop" as &str,
+                    ),
+                    (d.own_reactions[1], FAULT_REACTION_OPTION, "on a fault"),
+                ] {
+                    let describe = |code| {
+                        if at == QUICK_STOP_OPTION {
+                            quick_stop_option_text(code)
+                        } else {
+                            fault_reaction_option_text(code)
+                        }
+                    };
+                    match reaction {
+                        Some(Some(code)) => parts.push(format!(
+                            "{text} its own reaction {at} = {code} ({})",
+                            describe(code)
+                        )),
+                        Some(None) => parts.push(format!("{text} a reaction of its own (no {at})")),
+                        None => {}
+                    }
                 }
                 if !d.static_pdos.is_empty() {
                     let list: Vec<&str> = d.static_pdos.iter().map(|p| p.name()).collect();
@@ -771,7 +825,7 @@ impl Master {
                 index_of[usize::from(d.node.get())] = Some(i as u8);
                 Drive {
                     params: d.clone(),
-                    script: setup_script(d.node, &params),
+                    script: setup_script(d.node, d, &params),
                     next_step: 0,
                     outstanding: None,
                     mode_reads: 0,
@@ -796,6 +850,7 @@ impl Master {
                     walk_began: false,
                     reset_from: None,
                     error_code: None,
+                    own_reactions: [None; 2],
                 }
             })
             .collect();
@@ -1388,11 +1443,19 @@ impl Master {
             }
             (
                 Step::Read {
-                    check: Check::ErrorCode,
+                    check:
+                        check @ (Check::ErrorCode | Check::QuickStopOption | Check::FaultReactionOption),
                     ..
                 },
                 SdoResponse::Abort { code, .. },
-            ) if code == AbortCode::NO_OBJECT || code == AbortCode::NO_SUB_INDEX => Ok(true),
+            ) if code == AbortCode::NO_OBJECT || code == AbortCode::NO_SUB_INDEX => {
+                match check {
+                    Check::QuickStopOption => d.own_reactions[0] = Some(None),
+                    Check::FaultReactionOption => d.own_reactions[1] = Some(None),
+                    _ => {}
+                }
+                Ok(true)
+            }
             (_, SdoResponse::Abort { code, .. }) => Err(StartError::SdoAbort {
                 node,
                 at,
@@ -1641,6 +1704,8 @@ fn check_value(d: &mut Drive, check: Check, value: u32) -> Result<bool, StartErr
     let node = d.node();
     match check {
         Check::ErrorCode => d.error_code = (value as u16 != 0).then_some(value as u16),
+        Check::QuickStopOption => d.own_reactions[0] = Some(Some(value as u16 as i16)),
+        Check::FaultReactionOption => d.own_reactions[1] = Some(Some(value as u16 as i16)),
         Check::StaticCount(pdo) => {
             let count = (value as u8).min(8);
             d.static_read.clear();

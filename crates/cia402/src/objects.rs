@@ -34,6 +34,39 @@ pub const EVERY_SYNC: u8 = 1;
 
 /// Abort connection option code (i16): the reaction to losing the master.
 pub const ABORT_CONNECTION_OPTION: Address = at(0x6007, 0);
+/// CiA 402's quick stop option code (i16): what the drive does on a quick stop.
+pub const QUICK_STOP_OPTION: Address = at(0x605A, 0);
+/// CiA 402's fault reaction option code (i16): what the drive does when it faults.
+pub const FAULT_REACTION_OPTION: Address = at(0x605E, 0);
+
+/// What a quick stop option code (0x605A) makes the drive do.
+pub fn quick_stop_option_text(code: i16) -> &'static str {
+    match code {
+        0 => "disable drive function, the motor free to rotate",
+        1 => "slow down on the slow down ramp, then switch on disabled",
+        2 => "slow down on the quick stop ramp, then switch on disabled",
+        3 => "slow down at the current limit, then switch on disabled",
+        4 => "slow down at the voltage limit, then switch on disabled",
+        5 => "slow down on the slow down ramp and stay in quick stop active",
+        6 => "slow down on the quick stop ramp and stay in quick stop active",
+        7 => "slow down at the current limit and stay in quick stop active",
+        8 => "slow down at the voltage limit and stay in quick stop active",
+        _ => "a manufacturer's own reaction",
+    }
+}
+
+/// What a fault reaction option code (0x605E) makes the drive do.
+pub fn fault_reaction_option_text(code: i16) -> &'static str {
+    match code {
+        0 => "disable drive function, the motor free to rotate",
+        1 => "slow down on the slow down ramp",
+        2 => "slow down on the quick stop ramp",
+        3 => "slow down at the current limit",
+        4 => "slow down at the voltage limit",
+        _ => "a manufacturer's own reaction",
+    }
+}
+
 /// CiA 402's error code: the fault a drive is in (u16; optional, read when present).
 pub const ERROR_CODE: Address = at(0x603F, 0);
 pub const CONTROLWORD: Address = at(0x6040, 0);

@@ -438,6 +438,34 @@ fn a_drive_in_fault_from_before_is_reset_at_start_and_one_that_stays_fails_namin
 }
 
 #[test]
+fn the_stop_reactions_are_written_when_the_cell_states_them_and_reported_when_not() {
+    // Drive 1: the cell states both; drive 2: the drive's own, read and reported.
+    let mut params = master_params(&[1, 2]);
+    params.drives[1].quick_stop_option = None;
+    params.drives[1].fault_reaction_option = None;
+    let mut c = Cell::new(params, vec![drive_config(1), drive_config(2)]);
+    c.start().unwrap();
+    let s = c.nodes[0].drive.status();
+    assert_eq!((s.quick_stop_option, s.fault_reaction_option), (6, 2));
+    assert_eq!(
+        c.master.start_notes(),
+        [
+            "drive 2: on a quick stop its own reaction 0x605a:00 = 2 (slow down on the quick stop \
+          ramp, then switch on disabled); on a fault its own reaction 0x605e:00 = 0 (disable \
+          drive function, the motor free to rotate)"
+        ]
+    );
+    // A code the drive does not take fails the start naming it.
+    let mut params = master_params(&[1]);
+    params.drives[0].quick_stop_option = Some(9);
+    let mut c = Cell::new(params, vec![drive_config(1)]);
+    assert_eq!(
+        c.start().unwrap_err().to_string(),
+        "drive 1: SDO write of 0x605a:00 aborted: 0x06090030 (value range of parameter exceeded)"
+    );
+}
+
+#[test]
 fn a_device_that_is_not_402_fails_start() {
     let mut configs = vec![drive_config(1)];
     configs[0].device_type = 0x0000_0191;

@@ -266,6 +266,16 @@ pub struct Cia402DriveConfig {
     /// required for a simulated drive, which reports it.
     #[serde(default)]
     pub rated_torque_mnm: Option<u32>,
+    /// CiA 402 quick stop option code (0x605A), written at start: what the drive does on
+    /// the plant's safe stop (6: quick stop ramp, then stay in quick stop active, holding).
+    /// Absent: the drive's own, read and reported at start.
+    #[serde(default)]
+    pub quick_stop_option: Option<i16>,
+    /// CiA 402 fault reaction option code (0x605E), written at start: what the drive does
+    /// when it faults (0: the motor free to rotate; 2: quick stop ramp). Absent: the
+    /// drive's own, read and reported.
+    #[serde(default)]
+    pub fault_reaction_option: Option<i16>,
 }
 
 fn default_bitrate() -> u32 {

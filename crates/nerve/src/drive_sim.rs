@@ -70,6 +70,9 @@ struct DriveReport {
     emergency: Option<u16>,
     silent: bool,
     tpdos_dropped: u64,
+    /// 0x605A and 0x605E as the master left them (CiA 402's 2 and 0 if it wrote neither).
+    quick_stop_option: i16,
+    fault_reaction_option: i16,
 }
 
 fn report(joint: usize, s: &DriveStatus, started_ns: u64) -> DriveReport {
@@ -92,6 +95,8 @@ fn report(joint: usize, s: &DriveStatus, started_ns: u64) -> DriveReport {
         emergency: s.emergency,
         silent: s.silent,
         tpdos_dropped: s.tpdos_dropped,
+        quick_stop_option: s.quick_stop_option,
+        fault_reaction_option: s.fault_reaction_option,
     }
 }
 

@@ -38,6 +38,8 @@ pub fn drive_params(id: u8) -> DriveParams {
         geometry: geometry(),
         expected_rated_torque_mnm: Some(RATED_TORQUE_MNM),
         torque_limit_nm: Some(300.0),
+        quick_stop_option: Some(6),
+        fault_reaction_option: Some(2),
     }
 }
 
