@@ -367,6 +367,32 @@ fn an_emergency_stops_the_arm_naming_the_drive_and_the_code() {
     assert_quick_stopped_then_disabled(&dir, 2, &status);
 }
 
+#[test]
+fn a_drive_that_reboots_while_it_runs_stops_the_arm_naming_it() {
+    let _one_at_a_time = realtime_lock();
+    let scratch = Scratch::new("drives-reboot");
+    let cell = drive_cell(
+        &scratch,
+        "reboot",
+        port(15),
+        &format!(
+            "[loop]\nduration_s = 3.0\n{TOLERANT}[drive_sim.faults]\nreboot_joint = 2\n\
+             reboot_at_s = 1.0\n"
+        ),
+    );
+    let (out, dir) = run(&scratch, &cell, &namespace("drives-reboot"), &[]);
+    assert_eq!(out.status.code(), Some(2), "{}", text(&out.stderr));
+    let stop = &json(&dir.join("plant-status.json"))["safe_stop"];
+    assert_eq!(stop["reason"], "plant_fault", "{stop}");
+    let detail = stop["detail"].as_str().unwrap();
+    assert!(
+        detail.contains("booted again while it ran") && detail.contains("joint 2"),
+        "{detail}"
+    );
+    let t = stop["t_s"].as_f64().unwrap();
+    assert!(t > 0.9 && t < 2.0, "{stop}");
+}
+
 /// Start failures: the plant exits 1 naming what the drive said, and no drive is enabled.
 fn start_fails(test: &str, offset: u16, fault: &str, words: &[&str]) {
     let _one_at_a_time = realtime_lock();

@@ -19,6 +19,7 @@ use nerve_plant::{
 };
 
 use crate::cell;
+use crate::codec::NmtState;
 use crate::master::{CycleFault, Master, StartProgress};
 use crate::sink::BusSink;
 
@@ -127,9 +128,15 @@ impl Cia402Adapter {
                 self.joint_of(node),
                 Some(emcy_code.map_or(statusword.into(), u32::from)),
             ),
-            CycleFault::NodeState { node, .. } => {
-                (FaultKind::DriveFault, self.joint_of(node), None)
-            }
+            CycleFault::NodeState {
+                node,
+                state: NmtState::BootUp,
+            } => (FaultKind::Rebooted, self.joint_of(node), None),
+            CycleFault::NodeState { node, state } => (
+                FaultKind::LeftOperational,
+                self.joint_of(node),
+                Some(u32::from(state as u8)),
+            ),
             CycleFault::NotEnabled { node, statusword } => (
                 FaultKind::DriveFault,
                 self.joint_of(node),

@@ -376,6 +376,11 @@ pub struct DriveSimFaults {
     pub boot_fault_code: Option<u16>,
     #[serde(default)]
     pub fault_reset_refused: bool,
+    /// This joint's drive reboots (powers on again) at `reboot_at_s` after the first SYNC.
+    #[serde(default)]
+    pub reboot_joint: Option<usize>,
+    #[serde(default)]
+    pub reboot_at_s: Option<f64>,
 }
 
 /// A fixed TPDO1 mapping of a simulated drive.

@@ -1249,6 +1249,7 @@ fn cia402(c: &mut Checker, cell: &CellConfig, n: usize) {
             f.duplicate_node_joint,
         ),
         ("drive_sim.faults.boot_fault_joint", f.boot_fault_joint),
+        ("drive_sim.faults.reboot_joint", f.reboot_joint),
     ] {
         if let Some(j) = joint
             && (j == 0 || j > n)
@@ -1268,6 +1269,12 @@ fn cia402(c: &mut Checker, cell: &CellConfig, n: usize) {
             f.emcy_joint,
             "drive_sim.faults.emcy_at_s",
             f.emcy_at_s,
+        ),
+        (
+            "drive_sim.faults.reboot_joint",
+            f.reboot_joint,
+            "drive_sim.faults.reboot_at_s",
+            f.reboot_at_s,
         ),
     ] {
         match (joint, at) {

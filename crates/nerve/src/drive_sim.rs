@@ -251,6 +251,11 @@ pub fn run(args: &CellArgs, out: Option<&Path>) -> Result<ExitCode, String> {
     let late_drive = faults.late_joint.map(|j| j - 1);
     let late_at_ns = (faults.late_at_s * 1e9) as u64;
     let mut delay = DelayLine::new((faults.late_by_us.unwrap_or(0.0) * 1e3) as u64);
+    // A drive that reboots once, at its time after the first SYNC.
+    let mut reboot = faults
+        .reboot_joint
+        .zip(faults.reboot_at_s)
+        .map(|(j, at)| (j - 1, (at * 1e9) as u64));
     let mut noise_sent = [0u64; 16];
     let mut noise_by_joint = vec![0u64; n];
     while !stopped(&stop) {
@@ -261,6 +266,12 @@ pub fn run(args: &CellArgs, out: Option<&Path>) -> Result<ExitCode, String> {
         let now = now_ns();
         let late = late_drive
             .filter(|_| first_sync_ns.is_some_and(|first| now.saturating_sub(first) >= late_at_ns));
+        if let Some((j, at_ns)) = reboot
+            && first_sync_ns.is_some_and(|first| now.saturating_sub(first) >= at_ns)
+        {
+            arm.drives[j].power_on(now, &mut BusSink::new(&mut bus));
+            reboot = None;
+        }
         while let Ok(Some(r)) = bus.try_receive() {
             if is_sync(&r.frame) {
                 // The period that ends at this SYNC (none before the first one).

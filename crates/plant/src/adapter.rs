@@ -96,15 +96,22 @@ pub enum FaultKind {
     Emergency = 4,
     /// The bus failed (bus-off, error-passive, a transmit queue that stays full).
     Bus = 5,
+    /// A drive booted again while it ran (a boot-up from an operational node): it lost
+    /// its set-up and no longer follows the master.
+    Rebooted = 6,
+    /// A drive left NMT operational (stopped or pre-operational) while it ran.
+    LeftOperational = 7,
 }
 
 impl FaultKind {
-    pub const ALL: [FaultKind; 5] = [
+    pub const ALL: [FaultKind; 7] = [
         FaultKind::NonFiniteState,
         FaultKind::SingularInertia,
         FaultKind::DriveFault,
         FaultKind::Emergency,
         FaultKind::Bus,
+        FaultKind::Rebooted,
+        FaultKind::LeftOperational,
     ];
 
     pub fn code(self) -> u32 {
@@ -133,6 +140,8 @@ impl FaultKind {
             FaultKind::DriveFault => "drive_fault",
             FaultKind::Emergency => "emergency",
             FaultKind::Bus => "bus",
+            FaultKind::Rebooted => "rebooted",
+            FaultKind::LeftOperational => "left_operational",
         }
     }
 }
@@ -159,6 +168,10 @@ impl fmt::Display for PlantFault {
             FaultKind::DriveFault => "the drive reports a fault",
             FaultKind::Emergency => "the drive sent an emergency message",
             FaultKind::Bus => "the bus failed",
+            FaultKind::Rebooted => {
+                "the drive booted again while it ran (a boot-up: it lost its set-up)"
+            }
+            FaultKind::LeftOperational => "the drive left NMT operational while it ran",
         };
         write!(f, "{what}")?;
         if let Some(j) = self.joint {
