@@ -307,6 +307,17 @@ impl PdoMap {
     }
 }
 
+/// A CiA 402 option code (i16) written by SDO: the standard's codes 0 to `max` (this drive
+/// has no manufacturer's own), else a value range abort.
+fn option_code(value: u32, max: i16) -> Result<i16, AbortCode> {
+    let code = value as u16 as i16;
+    if (0..=max).contains(&code) {
+        Ok(code)
+    } else {
+        Err(AbortCode::VALUE_RANGE)
+    }
+}
+
 /// Checks a mapping entry against the object dictionary.
 fn check_mapping(entry: u32, direction: Mappable) -> Result<u8, AbortCode> {
     let (at, bits) = mapped(entry);
@@ -882,20 +893,8 @@ impl SimDrive {
                 self.comm.producer_heartbeat_ms = value as u16;
                 self.schedule_heartbeat(now_ns);
             }
-            (0x605A, 0) => {
-                let code = value as u16 as i16;
-                if !(0..=8).contains(&code) {
-                    return Err(AbortCode::VALUE_RANGE);
-                }
-                self.app.quick_stop_option = code;
-            }
-            (0x605E, 0) => {
-                let code = value as u16 as i16;
-                if !(0..=4).contains(&code) {
-                    return Err(AbortCode::VALUE_RANGE);
-                }
-                self.app.fault_reaction_option = code;
-            }
+            (0x605A, 0) => self.app.quick_stop_option = option_code(value, 8)?,
+            (0x605E, 0) => self.app.fault_reaction_option = option_code(value, 4)?,
             (0x6007, 0) => {
                 let option = value as u16 as i16;
                 if !(0..=3).contains(&option) {
