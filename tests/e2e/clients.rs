@@ -9,8 +9,9 @@ use std::time::{Duration, Instant};
 
 use nerve_client::{Client, Error, Target};
 use nerve_ipc::{StateSample, TorqueSample};
+use nerve_motion::Reason;
 
-use crate::commands::{PythonCell, RunningCell, SERVICE, events, events_named};
+use crate::commands::{PATIENT, PythonCell, RunningCell, SERVICE, events, events_named};
 use crate::harness::{
     Proc, Scratch, TOLERANT, assert_no_loop_allocations, config, json, realtime_lock, text,
 };
@@ -51,7 +52,7 @@ fn a_flooding_client_changes_neither_the_loops_misses_nor_its_allocations() {
         _one_at_a_time,
         scratch: _scratch,
         cell,
-    }) = PythonCell::start_with("flood", "[commands]\nclient_timeout_ms = 1000.0\n")
+    }) = PythonCell::start_with("flood", PATIENT)
     else {
         return;
     };
@@ -153,14 +154,24 @@ fn attach_to_loop_services(ns: &str) -> serde_json::Value {
     serde_json::from_slice(&out.stdout).unwrap_or_else(|e| panic!("{e}: {}", text(&out.stdout)))
 }
 
-/// Connects, claims and releases, reads the status and lets go, `n` times, from Python.
+/// Connects, claims and releases, reads the status and lets go, `n` times, from Python. The
+/// Rust churn holds control at times: a claim then is refused `held_by_other` and tried again
+/// (one owner at a time is the rule under test elsewhere).
 const PYTHON_CHURN: &str = r#"
-import sys
-from nerve_client import Client
+import sys, time
+from nerve_client import Client, Refused
 ns, n = sys.argv[1], int(sys.argv[2])
 for i in range(n):
     with Client.connect(ns, name=f"churn-{i}") as c:
-        c.claim()
+        until = time.monotonic() + 10.0
+        while True:
+            try:
+                c.claim()
+                break
+            except Refused as r:
+                if r.reason != "held_by_other" or time.monotonic() > until:
+                    raise
+                time.sleep(0.001)
         c.state()
         c.release()
     with Client.read_only(ns) as c:
@@ -174,7 +185,7 @@ fn clients_that_come_and_go_cost_the_loop_nothing_and_one_too_many_is_refused() 
         _one_at_a_time,
         scratch: _scratch,
         cell,
-    }) = PythonCell::start_with("churn", "[commands]\nmax_clients = 3\n")
+    }) = PythonCell::start_with("churn", &format!("{PATIENT}max_clients = 3\n"))
     else {
         return;
     };
@@ -191,7 +202,7 @@ fn clients_that_come_and_go_cost_the_loop_nothing_and_one_too_many_is_refused() 
     let until = Instant::now() + Duration::from_secs(3);
     while Instant::now() < until {
         let mut c = cell.client("churn-rust");
-        c.claim(Duration::from_secs(1)).unwrap();
+        claim_while_shared(&mut c);
         c.state(Duration::from_secs(1)).unwrap();
         c.release().unwrap();
         drop(c);
@@ -238,6 +249,21 @@ fn clients_that_come_and_go_cost_the_loop_nothing_and_one_too_many_is_refused() 
         events_named(&ev, "claim").len() as u64 >= rust + 20,
         "{ev:?}"
     );
+}
+
+/// Claims, trying again while a Python churn client holds control (for up to 10 s).
+fn claim_while_shared(c: &mut Client) {
+    let until = Instant::now() + Duration::from_secs(10);
+    loop {
+        match c.claim(Duration::from_secs(1)) {
+            Ok(_) => return,
+            Err(Error::Refused {
+                reason: Reason::HeldByOther,
+                ..
+            }) if Instant::now() < until => std::thread::sleep(Duration::from_millis(1)),
+            Err(e) => panic!("churn-rust's claim: {e}"),
+        }
+    }
 }
 
 /// The system's Python, which any user may run (the socket client needs no package beyond

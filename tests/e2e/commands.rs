@@ -22,6 +22,10 @@ use crate::harness::{
 pub(crate) const SERVICE: &str =
     "[trajectory]\nkind = \"hold\"\n[loop]\nduration_s = \"until_stopped\"\n";
 
+/// For tests not about a silent client: a client the VM stalls for 10-130 ms (several times
+/// a minute here) keeps control; the default 100 ms would hand it back mid-test.
+pub(crate) const PATIENT: &str = "[commands]\nclient_timeout_ms = 1000.0\n";
+
 /// A cell run by `nerve run` in the background, killed if the test lets go of it.
 pub(crate) struct RunningCell {
     pub run: Proc,
@@ -112,7 +116,7 @@ fn a_move_ends_done_within_tolerance_and_waypoints_pass_each_point() {
         &scratch,
         "cmd-move",
         "paper-two-link-approach.toml",
-        &format!("{SERVICE}{TOLERANT}"),
+        &format!("{SERVICE}{TOLERANT}{PATIENT}"),
         &[],
     );
     let mut c = cell.client("e2e-move");
@@ -185,7 +189,7 @@ fn a_second_client_is_refused_naming_the_first_and_every_invalid_command_by_its_
         &scratch,
         "cmd-refuse",
         "paper-two-link-approach.toml",
-        &format!("[loop]\nduration_s = \"until_stopped\"\n{TOLERANT}"),
+        &format!("[loop]\nduration_s = \"until_stopped\"\n{TOLERANT}{PATIENT}"),
         &[],
     );
     let mut first = cell.client("first");
@@ -326,7 +330,7 @@ fn the_cli_moves_holds_and_watches() {
         &scratch,
         "cmd-cli",
         "paper-two-link-approach.toml",
-        &format!("{SERVICE}{TOLERANT}"),
+        &format!("{SERVICE}{TOLERANT}{PATIENT}"),
         &[],
     );
     let moved = nerve(&scratch.dir, &["move", &cell.ns, "--task", "0.95", "1.05"]);
@@ -442,7 +446,7 @@ fn python_servos_a_circle_at_250_hz_and_1_khz() {
         _one_at_a_time,
         scratch,
         cell,
-    }) = PythonCell::start("cmd-python")
+    }) = PythonCell::start_with("cmd-python", PATIENT)
     else {
         return;
     };
@@ -559,7 +563,7 @@ fn the_rust_example_moves_servos_holds_and_releases() {
         &scratch,
         "cmd-example",
         "paper-two-link-approach.toml",
-        &format!("{SERVICE}{TOLERANT}"),
+        &format!("{SERVICE}{TOLERANT}{PATIENT}"),
         &[],
     );
     let start = Client::read_only(&cell.ns)
