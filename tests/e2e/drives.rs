@@ -755,3 +755,51 @@ fn socketcan_on_a_kernel_without_af_can_fails_naming_the_interface() {
         "{stderr}"
     );
 }
+
+/// A drive whose EDS says it cannot do what the cell needs (here: its torque actual value
+/// may not be mapped into a TPDO) is refused when the cell loads, naming the drive, the file
+/// and the object, before anything is sent.
+#[test]
+fn a_drive_whose_eds_lacks_what_the_cell_needs_is_refused_at_load_naming_the_object() {
+    let scratch = Scratch::new("drives-eds");
+    let sim_eds = crate::harness::config("drives/nerve-drive-sim.eds");
+    let served = std::fs::read_to_string(&sim_eds).unwrap();
+    let from = "ParameterName=Torque actual value\nObjectType=0x7\nDataType=0x0003\nAccessType=ro\nDefaultValue=0\nPDOMapping=1";
+    assert!(served.contains(from));
+    let wrong = scratch.path("wrong.eds");
+    std::fs::write(
+        &wrong,
+        served.replace(from, &from.replace("PDOMapping=1", "PDOMapping=0")),
+    )
+    .unwrap();
+    let drive = |joint: u8, rated: u32, eds: &str| {
+        format!(
+            "[[plant.cia402.drive]]\njoint = {joint}\nnode = {joint}\ngear_ratio = 100.0\n\
+             increments_per_rev = 131072\nrated_torque_mnm = {rated}\nquick_stop_option = 6\n\
+             fault_reaction_option = 2\neds = \"{eds}\"\n"
+        )
+    };
+    let cell = drive_cell(
+        &scratch,
+        "drives-eds",
+        port(16),
+        &format!(
+            "{}{}",
+            drive(1, 3000, sim_eds.to_str().unwrap()),
+            // Relative to the file that names it.
+            drive(2, 2000, "wrong.eds")
+        ),
+    );
+    let (out, _) = run(&scratch, &cell, &namespace("drives-eds"), &[]);
+    let stderr = text(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    for w in [
+        "plant.cia402.drive[1].eds",
+        "joint 2 (node 2)",
+        "wrong.eds",
+        "0x6077:00 torque actual value: AccessType=ro, PDOMapping=0; the master needs it mapped into a TPDO",
+    ] {
+        assert!(stderr.contains(w), "expected {w:?} in:\n{stderr}");
+    }
+    assert!(!stderr.contains("drive[0]"), "{stderr}");
+}

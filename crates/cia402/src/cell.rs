@@ -1,6 +1,7 @@
 //! A cell config's `[plant.cia402]` and `[drive_sim]` turned into this crate's parameters,
-//! and the checks that need the protocol: the bus load at the cell's rate and bitrate, and
-//! the torque limit against i16 per mille of each drive's rated torque.
+//! and the checks that need the protocol: the bus load at the cell's rate and bitrate, the
+//! torque limit against i16 per mille of each drive's rated torque, and each drive's EDS
+//! against what the master needs.
 
 use std::time::Duration;
 
@@ -9,6 +10,7 @@ use nerve_config::{BusKind, CellConfig, Cia402Config, Problem, StaticTpdo1};
 
 use crate::codec::NodeId;
 use crate::drive::{DriveConfig, DriveFaults, EmcyFault, StaticMapping};
+use crate::eds::{DriveNeeds, Eds, drive_problems};
 use crate::master::{DriveParams, MasterParams};
 use crate::units::{BusLoad, Direction, JointGeometry, JointScaling};
 
@@ -66,6 +68,11 @@ fn geometry(d: &nerve_config::Cia402DriveConfig) -> JointGeometry {
     }
 }
 
+/// The drive's EDS or DCF, read, when the cell names one.
+fn eds_of(d: &nerve_config::Cia402DriveConfig) -> Option<Result<Eds, String>> {
+    d.eds.as_deref().map(Eds::load)
+}
+
 /// The drives' entries in joint order (validation checked one per joint).
 fn drives_by_joint(cfg: &Cia402Config) -> Vec<&nerve_config::Cia402DriveConfig> {
     let mut drives: Vec<_> = cfg.drive.iter().collect();
@@ -91,6 +98,7 @@ pub fn master_params(cell: &CellConfig, cfg: &Cia402Config) -> MasterParams {
             torque_limit_nm: limits.as_ref().map(|l| l[d.joint - 1]),
             quick_stop_option: d.quick_stop_option,
             fault_reaction_option: d.fault_reaction_option,
+            eds: eds_of(d).and_then(Result::ok),
         })
         .collect();
     let period = Duration::from_secs_f64(1.0 / cell.timing.rate_hz);
@@ -184,6 +192,30 @@ pub fn problems(cell: &CellConfig) -> Vec<Problem> {
         .as_ref()
         .map(|l| l.resolve(cell.joints()));
     for (i, d) in cfg.drive.iter().enumerate() {
+        let key = format!("plant.cia402.drive[{i}].eds");
+        match eds_of(d) {
+            None => {}
+            Some(Err(e)) => problems.push(Problem::new(&key, e)),
+            Some(Ok(eds)) => {
+                let needs = DriveNeeds {
+                    node: d.node,
+                    writes_quick_stop_option: d.quick_stop_option.is_some(),
+                    writes_fault_reaction_option: d.fault_reaction_option.is_some(),
+                    bitrate: cfg.bitrate,
+                };
+                let file = d
+                    .eds
+                    .as_deref()
+                    .unwrap_or(std::path::Path::new(""))
+                    .display();
+                for p in drive_problems(&eds, &needs) {
+                    problems.push(Problem::new(
+                        &key,
+                        format!("joint {} (node {}): {file}: {p}", d.joint, d.node),
+                    ));
+                }
+            }
+        }
         let (Some(rated), Some(limits)) = (d.rated_torque_mnm, &limits) else {
             continue;
         };

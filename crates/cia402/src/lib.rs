@@ -5,6 +5,8 @@
 //!
 //! - [`codec`]: the CiA 301 frames master and drives exchange (NMT, SYNC, expedited SDO
 //!   with abort codes, PDOs, EMCY, heartbeat), typed, with decoders that never panic.
+//! - [`eds`]: CiA 306 EDS and DCF files read, and held against what the master needs of a
+//!   drive before anything is sent.
 //! - [`objects`]: the object dictionary entries the master sets up (0x1000 ... 0x6077).
 //! - [`state`]: the CiA 402 state machine (statusword masks, controlword commands).
 //! - [`units`]: joint torque <-> per mille of the rated torque, joint angle <-> increments,
@@ -49,6 +51,7 @@
 //!     torque_limit_nm: Some(300.0),
 //!     quick_stop_option: Some(6),
 //!     fault_reaction_option: None,
+//!     eds: None,
 //! };
 //! let params = MasterParams::new(NodeId::new(127).unwrap(), Duration::from_millis(1), vec![drive_params]);
 //! let mut master = Master::new(params).unwrap();
@@ -91,6 +94,7 @@ mod adapter;
 pub mod cell;
 pub mod codec;
 mod drive;
+pub mod eds;
 mod master;
 pub mod noise;
 pub mod objects;

@@ -31,6 +31,7 @@ use crate::codec::{
     Address, Emcy, Expedited, Heartbeat, Message, Nmt, NmtCommand, NmtState, NodeId, Rpdo1,
     SdoRequest, SdoResponse, Sync, Tpdo1, Tpdo2, cob,
 };
+use crate::eds::Eds;
 use crate::objects::*;
 use crate::sink::FrameSink;
 use crate::state::{DriveState, controlword};
@@ -48,6 +49,10 @@ pub struct DriveParams {
     /// 0x605A and 0x605E written at start when set; read (and reported) when not.
     pub quick_stop_option: Option<i16>,
     pub fault_reaction_option: Option<i16>,
+    /// The drive's EDS or DCF, when the cell names one (checked at load): start sends
+    /// nothing to an object it says the drive does not have (PDOs beyond those used, the
+    /// optional objects).
+    pub eds: Option<Eds>,
 }
 
 /// The master and its drives.
@@ -639,6 +644,11 @@ fn setup_script(node: NodeId, drive: &DriveParams, params: &MasterParams) -> Vec
             check: Check::ModeDisplay,
         },
     ]);
+    // What the drive's EDS says it does not have is not asked for: the PDOs beyond those
+    // used, and the optional objects (the required ones were checked at load).
+    if let Some(eds) = &drive.eds {
+        steps.retain(|step| eds.has(step.at()));
+    }
     steps
 }
 

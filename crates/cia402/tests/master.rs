@@ -333,6 +333,77 @@ fn a_drive_with_fewer_pdos_starts_and_its_missing_ones_are_noted() {
     }
 }
 
+/// nerve's simulated drive's EDS without the sections of `indices`.
+fn sim_eds_without(indices: &[u16]) -> nerve_cia402::eds::Eds {
+    let path = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../configs/drives/nerve-drive-sim.eds"
+    );
+    let text = std::fs::read_to_string(path).unwrap();
+    let mut kept = String::new();
+    let mut skipping = false;
+    for line in text.lines() {
+        if let Some(name) = line.strip_prefix('[') {
+            skipping = indices
+                .iter()
+                .any(|i| name.to_ascii_uppercase().starts_with(&format!("{i:04X}")));
+        }
+        let listed = indices
+            .iter()
+            .any(|i| line.ends_with(&format!("=0x{i:04X}")));
+        if !skipping && !listed {
+            kept.push_str(line);
+            kept.push('\n');
+        }
+    }
+    // The object lists are counted: renumber them.
+    nerve_cia402::eds::Eds::parse(&renumber_lists(&kept)).unwrap()
+}
+
+fn renumber_lists(text: &str) -> String {
+    let mut out = Vec::new();
+    let mut n = 0;
+    let mut count_at = None;
+    for line in text.lines() {
+        if line.starts_with('[') {
+            if let Some(at) = count_at.take() {
+                out[at] = format!("SupportedObjects={n}");
+            }
+            n = 0;
+        }
+        if line.starts_with("SupportedObjects=") {
+            count_at = Some(out.len());
+        } else if count_at.is_some() && line.contains("=0x") {
+            n += 1;
+            out.push(format!("{n}={}", line.split_once('=').unwrap().1));
+            continue;
+        }
+        out.push(line.to_owned());
+    }
+    out.join("\n")
+}
+
+#[test]
+fn with_an_eds_start_asks_a_drive_nothing_it_does_not_have() {
+    // Two of each PDO, as the file says.
+    let absent = [
+        0x1402, 0x1403, 0x1602, 0x1603, 0x1802, 0x1803, 0x1A02, 0x1A03,
+    ];
+    let mut params = master_params(&[1, 2]);
+    params.drives[0].eds = Some(sim_eds_without(&absent));
+    let mut configs = vec![drive_config(1), drive_config(2)];
+    configs[0].faults.pdos = Some(2);
+    configs[1].faults.pdos = Some(2);
+    let mut c = Cell::new(params, configs);
+    c.start().unwrap();
+    // Drive 2 (no EDS) was asked and answered "no object"; drive 1 was not asked.
+    assert_eq!(
+        c.master.start_notes(),
+        ["drive 2: has no 0x1402:01, 0x1403:01, 0x1802:01, 0x1803:01 (PDOs the cell does not use)"]
+    );
+    c.cycle(&[1.0, -1.0]).unwrap();
+}
+
 #[test]
 fn a_drive_without_the_tpdos_the_cell_uses_fails_naming_the_object() {
     let mut configs = vec![drive_config(1)];

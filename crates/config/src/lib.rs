@@ -111,7 +111,15 @@ impl CellConfig {
             problems,
         };
         if !mentions_extends(&text) {
-            return Self::parse(&text, &name).map_err(invalid);
+            let mut cell = Self::parse(&text, &name).map_err(invalid)?;
+            if let Some(c) = cell.plant.cia402.as_mut() {
+                for d in &mut c.drive {
+                    if let Some(eds) = d.eds.as_mut() {
+                        *eds = dir_of(path).join(&*eds);
+                    }
+                }
+            }
+            return Ok(cell);
         }
         let merged = load_merged(path, &text, 0)?;
         let moved = moved_keys(&merged);
@@ -245,6 +253,7 @@ fn load_merged(path: &Path, text: &str, depth: usize) -> Result<toml::Table, Con
             file: path.to_owned(),
             problems: vec![syntax_problem(text, &e)],
         })?;
+    resolve_paths(&mut table, dir_of(path));
     let Some(extends) = table.remove("extends") else {
         return Ok(table);
     };
@@ -268,12 +277,31 @@ fn load_merged(path: &Path, text: &str, depth: usize) -> Result<toml::Table, Con
     }
     let mut merged = toml::Table::new();
     for base in bases {
-        let base_path = path.parent().unwrap_or(Path::new(".")).join(base);
+        let base_path = dir_of(path).join(base);
         let base_text = read(&base_path)?;
         merge(&mut merged, load_merged(&base_path, &base_text, depth + 1)?);
     }
     merge(&mut merged, table);
     Ok(merged)
+}
+
+fn dir_of(path: &Path) -> &Path {
+    path.parent().unwrap_or(Path::new("."))
+}
+
+/// File names in a config are relative to the file that names them: made so here, before
+/// files are merged (`[[plant.cia402.drive]] eds`).
+fn resolve_paths(table: &mut toml::Table, dir: &Path) {
+    let drives = table
+        .get_mut("plant")
+        .and_then(|p| p.get_mut("cia402"))
+        .and_then(|c| c.get_mut("drive"))
+        .and_then(|d| d.as_array_mut());
+    for drive in drives.into_iter().flatten() {
+        if let Some(toml::Value::String(eds)) = drive.get_mut("eds") {
+            *eds = dir.join(&*eds).to_string_lossy().into_owned();
+        }
+    }
 }
 
 fn merge(base: &mut toml::Table, over: toml::Table) {

@@ -276,6 +276,12 @@ pub struct Cia402DriveConfig {
     /// drive's own, read and reported.
     #[serde(default)]
     pub fault_reaction_option: Option<i16>,
+    /// The drive's EDS or DCF (CiA 306), relative to the config file that names it: read
+    /// at load and held against what the master needs (objects, data types, access, PDO
+    /// mapping, a static mapping's contents, the bitrate) before anything is sent; start
+    /// then sends nothing to an object the file says the drive does not have.
+    #[serde(default)]
+    pub eds: Option<std::path::PathBuf>,
 }
 
 fn default_bitrate() -> u32 {
