@@ -313,11 +313,35 @@ fn free_slot(
     })
 }
 
+/// How often a client tries to join before it says there is no cell.
+pub const NO_CELL_TRIES: u32 = 3;
+
 impl ClientPorts {
     /// Joins the cell in `namespace`: as the cell `cell` (refused when the namespace runs
     /// another), or, with `None`, whichever cell runs there. `commanding`: with a command
     /// publisher (a read-only client has none and takes no command slot).
+    ///
+    /// "No cell" is said only after [`NO_CELL_TRIES`] tries 10 ms apart: once in CI, under
+    /// load and with two other clients joining, a client was told a running cell's service
+    /// did not exist (iceoryx2 0.9.3), a moment after another had opened it.
     pub fn open(
+        namespace: &str,
+        cell: Option<&CellIdentity>,
+        commanding: bool,
+    ) -> Result<Self, ClientOpenError> {
+        let mut tries = 1;
+        loop {
+            match Self::open_once(namespace, cell, commanding) {
+                Err(ClientOpenError::NoCell { .. }) if tries < NO_CELL_TRIES => {
+                    tries += 1;
+                    std::thread::sleep(Duration::from_millis(10));
+                }
+                other => return other,
+            }
+        }
+    }
+
+    fn open_once(
         namespace: &str,
         cell: Option<&CellIdentity>,
         commanding: bool,
