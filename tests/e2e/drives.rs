@@ -50,6 +50,31 @@ fn run(
     (nerve_run(scratch, cell, ns, &out, &args), out)
 }
 
+/// The simulator with the drives' one period of actuation delay, started as the drive cell
+/// starts (the approach), with `extra` config: its run directory and summary.
+fn simulated_with_delay(scratch: &Scratch, extra: &str) -> (PathBuf, serde_json::Value) {
+    let delayed = crate::harness::cell(
+        scratch,
+        "delayed",
+        "paper-two-link-approach.toml",
+        &format!("{extra}[plant.sim]\nactuation_delay_cycles = 1\n"),
+    );
+    let out = scratch.path("sim");
+    let sim = nerve(
+        &scratch.dir,
+        &[
+            "sim",
+            delayed.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--no-plots",
+        ],
+    );
+    assert!(sim.status.success(), "{}", text(&sim.stderr));
+    let summary = json(&out.join("summary.json"));
+    (out, summary)
+}
+
 #[test]
 fn lockstep_on_drives_matches_the_simulator_with_one_period_of_delay() {
     let _one_at_a_time = realtime_lock();
@@ -62,30 +87,8 @@ fn lockstep_on_drives_matches_the_simulator_with_one_period_of_delay() {
         &["--mode", "lockstep"],
     );
     assert_eq!(out.status.code(), Some(0), "{}", text(&out.stderr));
-    // The simulator with the drives' one period of actuation delay, started as the drive
-    // cell starts (the approach).
-    let delayed = crate::harness::cell(
-        &scratch,
-        "delayed",
-        "paper-two-link-approach.toml",
-        "[plant.sim]\nactuation_delay_cycles = 1\n",
-    );
-    let sim_out = scratch.path("sim");
-    let sim = nerve(
-        &scratch.dir,
-        &[
-            "sim",
-            delayed.to_str().unwrap(),
-            "--out",
-            sim_out.to_str().unwrap(),
-            "--no-plots",
-        ],
-    );
-    assert!(sim.status.success(), "{}", text(&sim.stderr));
-    let (drives, sim) = (
-        json(&dir.join("summary.json")),
-        json(&sim_out.join("summary.json")),
-    );
+    let (sim_out, sim) = simulated_with_delay(&scratch, "");
+    let drives = json(&dir.join("summary.json"));
     let f = |v: &serde_json::Value| v.as_f64().unwrap();
     let rel = |a: f64, b: f64| (a - b).abs() / b.abs();
     let (t, s) = (&drives["tracking"], &sim["tracking"]);
@@ -563,8 +566,11 @@ fn a_drive_that_answers_after_the_measurement_window_is_never_taken_for_this_tic
         "tracking_error" | "joint_velocity" | "joint_position" => {}
         other => panic!("stopped by {other}: {plant}"),
     }
+    // The drive is late from 1 s after the first SYNC, which comes before the loop's t = 0
+    // by as long as the rest of the start takes (0.1-0.4 s here): the stop comes after the
+    // arm has run on the drive's answers for a while.
     let t = plant["safe_stop"]["t_s"].as_f64().unwrap();
-    assert!(t > 1.0 && t < 3.0, "{plant}");
+    assert!(t > 0.3 && t < 3.0, "{plant}");
     let late: Vec<u64> = plant["health"]["late_tpdos_by_joint"]
         .as_array()
         .unwrap()
@@ -736,7 +742,12 @@ fn socketcan_on_a_kernel_without_af_can_fails_naming_the_interface() {
                 "bus = \"socketcan\"\ninterface = \"can0\"",
             )
             .replace("port = 43113", "")
-            .replace("enabled = true", "enabled = false"),
+            .replace("enabled = true", "enabled = false")
+            // Copied out of configs/: its EDS paths are relative to the file that names them.
+            .replace(
+                "eds = \"drives/",
+                &format!("eds = \"{}/", crate::harness::config("drives").display()),
+            ),
     )
     .unwrap();
     let out = nerve(
@@ -802,4 +813,190 @@ fn a_drive_whose_eds_lacks_what_the_cell_needs_is_refused_at_load_naming_the_obj
         assert!(stderr.contains(w), "expected {w:?} in:\n{stderr}");
     }
     assert!(!stderr.contains("drive[0]"), "{stderr}");
+}
+
+/// Drives nerve did not write: python canopen's LocalNode as two CiA 402 drives
+/// (tools/peers/canopen_drive.py: another node layout, gear, encoder and rated torque, two
+/// PDOs each way, a static TPDO1, no 0x1006, from tools/peers/acme-ax40.eds) run the paper
+/// cell at 500 Hz in realtime through nerve's master, tracking within 5 % of the simulator
+/// with one period of actuation delay.
+#[test]
+fn python_canopen_drives_run_the_paper_cell_at_500_hz_within_5_percent_of_the_simulator() {
+    if !nerve_can::testing::require_python_modules(&[("can", "4.6.1"), ("canopen", "2.4.1")]) {
+        return;
+    }
+    let _one_at_a_time = realtime_lock();
+    let scratch = Scratch::new("drives-canopen");
+    let port = port(17);
+    let eds = crate::harness::config("../tools/peers/acme-ax40.eds");
+    let script = crate::harness::config("../tools/peers/canopen_drive.py");
+    let log = scratch.path("canopen-drive.out");
+    let drives = Proc {
+        // A real drive is a device of its own, with its own deterministic processor: the
+        // Python drives get the CPU the loop does not use, at a real-time priority (under
+        // normal scheduling this VM delays them past 1.8 ms at p99).
+        child: std::process::Command::new("chrt")
+            .args(["-f", "30", "taskset", "-c", "1", "python3", "-u"])
+            .arg(&script)
+            .args(["--port", &port.to_string(), "--eds", eds.to_str().unwrap()])
+            .args([
+                "--nodes",
+                "5,6",
+                "--gear",
+                "60,80",
+                "--increments",
+                "1048576,10000",
+            ])
+            .args([
+                "--direction",
+                "1,-1",
+                "--q0",
+                "0,1.5707963267948966",
+                "--rate",
+                "500",
+            ])
+            .stdout(std::fs::File::create(&log).unwrap())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .expect("python3 runs"),
+    };
+    let until = std::time::Instant::now() + Duration::from_secs(20);
+    let mut drives = drives;
+    while !std::fs::read_to_string(&log).unwrap().contains("ready") {
+        if drives.child.try_wait().unwrap().is_some() {
+            let mut err = String::new();
+            let stderr = drives.child.stderr.as_mut().unwrap();
+            std::io::Read::read_to_string(stderr, &mut err).unwrap();
+            panic!("the python drives ended: {err}");
+        }
+        assert!(
+            std::time::Instant::now() < until,
+            "the python drives never got ready"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let drive = |joint: u8, node: u8, gear: &str, increments: u32, direction: i8| {
+        format!(
+            "[[plant.cia402.drive]]\njoint = {joint}\nnode = {node}\ngear_ratio = {gear}\n\
+             increments_per_rev = {increments}\ndirection = {direction}\n\
+             quick_stop_option = 6\nfault_reaction_option = 2\neds = \"{}\"\n",
+            eds.display()
+        )
+    };
+    let cell = crate::harness::cell(
+        &scratch,
+        "canopen",
+        "paper-two-link-cia402.toml",
+        &format!(
+            "[loop]\nrate_hz = 500.0\n{}[plant.cia402]\nport = {port}\n\
+             drive_consumer_ms = 2000\n{}{}[drive_sim]\nenabled = false\n",
+            // Python answers a SYNC in 0.2 ms at p50, 0.4 ms at p99: give the measurement
+            // 60 % of the 1.6 ms torque window.
+            TOLERANT.replace("[plant]\n", "[plant]\nmeasure_fraction = 0.6\n"),
+            drive(1, 5, "60.0", 1 << 20, 1),
+            drive(2, 6, "80.0", 10_000, -1)
+        ),
+    );
+    let (out, dir) = run(&scratch, &cell, &namespace("drives-canopen"), &[]);
+    let stderr = text(&out.stderr);
+    drives.signal(crate::harness::SIGTERM);
+    let peer = drives.wait(Duration::from_secs(10));
+    let said = std::fs::read_to_string(&log).unwrap();
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{stderr}\npython: {said}{}",
+        text(&peer.stderr)
+    );
+    let report: serde_json::Value = serde_json::from_str(said.lines().last().unwrap())
+        .unwrap_or_else(|e| panic!("{e}: {said}{}", text(&peer.stderr)));
+
+    let (_, sim) = simulated_with_delay(&scratch, "[loop]\nrate_hz = 500.0\n");
+    let on_drives = json(&dir.join("summary.json"));
+    let f = |v: &serde_json::Value| v.as_f64().unwrap();
+    let (t, s) = (&on_drives["tracking"], &sim["tracking"]);
+    let rel = (f(&t["rms"]) - f(&s["rms"])).abs() / f(&s["rms"]);
+    let status = json(&dir.join("plant-status.json"));
+    eprintln!(
+        "python canopen drives at 500 Hz: rms {} vs the simulator's {} ({:.1} %), second half {} vs {}; \
+         the drives' SYNC-to-TPDO {}; the plant's health {}",
+        t["rms"],
+        s["rms"],
+        rel * 100.0,
+        t["rms_second_half"],
+        s["rms_second_half"],
+        report["sync_to_tpdo_us"],
+        status["health"]
+    );
+    assert!(rel < 0.05, "rms {} vs {}", t["rms"], s["rms"]);
+    assert!(
+        f(&t["rms_second_half"]) < 1e-3,
+        "converges like the paper cell: {t}"
+    );
+    assert!(on_drives["safe_stop"].is_null(), "{on_drives}");
+    // Every SYNC of the run answered by both drives, which ended at rest, disabled.
+    for d in report["drives"].as_array().unwrap() {
+        assert!(d["syncs"].as_u64().unwrap() >= 5000, "{d}");
+        assert!(d["tpdos"].as_u64().unwrap() >= 2 * 5000, "{d}");
+        assert_ne!(d["state"], 3, "still operation enabled: {d}");
+        assert_eq!(d["emcy"], serde_json::json!([]), "{d}");
+    }
+    let dq = report["dq"].as_array().unwrap();
+    assert!(dq.iter().all(|v| f(v).abs() < 1e-3), "{report}");
+}
+
+/// A drive that answers every SYNC after the measurement window from the start: no drive
+/// is enabled before every joint was measured inside the window (the loop used to start
+/// from a made-up zero for the late joint), so the start fails naming the drive and the
+/// window, the drives never enabled. Or, when one late answer happened to land inside a
+/// window (a VM stall can shift one by a period, and without a SYNC counter in the TPDOs
+/// nothing can tell), the first tick starts from the drive's real pose, held by the brakes
+/// until then.
+#[test]
+fn a_drive_too_slow_for_the_window_never_hands_the_loop_an_unmeasured_pose() {
+    let _one_at_a_time = realtime_lock();
+    let test = "drives-late-start";
+    let scratch = Scratch::new(test);
+    let q0 = [0.3, 1.2];
+    let cell = drive_cell(
+        &scratch,
+        test,
+        port(18),
+        &format!(
+            "[loop]\nduration_s = 2.0\n{TOLERANT}[drive_sim]\ninitial_q = [{}, {}]\n\
+             [drive_sim.faults]\nlate_joint = 2\nlate_by_us = 500.0\nlate_at_s = 0.0\n",
+            q0[0], q0[1]
+        ),
+    );
+    let (out, dir) = run(&scratch, &cell, &namespace(test), &[]);
+    let stderr = text(&out.stderr);
+    if out.status.code() == Some(1) {
+        for w in [
+            "drive 2: did not bring both TPDOs inside the 200 us measurement window",
+            "no drive was enabled",
+            "plant.measure_fraction",
+        ] {
+            assert!(stderr.contains(w), "expected {w:?} in:\n{stderr}");
+        }
+        let status = json(&dir.join("drive-sim-status.json"));
+        for d in status["drives"].as_array().unwrap() {
+            assert_ne!(d["state"], "operation enabled", "{d}");
+        }
+        return;
+    }
+    let csv = std::fs::read_to_string(dir.join("timeseries.csv")).unwrap();
+    let first: Vec<f64> = csv
+        .lines()
+        .nth(1)
+        .unwrap()
+        .split(',')
+        .map(|x| x.parse().unwrap_or(f64::NAN))
+        .collect();
+    for j in 0..2 {
+        assert!(
+            (first[1 + j] - q0[j]).abs() < 0.01,
+            "q{} at the first tick: {first:?}\n{stderr}",
+            j + 1
+        );
+    }
 }

@@ -115,6 +115,12 @@ pub fn master_params(cell: &CellConfig, cfg: &Cia402Config) -> MasterParams {
     p.drive_consumer_timeout = Duration::from_millis(consumer_ms);
     p.sdo_timeout = Duration::from_millis(cfg.sdo_timeout_ms.into());
     p.boot_timeout = Duration::from_secs_f64(cell.timing.start_timeout_s);
+    // The plant's measurement window (lockstep waits for every answer: the whole period).
+    p.measure_window = if cell.timing.mode == nerve_config::LoopMode::Lockstep {
+        period
+    } else {
+        period.mul_f64(cell.plant.measure_fraction * cell.plant.deadline_fraction)
+    };
     p
 }
 
@@ -170,6 +176,40 @@ pub fn sim_drives(cell: &CellConfig, cfg: &Cia402Config, run_start_ns: u64) -> V
         .collect()
 }
 
+/// The drive's max torque (0x6072, per mille of the rated torque, as its EDS gives it)
+/// below the cell's torque limit: the drive would clip what the plant lets through, and
+/// nobody would know.
+fn max_torque_problem(
+    eds: &Eds,
+    d: &nerve_config::Cia402DriveConfig,
+    limits: Option<&Vec<f64>>,
+) -> Option<String> {
+    let at = crate::objects::MAX_TORQUE;
+    let max = eds.get(at)?.integer(Some(d.node)).ok()??;
+    let rated = match d.rated_torque_mnm {
+        Some(r) => r,
+        None => u32::try_from(
+            eds.get(crate::objects::MOTOR_RATED_TORQUE)?
+                .integer(None)
+                .ok()??,
+        )
+        .ok()?,
+    };
+    let limit = *limits?.get(d.joint.wrapping_sub(1))?;
+    let per_mille = JointScaling::new(geometry(d), rated)
+        .ok()?
+        .check_torque_limit(limit)
+        .ok()?;
+    (i64::from(per_mille) > max).then(|| {
+        format!(
+            "{at} max torque is {max} per mille of the rated torque ({rated} mN m) by its \
+             DefaultValue, and robot.torque_limit of joint {} ({limit} N m) is {per_mille} per \
+             mille: the drive would clip it silently",
+            d.joint
+        )
+    })
+}
+
 /// What only the protocol can check about a CiA 402 cell: the bus load at its rate and
 /// bitrate, and each drive's torque limit in i16 per mille of its rated torque (for drives
 /// whose rated torque the cell states). Empty for other cells.
@@ -208,7 +248,8 @@ pub fn problems(cell: &CellConfig) -> Vec<Problem> {
                     .as_deref()
                     .unwrap_or(std::path::Path::new(""))
                     .display();
-                for p in drive_problems(&eds, &needs) {
+                let clipped = max_torque_problem(&eds, d, limits.as_ref());
+                for p in drive_problems(&eds, &needs).into_iter().chain(clipped) {
                     problems.push(Problem::new(
                         &key,
                         format!("joint {} (node {}): {file}: {p}", d.joint, d.node),

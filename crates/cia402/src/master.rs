@@ -73,6 +73,10 @@ pub struct MasterParams {
     pub boot_timeout: Duration,
     /// How long the walk to operation enabled may take.
     pub enable_timeout: Duration,
+    /// How long after SYNC a cycle's TPDOs count as its measurement (the plant's
+    /// measurement window). No drive is enabled before one SYNC of the walk brought every
+    /// drive's TPDOs inside it: the loop's first tick starts from a measured arm.
+    pub measure_window: Duration,
     /// A joint slower than this (rad/s) counts as at rest.
     pub rest_velocity_rad_s: f64,
     pub drives: Vec<DriveParams>,
@@ -92,6 +96,8 @@ impl MasterParams {
             sdo_timeout: Duration::from_millis(100),
             boot_timeout: Duration::from_secs(2),
             enable_timeout: Duration::from_secs(2),
+            // The plant's default: a quarter of a torque window of 0.8 periods.
+            measure_window: cycle_period / 5,
             rest_velocity_rad_s: 0.01,
             drives,
         }
@@ -201,6 +207,18 @@ pub enum StartError {
     EnableTimeout {
         node: NodeId,
         statusword: Option<u16>,
+    },
+    #[error(
+        "drive {node}: did not bring both TPDOs inside the {window_us} us measurement window \
+         after any of the {syncs} SYNCs of the enable walk (the latest came {latest_us} us after \
+         its SYNC); no drive was enabled: the loop would start from a pose no TPDO described \
+         (a drive this slow needs more of the torque window: plant.measure_fraction)"
+    )]
+    TooLate {
+        node: NodeId,
+        window_us: u64,
+        syncs: u32,
+        latest_us: u64,
     },
     #[error("CAN bus error during start: {0:?}")]
     Bus(ErrorFrame),
@@ -695,6 +713,11 @@ struct Drive {
     fault_resets: u8,
     reset_bit_high: bool,
     walk_began: bool,
+    /// Whether one walk SYNC brought both TPDOs inside the measurement window, how many
+    /// walk SYNCs it missed, and the latest TPDO it sent after a SYNC (ns).
+    measured: bool,
+    walk_misses: u32,
+    walk_latest_ns: u64,
     reset_from: Option<Option<u16>>,
     /// 0x603F as set-up read it (None: no such object, or 0: no fault).
     error_code: Option<u16>,
@@ -858,6 +881,9 @@ impl Master {
                     fault_resets: 0,
                     reset_bit_high: false,
                     walk_began: false,
+                    measured: false,
+                    walk_misses: 0,
+                    walk_latest_ns: 0,
                     reset_from: None,
                     error_code: None,
                     own_reactions: [None; 2],
@@ -983,6 +1009,7 @@ impl Master {
                 next_sync_ns,
             } => {
                 if now_ns >= next_sync_ns {
+                    self.walk_measurement(since_ns);
                     if self.walk_step(tx)? {
                         self.phase = Phase::Operational;
                         self.intent = Intent::Torque;
@@ -994,12 +1021,25 @@ impl Master {
                             .iter()
                             .find(|d| d.state() != Some(DriveState::OperationEnabled))
                             .unwrap_or(&self.drives[0]);
-                        let failure = StartError::EnableTimeout {
-                            node: d.node(),
-                            statusword: d.statusword,
+                        let failure = match self.drives.iter().find(|d| !d.measured) {
+                            Some(late) if late.statusword.is_some() => StartError::TooLate {
+                                node: late.node(),
+                                window_us: ns(self.params.measure_window) / 1000,
+                                syncs: late.walk_misses,
+                                latest_us: late.walk_latest_ns / 1000,
+                            },
+                            _ => StartError::EnableTimeout {
+                                node: d.node(),
+                                statusword: d.statusword,
+                            },
                         };
                         return Err(self.fail(failure, tx));
                     }
+                    for d in &mut self.drives {
+                        d.tpdo1 = None;
+                        d.tpdo2 = None;
+                    }
+                    self.state.sync_ns = now_ns;
                     tx.send(Sync { counter: None }.encode());
                     let period = ns(self.params.cycle_period);
                     // After a stall, resume the period from now rather than burst SYNCs.
@@ -1108,7 +1148,38 @@ impl Master {
 
     /// One SYNC period of the enable walk: each drive's next controlword from its last
     /// statusword. True when every drive is in operation enabled.
+    /// The last walk SYNC's answers: a drive whose TPDO1 and TPDO2 both came inside the
+    /// measurement window is measured, its joint's state taken from them (the pose the
+    /// loop's first tick starts from, even if that tick's own TPDOs are late).
+    fn walk_measurement(&mut self, walk_began_ns: u64) {
+        let sync_ns = self.state.sync_ns;
+        if sync_ns < walk_began_ns {
+            return; // no walk SYNC sent yet
+        }
+        let window = ns(self.params.measure_window);
+        for (i, d) in self.drives.iter_mut().enumerate() {
+            let (Some((t1, at1)), Some((t2, at2)), Some(scaling)) = (d.tpdo1, d.tpdo2, &d.scaling)
+            else {
+                d.walk_misses += 1;
+                continue;
+            };
+            let after = at1.max(at2).saturating_sub(sync_ns);
+            d.walk_latest_ns = d.walk_latest_ns.max(after);
+            if after > window {
+                d.walk_misses += 1;
+                continue;
+            }
+            d.measured = true;
+            self.state.position[i] = scaling.increments_to_angle(t1.position);
+            self.state.torque[i] = scaling.per_mille_to_torque(t1.torque);
+            self.state.velocity[i] = scaling.increments_per_s_to_velocity(t2.velocity);
+        }
+    }
+
     fn walk_step(&mut self, tx: &mut impl FrameSink) -> Result<bool, StartError> {
+        // Enable operation only once every joint has been measured: until then a switched
+        // on drive stays switched on (its brake holding).
+        let all_measured = self.drives.iter().all(|d| d.measured);
         let mut all_enabled = true;
         for i in 0..self.drives.len() {
             let d = &self.drives[i];
@@ -1166,7 +1237,8 @@ impl Master {
                 }
                 Some(DriveState::SwitchOnDisabled) => controlword::SHUTDOWN,
                 Some(DriveState::ReadyToSwitchOn) => controlword::SWITCH_ON,
-                Some(DriveState::SwitchedOn) => controlword::ENABLE_OPERATION,
+                Some(DriveState::SwitchedOn) if all_measured => controlword::ENABLE_OPERATION,
+                Some(DriveState::SwitchedOn) => controlword::SWITCH_ON,
                 // Quick stop active (a previous run's stop): back to switch on disabled first.
                 Some(DriveState::QuickStopActive) => controlword::DISABLE_VOLTAGE,
                 Some(DriveState::NotReadyToSwitchOn) | None => controlword::DISABLE_VOLTAGE,

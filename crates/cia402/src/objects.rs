@@ -80,6 +80,8 @@ pub const POSITION_ACTUAL: Address = at(0x6064, 0);
 pub const VELOCITY_ACTUAL: Address = at(0x606C, 0);
 /// Target torque (i16, per mille of the rated torque).
 pub const TARGET_TORQUE: Address = at(0x6071, 0);
+/// Max torque (u16, per mille of the rated torque): what the drive clips any target to.
+pub const MAX_TORQUE: Address = at(0x6072, 0);
 /// Motor rated torque (u32, mN m).
 pub const MOTOR_RATED_TORQUE: Address = at(0x6076, 0);
 /// Torque actual value (i16, per mille of the rated torque).

@@ -330,3 +330,45 @@ fn names_are_case_insensitive_and_compact_arrays_expand() {
         "CiA 306: a leading 0 is octal"
     );
 }
+
+/// A cell whose drives' EDS says `0x6072` (max torque) is below the cell's torque limit in
+/// per mille: the drive would clip the torque the plant lets through, silently.
+#[test]
+fn a_torque_limit_the_drive_would_clip_is_refused_at_load() {
+    let dir = std::env::temp_dir().join(format!("nerve-eds-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let eds = root().join("tools/peers/acme-ax40.eds");
+    let cell = |gear: f64| {
+        let path = dir.join(format!("gear-{gear}.toml"));
+        std::fs::write(
+            &path,
+            format!(
+                "extends = \"{}\"\n[drive_sim]\nenabled = false\n\
+                 [[plant.cia402.drive]]\njoint = 1\nnode = 5\ngear_ratio = {gear}\n\
+                 increments_per_rev = 1048576\neds = \"{e}\"\n\
+                 [[plant.cia402.drive]]\njoint = 2\nnode = 6\ngear_ratio = 80.0\n\
+                 increments_per_rev = 10000\neds = \"{e}\"\n",
+                root().join("configs/paper-two-link-cia402.toml").display(),
+                e = eds.display()
+            ),
+        )
+        .unwrap();
+        let cell = nerve_config::CellConfig::load(&path).unwrap();
+        nerve_cia402::cell::problems(&cell)
+    };
+    // Gear 60: 300 N m is 2778 per mille of 1.8 N m, inside 3000.
+    assert!(cell(60.0).is_empty(), "{:?}", cell(60.0));
+    let problems = cell(50.0);
+    std::fs::remove_dir_all(&dir).unwrap();
+    assert_eq!(problems.len(), 1, "{problems:?}");
+    assert_eq!(problems[0].key, "plant.cia402.drive[0].eds");
+    assert!(
+        problems[0].message.contains(
+            "0x6072:00 max torque is 3000 per mille of the rated torque (1800 mN m) by its \
+             DefaultValue, and robot.torque_limit of joint 1 (300 N m) is 3333 per mille: the \
+             drive would clip it silently"
+        ),
+        "{}",
+        problems[0].message
+    );
+}

@@ -404,6 +404,43 @@ fn with_an_eds_start_asks_a_drive_nothing_it_does_not_have() {
     c.cycle(&[1.0, -1.0]).unwrap();
 }
 
+fn is_tpdo2_of_node_2(f: &Frame) -> bool {
+    matches!(
+        nerve_cia402::codec::Message::decode(f),
+        Ok(nerve_cia402::codec::Message::Tpdo { number: 2, node, .. }) if node.get() == 2
+    )
+}
+
+#[test]
+fn no_drive_is_enabled_before_every_joint_was_measured_inside_the_window() {
+    // Drive 2's velocity never reaches the master: its joint is never measured.
+    let mut c = Cell::new(
+        master_params(&[1, 2]),
+        vec![drive_config(1), drive_config(2)],
+    );
+    c.drop_to_master = is_tpdo2_of_node_2;
+    let err = c.start().unwrap_err();
+    assert!(
+        matches!(err, StartError::TooLate { node, syncs, .. } if node.get() == 2 && syncs > 100),
+        "{err:?}"
+    );
+    assert!(err.to_string().contains("plant.measure_fraction"), "{err}");
+    for n in &c.nodes {
+        assert_ne!(n.drive.status().state, DriveState::OperationEnabled);
+    }
+}
+
+#[test]
+fn the_pose_the_loop_starts_from_is_measured_during_the_walk() {
+    let configs = vec![drive_config(1), drive_config(2)];
+    let mut c = Cell::new(master_params(&[1, 2]), configs);
+    c.nodes[1].joint.position = 0.75;
+    c.start().unwrap();
+    // Before any cycle: the walk's measurement.
+    let state = c.master.state();
+    assert!((state.position[1] - 0.75).abs() < 1e-5, "{state:?}");
+}
+
 #[test]
 fn a_drive_without_the_tpdos_the_cell_uses_fails_naming_the_object() {
     let mut configs = vec![drive_config(1)];

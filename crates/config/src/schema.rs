@@ -128,6 +128,11 @@ pub struct PlantConfig {
     /// The torque for tick k must arrive by t_k + deadline_fraction * T.
     #[serde(default = "default_deadline_fraction")]
     pub deadline_fraction: f64,
+    /// The share of that torque window the adapter may take to measure (drives: the SYNC
+    /// to the last TPDO); the controller keeps the rest. A drive slower than a quarter of
+    /// the window needs more, and its cell says so here.
+    #[serde(default = "default_measure_fraction")]
+    pub measure_fraction: f64,
     /// How long the plant goes on after a safe stop (braking, then holding) before it ends.
     #[serde(default = "default_safe_stop_hold")]
     pub safe_stop_hold_s: f64,
@@ -155,6 +160,7 @@ impl Default for PlantConfig {
             cia402: None,
             max_missed_cycles: default_max_missed(),
             deadline_fraction: default_deadline_fraction(),
+            measure_fraction: default_measure_fraction(),
             safe_stop_hold_s: default_safe_stop_hold(),
             lockstep_timeout_s: default_lockstep_timeout(),
             end_timeout_s: default_end_timeout(),
@@ -399,6 +405,9 @@ pub enum StaticTpdo1 {
 
 fn default_max_missed() -> u32 {
     3
+}
+fn default_measure_fraction() -> f64 {
+    0.25
 }
 fn default_deadline_fraction() -> f64 {
     0.8

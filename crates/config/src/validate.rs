@@ -646,6 +646,15 @@ fn realtime(c: &mut Checker, cell: &CellConfig, n: usize) {
             ),
         );
     }
+    if c.positive("plant.measure_fraction", p.measure_fraction) && p.measure_fraction >= 1.0 {
+        c.fail(
+            "plant.measure_fraction",
+            format!(
+                "must be below 1 (the controller needs the rest of the torque window), got {}",
+                p.measure_fraction
+            ),
+        );
+    }
     c.in_range("plant.safe_stop_hold_s", p.safe_stop_hold_s, 0.0, 3600.0);
     c.in_range(
         "plant.end_timeout_s",

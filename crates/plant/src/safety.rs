@@ -25,6 +25,9 @@ pub struct SafetyParams {
     pub period_ns: u64,
     /// The torque for tick k must arrive by t_k + deadline_ns.
     pub deadline_ns: u64,
+    /// The adapter measures tick k until t_k + measure_ns (`plant.measure_fraction` of
+    /// the torque window).
+    pub measure_ns: u64,
     /// Consecutive missing torques (or incomplete measurements) that latch a stop.
     pub max_missed_cycles: u32,
     /// The newest verdict may be for a tick at most this many ticks back.
@@ -53,6 +56,9 @@ impl SafetyParams {
             lockstep: cell.timing.mode == LoopMode::Lockstep,
             period_ns,
             deadline_ns: (cell.plant.deadline_fraction * period_ns as f64) as u64,
+            measure_ns: (cell.plant.measure_fraction
+                * cell.plant.deadline_fraction
+                * period_ns as f64) as u64,
             max_missed_cycles: cell.plant.max_missed_cycles,
             heartbeat_cycles: (cell.supervisor.heartbeat_timeout_ms * 1e-3 * rate).ceil() as u64,
             hold_cycles: (cell.plant.safe_stop_hold_s * rate).round() as u64,
@@ -466,16 +472,15 @@ impl SafetyPolicy {
         }
     }
 
-    /// Until when the adapter may take to measure a tick: a quarter of the torque window
-    /// after the tick's start (or after now, if the plant woke late), so the controller
-    /// keeps most of the window; lockstep: the lockstep timeout.
+    /// Until when the adapter may take to measure a tick: `measure_ns` (a quarter of the
+    /// torque window by default) after the tick's start (or after now, if the plant woke
+    /// late), so the controller keeps the rest of the window; lockstep: the lockstep
+    /// timeout.
     pub fn measure_deadline(&self, scheduled_ns: u64, now_ns: u64) -> u64 {
         if self.p.lockstep {
             now_ns.saturating_add(self.p.lockstep_timeout_ns)
         } else {
-            scheduled_ns
-                .max(now_ns)
-                .saturating_add(self.p.deadline_ns / 4)
+            scheduled_ns.max(now_ns).saturating_add(self.p.measure_ns)
         }
     }
 
