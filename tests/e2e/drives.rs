@@ -1000,3 +1000,76 @@ fn a_drive_too_slow_for_the_window_never_hands_the_loop_an_unmeasured_pose() {
         );
     }
 }
+
+/// A drive's warning EMCY (here a temperature warning, then its all-clear) is diagnostics:
+/// counted and reported by joint with its code, and the run goes on to its end.
+#[test]
+fn a_warning_emcy_is_reported_and_stops_nothing() {
+    let _one_at_a_time = realtime_lock();
+    let scratch = Scratch::new("drives-warning");
+    let cell = drive_cell(
+        &scratch,
+        "warning",
+        port(19),
+        &format!(
+            "[loop]\nduration_s = 3.0\n{TOLERANT}[drive_sim.faults]\nwarning_joint = 2\n\
+             warning_at_s = 1.0\nwarning_code = 0x4310\n"
+        ),
+    );
+    let (out, dir) = run(&scratch, &cell, &namespace("drives-warning"), &[]);
+    let stdout = text(&out.stdout);
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{stdout}\n{}",
+        text(&out.stderr)
+    );
+    let health = &json(&dir.join("plant-status.json"))["health"];
+    assert_eq!(
+        health["emcy_warnings_by_joint"],
+        serde_json::json!([0, 1]),
+        "{health}"
+    );
+    assert_eq!(
+        health["last_emcy_warning_by_joint"],
+        serde_json::json!([null, 0x4310]),
+        "{health}"
+    );
+    assert_eq!(
+        health["emcy_warning_active_by_joint"],
+        serde_json::json!([false, false]),
+        "{health}"
+    );
+    assert!(
+        stdout.contains("EMCY warnings   joint 1: 0, joint 2: 1 (last 0x4310, cleared)"),
+        "{stdout}"
+    );
+    assert!(json(&dir.join("summary.json"))["safe_stop"].is_null());
+}
+
+/// Two drives of one model wired to each other's joints: the cell names each drive's serial
+/// number, the start reads 0x1018 and fails naming the drive, before any is enabled.
+#[test]
+fn swapped_drives_fail_the_start_naming_the_serial_number() {
+    let drive = |joint: u8, rated: u32, serial: u32| {
+        format!(
+            "[[plant.cia402.drive]]\njoint = {joint}\nnode = {joint}\ngear_ratio = 100.0\n\
+             increments_per_rev = 131072\nrated_torque_mnm = {rated}\nquick_stop_option = 6\n\
+             fault_reaction_option = 2\neds = \"{}\"\nserial_number = {serial}\n",
+            crate::harness::config("drives/nerve-drive-sim.eds").display()
+        )
+    };
+    start_fails(
+        "drives-swapped",
+        20,
+        &format!(
+            "swap_serials = true\n{}{}",
+            drive(1, 3000, 1001),
+            drive(2, 2000, 1002)
+        ),
+        &[
+            "drive 1: serial number (0x1018:04) is 0x000003ea, the cell expects 0x000003e9",
+            "two drives swapped",
+        ],
+    );
+}

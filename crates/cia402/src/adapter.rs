@@ -352,6 +352,15 @@ impl PlantAdapter for Cia402Adapter {
             stale_tpdos_by_joint: (0..self.q.len())
                 .map(|j| self.master.late_and_stale_tpdos_of(j).1)
                 .collect(),
+            emcy_warnings_by_joint: (0..self.q.len())
+                .map(|j| self.master.emcy_warnings_of(j).0)
+                .collect(),
+            last_emcy_warning_by_joint: (0..self.q.len())
+                .map(|j| self.master.emcy_warnings_of(j).1)
+                .collect(),
+            emcy_warning_active_by_joint: (0..self.q.len())
+                .map(|j| self.master.emcy_warnings_of(j).2)
+                .collect(),
         }
     }
 

@@ -9,9 +9,9 @@ use nerve_can::{BusSpec, UdpMulticastConfig};
 use nerve_config::{BusKind, CellConfig, Cia402Config, Problem, StaticTpdo1};
 
 use crate::codec::NodeId;
-use crate::drive::{DriveConfig, DriveFaults, EmcyFault, StaticMapping};
+use crate::drive::{DriveConfig, DriveFaults, EmcyFault, SIM_SERIAL_BASE, StaticMapping};
 use crate::eds::{DriveNeeds, Eds, drive_problems};
-use crate::master::{DriveParams, MasterParams};
+use crate::master::{DriveParams, Identity, MasterParams};
 use crate::units::{BusLoad, Direction, JointGeometry, JointScaling};
 
 /// The share of the bitrate a cell may use: CAN.md's margin for retransmissions and
@@ -73,6 +73,17 @@ fn eds_of(d: &nerve_config::Cia402DriveConfig) -> Option<Result<Eds, String>> {
     d.eds.as_deref().map(Eds::load)
 }
 
+/// What the drive's 0x1018 must read: its EDS's vendor and product, the cell's serial.
+fn identity_of(d: &nerve_config::Cia402DriveConfig) -> Identity {
+    let eds = eds_of(d).and_then(Result::ok);
+    let device = eds.as_ref().map(|e| &e.device);
+    Identity {
+        vendor: device.and_then(|i| i.vendor_number),
+        product: device.and_then(|i| i.product_number),
+        serial: d.serial_number,
+    }
+}
+
 /// The drives' entries in joint order (validation checked one per joint).
 fn drives_by_joint(cfg: &Cia402Config) -> Vec<&nerve_config::Cia402DriveConfig> {
     let mut drives: Vec<_> = cfg.drive.iter().collect();
@@ -98,6 +109,7 @@ pub fn master_params(cell: &CellConfig, cfg: &Cia402Config) -> MasterParams {
             torque_limit_nm: limits.as_ref().map(|l| l[d.joint - 1]),
             quick_stop_option: d.quick_stop_option,
             fault_reaction_option: d.fault_reaction_option,
+            identity: identity_of(d),
             eds: eds_of(d).and_then(Result::ok),
         })
         .collect();
@@ -153,6 +165,14 @@ pub fn sim_drives(cell: &CellConfig, cfg: &Cia402Config, run_start_ns: u64) -> V
                         })
                     })
                     .flatten(),
+                warning: (f.warning_joint == this)
+                    .then(|| {
+                        Some(EmcyFault {
+                            at_ns: ns(f.warning_at_s?),
+                            code: f.warning_code?,
+                        })
+                    })
+                    .flatten(),
                 tpdo_drop_fraction: f.tpdo_drop_fraction,
                 drop_seed: d.node as u64,
                 reject_mode_cst: f.reject_mode_joint == this,
@@ -170,6 +190,20 @@ pub fn sim_drives(cell: &CellConfig, cfg: &Cia402Config, run_start_ns: u64) -> V
             };
             if f.not_a_drive_joint == this {
                 drive.device_type = IO_MODULE_DEVICE_TYPE;
+            }
+            // The serial the cell states is the one its drive has, unless they were swapped.
+            let serial_of = |other: &nerve_config::Cia402DriveConfig| {
+                other
+                    .serial_number
+                    .unwrap_or(SIM_SERIAL_BASE + u32::from(other.node))
+            };
+            let wired = match (f.swap_serials, d.joint) {
+                (true, 1) => 2,
+                (true, 2) => 1,
+                (_, j) => j,
+            };
+            if let Some(other) = cfg.drive.iter().find(|other| other.joint == wired) {
+                drive.identity[3] = serial_of(other);
             }
             drive
         })

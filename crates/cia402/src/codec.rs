@@ -199,6 +199,17 @@ pub struct Emcy {
     pub vendor: [u8; 5],
 }
 
+/// Whether an EMCY error code (CiA 301 / CiA 402) is a warning: the drive goes on and the
+/// statusword says whether it faulted. Temperature (0x4xxx), CAN overrun (0x8110), error
+/// passive (0x8120), recovered from bus off (0x8140), unexpected SYNC length (0x8240) and
+/// the device-specific codes (0xFFxx). Every other code is a fault, 0x0000 the all-clear.
+pub fn emcy_is_warning(code: u16) -> bool {
+    matches!(
+        code,
+        0x4000..=0x4FFF | 0x8110 | 0x8120 | 0x8140 | 0x8240 | 0xFF00..=0xFFFF
+    )
+}
+
 impl Emcy {
     pub fn encode(&self) -> Frame {
         let c = self.code.to_le_bytes();

@@ -49,6 +49,9 @@ pub mod emcy_code {
     pub const COMMUNICATION: u16 = 0x8100;
 }
 
+/// How long a simulated warning stands before the drive's all-clear EMCY.
+pub const WARNING_CLEARS_AFTER_NS: u64 = 500_000_000;
+
 /// An EMCY the drive raises by itself, with its fault.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct EmcyFault {
@@ -61,6 +64,9 @@ pub struct EmcyFault {
 pub struct DriveFaults {
     pub silent_at_ns: Option<u64>,
     pub emcy: Option<EmcyFault>,
+    /// An EMCY the drive sends without faulting (a warning), then the all-clear (0x0000)
+    /// [`WARNING_CLEARS_AFTER_NS`] later.
+    pub warning: Option<EmcyFault>,
     /// Fraction (0 to 1) of SYNCs whose TPDOs this drive drops.
     pub tpdo_drop_fraction: f64,
     pub drop_seed: u64,
@@ -106,17 +112,31 @@ pub struct DriveConfig {
     pub rated_torque_mnm: u32,
     pub geometry: JointGeometry,
     pub faults: DriveFaults,
+    /// 0x1018: vendor-ID, product code, revision number, serial number.
+    pub identity: [u32; 4],
 }
+
+/// nerve's simulated drive's vendor-ID, product code and revision (its EDS's), and the
+/// serial number of the drive on node n: `SIM_SERIAL_BASE + n` unless the cell sets one.
+pub const SIM_IDENTITY: [u32; 3] = [0x0000_0000, 0x0000_0001, 0x0000_0001];
+pub const SIM_SERIAL_BASE: u32 = 0x4E56_0000;
 
 impl DriveConfig {
     /// A fault-free servo drive.
     pub fn new(node: NodeId, geometry: JointGeometry, rated_torque_mnm: u32) -> Self {
+        let [vendor, product, revision] = SIM_IDENTITY;
         Self {
             node,
             device_type: SERVO_DRIVE_DEVICE_TYPE,
             rated_torque_mnm,
             geometry,
             faults: DriveFaults::default(),
+            identity: [
+                vendor,
+                product,
+                revision,
+                SIM_SERIAL_BASE + u32::from(node.get()),
+            ],
         }
     }
 }
@@ -212,6 +232,8 @@ fn object_info(at: Address) -> Result<ObjectInfo, AbortCode> {
         (0x1016, 0) => info(1, ReadOnly, No),
         (0x1016, 1) => info(4, ReadWrite, No),
         (0x1017, 0) => info(2, ReadWrite, No),
+        (0x1018, 0) => info(1, ReadOnly, No),
+        (0x1018, 1..=4) => info(4, ReadOnly, No),
         _ if record == Some(PdoPart::Communication) => match sub {
             0 => info(1, ReadOnly, No),
             1 => info(4, ReadWrite, No),
@@ -236,7 +258,9 @@ fn object_info(at: Address) -> Result<ObjectInfo, AbortCode> {
         (0x6071, 0) => info(2, ReadWrite, Receive),
         (0x6076, 0) => info(4, ReadOnly, No),
         (0x6077, 0) => info(2, ReadOnly, Transmit),
-        (0x1000 | 0x1001 | 0x1006 | 0x1016 | 0x1017, _) => return Err(AbortCode::NO_SUB_INDEX),
+        (0x1000 | 0x1001 | 0x1006 | 0x1016 | 0x1017 | 0x1018, _) => {
+            return Err(AbortCode::NO_SUB_INDEX);
+        }
         (
             0x6007 | 0x603F | 0x605A | 0x605E | 0x6040 | 0x6041 | 0x6060 | 0x6061 | 0x6064 | 0x606C
             | 0x6071 | 0x6076 | 0x6077,
@@ -441,6 +465,8 @@ pub struct SimDrive {
     consumer_fired_at_ns: Option<u64>,
     silent: bool,
     emcy_raised: bool,
+    /// 0: the warning not sent yet, 1: sent, 2: cleared.
+    warning_sent: u8,
     rng: u64,
     tpdos_dropped: u64,
 }
@@ -463,6 +489,7 @@ impl SimDrive {
             consumer_fired_at_ns: None,
             silent: false,
             emcy_raised: false,
+            warning_sent: 0,
             rng: config.faults.drop_seed,
             tpdos_dropped: 0,
             config,
@@ -573,6 +600,15 @@ impl SimDrive {
         {
             self.emcy_raised = true;
             self.enter_fault(emcy.code, tx);
+        }
+        if let Some(w) = self.config.faults.warning {
+            if self.warning_sent == 0 && now_ns >= w.at_ns {
+                self.warning_sent = 1;
+                self.send(tx, self.emcy(w.code).encode());
+            } else if self.warning_sent == 1 && now_ns >= w.at_ns + WARNING_CLEARS_AFTER_NS {
+                self.warning_sent = 2;
+                self.send(tx, self.emcy(0).encode());
+            }
         }
     }
 
@@ -840,6 +876,8 @@ impl SimDrive {
             (0x1016, 0) => 1,
             (0x1016, 1) => c.consumer_heartbeat,
             (0x1017, 0) => u32::from(c.producer_heartbeat_ms),
+            (0x1018, 0) => 4,
+            (0x1018, s @ 1..=4) => self.config.identity[usize::from(s) - 1],
             (0x6007, 0) => a.abort_connection as u16 as u32,
             (0x603F, 0) => u32::from(self.emergency.unwrap_or(0)),
             (0x605A, 0) => a.quick_stop_option as u16 as u32,

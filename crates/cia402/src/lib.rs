@@ -51,6 +51,7 @@
 //!     torque_limit_nm: Some(300.0),
 //!     quick_stop_option: Some(6),
 //!     fault_reaction_option: None,
+//!     identity: Default::default(),
 //!     eds: None,
 //! };
 //! let params = MasterParams::new(NodeId::new(127).unwrap(), Duration::from_millis(1), vec![drive_params]);
@@ -106,11 +107,12 @@ pub use adapter::Cia402Adapter;
 pub use codec::{AbortCode, Address, NodeId};
 pub use drive::{
     Actuation, DriveConfig, DriveFaults, DriveStatus, EmcyFault, JointMeasurement, NodeState,
-    SERVO_DRIVE_DEVICE_TYPE, SimDrive, StaticMapping, emcy_code,
+    SERVO_DRIVE_DEVICE_TYPE, SIM_IDENTITY, SIM_SERIAL_BASE, SimDrive, StaticMapping,
+    WARNING_CLEARS_AFTER_NS, emcy_code,
 };
 pub use master::{
-    CommandError, CycleFault, DriveParams, JointState, MappingList, Master, MasterParams, NodeSet,
-    ParamsError, SecondDeviceEvidence, StartError, StartProgress, UsedPdo,
+    CommandError, CycleFault, DriveParams, Identity, JointState, MappingList, Master, MasterParams,
+    NodeSet, ParamsError, SecondDeviceEvidence, StartError, StartProgress, UsedPdo,
 };
 pub use sink::{BusSink, DelayLine, FrameSink};
 pub use state::DriveState;

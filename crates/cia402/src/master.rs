@@ -49,10 +49,22 @@ pub struct DriveParams {
     /// 0x605A and 0x605E written at start when set; read (and reported) when not.
     pub quick_stop_option: Option<i16>,
     pub fault_reaction_option: Option<i16>,
+    /// What 0x1018 must read, where known (the EDS's vendor and product, the cell's serial
+    /// number): a different device on the node id (two drives swapped, a replaced one)
+    /// fails the start instead of being driven.
+    pub identity: Identity,
     /// The drive's EDS or DCF, when the cell names one (checked at load): start sends
     /// nothing to an object it says the drive does not have (PDOs beyond those used, the
     /// optional objects).
     pub eds: Option<Eds>,
+}
+
+/// A drive's identity (0x1018) as the cell expects it; `None`: not checked.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Identity {
+    pub vendor: Option<u32>,
+    pub product: Option<u32>,
+    pub serial: Option<u32>,
 }
 
 /// The master and its drives.
@@ -177,6 +189,16 @@ pub enum StartError {
     )]
     RatedTorqueMismatch {
         node: NodeId,
+        expected: u32,
+        actual: u32,
+    },
+    #[error(
+        "drive {node}: {what} (0x1018:{sub:02x}) is {actual:#010x}, the cell expects {expected:#010x}: another device on this node id (two drives swapped, or one replaced)"
+    )]
+    Identity {
+        node: NodeId,
+        what: &'static str,
+        sub: u8,
         expected: u32,
         actual: u32,
     },
@@ -457,6 +479,11 @@ enum Check {
     },
     /// 0x603F, the fault the drive is in (0: none); a drive without it is fine.
     ErrorCode,
+    /// 0x1018 sub-index `sub` must read `expected`.
+    Identity {
+        sub: u8,
+        expected: u32,
+    },
     /// 0x605A / 0x605E, the drive's own stop reactions (the cell did not state them); a
     /// drive without them is fine, and said to be.
     QuickStopOption,
@@ -571,11 +598,27 @@ fn setup_script(node: NodeId, drive: &DriveParams, params: &MasterParams) -> Vec
             at: MOTOR_RATED_TORQUE,
             check: Check::RatedTorque,
         },
-        Step::Read {
-            at: ERROR_CODE,
-            check: Check::ErrorCode,
-        },
     ];
+    let identity = [
+        (1, drive.identity.vendor),
+        (2, drive.identity.product),
+        (4, drive.identity.serial),
+    ];
+    for (sub, expected) in identity {
+        if let Some(expected) = expected {
+            steps.push(Step::Read {
+                at: Address {
+                    index: IDENTITY,
+                    sub,
+                },
+                check: Check::Identity { sub, expected },
+            });
+        }
+    }
+    steps.extend([Step::Read {
+        at: ERROR_CODE,
+        check: Check::ErrorCode,
+    }]);
     let mut map = |communication: u16, pdo: UsedPdo, cob_id: u32| {
         let (mapping_index, entries) = (pdo.mapping_index(), pdo.entries());
         steps.push(write(communication, 1, PDO_DISABLED | cob_id, 4));
@@ -698,6 +741,11 @@ struct Drive {
     static_pdos: Vec<UsedPdo>,
     /// Frames of this drive the master did not use (counted in [`UnusedFrames`] too).
     unused_frames: u64,
+    /// Warning EMCYs so far, the last one's code, and whether it still stands (no
+    /// all-clear 0x0000 since).
+    emcy_warnings: u64,
+    last_warning: Option<u16>,
+    warning_active: bool,
     /// TPDOs that came while no cycle was open (after its measurement ended, before the
     /// next SYNC): answers to an earlier SYNC, never taken.
     late_tpdos: u64,
@@ -874,6 +922,9 @@ impl Master {
                     absent: Vec::new(),
                     static_pdos: Vec::new(),
                     unused_frames: 0,
+                    emcy_warnings: 0,
+                    last_warning: None,
+                    warning_active: false,
                     late_tpdos: 0,
                     stale_tpdos: 0,
                     last_answer: None,
@@ -1403,6 +1454,13 @@ impl Master {
         self.drives.get(i).map_or(0, |d| d.unused_frames)
     }
 
+    /// Drive `i`'s warning EMCYs so far, the last one's code and whether it still stands.
+    pub fn emcy_warnings_of(&self, i: usize) -> (u64, Option<u16>, bool) {
+        self.drives.get(i).map_or((0, None, false), |d| {
+            (d.emcy_warnings, d.last_warning, d.warning_active)
+        })
+    }
+
     /// Drive `i`'s TPDOs so far that came after their cycle's measurement had ended (never
     /// taken), and those that came twice in a cycle (the first answered an earlier SYNC).
     pub fn late_and_stale_tpdos_of(&self, i: usize) -> (u64, u64) {
@@ -1451,11 +1509,20 @@ impl Master {
     }
 
     fn on_emcy(&mut self, i: usize, e: Emcy) {
+        let d = &mut self.drives[i];
         // Code 0000: "error reset or no error", a drive's all-clear.
         if e.code == 0 {
+            d.warning_active = false;
             return;
         }
-        let d = &mut self.drives[i];
+        // A warning is the drive's diagnostics: counted and reported; whether the drive
+        // faulted, its statusword says (checked every cycle).
+        if crate::codec::emcy_is_warning(e.code) {
+            d.emcy_warnings += 1;
+            d.last_warning = Some(e.code);
+            d.warning_active = true;
+            return;
+        }
         d.last_emcy = Some(e.code);
         match self.phase {
             Phase::Operational => {
@@ -1836,6 +1903,22 @@ fn check_value(d: &mut Drive, check: Check, value: u32) -> Result<bool, StartErr
                 scaling.check_torque_limit(limit).map_err(units)?;
             }
             d.scaling = Some(scaling);
+        }
+        Check::Identity { sub, expected } => {
+            if value != expected {
+                let what = match sub {
+                    1 => "vendor-ID",
+                    2 => "product code",
+                    _ => "serial number",
+                };
+                return Err(StartError::Identity {
+                    node,
+                    what,
+                    sub,
+                    expected,
+                    actual: value,
+                });
+            }
         }
         Check::ModeDisplay => {
             let displayed = value as u8 as i8;

@@ -11,6 +11,8 @@ const fn at(index: u16, sub: u8) -> Address {
 pub const DEVICE_TYPE: Address = at(0x1000, 0);
 /// Error register (u8, ro).
 pub const ERROR_REGISTER: Address = at(0x1001, 0);
+/// Identity object (record of u32): 1 vendor-ID, 2 product code, 3 revision, 4 serial.
+pub const IDENTITY: u16 = 0x1018;
 /// Communication cycle period (u32, us).
 pub const CYCLE_PERIOD: Address = at(0x1006, 0);
 /// Consumer heartbeat time, entry 1 (u32): `node << 16 | ms`.

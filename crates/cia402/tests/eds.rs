@@ -186,8 +186,8 @@ fn the_simulated_drive_is_what_its_eds_says() {
     // What the file does not name, the drive does not have.
     for at in [
         Address {
-            index: 0x1018,
-            sub: 1,
+            index: 0x1019,
+            sub: 0,
         },
         Address {
             index: 0x1404,

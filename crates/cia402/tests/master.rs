@@ -204,6 +204,102 @@ fn a_drive_going_silent_mid_run_is_reported_per_cycle_and_quick_stops_by_itself(
 }
 
 #[test]
+fn a_drive_that_is_not_the_one_the_cell_names_fails_the_start_before_it_is_enabled() {
+    let mut params = master_params(&[1, 2]);
+    let [vendor, product, _] = nerve_cia402::SIM_IDENTITY;
+    for d in &mut params.drives {
+        d.identity.vendor = Some(vendor);
+        d.identity.product = Some(product);
+    }
+    params.drives[0].identity.serial = Some(1001);
+    params.drives[1].identity.serial = Some(1002);
+    // Wired the other way round.
+    let mut configs = vec![drive_config(1), drive_config(2)];
+    configs[0].identity[3] = 1002;
+    configs[1].identity[3] = 1001;
+    let mut c = Cell::new(params.clone(), configs.clone());
+    let err = c.start().unwrap_err();
+    assert_eq!(
+        err.to_string(),
+        "drive 1: serial number (0x1018:04) is 0x000003ea, the cell expects 0x000003e9: \
+         another device on this node id (two drives swapped, or one replaced)"
+    );
+    for n in &c.nodes {
+        assert_ne!(n.drive.status().state, DriveState::OperationEnabled);
+    }
+    // Another product.
+    configs[0].identity = [vendor, product + 1, 1, 1001];
+    configs[1].identity[3] = 1002;
+    let mut c = Cell::new(params.clone(), configs.clone());
+    assert!(
+        matches!(
+            c.start(),
+            Err(StartError::Identity {
+                what: "product code",
+                sub: 2,
+                ..
+            })
+        ),
+        "{:?}",
+        c.start()
+    );
+    // The right drives start.
+    configs[0].identity = [vendor, product, 1, 1001];
+    let mut c = Cell::new(params, configs);
+    c.start().unwrap();
+}
+
+#[test]
+fn a_warning_emcy_is_counted_and_cleared_and_stops_nothing() {
+    let mut configs = vec![drive_config(1), drive_config(2)];
+    configs[1].faults.warning = Some(EmcyFault {
+        at_ns: 30_000_000,
+        code: 0x4310,
+    });
+    let mut c = Cell::new(master_params(&[1, 2]), configs);
+    c.start().unwrap();
+    while c.now_ns < 30_000_000 + nerve_cia402::WARNING_CLEARS_AFTER_NS / 2 {
+        c.cycle(&[0.0, 0.0]).unwrap();
+    }
+    assert_eq!(c.master.emcy_warnings_of(1), (1, Some(0x4310), true));
+    assert_eq!(c.master.emcy_warnings_of(0), (0, None, false));
+    while c.now_ns < 40_000_000 + nerve_cia402::WARNING_CLEARS_AFTER_NS {
+        c.cycle(&[0.0, 0.0]).unwrap();
+    }
+    // The drive's all-clear (0x0000).
+    assert_eq!(c.master.emcy_warnings_of(1), (1, Some(0x4310), false));
+    // Every warning code goes by; a fault code stops, fault bit or not.
+    for code in [0x8110u16, 0x8120, 0x8140, 0x8240, 0xFF01, 0x4210] {
+        c.inject(emcy_frame(2, code));
+        c.cycle(&[0.0, 0.0]).unwrap();
+    }
+    assert_eq!(c.master.emcy_warnings_of(1).0, 7);
+    for code in [0x2310u16, 0x8130, 0x3210, 0x5000] {
+        let mut c = Cell::new(
+            master_params(&[1, 2]),
+            vec![drive_config(1), drive_config(2)],
+        );
+        c.start().unwrap();
+        c.cycle(&[0.0, 0.0]).unwrap();
+        c.inject(emcy_frame(2, code));
+        assert!(
+            matches!(c.cycle(&[0.0, 0.0]), Err(CycleFault::Emergency { code: k, .. }) if k == code),
+            "{code:#06x}"
+        );
+    }
+}
+
+fn emcy_frame(id: u8, code: u16) -> Frame {
+    nerve_cia402::codec::Emcy {
+        node: node(id),
+        code,
+        register: 0x01,
+        vendor: [0; 5],
+    }
+    .encode()
+}
+
+#[test]
 fn an_emergency_is_reported_with_node_and_code_then_the_fault_in_the_statusword() {
     let mut configs = vec![drive_config(1), drive_config(2)];
     configs[0].faults.emcy = Some(EmcyFault {

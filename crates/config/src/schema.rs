@@ -288,6 +288,11 @@ pub struct Cia402DriveConfig {
     /// then sends nothing to an object the file says the drive does not have.
     #[serde(default)]
     pub eds: Option<std::path::PathBuf>,
+    /// The drive's serial number (0x1018:04), checked at start: two drives of one model
+    /// swapped between joints (or one replaced) fail the start instead of being driven.
+    /// The vendor-ID and product code are checked against the EDS's, where it names them.
+    #[serde(default)]
+    pub serial_number: Option<u32>,
 }
 
 fn default_bitrate() -> u32 {
@@ -340,6 +345,18 @@ pub struct DriveSimFaults {
     pub emcy_at_s: Option<f64>,
     #[serde(default)]
     pub emcy_code: Option<u16>,
+    /// This joint's drive warns with EMCY `warning_code` (0x4310, say: temperature) at
+    /// `warning_at_s` and goes on, sending the all-clear (0x0000) 0.5 s later.
+    #[serde(default)]
+    pub warning_joint: Option<usize>,
+    #[serde(default)]
+    pub warning_at_s: Option<f64>,
+    #[serde(default)]
+    pub warning_code: Option<u16>,
+    /// The simulated drives of joints 1 and 2 have each other's serial numbers (as if
+    /// swapped when the cell was wired).
+    #[serde(default)]
+    pub swap_serials: bool,
     /// Fraction (0 to 1) of SYNCs whose TPDOs every drive drops (deterministic).
     #[serde(default)]
     pub tpdo_drop_fraction: f64,

@@ -1249,6 +1249,7 @@ fn cia402(c: &mut Checker, cell: &CellConfig, n: usize) {
     for (key, joint) in [
         ("drive_sim.faults.silent_joint", f.silent_joint),
         ("drive_sim.faults.emcy_joint", f.emcy_joint),
+        ("drive_sim.faults.warning_joint", f.warning_joint),
         ("drive_sim.faults.reject_mode_joint", f.reject_mode_joint),
         ("drive_sim.faults.not_a_drive_joint", f.not_a_drive_joint),
         ("drive_sim.faults.static_tpdo1_joint", f.static_tpdo1_joint),
@@ -1285,6 +1286,12 @@ fn cia402(c: &mut Checker, cell: &CellConfig, n: usize) {
             "drive_sim.faults.reboot_at_s",
             f.reboot_at_s,
         ),
+        (
+            "drive_sim.faults.warning_joint",
+            f.warning_joint,
+            "drive_sim.faults.warning_at_s",
+            f.warning_at_s,
+        ),
     ] {
         match (joint, at) {
             (Some(_), None) => {
@@ -1298,6 +1305,18 @@ fn cia402(c: &mut Checker, cell: &CellConfig, n: usize) {
             }
             (None, None) => {}
         }
+    }
+    if f.swap_serials && n < 2 {
+        c.fail(
+            "drive_sim.faults.swap_serials",
+            format!("needs two joints to swap, the cell has {n}"),
+        );
+    }
+    if f.warning_joint.is_some() && f.warning_code.is_none() {
+        c.fail(
+            "drive_sim.faults.warning_code",
+            "missing: required with drive_sim.faults.warning_joint (e.g. 0x4310, temperature)",
+        );
     }
     if f.emcy_joint.is_some() && f.emcy_code.is_none() {
         c.fail(

@@ -302,6 +302,33 @@ pub fn run(args: &CellArgs, out: Option<&Path>, no_check: bool) -> Result<ExitCo
                 );
             }
         }
+        if h.emcy_warnings_by_joint.iter().any(|&n| n > 0) {
+            let joints: Vec<String> = h
+                .emcy_warnings_by_joint
+                .iter()
+                .enumerate()
+                .map(|(j, n)| {
+                    let last = h.last_emcy_warning_by_joint.get(j).copied().flatten();
+                    let active = h
+                        .emcy_warning_active_by_joint
+                        .get(j)
+                        .copied()
+                        .unwrap_or(false);
+                    match last {
+                        Some(code) => format!(
+                            "joint {}: {n} (last {code:#06x}, {})",
+                            j + 1,
+                            if active { "still standing" } else { "cleared" }
+                        ),
+                        None => format!("joint {}: {n}", j + 1),
+                    }
+                })
+                .collect();
+            println!(
+                "  EMCY warnings   {} (the drives went on: no fault in their statuswords)",
+                joints.join(", ")
+            );
+        }
     }
     let plant_stop = plant_status.as_ref().and_then(|p| p.safe_stop.as_ref());
     if let Some(stop) = plant_stop

@@ -250,6 +250,11 @@ pub struct Diagnostics {
     /// first answered an earlier one).
     pub late_tpdos_by_joint: Vec<u64>,
     pub stale_tpdos_by_joint: Vec<u64>,
+    /// Per joint, the drive's warning EMCYs (it went on; its statusword showed no fault),
+    /// the last one's code, and whether it still stood at the end (no all-clear since).
+    pub emcy_warnings_by_joint: Vec<u64>,
+    pub last_emcy_warning_by_joint: Vec<Option<u16>>,
+    pub emcy_warning_active_by_joint: Vec<bool>,
 }
 
 /// An adapter's health: `Copy`, read every cycle.

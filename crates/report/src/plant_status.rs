@@ -70,6 +70,14 @@ pub struct HealthReport {
     pub late_tpdos_by_joint: Vec<u64>,
     #[serde(default)]
     pub stale_tpdos_by_joint: Vec<u64>,
+    /// Drives: per joint, warning EMCYs (the drive went on, its statusword showed no
+    /// fault), the last one's code, and whether it still stood at the end.
+    #[serde(default)]
+    pub emcy_warnings_by_joint: Vec<u64>,
+    #[serde(default)]
+    pub last_emcy_warning_by_joint: Vec<Option<u16>>,
+    #[serde(default)]
+    pub emcy_warning_active_by_joint: Vec<bool>,
 }
 
 impl PlantStatus {
@@ -117,6 +125,9 @@ mod tests {
                 unused_frames_by_joint: vec![3, 0],
                 late_tpdos_by_joint: vec![0, 4],
                 stale_tpdos_by_joint: vec![0, 1],
+                emcy_warnings_by_joint: vec![0, 2],
+                last_emcy_warning_by_joint: vec![None, Some(0x4310)],
+                emcy_warning_active_by_joint: vec![false, true],
             },
             cycle_allocations: Some(0),
             publish_failures: 0,

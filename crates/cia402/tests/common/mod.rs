@@ -40,6 +40,7 @@ pub fn drive_params(id: u8) -> DriveParams {
         torque_limit_nm: Some(300.0),
         quick_stop_option: Some(6),
         fault_reaction_option: Some(2),
+        identity: Default::default(),
         eds: None,
     }
 }
