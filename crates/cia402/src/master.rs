@@ -277,13 +277,19 @@ pub struct UnusedFrames {
     pub foreign: u64,
     /// Remote and extended-id frames (nerve's CANopen uses neither).
     pub not_canopen: u64,
-    /// Error frames that do not mean the bus is lost (warnings, lost arbitration, ...).
+    /// Error frames that do not mean the bus is lost, by what they say: the controller
+    /// error passive (it still sends; bus off, which stops the arm, would follow), its error
+    /// warning level, lost arbitration, a restart after bus off, and any other.
+    pub error_passive: u64,
+    pub error_warning: u64,
+    pub lost_arbitration: u64,
+    pub bus_restarted: u64,
     pub error_frames: u64,
 }
 
 impl UnusedFrames {
     /// Each kind by name, as plant-status.json and the run's summary show them.
-    pub fn by_kind(&self) -> [(&'static str, u64); 8] {
+    pub fn by_kind(&self) -> [(&'static str, u64); 12] {
         [
             ("tpdo_length", self.tpdo_length),
             ("tpdo_unused", self.tpdo_unused),
@@ -292,6 +298,10 @@ impl UnusedFrames {
             ("unknown_node", self.unknown_node),
             ("foreign", self.foreign),
             ("not_canopen", self.not_canopen),
+            ("error_passive", self.error_passive),
+            ("error_warning", self.error_warning),
+            ("lost_arbitration", self.lost_arbitration),
+            ("bus_restarted", self.bus_restarted),
             ("error_frames", self.error_frames),
         ]
     }
@@ -424,8 +434,6 @@ pub enum CycleFault {
 fn describe_bus_error(frame: &ErrorFrame) -> String {
     if frame.is_bus_off() {
         "bus off".into()
-    } else if frame.is_error_passive() {
-        "controller error passive".into()
     } else {
         format!("error class {:#x}", frame.class())
     }
@@ -1330,10 +1338,24 @@ impl Master {
     pub fn on_frame(&mut self, received_ns: u64, frame: &Frame) {
         let cob_id = match frame {
             Frame::Error(e) => {
-                if e.is_bus_off() || e.is_error_passive() {
+                // Bus off: the master's frames no longer reach the drives. Everything else
+                // is counted by its most serious class; a bus that degrades further goes
+                // bus off, and drives that stop hearing the master say so (0x8130).
+                use nerve_can::{controller_status as cs, error_class as ec};
+                let controller = e.class() & ec::CONTROLLER != 0;
+                let u = &mut self.unused;
+                if e.is_bus_off() {
                     self.on_bus_error(*e);
+                } else if e.is_error_passive() {
+                    u.error_passive += 1;
+                } else if controller && e.data()[1] & (cs::RX_WARNING | cs::TX_WARNING) != 0 {
+                    u.error_warning += 1;
+                } else if e.class() & ec::LOST_ARBITRATION != 0 {
+                    u.lost_arbitration += 1;
+                } else if e.class() & ec::RESTARTED != 0 {
+                    u.bus_restarted += 1;
                 } else {
-                    self.unused.error_frames += 1;
+                    u.error_frames += 1;
                 }
                 return;
             }

@@ -836,6 +836,39 @@ fn dropped_tpdos_are_each_one_miss_of_that_drive() {
 }
 
 #[test]
+fn error_frames_short_of_bus_off_are_counted_by_class_and_stop_nothing() {
+    use nerve_can::controller_status as cs;
+    let mut c = started(&[1]);
+    c.cycle(&[0.0]).unwrap();
+    let frame = |class: u32, status: u8| {
+        let mut data = [0; 8];
+        data[1] = status;
+        Frame::Error(ErrorFrame::new(class, data).unwrap())
+    };
+    for f in [
+        frame(error_class::CONTROLLER, cs::TX_PASSIVE),
+        frame(error_class::CONTROLLER, cs::RX_PASSIVE),
+        frame(error_class::CONTROLLER, cs::TX_WARNING),
+        frame(error_class::LOST_ARBITRATION, 0),
+        frame(error_class::RESTARTED, 0),
+        frame(error_class::PROTOCOL, 0),
+    ] {
+        c.inject(f);
+        c.cycle(&[0.0]).unwrap();
+    }
+    let by_kind: std::collections::BTreeMap<_, _> =
+        c.master.unused_frames().by_kind().into_iter().collect();
+    assert_eq!(by_kind["error_passive"], 2);
+    assert_eq!(by_kind["error_warning"], 1);
+    assert_eq!(by_kind["lost_arbitration"], 1);
+    assert_eq!(by_kind["bus_restarted"], 1);
+    assert_eq!(by_kind["error_frames"], 1);
+    // Bus off stops it.
+    c.inject(frame(error_class::BUS_OFF, 0));
+    assert!(matches!(c.cycle(&[0.0]), Err(CycleFault::Bus(_))));
+}
+
+#[test]
 fn bus_off_is_reported() {
     let mut c = started(&[1]);
     c.cycle(&[0.0]).unwrap();
