@@ -550,6 +550,26 @@ impl Bench {
         })
     }
 
+    /// One whole `nerve run --mode lockstep` of length `i` (0: the shorter), into `whole`.
+    fn whole_run(&mut self, whole: &mut WholeProcesses, round: u32, i: usize) {
+        let seconds = whole.seconds[i];
+        let variant = Variant {
+            name: format!("whole-{seconds}s"),
+            mode: LoopMode::Lockstep,
+            rate_hz: self.cell.timing.rate_hz,
+            duration_s: seconds,
+            waits: Waits::AsConfigured,
+            extra: "",
+        };
+        match self.whole_window(round, WHOLE_SIDES[i], &variant) {
+            Ok(run) => {
+                whole.problems.extend(run.problem.clone());
+                whole.runs[i].push(run);
+            }
+            Err(e) => whole.problems.push(e),
+        }
+    }
+
     /// Lockstep cycles per second: in a window inside the loop beside a raw lockstep
     /// ping-pong, and over the whole process a user waits for, at two lengths.
     pub(super) fn lockstep_group(&mut self) -> Result<Outcome, String> {
@@ -574,23 +594,7 @@ impl Bench {
             }
             for side in order {
                 if side >= 2 {
-                    let i = side - 2;
-                    let seconds = whole.seconds[i];
-                    let variant = Variant {
-                        name: format!("whole-{seconds}s"),
-                        mode: LoopMode::Lockstep,
-                        rate_hz: rate,
-                        duration_s: seconds,
-                        waits: Waits::AsConfigured,
-                        extra: "",
-                    };
-                    match self.whole_window(round, WHOLE_SIDES[i], &variant) {
-                        Ok(run) => {
-                            whole.problems.extend(run.problem.clone());
-                            whole.runs[i].push(run);
-                        }
-                        Err(e) => whole.problems.push(e),
-                    }
+                    self.whole_run(&mut whole, round, side - 2);
                     continue;
                 }
                 let (times, start_s) = if side == 0 {
@@ -645,6 +649,20 @@ impl Bench {
                     Err(e) => problems.push(e),
                 }
                 period[side].end_window(start_s, self.elapsed_s() - start_s)?;
+            }
+        }
+        // Even the fastest shorter run can be slower than a longer one when every run of
+        // it was disturbed (--quick has one each): measure the pair again, twice at most.
+        let mut again = 0;
+        while again < 2 && whole.runs.iter().all(|r| !r.is_empty()) && whole.marginal() <= 0.0 {
+            again += 1;
+            whole.problems.push(format!(
+                "the {} s process took longer than the {} s one (another process had the CPU): \
+                 both measured again",
+                whole.seconds[0], whole.seconds[1]
+            ));
+            for i in 0..2 {
+                self.whole_run(&mut whole, self.plan.rounds + again - 1, i);
             }
         }
         let title = format!("{}: lockstep cycle time", self.cell.name);
@@ -976,7 +994,7 @@ struct WholeProcesses {
     problems: Vec<String>,
 }
 
-/// The mean of one length's runs.
+/// One length's fastest run.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 struct Mean {
     cycles: f64,
@@ -992,17 +1010,17 @@ fn marginal_rate(cycles: [f64; 2], seconds: [f64; 2]) -> f64 {
 }
 
 impl WholeProcesses {
-    /// Per length, the mean of its runs (`None` without a run).
+    /// Per length, its fastest run (`None` without a run): another process taking the
+    /// CPU can only add to a run's wall time (a 1 s run once took 12.2 s in CI beside a 5 s
+    /// run's 7.5 s, making the mean's marginal negative), so the fastest is the run least
+    /// disturbed. The loop's part is the fastest among the runs whose recording was read.
     fn means(&self) -> [Option<Mean>; 2] {
         self.runs.each_ref().map(|runs| {
-            let mean = |v: Vec<f64>| {
-                let n = v.len() as f64;
-                (n > 0.0).then(|| v.into_iter().sum::<f64>() / n)
-            };
+            let fastest = runs.iter().min_by(|a, b| a.wall_s.total_cmp(&b.wall_s))?;
             Some(Mean {
-                cycles: mean(runs.iter().map(|r| r.cycles as f64).collect())?,
-                wall_s: mean(runs.iter().map(|r| r.wall_s).collect())?,
-                loop_s: mean(runs.iter().filter_map(|r| r.loop_s).collect()),
+                cycles: fastest.cycles as f64,
+                wall_s: fastest.wall_s,
+                loop_s: runs.iter().filter_map(|r| r.loop_s).min_by(f64::total_cmp),
             })
         })
     }
@@ -1039,8 +1057,8 @@ impl WholeProcesses {
         };
         let runs = match self.runs.each_ref().map(Vec::len) {
             [1, 1] => "one run each".to_owned(),
-            [n0, n1] if n0 == n1 => format!("mean of {n0} runs each"),
-            [n0, n1] => format!("mean of {n0} and {n1} runs"),
+            [n0, n1] if n0 == n1 => format!("fastest of {n0} runs each"),
+            [n0, n1] => format!("fastest of {n0} and {n1} runs"),
         };
         let each = |i: usize| {
             self.runs[i]
@@ -1061,7 +1079,7 @@ impl WholeProcesses {
             && let (Some(l0), Some(l1)) = (a.loop_s, b.loop_s)
         {
             notes.push(format!(
-                "of which in the loop (the recording's first state to its last), mean: {short} s \
+                "of which in the loop (the recording's first state to its last), fastest: {short} s \
                  {l0:.3} s, {long} s {l1:.3} s, {} cycles/s marginal; outside it (start-up, and \
                  the outputs after the loop): {:.3} s and {:.3} s",
                 grouped(rate),
@@ -1095,8 +1113,7 @@ impl WholeProcesses {
     /// For bench.json.
     fn details(&self) -> serde_json::Value {
         let means = self.means();
-        let length =
-            |i: usize| json!({"seconds": self.seconds[i], "runs": self.runs[i], "mean": means[i]});
+        let length = |i: usize| json!({"seconds": self.seconds[i], "runs": self.runs[i], "fastest": means[i]});
         json!({"short": length(0), "long": length(1),
                "marginal_cycles_per_s": self.marginal(),
                "marginal_in_loop_cycles_per_s": self.marginal_in_loop(),
@@ -1129,14 +1146,14 @@ mod tests {
             problems: Vec::new(),
         };
         let [short, long] = whole.means().map(Option::unwrap);
-        assert_eq!((short.cycles, short.wall_s), (6_000.0, 0.22));
+        assert_eq!((short.cycles, short.wall_s), (6_000.0, 0.21));
         // The loop's part over the runs whose recording was read.
-        assert_eq!((short.loop_s, long.loop_s), (Some(0.06), Some(0.61)));
-        // 54 000 more cycles in 0.55 s more of loop.
+        assert_eq!((short.loop_s, long.loop_s), (Some(0.06), Some(0.60)));
+        // 54 000 more cycles in 0.54 s more of loop.
         let in_loop = whole.marginal_in_loop().unwrap();
-        assert!((in_loop - 54_000.0 / 0.55).abs() < 1e-6, "{in_loop}");
+        assert!((in_loop - 54_000.0 / 0.54).abs() < 1e-6, "{in_loop}");
         assert!(
-            (whole.marginal() - 45_000.0).abs() < 1e-6,
+            (whole.marginal() - 54_000.0 / 1.19).abs() < 1e-6,
             "{}",
             whole.marginal()
         );
@@ -1144,20 +1161,20 @@ mod tests {
         assert_eq!(row.verdict, Verdict::Reported);
         assert_eq!(
             row.nerve,
-            "45 000 (6 s in 0.220 s, 60 s in 1.420 s; mean of 2 runs each)"
+            "45 378 (6 s in 0.210 s, 60 s in 1.400 s; fastest of 2 runs each)"
         );
         assert!(row.figure.contains("the whole process"), "{}", row.figure);
-        assert!((row.ratios[0].ratio.unwrap() - 45.0 / 95.0).abs() < 1e-9);
+        assert!((row.ratios[0].ratio.unwrap() - 54.0 / 1.19 / 95.0).abs() < 1e-9);
         assert!(row.notes[0].contains("6 s 0.210, 0.230 s; 60 s 1.400, 1.440 s"));
         let details = whole.details();
         assert!(
             row.notes[1].contains(
-                "outside it (start-up, and the outputs after the loop): 0.160 s and 0.810 s"
+                "outside it (start-up, and the outputs after the loop): 0.150 s and 0.800 s"
             ),
             "{}",
             row.notes[1]
         );
-        assert_eq!(details["long"]["mean"]["cycles"], 60_000.0);
+        assert_eq!(details["long"]["fastest"]["cycles"], 60_000.0);
         assert_eq!(details["short"]["runs"][1]["wall_s"], 0.23);
     }
 
