@@ -446,7 +446,7 @@ fn python_servos_a_circle_at_250_hz_and_1_khz() {
         _one_at_a_time,
         scratch,
         cell,
-    }) = PythonCell::start_with("cmd-python", PATIENT)
+    }) = PythonCell::start("cmd-python")
     else {
         return;
     };

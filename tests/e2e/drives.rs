@@ -945,13 +945,11 @@ fn python_canopen_drives_run_the_paper_cell_at_500_hz_within_5_percent_of_the_si
     assert!(dq.iter().all(|v| f(v).abs() < 1e-3), "{report}");
 }
 
-/// A drive that answers every SYNC after the measurement window from the start: no drive
-/// is enabled before every joint was measured inside the window (the loop used to start
-/// from a made-up zero for the late joint), so the start fails naming the drive and the
-/// window, the drives never enabled. Or, when one late answer happened to land inside a
-/// window (a VM stall can shift one by a period, and without a SYNC counter in the TPDOs
-/// nothing can tell), the first tick starts from the drive's real pose, held by the brakes
-/// until then.
+/// A drive that answers every SYNC after the measurement window from the first SYNC on: no
+/// drive is enabled before the walk has had every drive's TPDOs (late ones too: the arm
+/// stands held by its brakes until then), so the loop's first tick starts from the arm's
+/// real pose, never from a made-up zero for the late joint (as it did), and the late
+/// answers then stop the arm as in the test above.
 #[test]
 fn a_drive_too_slow_for_the_window_never_hands_the_loop_an_unmeasured_pose() {
     let _one_at_a_time = realtime_lock();
@@ -970,20 +968,7 @@ fn a_drive_too_slow_for_the_window_never_hands_the_loop_an_unmeasured_pose() {
     );
     let (out, dir) = run(&scratch, &cell, &namespace(test), &[]);
     let stderr = text(&out.stderr);
-    if out.status.code() == Some(1) {
-        for w in [
-            "drive 2: did not bring both TPDOs inside the 200 us measurement window",
-            "no drive was enabled",
-            "plant.measure_fraction",
-        ] {
-            assert!(stderr.contains(w), "expected {w:?} in:\n{stderr}");
-        }
-        let status = json(&dir.join("drive-sim-status.json"));
-        for d in status["drives"].as_array().unwrap() {
-            assert_ne!(d["state"], "operation enabled", "{d}");
-        }
-        return;
-    }
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
     let csv = std::fs::read_to_string(dir.join("timeseries.csv")).unwrap();
     let first: Vec<f64> = csv
         .lines()
@@ -999,6 +984,22 @@ fn a_drive_too_slow_for_the_window_never_hands_the_loop_an_unmeasured_pose() {
             j + 1
         );
     }
+    let plant = json(&dir.join("plant-status.json"));
+    let reason = plant["safe_stop"]["reason"].as_str().unwrap();
+    assert!(
+        [
+            "measurement_missing",
+            "tracking_error",
+            "joint_velocity",
+            "joint_position"
+        ]
+        .contains(&reason),
+        "{plant}"
+    );
+    assert!(
+        plant["health"]["late_tpdos_by_joint"][1].as_u64().unwrap() >= 100,
+        "{plant}"
+    );
 }
 
 /// A drive's warning EMCY (here a temperature warning, then its all-clear) is diagnostics:

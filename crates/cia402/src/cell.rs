@@ -127,12 +127,6 @@ pub fn master_params(cell: &CellConfig, cfg: &Cia402Config) -> MasterParams {
     p.drive_consumer_timeout = Duration::from_millis(consumer_ms);
     p.sdo_timeout = Duration::from_millis(cfg.sdo_timeout_ms.into());
     p.boot_timeout = Duration::from_secs_f64(cell.timing.start_timeout_s);
-    // The plant's measurement window (lockstep waits for every answer: the whole period).
-    p.measure_window = if cell.timing.mode == nerve_config::LoopMode::Lockstep {
-        period
-    } else {
-        period.mul_f64(cell.plant.measure_fraction * cell.plant.deadline_fraction)
-    };
     p
 }
 

@@ -512,7 +512,16 @@ impl SimDrive {
 
     /// Powers the node on: initialisation, boot-up message, pre-operational.
     pub fn power_on(&mut self, now_ns: u64, tx: &mut impl FrameSink) {
-        self.app = Application::default();
+        // The encoder reads the arm through a reboot: what it measured stays (it used to
+        // read 0 until the next SYNC moved the arm, and the first SYNC of a walk reported a
+        // pose the arm was not in).
+        let measured = Application {
+            position: self.app.position,
+            velocity: self.app.velocity,
+            torque_actual: self.app.torque_actual,
+            ..Application::default()
+        };
+        self.app = measured;
         self.state = DriveState::SwitchOnDisabled;
         self.boot(now_ns, tx);
         if let Some(code) = self.config.faults.boot_fault {

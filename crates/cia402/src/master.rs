@@ -85,10 +85,6 @@ pub struct MasterParams {
     pub boot_timeout: Duration,
     /// How long the walk to operation enabled may take.
     pub enable_timeout: Duration,
-    /// How long after SYNC a cycle's TPDOs count as its measurement (the plant's
-    /// measurement window). No drive is enabled before one SYNC of the walk brought every
-    /// drive's TPDOs inside it: the loop's first tick starts from a measured arm.
-    pub measure_window: Duration,
     /// A joint slower than this (rad/s) counts as at rest.
     pub rest_velocity_rad_s: f64,
     pub drives: Vec<DriveParams>,
@@ -108,8 +104,6 @@ impl MasterParams {
             sdo_timeout: Duration::from_millis(100),
             boot_timeout: Duration::from_secs(2),
             enable_timeout: Duration::from_secs(2),
-            // The plant's default: a quarter of a torque window of 0.8 periods.
-            measure_window: cycle_period / 5,
             rest_velocity_rad_s: 0.01,
             drives,
         }
@@ -231,17 +225,10 @@ pub enum StartError {
         statusword: Option<u16>,
     },
     #[error(
-        "drive {node}: did not bring both TPDOs inside the {window_us} us measurement window \
-         after any of the {syncs} SYNCs of the enable walk (the latest came {latest_us} us after \
-         its SYNC); no drive was enabled: the loop would start from a pose no TPDO described \
-         (a drive this slow needs more of the torque window: plant.measure_fraction)"
+        "drive {node}: sent no TPDO1 and TPDO2 after any of the {syncs} SYNCs of the enable \
+         walk; no drive was enabled: the loop would start from a pose no TPDO described"
     )]
-    TooLate {
-        node: NodeId,
-        window_us: u64,
-        syncs: u32,
-        latest_us: u64,
-    },
+    NotMeasured { node: NodeId, syncs: u32 },
     #[error("CAN bus error during start: {0:?}")]
     Bus(ErrorFrame),
     #[error(
@@ -769,11 +756,9 @@ struct Drive {
     fault_resets: u8,
     reset_bit_high: bool,
     walk_began: bool,
-    /// Whether one walk SYNC brought both TPDOs inside the measurement window, how many
-    /// walk SYNCs it missed, and the latest TPDO it sent after a SYNC (ns).
+    /// Whether the walk has had both TPDOs from it, and after how many walk SYNCs not.
     measured: bool,
     walk_misses: u32,
-    walk_latest_ns: u64,
     reset_from: Option<Option<u16>>,
     /// 0x603F as set-up read it (None: no such object, or 0: no fault).
     error_code: Option<u16>,
@@ -942,7 +927,6 @@ impl Master {
                     walk_began: false,
                     measured: false,
                     walk_misses: 0,
-                    walk_latest_ns: 0,
                     reset_from: None,
                     error_code: None,
                     own_reactions: [None; 2],
@@ -1081,11 +1065,9 @@ impl Master {
                             .find(|d| d.state() != Some(DriveState::OperationEnabled))
                             .unwrap_or(&self.drives[0]);
                         let failure = match self.drives.iter().find(|d| !d.measured) {
-                            Some(late) if late.statusword.is_some() => StartError::TooLate {
+                            Some(late) if late.statusword.is_some() => StartError::NotMeasured {
                                 node: late.node(),
-                                window_us: ns(self.params.measure_window) / 1000,
                                 syncs: late.walk_misses,
-                                latest_us: late.walk_latest_ns / 1000,
                             },
                             _ => StartError::EnableTimeout {
                                 node: d.node(),
@@ -1207,27 +1189,20 @@ impl Master {
 
     /// One SYNC period of the enable walk: each drive's next controlword from its last
     /// statusword. True when every drive is in operation enabled.
-    /// The last walk SYNC's answers: a drive whose TPDO1 and TPDO2 both came inside the
-    /// measurement window is measured, its joint's state taken from them (the pose the
-    /// loop's first tick starts from, even if that tick's own TPDOs are late).
+    /// What came since the last walk SYNC: a drive whose TPDO1 and TPDO2 both came is
+    /// measured, its joint's state taken from them (the pose the loop's first tick starts
+    /// from, even if that tick's own TPDOs are late). Late answers count: until enabled the
+    /// arm stands held by its brakes, so any answer of the walk describes where it is.
     fn walk_measurement(&mut self, walk_began_ns: u64) {
-        let sync_ns = self.state.sync_ns;
-        if sync_ns < walk_began_ns {
+        if self.state.sync_ns < walk_began_ns {
             return; // no walk SYNC sent yet
         }
-        let window = ns(self.params.measure_window);
         for (i, d) in self.drives.iter_mut().enumerate() {
-            let (Some((t1, at1)), Some((t2, at2)), Some(scaling)) = (d.tpdo1, d.tpdo2, &d.scaling)
+            let (Some((t1, _)), Some((t2, _)), Some(scaling)) = (d.tpdo1, d.tpdo2, &d.scaling)
             else {
                 d.walk_misses += 1;
                 continue;
             };
-            let after = at1.max(at2).saturating_sub(sync_ns);
-            d.walk_latest_ns = d.walk_latest_ns.max(after);
-            if after > window {
-                d.walk_misses += 1;
-                continue;
-            }
             d.measured = true;
             self.state.position[i] = scaling.increments_to_angle(t1.position);
             self.state.torque[i] = scaling.per_mille_to_torque(t1.torque);

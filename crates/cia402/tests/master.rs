@@ -508,7 +508,7 @@ fn is_tpdo2_of_node_2(f: &Frame) -> bool {
 }
 
 #[test]
-fn no_drive_is_enabled_before_every_joint_was_measured_inside_the_window() {
+fn no_drive_is_enabled_before_every_joint_was_measured() {
     // Drive 2's velocity never reaches the master: its joint is never measured.
     let mut c = Cell::new(
         master_params(&[1, 2]),
@@ -517,10 +517,10 @@ fn no_drive_is_enabled_before_every_joint_was_measured_inside_the_window() {
     c.drop_to_master = is_tpdo2_of_node_2;
     let err = c.start().unwrap_err();
     assert!(
-        matches!(err, StartError::TooLate { node, syncs, .. } if node.get() == 2 && syncs > 100),
+        matches!(err, StartError::NotMeasured { node, syncs } if node.get() == 2 && syncs > 100),
         "{err:?}"
     );
-    assert!(err.to_string().contains("plant.measure_fraction"), "{err}");
+    assert!(err.to_string().contains("no drive was enabled"), "{err}");
     for n in &c.nodes {
         assert_ne!(n.drive.status().state, DriveState::OperationEnabled);
     }

@@ -264,8 +264,12 @@ pub fn run(args: &CellArgs, out: Option<&Path>) -> Result<ExitCode, String> {
             .map_or(500_000, |due| due.saturating_sub(now_ns()).min(500_000));
         let _ = bus.wait_readable(Duration::from_nanos(wait));
         let now = now_ns();
-        let late = late_drive
-            .filter(|_| first_sync_ns.is_some_and(|first| now.saturating_sub(first) >= late_at_ns));
+        // Late from `late_at_s` after the first SYNC, that SYNC's own answers included.
+        let late_now = |first_sync_ns: Option<u64>| {
+            late_drive.filter(|_| {
+                first_sync_ns.is_some_and(|first| now.saturating_sub(first) >= late_at_ns)
+            })
+        };
         if let Some((j, at_ns)) = reboot
             && first_sync_ns.is_some_and(|first| now.saturating_sub(first) >= at_ns)
         {
@@ -308,6 +312,7 @@ pub fn run(args: &CellArgs, out: Option<&Path>) -> Result<ExitCode, String> {
                 next_clock_period = None;
             }
             // Every drive sees every frame, as on a real bus.
+            let late = late_now(first_sync_ns);
             for (j, d) in arm.drives.iter_mut().enumerate() {
                 if late == Some(j) {
                     d.on_frame(now, &r.frame, delay.at(now));
@@ -319,6 +324,7 @@ pub fn run(args: &CellArgs, out: Option<&Path>) -> Result<ExitCode, String> {
                 twin.on_frame(now, &r.frame, &mut BusSink::new(&mut bus));
             }
         }
+        let late = late_now(first_sync_ns);
         for (j, d) in arm.drives.iter_mut().enumerate() {
             if late == Some(j) {
                 d.poll(now, delay.at(now));
