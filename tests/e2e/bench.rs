@@ -332,7 +332,9 @@ fn bench_runs_only_the_groups_asked_for() {
         bench["plan"]["process_seconds"],
         serde_json::json!([1.0, 2.0])
     );
-    // Two rounds, each side once a round, the order flipped in the second.
+    // Two rounds, each side once a round, the order flipped in the second; then, when
+    // even the fastest 1 s process was the slower (1 s against 2 s is close here), the pair
+    // once or twice more, said so in the row's notes.
     let sides: Vec<&str> = bench["windows"]
         .as_array()
         .unwrap()
@@ -340,7 +342,7 @@ fn bench_runs_only_the_groups_asked_for() {
         .map(|w| w["side"].as_str().unwrap())
         .collect();
     assert_eq!(
-        sides,
+        sides[..8],
         [
             "nerve",
             "raw",
@@ -351,6 +353,20 @@ fn bench_runs_only_the_groups_asked_for() {
             "raw",
             "nerve"
         ]
+    );
+    let again = &sides[8..];
+    assert!(
+        again.len() <= 4
+            && again
+                .chunks(2)
+                .all(|p| p == ["nerve_whole_short", "nerve_whole_long"]),
+        "{sides:?}"
+    );
+    let notes = rows[1]["notes"].to_string();
+    assert_eq!(
+        notes.matches("both measured again").count(),
+        again.len() / 2,
+        "{notes}"
     );
     assert_eq!(intervals(&dir.join("lockstep/nerve.hlog")).len(), 2);
     assert!(!dir.join("wake_latency").exists());
