@@ -1093,6 +1093,10 @@ fn a_supervisor_that_falls_behind_loses_nothing_or_counts_what_it_lost() {
     std::thread::sleep(Duration::from_millis(200));
     supervisor.signal(SIGCONT);
     std::thread::sleep(Duration::from_millis(800));
+    // Where the plant stands now, by the supervisor's live progress: the tick the second
+    // pause begins at (the run's start takes longer when the machine is busy, so the ticks
+    // of the pauses are read, not assumed).
+    let before_second = json(&out.join("progress.json"))["cycles"].as_u64().unwrap();
     // 1.2 s: more than the buffers hold; the oldest are overwritten and counted.
     supervisor.signal(SIGSTOP);
     std::thread::sleep(Duration::from_millis(1200));
@@ -1124,9 +1128,12 @@ fn a_supervisor_that_falls_behind_loses_nothing_or_counts_what_it_lost() {
     let holes: u64 = states.windows(2).map(|w| w[1] - w[0] - 1).sum();
     assert_eq!(holes, lost);
     let first_hole = states.windows(2).find(|w| w[1] != w[0] + 1).unwrap()[0];
+    // The buffers lose the oldest states of the second pause: its first hole comes after
+    // what the supervisor had seen before it (less what progress.json lags, a few ticks).
     assert!(
-        first_hole > 1500,
-        "the 200 ms pause lost nothing: first hole after seq {first_hole}"
+        first_hole + 50 >= before_second,
+        "the 200 ms pause lost nothing: first hole after seq {first_hole}, the second pause \
+         began near seq {before_second}"
     );
     for stream in ["torque", "telemetry"] {
         let c = &summary["samples"][stream];
