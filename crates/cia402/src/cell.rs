@@ -74,9 +74,8 @@ fn eds_of(d: &nerve_config::Cia402DriveConfig) -> Option<Result<Eds, String>> {
 }
 
 /// What the drive's 0x1018 must read: its EDS's vendor and product, the cell's serial.
-fn identity_of(d: &nerve_config::Cia402DriveConfig) -> Identity {
-    let eds = eds_of(d).and_then(Result::ok);
-    let device = eds.as_ref().map(|e| &e.device);
+fn identity_of(d: &nerve_config::Cia402DriveConfig, eds: Option<&Eds>) -> Identity {
+    let device = eds.map(|e| &e.device);
     Identity {
         vendor: device.and_then(|i| i.vendor_number),
         product: device.and_then(|i| i.product_number),
@@ -102,15 +101,19 @@ pub fn master_params(cell: &CellConfig, cfg: &Cia402Config) -> MasterParams {
         .map(|l| l.resolve(cell.joints()));
     let drives = drives_by_joint(cfg)
         .into_iter()
-        .map(|d| DriveParams {
-            node: node(d.node),
-            geometry: geometry(d),
-            expected_rated_torque_mnm: d.rated_torque_mnm,
-            torque_limit_nm: limits.as_ref().map(|l| l[d.joint - 1]),
-            quick_stop_option: d.quick_stop_option,
-            fault_reaction_option: d.fault_reaction_option,
-            identity: identity_of(d),
-            eds: eds_of(d).and_then(Result::ok),
+        .map(|d| {
+            // Read once: checked at load, so a file that fails here is none.
+            let eds = eds_of(d).and_then(Result::ok);
+            DriveParams {
+                node: node(d.node),
+                geometry: geometry(d),
+                expected_rated_torque_mnm: d.rated_torque_mnm,
+                torque_limit_nm: limits.as_ref().map(|l| l[d.joint - 1]),
+                quick_stop_option: d.quick_stop_option,
+                fault_reaction_option: d.fault_reaction_option,
+                identity: identity_of(d, eds.as_ref()),
+                eds,
+            }
         })
         .collect();
     let period = Duration::from_secs_f64(1.0 / cell.timing.rate_hz);
