@@ -78,7 +78,9 @@ impl RunningCell {
     pub fn stop(self) -> (Option<i32>, String, PathBuf) {
         self.run.signal(SIGTERM);
         let out = self.run.wait(Duration::from_secs(30));
-        (out.status.code(), text(&out.stderr), self.out)
+        // The run's report (stdout) after its log (stderr): a failed exit names its cause there.
+        let said = format!("{}{}", text(&out.stderr), text(&out.stdout));
+        (out.status.code(), said, self.out)
     }
 }
 

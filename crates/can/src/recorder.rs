@@ -129,6 +129,9 @@ impl Recorder {
         // is locked), and any CPU rather than the loop's pinned one.
         let handle = nerve_rt::spawn_normal_thread("can-recorder", WRITER_STACK_BYTES, move || {
             let _ = nerve_rt::leave_cpus(&[]);
+            // Ahead of ordinary processes: a writer that falls behind drops frames. Without
+            // the right to it (no CAP_SYS_NICE) it runs at nice 0, and drops are counted.
+            let _ = nerve_rt::set_own_nice(nerve_rt::RECORDER_NICE);
             let _ = ready.send(());
             writer.run(consumer, &thread_stop)
         })

@@ -720,6 +720,15 @@ impl Segments {
 /// progress line and a summary.json of the figures so far (a service that is killed leaves
 /// current ones).
 fn record(dir: &Path, cell: &CellConfig, inbox: Inbox, logs: IntervalLogs) -> Result<(), String> {
+    // Ahead of every ordinary process: a client flooding the cell's commands, or a build
+    // beside the cell, otherwise starves it past its queues (a recording with holes).
+    if let Err(e) = nerve_rt::set_own_nice(nerve_rt::RECORDER_NICE) {
+        say!(
+            "supervisor",
+            "recorder at nice 0, not {} ({e}): ordinary processes may starve it",
+            nerve_rt::RECORDER_NICE
+        );
+    }
     // Run time, not wall time: a lockstep run goes some 50 times faster than its clock, and
     // 2 s of its wall time were 200 MB of samples.
     let flight_ticks = (cell.supervisor.flight_recorder_s * cell.timing.rate_hz).ceil() as u64;

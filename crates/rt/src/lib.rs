@@ -95,5 +95,7 @@ mod wait;
 
 pub use clock::{PeriodicClock, Wake, now_ns};
 pub use setup::{Outcome, RtGuard, RtReport, RtRequest, apply};
-pub use thread::{DEFAULT_STACK_BYTES, leave_cpus, spawn_normal_thread};
+pub use thread::{
+    DEFAULT_STACK_BYTES, RECORDER_NICE, leave_cpus, set_own_nice, spawn_normal_thread,
+};
 pub use wait::WaitStrategy;

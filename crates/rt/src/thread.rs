@@ -74,6 +74,27 @@ pub fn leave_cpus(cpus: &[usize]) -> io::Result<Vec<usize>> {
     Ok(free)
 }
 
+/// The nice value for a helper whose falling behind loses data (a recorder): ahead of every
+/// ordinary process on the machine (nice 0 weighs a tenth of it under CFS), still below every
+/// real-time thread.
+pub const RECORDER_NICE: i32 = -10;
+
+/// Sets the calling thread's nice value (`setpriority(PRIO_PROCESS, gettid(), nice)`, which
+/// on Linux acts on the one thread). A negative value needs CAP_SYS_NICE or a RLIMIT_NICE
+/// that allows it, as SCHED_FIFO does; returns the OS error otherwise.
+pub fn set_own_nice(nice: i32) -> io::Result<()> {
+    // SAFETY: gettid takes no arguments; setpriority reads its three integers.
+    let r = unsafe {
+        let tid = libc::syscall(libc::SYS_gettid) as libc::id_t;
+        libc::setpriority(libc::PRIO_PROCESS, tid, nice)
+    };
+    if r == 0 {
+        Ok(())
+    } else {
+        Err(io::Error::last_os_error())
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -104,6 +125,24 @@ mod tests {
         } else {
             assert_eq!(now, [0]);
         }
+    }
+
+    #[test]
+    fn a_helper_sets_its_own_nice_and_no_other_threads() {
+        let own = || unsafe {
+            libc::getpriority(
+                libc::PRIO_PROCESS,
+                libc::syscall(libc::SYS_gettid) as libc::id_t,
+            )
+        };
+        let before = own();
+        // Raising the value (lowering the priority) is always allowed.
+        let handle = spawn_normal_thread("nice-test", DEFAULT_STACK_BYTES, move || {
+            set_own_nice(before + 5).map(|()| own())
+        })
+        .expect("spawn");
+        assert_eq!(handle.join().unwrap().unwrap(), before + 5);
+        assert_eq!(own(), before, "the spawning thread keeps its nice value");
     }
 
     #[test]
