@@ -356,11 +356,19 @@ fn supervise(
             now_ns() + 5_000_000,
             || {
                 let mut any = false;
+                // References go to the recording once the controller's records for their
+                // ticks are in (Supervision::take_reference).
+                let references = |sup: &mut Supervision, gaps: &mut u64| {
+                    while let Some(r) = sup.take_reference() {
+                        enqueue(&queues.references, r, lockstep, gaps);
+                    }
+                };
                 while let Ok(Some(t)) = ports.receive_torque() {
                     any = true;
                     if sup.on_torque(&t) {
                         enqueue(&queues.torques, t, lockstep, &mut gaps);
                     }
+                    references(sup, &mut gaps);
                 }
                 while let Ok(Some(t)) = ports.receive_telemetry() {
                     any = true;
@@ -381,6 +389,7 @@ fn supervise(
                         if sup.on_motion(&r) {
                             enqueue(&queues.motion, r, lockstep, gaps);
                         }
+                        references(sup, gaps);
                     }
                     any
                 };
@@ -398,9 +407,7 @@ fn supervise(
                     }
                     match outcome {
                         StateOutcome::Verdict(mut v) => {
-                            let mut reference = sup.reference_sample();
-                            reference.t_ns = s.t_ns;
-                            enqueue(&queues.references, reference, lockstep, &mut gaps);
+                            references(sup, &mut gaps);
                             v.t_ns = now_ns();
                             if ports.publish_verdict(&v).is_err() {
                                 gaps += 1;
@@ -438,6 +445,10 @@ fn supervise(
         }
     };
     let cycle_allocations = allocations.count();
+    sup.record_remaining_references();
+    while let Some(r) = sup.take_reference() {
+        enqueue(&queues.references, r, lockstep, &mut gaps);
+    }
     hand_over_interval(sup, &queues, &mut spare, interval);
     LoopOutcome {
         cycle_allocations,

@@ -145,6 +145,19 @@ pub struct Snapshot {
 /// Records that arrive before the first state (a command at tick 0) wait this many at most.
 const EARLY_RECORDS: usize = 16;
 
+/// States whose recorded reference waits for the controller's records of their tick: a
+/// stalled controller holds at most this many back; beyond, the oldest is written as the
+/// supervisor's generator has it.
+const REFERENCE_LAG: usize = 64;
+
+/// A checked state whose recorded reference is not yet final.
+#[derive(Debug, Clone, Copy)]
+struct Unrecorded {
+    seq: u64,
+    t_ns: u64,
+    error: f64,
+}
+
 pub struct Supervision {
     joints: usize,
     dim: usize,
@@ -152,6 +165,16 @@ pub struct Supervision {
     robot: Robot,
     /// The supervisor's own reference generator and its start.
     motion: Motion,
+    /// The same generator for the recording, sampled at a tick only once the controller's
+    /// records for it are in. The checking generator samples a state's tick when the state
+    /// arrives; a controller that answers after the next state (a deadline miss) reports a
+    /// command it started back at its own tick, and that generator, already past, starts it
+    /// there: right from then on, but the references it already gave for the ticks between
+    /// were of the old motion. Recording those would show a jump the controller never
+    /// tracked; this one never samples ahead of the records.
+    recorded: Motion,
+    unrecorded: std::collections::VecDeque<Unrecorded>,
+    references: std::collections::VecDeque<ReferenceSample>,
     space: SpaceMap,
     early: [Option<MotionRecord>; EARLY_RECORDS],
     records: StreamCounter,
@@ -177,6 +200,9 @@ impl Supervision {
             realtime: cell.timing.mode == LoopMode::Realtime,
             robot: cell.plant_robot(),
             motion: Motion::new(cell),
+            recorded: Motion::new(cell),
+            unrecorded: std::collections::VecDeque::with_capacity(REFERENCE_LAG),
+            references: std::collections::VecDeque::with_capacity(REFERENCE_LAG),
             space: SpaceMap::new(cell),
             early: [None; EARLY_RECORDS],
             records: StreamCounter::default(),
@@ -214,6 +240,8 @@ impl Supervision {
             return false;
         }
         self.snap.torques.arrived(t.index);
+        // The controller started its commands for this tick before it answered.
+        self.record_references_through(t.seq);
         self.hists.record(COMPUTE, t.compute_ns);
         // The latched violation rides on the next verdict.
         self.checker
@@ -240,22 +268,38 @@ impl Supervision {
     }
 
     fn replay(&mut self, r: &MotionRecord) {
+        // The ticks before this record's are final: records come in the order of their ticks.
+        if let Some(before) = r.seq.checked_sub(1) {
+            self.record_references_through(before);
+        }
         // A command the generator refuses here was started by the controller from another
         // reference: the tracking bound catches a controller that follows it.
         if let Some(command) = r.command() {
             let _ = self.motion.apply(r.seq, r.id, &command);
+            let _ = self.recorded.apply(r.seq, r.id, &command);
         }
     }
 
-    /// The reference the newest state was checked against, and the error found, for the
-    /// recording.
-    pub fn reference_sample(&self) -> ReferenceSample {
-        let r = self.motion.current();
+    /// The recorded references of every checked state up to tick `seq`, from the recording's
+    /// generator (the controller's records for those ticks all in), with the error the state
+    /// was checked with.
+    fn record_references_through(&mut self, seq: u64) {
+        while let Some(u) = self.unrecorded.front().copied() {
+            if u.seq > seq {
+                break;
+            }
+            self.unrecorded.pop_front();
+            self.record_reference(u);
+        }
+    }
+
+    fn record_reference(&mut self, u: Unrecorded) {
+        let r = self.recorded.reference(u.seq);
         let mut s = ReferenceSample {
-            seq: self.snap.last_state.map_or(0, |s| s.seq),
+            seq: u.seq,
+            t_ns: u.t_ns,
             dim: self.dim as u32,
-            phase: self.motion.phase().code(),
-            error: self.snap.last_error,
+            error: u.error,
             ..Default::default()
         };
         for i in 0..self.dim {
@@ -263,7 +307,21 @@ impl Supervision {
             s.v[i] = r.v[i];
             s.a[i] = r.a[i];
         }
-        s
+        s.phase = self.recorded.phase().code();
+        // The loop takes them after every sample it hands over, so there is room; if it did
+        // not, the oldest goes (never an allocation here).
+        if self.references.len() == REFERENCE_LAG {
+            self.references.pop_front();
+        }
+        self.references.push_back(s);
+    }
+
+    /// The next reference for the recording: each checked state's, in order, once the
+    /// controller's records for its tick are in (its torque for that tick or a record of a
+    /// later one came, or [`REFERENCE_LAG`] later states did), with the error it was checked
+    /// with. At the end of the run, after [`Supervision::finish`], every one left.
+    pub fn take_reference(&mut self) -> Option<ReferenceSample> {
+        self.references.pop_front()
     }
 
     /// Where the supervisor's generator stands.
@@ -341,6 +399,7 @@ impl Supervision {
         if !self.motion.started() {
             let (p, v) = self.space.map(&s.q[..n], &s.dq[..n]);
             self.motion.start(s.seq, &p, &v);
+            self.recorded.start(s.seq, &p, &v);
             for i in 0..EARLY_RECORDS {
                 if let Some(r) = self.early[i].take() {
                     self.replay(&r);
@@ -353,6 +412,16 @@ impl Supervision {
             .evaluate(reference, &self.robot, &self.q, &self.dq);
         self.snap.last_error = e;
         self.snap.worst_error = self.snap.worst_error.max(e);
+        if self.unrecorded.len() == REFERENCE_LAG
+            && let Some(oldest) = self.unrecorded.pop_front()
+        {
+            self.record_reference(oldest);
+        }
+        self.unrecorded.push_back(Unrecorded {
+            seq: s.seq,
+            t_ns: s.t_ns,
+            error: e,
+        });
         // The metrics cover the run's duration; its end (the arm brought to rest) is checked
         // and recorded, not measured.
         if self.cycles.is_none_or(|c| s.seq < c) {
@@ -424,6 +493,12 @@ impl Supervision {
 
     /// Ends the metrics: a run cut short keeps its last tick's error (with no torque after
     /// it). Call once, after the loop.
+    /// The run is over: every checked state's reference goes to the recording as the
+    /// generator has it (no record can come for it any more).
+    pub fn record_remaining_references(&mut self) {
+        self.record_references_through(u64::MAX);
+    }
+
     pub fn finish(&mut self) {
         if let Some((t, e)) = self.pending.take() {
             self.snap

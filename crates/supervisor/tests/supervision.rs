@@ -224,3 +224,73 @@ fn the_per_sample_work_is_allocation_free_a_stop_included() {
     assert!(sup.stopped());
     assert_eq!(allocations, 0);
 }
+
+#[test]
+fn a_command_reported_after_later_states_is_recorded_as_the_controller_tracked_it() {
+    use nerve_ipc::{MotionRecord, ReferenceSample, source};
+    use nerve_motion::{Command, Motion, Scaling, SpaceMap};
+    let cell = CellConfig::parse(PAPER, "test").unwrap();
+    let mut sup = Supervision::new(&cell);
+    // The controller's generator: the move started at tick 100, as its loop does (the
+    // command first, then the reference of that tick).
+    let (start, late) = (100u64, 3u64);
+    let first = state(0, 0, 0.0);
+    let (p, v) = SpaceMap::new(&cell).map(&first.q[..2], &first.dq[..2]);
+    let mut target = [0.0; nerve_ipc::MAX_JOINTS];
+    target[..2].copy_from_slice(&[p[0] - 0.05, p[1] + 0.02]);
+    let command = Command::Move {
+        target,
+        scaling: Scaling {
+            velocity: 1.0,
+            acceleration: 1.0,
+        },
+    };
+    let mut controller = Motion::new(&cell);
+    controller.start(0, &p, &v);
+    let mut tracked = Vec::new();
+    for k in 0..300u64 {
+        if k == start {
+            controller.apply(k, 7, &command).unwrap();
+        }
+        let r = controller.reference(k);
+        tracked.push((
+            r.p.as_slice().to_vec(),
+            r.v.as_slice().to_vec(),
+            r.a.as_slice().to_vec(),
+        ));
+    }
+    // The supervisor hears of the move only after states 101 to 103: the controller answered
+    // tick 100 late (a deadline miss), its torques for 100 to 103 after the record.
+    let torque = |k: u64| TorqueSample {
+        seq: k,
+        index: k,
+        joints: 2,
+        ..Default::default()
+    };
+    let mut recorded: Vec<ReferenceSample> = Vec::new();
+    for k in 0..300u64 {
+        let _ = sup.on_state(&state(k, k, 0.0));
+        if k == start + late {
+            sup.on_motion(&MotionRecord::of(start, 7, 1, source::CLIENT, 2, &command));
+            for j in start..=k {
+                sup.on_torque(&torque(j));
+            }
+        } else if !(start..start + late).contains(&k) {
+            sup.on_torque(&torque(k));
+        }
+        recorded.extend(std::iter::from_fn(|| sup.take_reference()));
+    }
+    sup.record_remaining_references();
+    recorded.extend(std::iter::from_fn(|| sup.take_reference()));
+    assert_eq!(recorded.len(), 300);
+    for (k, (r, (p, v, a))) in recorded.iter().zip(&tracked).enumerate() {
+        assert_eq!(r.seq, k as u64);
+        assert_eq!(
+            (&r.p[..2], &r.v[..2], &r.a[..2]),
+            (&p[..], &v[..], &a[..]),
+            "tick {k}"
+        );
+    }
+    // The move is in the recording from its tick: the reference left the trajectory there.
+    assert_ne!(recorded[start as usize + 1].phase, recorded[0].phase);
+}
