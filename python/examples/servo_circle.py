@@ -7,7 +7,10 @@ Claims control, starts the circle where the arm's tip stands (its centre one rad
 side), comes up to speed smoothly, sends one target a period with the circle's velocity and
 acceleration there, then holds and releases control. Needs a task-space cell (the paper
 cell's). Prints what the cell reported: how far its reference and the arm's tip were from
-the path (at the time each status is for), and the targets it refused as stale.
+the path (at the time each status is for: the median, the 99th percentile and the worst), and
+the targets it refused as stale. The worst is this machine's as much as the cell's: a target
+that reaches the cell late (this process, or the host, held up) is followed from where the
+cell took it, so the reference lags the path by the delay.
 """
 import argparse
 import math
@@ -34,6 +37,16 @@ def circle(centre, r, w, ramp, t):
     return target, velocity, acceleration
 
 
+def spread(offs, digits):
+    """'p50 X mm, p99 Y mm, at most Z mm' of distances in metres."""
+    if not offs:
+        return "never in servo"
+    offs = sorted(offs)
+    pick = lambda q: offs[min(len(offs) - 1, int(q * len(offs)))] * 1000
+    return (f"p50 {pick(0.5):.{digits}f} mm, p99 {pick(0.99):.{digits}f} mm, "
+            f"at most {offs[-1] * 1000:.{digits}f} mm")
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("namespace")
@@ -54,7 +67,7 @@ def main():
         w = 2 * math.pi * a.frequency
         period = 1.0 / a.rate
         t0 = time.monotonic()
-        sent, worst, worst_ref = 0, 0.0, 0.0
+        sent, ref_off, tip_off = 0, [], []
         while True:
             t = time.monotonic() - t0
             if t > a.seconds:
@@ -67,16 +80,16 @@ def main():
                 # The path at the status's tick (its measurement's time, the time its
                 # reference is for), beside the reference and the arm's tip.
                 on_path, _, _ = circle(centre, a.radius, w, a.ramp, s.raw.t_ns * 1e-9 - t0)
-                worst_ref = max(worst_ref, math.dist(s.reference, on_path))
-                worst = max(worst, math.dist(s.position, on_path))
+                ref_off.append(math.dist(s.reference, on_path))
+                tip_off.append(math.dist(s.position, on_path))
             # The next period's start, not a fixed sleep: the stream keeps its rate.
             time.sleep(max(0.0, t0 + sent * period - time.monotonic()))
         refused = cell.refusals()
         cell.hold().wait(timeout=5.0)
         s = cell.state()
         cell.release()
-    print(f"servo_circle: {sent} targets at {sent / a.seconds:.0f} Hz, the reference at most "
-          f"{worst_ref * 1000:.3f} mm and the tip {worst * 1000:.1f} mm off the path, "
+    print(f"servo_circle: {sent} targets at {sent / a.seconds:.0f} Hz, the reference "
+          f"{spread(ref_off, 3)} and the tip {spread(tip_off, 1)} off the path, "
           f"{s.raw.stale} stale, "
           f"{len(refused)} refused; holding at {[round(x, 4) for x in s.position]}")
     return 0
