@@ -121,7 +121,18 @@ fn a_quick_bench_measures_every_figure_beside_its_baseline_and_leaves_its_files(
     // cell: nerve, nerve on one CPU, probe (, cyclictest); spin: nerve, raw; event: nerve
     // and two raw; lockstep: nerve, raw and the two whole processes; rates: nerve and probe
     // at each of four rates; commands: the cell with its two clients, the raw one-way.
-    let expected = if cyclictest { 4 } else { 3 } + 2 + 3 + 4 + 8 + 2;
+    // When even the faster whole process was the slower of the pair, the pair is measured
+    // once or twice more (its row's notes say so).
+    let whole = windows
+        .iter()
+        .filter(|w| {
+            w["side"]
+                .as_str()
+                .is_some_and(|s| s.starts_with("nerve_whole"))
+        })
+        .count();
+    assert!([2, 4, 6].contains(&whole), "{windows:#?}");
+    let expected = if cyclictest { 4 } else { 3 } + 2 + 3 + 2 + whole + 8 + 2;
     assert_eq!(windows.len(), expected, "{windows:#?}");
     let mut last_start = -1.0;
     for w in windows {

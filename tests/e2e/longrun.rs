@@ -103,11 +103,13 @@ fn a_ten_minute_run_keeps_every_process_flat_in_memory_and_its_directory_bounded
 
     // Memory: after the first minute of the run, while the loop runs (progress lags the
     // loop by an interval; the last minute holds the end-of-run outputs), no process grows
-    // by more than 1 MiB. The supervisor's live heap is flat (heaptrack, README); its
-    // resident memory settles by a few hundred KiB as glibc's heap fragments (measured:
-    // +0.3 MiB here, +0.5 MiB over the first 20 minutes of a release run, then flat to
-    // 60). What this catches is memory sized by the run: a trace or a recording held in
-    // memory, a flight recorder counted in wall time (200 MB in lockstep).
+    // by more than 3 MiB, nor by more than 512 KiB over the second half. What this catches is
+    // memory sized by the run: a trace or a recording held in memory (tens of MB here), a
+    // flight recorder counted in wall time (200 MB in lockstep), a leak of a few bytes a
+    // tick (over 480 KB in the second half's 240 000 ticks). The supervisor's live heap is
+    // flat (heaptrack, README); its resident memory settles in steps over the first minutes
+    // (measured: +1.5 MiB by cycle 250 000 in two runs here, then +0.2 MiB and -0.03 MiB
+    // over the second half; a fixed glibc mmap threshold changed neither).
     let loop_phase: Vec<&Sample> = samples
         .iter()
         .filter(|s| (60_000..=540_000).contains(&s.cycles))
@@ -122,11 +124,23 @@ fn a_ten_minute_run_keeps_every_process_flat_in_memory_and_its_directory_bounded
             })
             .collect();
         assert!(series.len() >= 20, "{role}: {series:?}");
-        let first = series[0].1;
-        let most = series.iter().map(|(_, kib)| *kib).max().unwrap();
+        let growth = |from_cycle: u64| {
+            let later: Vec<u64> = series
+                .iter()
+                .filter(|(c, _)| *c >= from_cycle)
+                .map(|(_, kib)| *kib)
+                .collect();
+            (later[0], later.iter().copied().max().unwrap())
+        };
+        let (first, most) = growth(0);
         assert!(
-            most <= first + 1024,
+            most <= first + 3 * 1024,
             "{role} grew from {first} KiB to {most} KiB: {series:?}"
+        );
+        let (half, most_after) = growth(300_000);
+        assert!(
+            most_after <= half + 512,
+            "{role} grew from {half} KiB to {most_after} KiB over the second half: {series:?}"
         );
     }
 
