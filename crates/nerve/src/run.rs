@@ -87,6 +87,10 @@ const PREVIOUS_RUN_FILES: &[&str] = &[
 /// How long `nerve run` measures wake-ups before it starts (unless `--no-check`).
 const CHECK_S: f64 = 1.0;
 
+/// How long `nerve run` waits for the supervisor to write the run's outputs after the plant
+/// ended before it terminates it.
+const SUPERVISOR_OUTPUTS_PATIENCE: Duration = Duration::from_secs(120);
+
 pub fn run(args: &CellArgs, out: Option<&Path>, no_check: bool) -> Result<ExitCode, String> {
     let cell = args.load_for_plant()?;
     // Before arming: can this machine hold the cell's deadlines? A warning, not a refusal
@@ -214,6 +218,15 @@ pub fn run(args: &CellArgs, out: Option<&Path>, no_check: bool) -> Result<ExitCo
         Duration::from_secs(10)
     };
     for child in [&mut supervisor, &mut controller] {
+        // The supervisor's last work is the run's outputs: the time series, plots and model
+        // error of the last minute rebuilt from the recording, then summary.json. A debug
+        // build on a loaded 2-vCPU machine took over 12 s for a minute at 1 kHz, and a
+        // supervisor cut short by SIGTERM left the periodic summary without model_error.
+        let patience = if child.name == "supervisor" {
+            patience.max(SUPERVISOR_OUTPUTS_PATIENCE)
+        } else {
+            patience
+        };
         if !child.wait_for(patience) {
             console.line(&format!(
                 "nerve run: {} did not end; terminating it",
