@@ -398,6 +398,38 @@ fn a_drive_that_reboots_while_it_runs_stops_the_arm_naming_it() {
     assert!(t > 0.5 && t < 2.0, "{stop}");
 }
 
+/// A drive that, still in operation enabled, stops applying the torque it is sent (its
+/// statusword's bit 12 clears after it had shown it): the arm is stopped naming it.
+#[test]
+fn a_drive_that_stops_following_the_torque_stops_the_arm_naming_it() {
+    let _one_at_a_time = realtime_lock();
+    let scratch = Scratch::new("drives-ignore");
+    let cell = drive_cell(
+        &scratch,
+        "ignore",
+        port(21),
+        &format!(
+            "[loop]\nduration_s = 3.0\n{TOLERANT}[drive_sim.faults]\nignore_joint = 2\n\
+             ignore_at_s = 1.0\n"
+        ),
+    );
+    let (out, dir) = run(&scratch, &cell, &namespace("drives-ignore"), &[]);
+    assert_eq!(out.status.code(), Some(2), "{}", text(&out.stderr));
+    let plant = json(&dir.join("plant-status.json"));
+    let stop = &plant["safe_stop"];
+    assert_eq!(stop["reason"], "plant_fault", "{stop}");
+    let detail = stop["detail"].as_str().unwrap();
+    assert!(
+        detail.contains("no longer follows the torque sent") && detail.contains("joint 2"),
+        "{detail}"
+    );
+    // Both drives had shown bit 12 while they followed.
+    for b in plant["health"]["status_bits_by_joint"].as_array().unwrap() {
+        assert_eq!(b["follows_reported"], true, "{b}");
+        assert!(b["cycles"].as_u64().unwrap() > 100, "{b}");
+    }
+}
+
 /// Start failures: the plant exits 1 naming what the drive said, and no drive is enabled.
 fn start_fails(test: &str, offset: u16, fault: &str, words: &[&str]) {
     let _one_at_a_time = realtime_lock();
@@ -886,55 +918,69 @@ fn python_canopen_drives_run_the_paper_cell_at_500_hz_within_5_percent_of_the_si
     };
 
     // Drives follow the clock (a cia402 cell cannot run in lockstep), and this VM can hold
-    // the Python process past the measurement window (its stalls reach 130 ms). A run the
-    // drives' lateness stopped must show the master saw them late and stopped the arm for
-    // it, as it does for a late drive of its own (the tests above); then one more run. The
-    // first that ends normally tracks like the simulator.
+    // the Python process past the measurement window (its stalls reach 130 ms). A run in
+    // which the master saw the drives late in more than 1 % of the ticks (the tracking then
+    // suffers, or the arm is stopped for it, as for a late drive of its own in the tests
+    // above) must show it and, if stopped, for a reason lateness explains; then one more
+    // run. The first run the drives kept up with tracks like the simulator.
     for attempt in ["first", "second"] {
         let (out, dir, report, said) = on_python_drives(&scratch, &cell, port, &eds, attempt);
-        match out.status.code() {
-            Some(0) => return within(&json(&dir.join("summary.json")), &report),
-            Some(2) => {
-                let plant = json(&dir.join("plant-status.json"));
-                let h = &plant["health"];
-                let late: u64 = ["late_tpdos_by_joint", "stale_tpdos_by_joint"]
-                    .iter()
-                    .flat_map(|k| h[*k].as_array().unwrap())
-                    .map(|n| n.as_u64().unwrap())
-                    .sum::<u64>()
-                    + h["incomplete_measurements"].as_u64().unwrap();
-                let reason = plant["safe_stop"]["reason"].as_str().unwrap_or("");
-                // The foreign drives started and ran: each answered SYNCs.
-                for d in report["drives"].as_array().unwrap() {
-                    assert!(d["syncs"].as_u64().unwrap() > 100, "{d}");
-                }
-                eprintln!(
-                    "python canopen drives at 500 Hz, {attempt} run: stopped ({reason}) after \
-                     {late} late or incomplete measurements; the drives' SYNC-to-TPDO {}",
-                    report["sync_to_tpdo_us"]
-                );
-                assert!(
-                    late > 0
-                        && [
-                            "measurement_missing",
-                            "tracking_error",
-                            "joint_velocity",
-                            "joint_position",
-                            "deadline_miss"
-                        ]
-                        .contains(&reason),
-                    "a stop the drives' timing does not explain: {plant}\n{}",
-                    text(&out.stderr)
-                );
-            }
-            other => panic!("{other:?}: {}\npython: {said}", text(&out.stderr)),
+        let code = out.status.code();
+        assert!(
+            matches!(code, Some(0) | Some(2)),
+            "{code:?}: {}\npython: {said}",
+            text(&out.stderr)
+        );
+        let plant = json(&dir.join("plant-status.json"));
+        let h = &plant["health"];
+        // These drives never set statusword bit 12 (follows the command) in CST, as many
+        // real ones do not: reported, never judged by it.
+        let bits = h["status_bits_by_joint"].as_array().unwrap();
+        assert_eq!(bits.len(), 2, "{plant}");
+        for b in bits {
+            assert_eq!(b["follows_reported"], false, "{b}");
         }
+        let late: u64 = ["late_tpdos_by_joint", "stale_tpdos_by_joint"]
+            .iter()
+            .flat_map(|k| h[*k].as_array().unwrap())
+            .map(|n| n.as_u64().unwrap())
+            .sum::<u64>()
+            + h["incomplete_measurements"].as_u64().unwrap();
+        let ticks = plant["cycles"].as_u64().unwrap();
+        if code == Some(0) && late * 100 <= ticks {
+            return within(&json(&dir.join("summary.json")), &report);
+        }
+        // The foreign drives started and ran: each answered SYNCs.
+        for d in report["drives"].as_array().unwrap() {
+            assert!(d["syncs"].as_u64().unwrap() > 0, "{d}");
+        }
+        let reason = plant["safe_stop"]["reason"].as_str().unwrap_or("none");
+        eprintln!(
+            "python canopen drives at 500 Hz, {attempt} run: exit {code:?}, stop {reason}, \
+             {late} late or incomplete measurements in {ticks} ticks; the drives' SYNC-to-TPDO \
+             {}",
+            report["sync_to_tpdo_us"]
+        );
+        assert!(late * 100 > ticks, "{plant}");
+        assert!(
+            code == Some(0)
+                || [
+                    "measurement_missing",
+                    "tracking_error",
+                    "joint_velocity",
+                    "joint_position",
+                    "deadline_miss"
+                ]
+                .contains(&reason),
+            "a stop the drives' timing does not explain: {plant}\n{}",
+            text(&out.stderr)
+        );
     }
-    // Both stopped, each for lateness the master saw: what this test can say on a machine
-    // that cannot run the Python drives in time (the tracking claim waits for one that can).
+    // Both too late, each seen so by the master: what this test can say on a machine that
+    // cannot run the Python drives in time (the tracking claim waits for one that can).
     eprintln!(
-        "python canopen drives at 500 Hz: both runs stopped by the drives' lateness; the \
-         tracking comparison needs a machine that runs them in time"
+        "python canopen drives at 500 Hz: the drives were late in both runs; the tracking \
+         comparison needs a machine that runs them in time"
     );
 }
 

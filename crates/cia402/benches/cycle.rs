@@ -20,8 +20,9 @@ use nerve_cia402::{FrameSink, Master};
 struct Discard(u64);
 
 impl FrameSink for Discard {
-    fn send(&mut self, frame: Frame) {
+    fn send(&mut self, frame: Frame) -> bool {
         self.0 += u64::from(frame.dlc());
+        true
     }
 }
 

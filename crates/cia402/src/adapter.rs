@@ -142,6 +142,12 @@ impl Cia402Adapter {
                 self.joint_of(node),
                 Some(statusword.into()),
             ),
+            CycleFault::Unsent { .. } => (FaultKind::CommandsUnsent, None, None),
+            CycleFault::NotFollowing { node, statusword } => (
+                FaultKind::NotFollowing,
+                self.joint_of(node),
+                Some(statusword.into()),
+            ),
             CycleFault::Missing(_) => unreachable!("missing TPDOs are a measurement, not a fault"),
         };
         PlantFault {
@@ -360,6 +366,18 @@ impl PlantAdapter for Cia402Adapter {
                 .collect(),
             emcy_warning_active_by_joint: (0..self.q.len())
                 .map(|j| self.master.emcy_warnings_of(j).2)
+                .collect(),
+            status_bits_by_joint: (0..self.q.len())
+                .map(|j| {
+                    let b = self.master.status_bits_of(j);
+                    nerve_plant::StatusBitCounts {
+                        cycles: b.cycles,
+                        warning: b.warning,
+                        not_remote: b.not_remote,
+                        internal_limit: b.internal_limit,
+                        follows_reported: b.follows_reported,
+                    }
+                })
                 .collect(),
         }
     }

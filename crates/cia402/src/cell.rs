@@ -129,6 +129,7 @@ pub fn master_params(cell: &CellConfig, cfg: &Cia402Config) -> MasterParams {
     }
     p.drive_consumer_timeout = Duration::from_millis(consumer_ms);
     p.sdo_timeout = Duration::from_millis(cfg.sdo_timeout_ms.into());
+    p.max_unsent_cycles = cell.plant.max_missed_cycles;
     p.boot_timeout = Duration::from_secs_f64(cell.timing.start_timeout_s);
     p
 }
@@ -178,6 +179,9 @@ pub fn sim_drives(cell: &CellConfig, cfg: &Cia402Config, run_start_ns: u64) -> V
                     .then_some(f.boot_fault_code)
                     .flatten(),
                 fault_reset_refused: f.boot_fault_joint == this && f.fault_reset_refused,
+                ignore_at_ns: (f.ignore_joint == this)
+                    .then(|| f.ignore_at_s.map(ns))
+                    .flatten(),
                 static_tpdo1: (f.static_tpdo1_joint == this).then(|| {
                     match f.static_tpdo1.unwrap_or(StaticTpdo1::AsTheCellNeeds) {
                         StaticTpdo1::AsTheCellNeeds => StaticMapping::AsTheCellNeeds,

@@ -82,6 +82,9 @@ pub struct DriveFaults {
     pub boot_fault: Option<u16>,
     /// A fault reset (controlword bit 7 rising) leaves it in fault.
     pub fault_reset_refused: bool,
+    /// From this time on the drive, still in operation enabled, ignores the target torque
+    /// (statusword bit 12 clear) and holds the joint by its brake.
+    pub ignore_at_ns: Option<u64>,
 }
 
 /// A fixed TPDO1 mapping, as simple drives have.
@@ -464,6 +467,8 @@ pub struct SimDrive {
     master_seen_ns: Option<u64>,
     consumer_fired_at_ns: Option<u64>,
     silent: bool,
+    /// Ignoring the target torque (`DriveFaults::ignore_at_ns` came).
+    ignoring: bool,
     emcy_raised: bool,
     /// 0: the warning not sent yet, 1: sent, 2: cleared.
     warning_sent: u8,
@@ -488,6 +493,7 @@ impl SimDrive {
             master_seen_ns: None,
             consumer_fired_at_ns: None,
             silent: false,
+            ignoring: false,
             emcy_raised: false,
             warning_sent: 0,
             rng: config.faults.drop_seed,
@@ -576,15 +582,22 @@ impl SimDrive {
 
     pub fn statusword(&self) -> u16 {
         let mut sw = self.state.statusword_bits() | statusword::REMOTE;
-        if self.state == DriveState::OperationEnabled && self.app.mode_display == MODE_CST {
+        if self.following() {
             sw |= statusword::FOLLOWS_COMMAND;
         }
         sw
     }
 
+    /// In operation enabled in CST, applying the target torque.
+    fn following(&self) -> bool {
+        self.state == DriveState::OperationEnabled
+            && self.app.mode_display == MODE_CST
+            && !self.ignoring
+    }
+
     /// What the drive does to the joint until the next SYNC.
     pub fn actuation(&self) -> Actuation {
-        if self.state == DriveState::OperationEnabled && self.app.mode_display == MODE_CST {
+        if self.following() {
             Actuation::Torque(self.scaling.per_mille_to_torque(self.app.target_torque))
         } else {
             Actuation::Brake
@@ -602,6 +615,9 @@ impl SimDrive {
     fn fault_hooks(&mut self, now_ns: u64, tx: &mut impl FrameSink) {
         if self.config.faults.silent_at_ns.is_some_and(|t| now_ns >= t) {
             self.silent = true;
+        }
+        if self.config.faults.ignore_at_ns.is_some_and(|t| now_ns >= t) {
+            self.ignoring = true;
         }
         if let Some(emcy) = self.config.faults.emcy
             && now_ns >= emcy.at_ns

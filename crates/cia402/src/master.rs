@@ -34,7 +34,7 @@ use crate::codec::{
 use crate::eds::Eds;
 use crate::objects::*;
 use crate::sink::FrameSink;
-use crate::state::{DriveState, controlword};
+use crate::state::{DriveState, controlword, statusword};
 use crate::units::{JointGeometry, JointScaling, UnitError};
 
 /// One drive (one joint).
@@ -87,6 +87,9 @@ pub struct MasterParams {
     pub enable_timeout: Duration,
     /// A joint slower than this (rad/s) counts as at rest.
     pub rest_velocity_rad_s: f64,
+    /// Cycles in a row whose torque commands did not all go out before a cycle fails
+    /// ([`CycleFault::Unsent`]); the cell's `plant.max_missed_cycles`.
+    pub max_unsent_cycles: u32,
     pub drives: Vec<DriveParams>,
 }
 
@@ -105,6 +108,7 @@ impl MasterParams {
             boot_timeout: Duration::from_secs(2),
             enable_timeout: Duration::from_secs(2),
             rest_velocity_rad_s: 0.01,
+            max_unsent_cycles: 5,
             drives,
         }
     }
@@ -414,6 +418,18 @@ pub enum CycleFault {
     NodeState { node: NodeId, state: NmtState },
     #[error("drive {node}: no longer in operation enabled ({})", describe_statusword(Some(*.statusword)))]
     NotEnabled { node: NodeId, statusword: u16 },
+    /// The torque commands of this many cycles in a row did not all go out (the transmit
+    /// queue full, ENOBUFS): a drive without its RPDO goes on with the last torque.
+    #[error(
+        "the torque commands of {cycles} cycles in a row could not all be sent (the transmit queue is full): the drives go on with the last torque they got"
+    )]
+    Unsent { cycles: u32 },
+    /// In operation enabled, statusword bit 12 (in CST: the drive follows the target
+    /// torque) went to 0 after the drive had shown it: the drive ignores the torque sent.
+    #[error(
+        "drive {node}: in operation enabled but no longer following the target torque (statusword {statusword:#06x}, bit 12 clear)"
+    )]
+    NotFollowing { node: NodeId, statusword: u16 },
     #[error("no TPDO this cycle from drive {0}")]
     Missing(NodeSet),
 }
@@ -444,6 +460,37 @@ pub enum StartProgress {
     Pending { next_poll_ns: u64 },
     /// Every drive is in operation enabled; cycles may begin.
     Done,
+}
+
+/// What a drive's statusword said beside its state, counted over the cycles it was
+/// commanded torque in operation enabled (CiA 402: bit 7 warning, 9 remote, 11 internal
+/// limit active, 12 in CST "follows the command value").
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct StatusBits {
+    /// Cycles counted.
+    pub cycles: u64,
+    /// With bit 7 (warning) set.
+    pub warning: u64,
+    /// With bit 9 (remote) clear: something other than the network (a vendor tool) has
+    /// control.
+    pub not_remote: u64,
+    /// With bit 11 (internal limit active) set: the drive limits what it applies.
+    pub internal_limit: u64,
+    /// Whether the drive ever set bit 12. A drive that never does does not report it (many
+    /// do not, python canopen's example drives among them) and is not judged by it; one that
+    /// did and clears it while enabled ignores the torque sent, and the cycle fails
+    /// ([`CycleFault::NotFollowing`]).
+    pub follows_reported: bool,
+}
+
+impl StatusBits {
+    fn count(&mut self, sw: u16) {
+        self.cycles += 1;
+        self.warning += u64::from(sw & statusword::WARNING != 0);
+        self.not_remote += u64::from(sw & statusword::REMOTE == 0);
+        self.internal_limit += u64::from(sw & statusword::INTERNAL_LIMIT != 0);
+        self.follows_reported |= sw & statusword::FOLLOWS_COMMAND != 0;
+    }
 }
 
 /// The measured state of every joint, in joint units, as of the last complete TPDOs.
@@ -747,6 +794,8 @@ struct Drive {
     /// TPDOs that came twice in one cycle: the first answered an earlier SYNC (the newer
     /// one is taken).
     stale_tpdos: u64,
+    /// What its statusword said in the cycles it was commanded torque in operation enabled.
+    bits: StatusBits,
     /// The last SDO response taken and when: what a second device with this node id is
     /// seen by.
     last_answer: Option<(SdoResponse, u64)>,
@@ -818,6 +867,8 @@ pub struct Master {
     /// Between `begin_cycle` and `end_cycle`: a TPDO that comes outside answered an earlier
     /// SYNC.
     window_open: bool,
+    /// Cycles in a row whose torque commands did not all go out.
+    unsent_cycles: u32,
 }
 
 impl Master {
@@ -919,6 +970,7 @@ impl Master {
                     last_warning: None,
                     warning_active: false,
                     late_tpdos: 0,
+                    bits: StatusBits::default(),
                     stale_tpdos: 0,
                     last_answer: None,
                     twin: SecondDeviceEvidence::default(),
@@ -954,6 +1006,7 @@ impl Master {
             },
             unused: UnusedFrames::default(),
             window_open: false,
+            unsent_cycles: 0,
         })
     }
 
@@ -1458,6 +1511,13 @@ impl Master {
         })
     }
 
+    /// What drive `i`'s statusword said so far in the cycles it was commanded torque.
+    pub fn status_bits_of(&self, i: usize) -> StatusBits {
+        self.drives
+            .get(i)
+            .map_or_else(StatusBits::default, |d| d.bits)
+    }
+
     /// Drive `i`'s TPDOs so far that came after their cycle's measurement had ended (never
     /// taken), and those that came twice in a cycle (the first answered an earlier SYNC).
     pub fn late_and_stale_tpdos_of(&self, i: usize) -> (u64, u64) {
@@ -1674,6 +1734,12 @@ impl Master {
             if let Some((t1, _)) = d.tpdo1 {
                 d.statusword = Some(t1.statusword);
                 self.state.statusword[i] = t1.statusword;
+                if self.intent == Intent::Torque
+                    && DriveState::from_statusword(t1.statusword)
+                        == Some(DriveState::OperationEnabled)
+                {
+                    d.bits.count(t1.statusword);
+                }
             }
             let (Some((t1, at1)), Some((t2, at2)), Some(scaling)) = (d.tpdo1, d.tpdo2, &d.scaling)
             else {
@@ -1693,6 +1759,11 @@ impl Master {
         if let Some(event) = self.event.take() {
             return Err(event);
         }
+        if self.unsent_cycles >= self.params.max_unsent_cycles.max(1) {
+            return Err(CycleFault::Unsent {
+                cycles: self.unsent_cycles,
+            });
+        }
         for d in &self.drives {
             let (Some(statusword), Some(state)) = (d.statusword, d.state()) else {
                 continue;
@@ -1706,6 +1777,15 @@ impl Master {
             }
             if self.intent == Intent::Torque && state != DriveState::OperationEnabled {
                 return Err(CycleFault::NotEnabled {
+                    node: d.node(),
+                    statusword,
+                });
+            }
+            if self.intent == Intent::Torque
+                && d.bits.follows_reported
+                && statusword & statusword::FOLLOWS_COMMAND == 0
+            {
+                return Err(CycleFault::NotFollowing {
                     node: d.node(),
                     statusword,
                 });
@@ -1745,14 +1825,21 @@ impl Master {
                 if let Some(joint) = torques.iter().position(|t| !t.is_finite()) {
                     return Err(CommandError::NotFinite { joint });
                 }
+                let mut all_sent = true;
                 for (d, &torque) in self.drives.iter().zip(torques) {
                     let scaling = d.scaling.as_ref().ok_or(CommandError::NotStarted)?;
                     let rpdo = Rpdo1 {
                         controlword: controlword::ENABLE_OPERATION,
                         target_torque: scaling.torque_to_per_mille(torque),
                     };
-                    tx.send(rpdo.encode(d.node()));
+                    all_sent &= tx.send(rpdo.encode(d.node()));
                 }
+                // A drive without its RPDO goes on with the last torque it was sent.
+                self.unsent_cycles = if all_sent {
+                    0
+                } else {
+                    self.unsent_cycles.saturating_add(1)
+                };
             }
         }
         Ok(())

@@ -4,13 +4,16 @@ use nerve_can::{CanBus, Frame, SendError};
 
 /// Takes the frames a master or a drive emits, in order.
 pub trait FrameSink {
-    fn send(&mut self, frame: Frame);
+    /// Hands `frame` on; false when it could not be (a transmit queue that is full, a bus
+    /// that is down): the frame is lost, and the sender may count it.
+    fn send(&mut self, frame: Frame) -> bool;
 }
 
 /// Collects frames (allocates: for tests and tools, not a real-time path).
 impl FrameSink for Vec<Frame> {
-    fn send(&mut self, frame: Frame) {
+    fn send(&mut self, frame: Frame) -> bool {
         self.push(frame);
+        true
     }
 }
 
@@ -43,10 +46,14 @@ impl<'a, B: CanBus> BusSink<'a, B> {
 }
 
 impl<B: CanBus> FrameSink for BusSink<'_, B> {
-    fn send(&mut self, frame: Frame) {
-        if let Err(e) = self.bus.send(&frame) {
-            self.failed += 1;
-            self.first_error.get_or_insert(e);
+    fn send(&mut self, frame: Frame) -> bool {
+        match self.bus.send(&frame) {
+            Ok(()) => true,
+            Err(e) => {
+                self.failed += 1;
+                self.first_error.get_or_insert(e);
+                false
+            }
         }
     }
 }
@@ -115,7 +122,7 @@ impl DelayLine {
 }
 
 impl FrameSink for DelayLine {
-    fn send(&mut self, frame: Frame) {
+    fn send(&mut self, frame: Frame) -> bool {
         let due = self.now_ns.saturating_add(self.delay_ns);
         match self.queue.iter_mut().find(|e| e.is_none()) {
             Some(slot) => {
@@ -127,5 +134,6 @@ impl FrameSink for DelayLine {
                 self.overflow = Some(frame);
             }
         }
+        true
     }
 }

@@ -74,6 +74,8 @@ pub mod statusword {
     /// The drive is controlled over the network.
     pub const REMOTE: u16 = 1 << 9;
     pub const TARGET_REACHED: u16 = 1 << 10;
+    /// The drive limits what it applies (a current, torque or speed limit of its own).
+    pub const INTERNAL_LIMIT: u16 = 1 << 11;
     /// In the cyclic synchronous modes: the drive follows the command value.
     pub const FOLLOWS_COMMAND: u16 = 1 << 12;
 }

@@ -1031,3 +1031,87 @@ fn commands_are_checked() {
     );
     assert!(tx.is_empty(), "nothing is sent for a refused command");
 }
+
+#[test]
+fn a_drive_that_stops_following_the_torque_fails_the_cycle_naming_it() {
+    let mut configs = vec![drive_config(1), drive_config(2)];
+    configs[1].faults.ignore_at_ns = Some(50_000_000);
+    let mut c = Cell::new(master_params(&[1, 2]), configs);
+    c.start().unwrap();
+    while c.now_ns < 50_000_000 {
+        c.cycle(&[1.0, 1.0]).unwrap();
+    }
+    let before = c.master.status_bits_of(1);
+    assert!(before.follows_reported && before.cycles > 0, "{before:?}");
+    // Still in operation enabled, bit 12 clear: every cycle says so.
+    for _ in 0..5 {
+        match c.cycle(&[1.0, 1.0]) {
+            Err(CycleFault::NotFollowing {
+                node: n,
+                statusword,
+            }) => {
+                assert_eq!(n, node(2));
+                assert_eq!(
+                    DriveState::from_statusword(statusword),
+                    Some(DriveState::OperationEnabled)
+                );
+                assert_eq!(statusword & (1 << 12), 0);
+            }
+            other => panic!("{other:?}"),
+        }
+    }
+    let other = c.master.status_bits_of(0);
+    assert_eq!(
+        (other.warning, other.not_remote, other.internal_limit),
+        (0, 0, 0),
+        "{other:?}"
+    );
+    assert!(other.follows_reported);
+}
+
+#[test]
+fn a_drive_that_never_reports_following_is_not_judged_by_it() {
+    // Bit 12 is never set (many drives leave it 0 in CST): counted, reported, not a fault.
+    let mut configs = vec![drive_config(1)];
+    configs[0].faults.ignore_at_ns = Some(0);
+    let mut c = Cell::new(master_params(&[1]), configs);
+    c.start().unwrap();
+    for _ in 0..50 {
+        c.cycle(&[0.5]).unwrap();
+    }
+    let bits = c.master.status_bits_of(0);
+    assert!(!bits.follows_reported && bits.cycles >= 50, "{bits:?}");
+}
+
+#[test]
+fn torque_commands_that_cannot_be_sent_fail_the_cycle_after_the_missed_cycle_budget() {
+    let mut params = master_params(&[1, 2]);
+    params.max_unsent_cycles = 5;
+    let mut c = Cell::new(params, vec![drive_config(1), drive_config(2)]);
+    c.start().unwrap();
+    for _ in 0..10 {
+        c.cycle(&[1.0, 1.0]).unwrap();
+    }
+    // ENOBUFS for four cycles, then the queue drains: nothing to stop for.
+    c.rpdos_refused = true;
+    for _ in 0..4 {
+        c.cycle(&[1.0, 1.0]).unwrap();
+    }
+    c.rpdos_refused = false;
+    for _ in 0..3 {
+        c.cycle(&[1.0, 1.0]).unwrap();
+    }
+    // Five in a row: the next cycle says so, and every one after until one goes out.
+    c.rpdos_refused = true;
+    let results: Vec<_> = (0..8).map(|_| c.cycle(&[1.0, 1.0])).collect();
+    assert!(results[..5].iter().all(Result::is_ok), "{results:?}");
+    for r in &results[5..] {
+        assert!(
+            matches!(r, Err(CycleFault::Unsent { cycles }) if *cycles >= 5),
+            "{results:?}"
+        );
+    }
+    c.rpdos_refused = false;
+    let _ = c.cycle(&[1.0, 1.0]);
+    c.cycle(&[1.0, 1.0]).unwrap();
+}

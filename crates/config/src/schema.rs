@@ -410,6 +410,13 @@ pub struct DriveSimFaults {
     pub reboot_joint: Option<usize>,
     #[serde(default)]
     pub reboot_at_s: Option<f64>,
+    /// This joint's drive, still in operation enabled, ignores the target torque from
+    /// `ignore_at_s` after the first SYNC on (statusword bit 12 clear; it holds the joint by
+    /// its brake), as a drive whose internal source took over does.
+    #[serde(default)]
+    pub ignore_joint: Option<usize>,
+    #[serde(default)]
+    pub ignore_at_s: Option<f64>,
 }
 
 /// A fixed TPDO1 mapping of a simulated drive.

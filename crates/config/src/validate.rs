@@ -1260,6 +1260,7 @@ fn cia402(c: &mut Checker, cell: &CellConfig, n: usize) {
         ),
         ("drive_sim.faults.boot_fault_joint", f.boot_fault_joint),
         ("drive_sim.faults.reboot_joint", f.reboot_joint),
+        ("drive_sim.faults.ignore_joint", f.ignore_joint),
     ] {
         if let Some(j) = joint
             && (j == 0 || j > n)
@@ -1291,6 +1292,12 @@ fn cia402(c: &mut Checker, cell: &CellConfig, n: usize) {
             f.warning_joint,
             "drive_sim.faults.warning_at_s",
             f.warning_at_s,
+        ),
+        (
+            "drive_sim.faults.ignore_joint",
+            f.ignore_joint,
+            "drive_sim.faults.ignore_at_s",
+            f.ignore_at_s,
         ),
     ] {
         match (joint, at) {

@@ -423,6 +423,17 @@ fn status_of(cell: &CellConfig, o: &LoopOutcome, adapter: &dyn PlantAdapter) -> 
             emcy_warnings_by_joint: diagnostics.emcy_warnings_by_joint,
             last_emcy_warning_by_joint: diagnostics.last_emcy_warning_by_joint,
             emcy_warning_active_by_joint: diagnostics.emcy_warning_active_by_joint,
+            status_bits_by_joint: diagnostics
+                .status_bits_by_joint
+                .iter()
+                .map(|b| nerve_report::StatusBitsReport {
+                    cycles: b.cycles,
+                    warning: b.warning,
+                    not_remote: b.not_remote,
+                    internal_limit: b.internal_limit,
+                    follows_reported: b.follows_reported,
+                })
+                .collect(),
         },
         cycle_allocations: o.cycle_allocations,
         publish_failures: o.publish_failures,

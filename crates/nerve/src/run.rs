@@ -342,6 +342,9 @@ pub fn run(args: &CellArgs, out: Option<&Path>, no_check: bool) -> Result<ExitCo
                 joints.join(", ")
             );
         }
+        if let Some(line) = status_bits_line(&h.status_bits_by_joint) {
+            println!("  statusword      {line}");
+        }
     }
     let plant_stop = plant_status.as_ref().and_then(|p| p.safe_stop.as_ref());
     if let Some(stop) = plant_stop
@@ -364,6 +367,44 @@ pub fn run(args: &CellArgs, out: Option<&Path>, no_check: bool) -> Result<ExitCo
     } else {
         ExitCode::SUCCESS
     })
+}
+
+/// What the drives' statusword bits said while they were commanded (CiA 402 7 warning, 9
+/// remote, 11 internal limit, 12 follows the command), when any of it is worth a line.
+fn status_bits_line(bits: &[nerve_report::StatusBitsReport]) -> Option<String> {
+    let worth = |b: &nerve_report::StatusBitsReport| {
+        b.cycles > 0 && (b.warning + b.not_remote + b.internal_limit > 0 || !b.follows_reported)
+    };
+    if !bits.iter().any(worth) {
+        return None;
+    }
+    let joints: Vec<String> = bits
+        .iter()
+        .enumerate()
+        .filter(|(_, b)| worth(b))
+        .map(|(j, b)| {
+            let mut said = Vec::new();
+            for (n, what) in [
+                (b.warning, "warning (bit 7)"),
+                (b.not_remote, "not remote (bit 9 clear)"),
+                (b.internal_limit, "internal limit (bit 11)"),
+            ] {
+                if n > 0 {
+                    said.push(format!("{what} {n}"));
+                }
+            }
+            if !b.follows_reported {
+                said.push("never set bit 12 (follows the command): not judged by it".into());
+            }
+            format!(
+                "joint {}: {} of {} cycles",
+                j + 1,
+                said.join(", "),
+                b.cycles
+            )
+        })
+        .collect();
+    Some(joints.join("; "))
 }
 
 /// Joins the cell's command broker (waiting for it to come up), claims control and queues

@@ -101,10 +101,16 @@ pub enum FaultKind {
     Rebooted = 6,
     /// A drive left NMT operational (stopped or pre-operational) while it ran.
     LeftOperational = 7,
+    /// A drive in operation enabled stopped following the torque sent (statusword bit 12
+    /// clear after it had shown it).
+    NotFollowing = 8,
+    /// The torque commands of `plant.max_missed_cycles` cycles in a row did not all go out
+    /// (the transmit queue full): the drives go on with the last torque they got.
+    CommandsUnsent = 9,
 }
 
 impl FaultKind {
-    pub const ALL: [FaultKind; 7] = [
+    pub const ALL: [FaultKind; 9] = [
         FaultKind::NonFiniteState,
         FaultKind::SingularInertia,
         FaultKind::DriveFault,
@@ -112,6 +118,8 @@ impl FaultKind {
         FaultKind::Bus,
         FaultKind::Rebooted,
         FaultKind::LeftOperational,
+        FaultKind::NotFollowing,
+        FaultKind::CommandsUnsent,
     ];
 
     pub fn code(self) -> u32 {
@@ -142,6 +150,8 @@ impl FaultKind {
             FaultKind::Bus => "bus",
             FaultKind::Rebooted => "rebooted",
             FaultKind::LeftOperational => "left_operational",
+            FaultKind::NotFollowing => "not_following",
+            FaultKind::CommandsUnsent => "commands_unsent",
         }
     }
 }
@@ -172,6 +182,14 @@ impl fmt::Display for PlantFault {
                 "the drive booted again while it ran (a boot-up: it lost its set-up)"
             }
             FaultKind::LeftOperational => "the drive left NMT operational while it ran",
+            FaultKind::NotFollowing => {
+                "the drive, enabled, no longer follows the torque sent (statusword bit 12 clear)"
+            }
+            FaultKind::CommandsUnsent => {
+                "the torque commands of plant.max_missed_cycles cycles in a row could not all \
+                 be sent (the transmit queue stayed full): the drives went on with the last \
+                 torque they got"
+            }
         };
         write!(f, "{what}")?;
         if let Some(j) = self.joint {
@@ -255,6 +273,25 @@ pub struct Diagnostics {
     pub emcy_warnings_by_joint: Vec<u64>,
     pub last_emcy_warning_by_joint: Vec<Option<u16>>,
     pub emcy_warning_active_by_joint: Vec<bool>,
+    /// Drives: per joint, what its statusword said beside its state over the cycles it was
+    /// commanded torque (empty for the simulator).
+    pub status_bits_by_joint: Vec<StatusBitCounts>,
+}
+
+/// A drive's statusword bits beside its state, counted over the cycles it was commanded
+/// torque in operation enabled (CiA 402 bits 7, 9, 11, 12).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct StatusBitCounts {
+    pub cycles: u64,
+    /// Bit 7 (warning) set.
+    pub warning: u64,
+    /// Bit 9 (remote) clear: not controlled over the network.
+    pub not_remote: u64,
+    /// Bit 11 (internal limit active) set.
+    pub internal_limit: u64,
+    /// Whether bit 12 (CST: follows the command) was ever set: a drive that never sets it
+    /// does not report it and is not judged by it.
+    pub follows_reported: bool,
 }
 
 /// An adapter's health: `Copy`, read every cycle.

@@ -78,6 +78,25 @@ pub struct HealthReport {
     pub last_emcy_warning_by_joint: Vec<Option<u16>>,
     #[serde(default)]
     pub emcy_warning_active_by_joint: Vec<bool>,
+    /// Drives: per joint, its statusword bits beside its state over the cycles it was
+    /// commanded torque in operation enabled.
+    #[serde(default)]
+    pub status_bits_by_joint: Vec<StatusBitsReport>,
+}
+
+/// A drive's statusword bits (CiA 402 7, 9, 11, 12) over the cycles it was commanded torque.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct StatusBitsReport {
+    pub cycles: u64,
+    /// Cycles with bit 7 (warning) set.
+    pub warning: u64,
+    /// Cycles with bit 9 (remote) clear: not controlled over the network.
+    pub not_remote: u64,
+    /// Cycles with bit 11 (internal limit active) set.
+    pub internal_limit: u64,
+    /// Whether the drive ever set bit 12 (CST: follows the command value); one that never
+    /// does is not judged by it.
+    pub follows_reported: bool,
 }
 
 impl PlantStatus {
@@ -128,6 +147,16 @@ mod tests {
                 emcy_warnings_by_joint: vec![0, 2],
                 last_emcy_warning_by_joint: vec![None, Some(0x4310)],
                 emcy_warning_active_by_joint: vec![false, true],
+                status_bits_by_joint: vec![
+                    StatusBitsReport::default(),
+                    StatusBitsReport {
+                        cycles: 100,
+                        warning: 3,
+                        not_remote: 0,
+                        internal_limit: 7,
+                        follows_reported: true,
+                    },
+                ],
             },
             cycle_allocations: Some(0),
             publish_failures: 0,
@@ -142,6 +171,10 @@ mod tests {
         );
         assert_eq!(back.final_q, [0.1, 0.2]);
         assert_eq!(back.end.unwrap().at_rest_seq, Some(9_400));
+        assert_eq!(
+            back.health.status_bits_by_joint,
+            status.health.status_bits_by_joint
+        );
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }

@@ -8,7 +8,7 @@ use std::time::Duration;
 
 use nerve_can::{CanBus, Frame, InProcessBus, InProcessEndpoint};
 use nerve_cia402::{
-    Actuation, BusSink, CycleFault, Direction, DriveConfig, DriveParams, JointGeometry,
+    Actuation, BusSink, CycleFault, Direction, DriveConfig, DriveParams, FrameSink, JointGeometry,
     JointMeasurement, JointState, Master, MasterParams, NodeId, SimDrive, StartError,
     StartProgress,
 };
@@ -99,6 +99,17 @@ pub struct Cell {
     pub drop_to_master: fn(&Frame) -> bool,
     /// Whether the master takes part (false: as if its process were gone).
     pub master_alive: bool,
+    /// The master's RPDOs find the transmit queue full (ENOBUFS): refused, never sent.
+    pub rpdos_refused: bool,
+}
+
+/// A transmit queue that is full: every frame refused.
+pub struct FullQueue;
+
+impl FrameSink for FullQueue {
+    fn send(&mut self, _: Frame) -> bool {
+        false
+    }
 }
 
 fn keep(_: &Frame) -> bool {
@@ -128,6 +139,7 @@ impl Cell {
             nodes,
             drop_to_master: keep,
             master_alive: true,
+            rpdos_refused: false,
         };
         cell.deliver();
         cell
@@ -211,8 +223,12 @@ impl Cell {
         self.master.begin_cycle(self.now_ns, &mut sink).unwrap();
         self.deliver();
         let fault = self.master.end_cycle().err();
-        let mut sink = BusSink::new(&mut self.master_bus);
-        self.master.command(torques, &mut sink).unwrap();
+        if self.rpdos_refused {
+            self.master.command(torques, &mut FullQueue).unwrap();
+        } else {
+            let mut sink = BusSink::new(&mut self.master_bus);
+            self.master.command(torques, &mut sink).unwrap();
+        }
         self.deliver();
         self.now_ns += self.period_ns();
         match fault {
