@@ -222,7 +222,9 @@ pub fn run(args: &CellArgs, out: Option<&Path>, no_check: bool) -> Result<ExitCo
         // error of the last minute rebuilt from the recording, then summary.json. A debug
         // build on a loaded 2-vCPU machine took over 12 s for a minute at 1 kHz, and a
         // supervisor cut short by SIGTERM left the periodic summary without model_error.
-        let patience = if child.name == "supervisor" {
+        // After a plant that failed the supervisor is waiting out its plant timeout (or the
+        // start timeout) first: the shorter patience stands.
+        let patience = if child.name == "supervisor" && !plant_failed {
             patience.max(SUPERVISOR_OUTPUTS_PATIENCE)
         } else {
             patience
