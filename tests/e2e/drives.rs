@@ -430,6 +430,42 @@ fn a_drive_that_stops_following_the_torque_stops_the_arm_naming_it() {
     }
 }
 
+/// A drive busy for its first SDO requests (0x08000022, as while its brake releases) is
+/// asked again after a back-off and the cell runs; one that stays busy fails the start
+/// naming the object, the tries and the code.
+#[test]
+fn a_busy_drive_is_asked_again_and_one_that_stays_busy_fails_the_start() {
+    {
+        let _one_at_a_time = realtime_lock();
+        let scratch = Scratch::new("drives-busy");
+        let cell = drive_cell(
+            &scratch,
+            "busy",
+            port(22),
+            &format!(
+                "[loop]\nduration_s = 1.0\n{TOLERANT}[drive_sim.faults]\nbusy_joint = 2\n\
+                 busy_sdo_answers = 4\n"
+            ),
+        );
+        let (out, _) = run(&scratch, &cell, &namespace("drives-busy"), &[]);
+        let stderr = text(&out.stderr);
+        assert_eq!(out.status.code(), Some(0), "{stderr}");
+        assert!(
+            stderr.contains("answered 4 SDO request(s) busy"),
+            "{stderr}"
+        );
+    }
+    start_fails(
+        "drives-busy-for-good",
+        23,
+        "busy_joint = 2\nbusy_sdo_answers = 1000",
+        &[
+            "drive 2: SDO",
+            "aborted 6 times, 10 to 160 ms apart: 0x08000022",
+        ],
+    );
+}
+
 /// Start failures: the plant exits 1 naming what the drive said, and no drive is enabled.
 fn start_fails(test: &str, offset: u16, fault: &str, words: &[&str]) {
     let _one_at_a_time = realtime_lock();

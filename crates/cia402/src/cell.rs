@@ -182,6 +182,11 @@ pub fn sim_drives(cell: &CellConfig, cfg: &Cia402Config, run_start_ns: u64) -> V
                 ignore_at_ns: (f.ignore_joint == this)
                     .then(|| f.ignore_at_s.map(ns))
                     .flatten(),
+                busy_sdo_answers: if f.busy_joint == this {
+                    f.busy_sdo_answers
+                } else {
+                    0
+                },
                 static_tpdo1: (f.static_tpdo1_joint == this).then(|| {
                     match f.static_tpdo1.unwrap_or(StaticTpdo1::AsTheCellNeeds) {
                         StaticTpdo1::AsTheCellNeeds => StaticMapping::AsTheCellNeeds,

@@ -324,6 +324,14 @@ impl AbortCode {
     pub const VALUE_RANGE: Self = Self(0x0609_0030);
     pub const GENERAL: Self = Self(0x0800_0000);
     pub const DEVICE_STATE: Self = Self(0x0800_0022);
+    /// "Data cannot be transferred or stored because of local control."
+    pub const LOCAL_CONTROL: Self = Self(0x0800_0021);
+
+    /// A refusal for now, not for good: the drive's present state (a brake releasing, a
+    /// commutation search, a local panel) keeps it from the transfer.
+    pub fn is_busy(self) -> bool {
+        self == Self::DEVICE_STATE || self == Self::LOCAL_CONTROL
+    }
 
     /// CiA 301's text for the code, or "" for one it does not list here.
     pub fn description(self) -> &'static str {

@@ -85,6 +85,9 @@ pub struct DriveFaults {
     /// From this time on the drive, still in operation enabled, ignores the target torque
     /// (statusword bit 12 clear) and holds the joint by its brake.
     pub ignore_at_ns: Option<u64>,
+    /// The drive answers its first this many SDO requests with abort 0x08000022 (the
+    /// present device state: busy, as while a brake releases).
+    pub busy_sdo_answers: u32,
 }
 
 /// A fixed TPDO1 mapping, as simple drives have.
@@ -474,6 +477,8 @@ pub struct SimDrive {
     warning_sent: u8,
     rng: u64,
     tpdos_dropped: u64,
+    /// SDO requests answered busy so far.
+    busy_answered: u32,
 }
 
 impl SimDrive {
@@ -498,6 +503,7 @@ impl SimDrive {
             warning_sent: 0,
             rng: config.faults.drop_seed,
             tpdos_dropped: 0,
+            busy_answered: 0,
             config,
         })
     }
@@ -1025,6 +1031,15 @@ impl SimDrive {
         request: SdoRequest,
         tx: &mut impl FrameSink,
     ) -> Option<SdoResponse> {
+        if let SdoRequest::Upload { at } | SdoRequest::Download { at, .. } = request
+            && self.busy_answered < self.config.faults.busy_sdo_answers
+        {
+            self.busy_answered += 1;
+            return Some(SdoResponse::Abort {
+                at,
+                code: AbortCode::DEVICE_STATE,
+            });
+        }
         Some(match request {
             SdoRequest::Upload { at } => match (self.read(at), self.info(at)) {
                 (Ok(value), Ok(info)) => SdoResponse::Upload {

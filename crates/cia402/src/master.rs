@@ -165,6 +165,14 @@ pub enum StartError {
         write: bool,
         code: AbortCode,
     },
+    #[error("drive {node}: SDO {} of {at} aborted {tries} times, {} to {} ms apart: {code}", if *.write { "write" } else { "read" }, SDO_BUSY_BACKOFF_MS, SDO_BUSY_BACKOFF_MS << (SDO_BUSY_RETRIES - 1))]
+    SdoBusy {
+        node: NodeId,
+        at: Address,
+        write: bool,
+        code: AbortCode,
+        tries: u8,
+    },
     #[error("drive {node}: SDO {} of {at} timed out", if *.write { "write" } else { "read" })]
     SdoTimeout {
         node: NodeId,
@@ -394,6 +402,13 @@ impl fmt::Display for NodeSet {
         Ok(())
     }
 }
+
+/// Retries of an SDO transfer a drive aborted as busy ([`AbortCode::is_busy`]: its present
+/// state or local control), the first after this many ms, each after twice the one before:
+/// 10 to 160 ms, 310 ms in all, within what a slow drive (a brake releasing, a commutation
+/// search) needs and far inside the start timeout.
+pub const SDO_BUSY_RETRIES: u8 = 5;
+pub const SDO_BUSY_BACKOFF_MS: u64 = 10;
 
 /// What went wrong in a cycle. Events (an EMCY, a bus error, a drive leaving NMT
 /// operational) are reported in the cycle they arrive; conditions (a fault in the
@@ -796,6 +811,11 @@ struct Drive {
     stale_tpdos: u64,
     /// What its statusword said in the cycles it was commanded torque in operation enabled.
     bits: StatusBits,
+    /// Busy aborts of the current step so far, and when its next try goes out; and of the
+    /// whole set-up.
+    busy_retries: u8,
+    retry_at_ns: u64,
+    busy_total: u32,
     /// The last SDO response taken and when: what a second device with this node id is
     /// seen by.
     last_answer: Option<(SdoResponse, u64)>,
@@ -881,10 +901,18 @@ impl Master {
                 !d.absent.is_empty()
                     || !d.static_pdos.is_empty()
                     || d.fault_resets > 0
+                    || d.busy_total > 0
                     || d.own_reactions.iter().any(Option::is_some)
             })
             .map(|d| {
                 let mut parts = Vec::new();
+                if d.busy_total > 0 {
+                    parts.push(format!(
+                        "answered {} SDO request(s) busy (its present state or local control), \
+                         each asked again after a back-off",
+                        d.busy_total
+                    ));
+                }
                 if !d.absent.is_empty() {
                     let list: Vec<String> = d.absent.iter().map(|a| a.to_string()).collect();
                     parts.push(format!(
@@ -971,6 +999,9 @@ impl Master {
                     warning_active: false,
                     late_tpdos: 0,
                     bits: StatusBits::default(),
+                    busy_retries: 0,
+                    retry_at_ns: 0,
+                    busy_total: 0,
                     stale_tpdos: 0,
                     last_answer: None,
                     twin: SecondDeviceEvidence::default(),
@@ -1221,6 +1252,9 @@ impl Master {
             let Some(&step) = d.script.get(d.next_step) else {
                 continue;
             };
+            if now_ns < d.retry_at_ns {
+                continue;
+            }
             let request = match step {
                 Step::Read { at, .. } => SdoRequest::Upload { at },
                 Step::Write {
@@ -1662,6 +1696,22 @@ impl Master {
                 }
                 Ok(true)
             }
+            // Busy for now: the same request again after a back-off, a few times.
+            (_, SdoResponse::Abort { code, .. })
+                if code.is_busy() && d.busy_retries < SDO_BUSY_RETRIES =>
+            {
+                d.retry_at_ns = received_ns + (SDO_BUSY_BACKOFF_MS << d.busy_retries) * 1_000_000;
+                d.busy_retries += 1;
+                d.busy_total += 1;
+                Ok(false)
+            }
+            (_, SdoResponse::Abort { code, .. }) if code.is_busy() => Err(StartError::SdoBusy {
+                node,
+                at,
+                write: out.step.is_write(),
+                code,
+                tries: d.busy_retries + 1,
+            }),
             (_, SdoResponse::Abort { code, .. }) => Err(StartError::SdoAbort {
                 node,
                 at,
@@ -1675,7 +1725,10 @@ impl Master {
             _ => Err(StartError::UnexpectedSdoResponse { node, at, response }),
         };
         match result {
-            Ok(true) => d.next_step += 1,
+            Ok(true) => {
+                d.next_step += 1;
+                d.busy_retries = 0;
+            }
             // Read again at the next poll.
             Ok(false) => {}
             Err(failure) => {

@@ -1115,3 +1115,43 @@ fn torque_commands_that_cannot_be_sent_fail_the_cycle_after_the_missed_cycle_bud
     let _ = c.cycle(&[1.0, 1.0]);
     c.cycle(&[1.0, 1.0]).unwrap();
 }
+
+#[test]
+fn a_busy_drive_is_asked_again_with_a_back_off_and_one_that_stays_busy_fails_saying_so() {
+    // Busy for its first four SDO requests (0x08000022, present device state): the same
+    // request again after 10, 20, 40, 80 ms, and the start goes on.
+    let mut configs = vec![drive_config(1), drive_config(2)];
+    configs[1].faults.busy_sdo_answers = 4;
+    let mut c = Cell::new(master_params(&[1, 2]), configs);
+    c.start().unwrap();
+    assert!(
+        c.now_ns >= 150_000_000,
+        "the back-offs took {} ns",
+        c.now_ns
+    );
+    c.cycle(&[0.0, 0.0]).unwrap();
+    let notes = c.master.start_notes();
+    assert!(
+        notes
+            .iter()
+            .any(|n| n.starts_with("drive 2") && n.contains("answered 4 SDO request(s) busy")),
+        "{notes:?}"
+    );
+
+    // Busy beyond the retries: the start fails naming the object, the tries and the code.
+    let mut configs = vec![drive_config(1), drive_config(2)];
+    configs[1].faults.busy_sdo_answers = 100;
+    let mut c = Cell::new(master_params(&[1, 2]), configs);
+    let err = c.start().unwrap_err();
+    assert!(
+        matches!(err, StartError::SdoBusy { node: n, tries: 6, code, .. }
+            if n == node(2) && code == AbortCode::DEVICE_STATE),
+        "{err:?}"
+    );
+    let text = err.to_string();
+    assert!(
+        text.starts_with("drive 2: SDO ")
+            && text.contains("aborted 6 times, 10 to 160 ms apart: 0x08000022"),
+        "{text}"
+    );
+}

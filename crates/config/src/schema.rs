@@ -417,6 +417,12 @@ pub struct DriveSimFaults {
     pub ignore_joint: Option<usize>,
     #[serde(default)]
     pub ignore_at_s: Option<f64>,
+    /// This joint's drive answers its first `busy_sdo_answers` SDO requests with abort
+    /// 0x08000022 (busy in its present state, as while a brake releases).
+    #[serde(default)]
+    pub busy_joint: Option<usize>,
+    #[serde(default)]
+    pub busy_sdo_answers: u32,
 }
 
 /// A fixed TPDO1 mapping of a simulated drive.

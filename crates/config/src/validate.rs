@@ -1261,6 +1261,7 @@ fn cia402(c: &mut Checker, cell: &CellConfig, n: usize) {
         ("drive_sim.faults.boot_fault_joint", f.boot_fault_joint),
         ("drive_sim.faults.reboot_joint", f.reboot_joint),
         ("drive_sim.faults.ignore_joint", f.ignore_joint),
+        ("drive_sim.faults.busy_joint", f.busy_joint),
     ] {
         if let Some(j) = joint
             && (j == 0 || j > n)
@@ -1317,6 +1318,18 @@ fn cia402(c: &mut Checker, cell: &CellConfig, n: usize) {
         c.fail(
             "drive_sim.faults.swap_serials",
             format!("needs two joints to swap, the cell has {n}"),
+        );
+    }
+    if f.busy_joint.is_some() && f.busy_sdo_answers == 0 {
+        c.fail(
+            "drive_sim.faults.busy_sdo_answers",
+            "missing: required with drive_sim.faults.busy_joint (how many SDO requests it answers busy)",
+        );
+    }
+    if f.busy_joint.is_none() && f.busy_sdo_answers > 0 {
+        c.fail(
+            "drive_sim.faults.busy_joint",
+            "missing: required with drive_sim.faults.busy_sdo_answers",
         );
     }
     if f.warning_joint.is_some() && f.warning_code.is_none() {
