@@ -474,8 +474,8 @@ fn python_servos_a_circle_at_250_hz_and_1_khz() {
         );
         // The reference on the client's path (a plan's duration behind each target it
         // would be millimetres off at every status), the arm within the cell's tracking. The
-        // median: targets this VM holds up (by up to 130 ms) come in bunches, and the
-        // generator meets the path later where a bunch's replans would break the jerk limit.
+        // median: on a loaded VM the worst reaches millimetres with no gap in the stream
+        // (likeliest: targets delivered in bunches; not pinned down).
         assert!(number("the reference p50 ") < 1.0, "{stdout}");
         assert!(number("and the tip p50 ") < 5.0, "{stdout}");
     }
