@@ -30,8 +30,11 @@ impl Scratch {
 }
 
 impl Drop for Scratch {
+    /// Removed, unless NERVE_E2E_KEEP is set (to look at a failed test's run directories).
     fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.dir);
+        if std::env::var_os("NERVE_E2E_KEEP").is_none() {
+            let _ = std::fs::remove_dir_all(&self.dir);
+        }
     }
 }
 

@@ -772,6 +772,58 @@ fn processes_start_in_any_order() {
     assert_eq!(json(&out.join("summary.json"))["cycles"], 1000);
 }
 
+/// A controller whose ports are up but which takes its time to answer the first state
+/// (stopped here with SIGSTOP for 4 s, longer than the supervisor's 2 s plant timeout): the
+/// plant's tick 0 waits for it up to the start timeout, and the supervisor must wait as
+/// long for the state after tick 0 (it once took that silence for a plant gone, and the
+/// plant was then stopped for a silent supervisor).
+#[test]
+fn a_controller_slow_to_answer_the_first_state_is_waited_for() {
+    let _one_at_a_time = realtime_lock();
+    let scratch = Scratch::new("slow-first");
+    let ns = namespace("slow-first");
+    let extra = format!("{TOLERANT}[loop]\nstart_timeout_s = 10.0\n");
+    let cell = cell(&scratch, "slow-first", "paper-two-link.toml", &extra);
+    let out = scratch.path("run");
+    let controller = start(
+        &scratch,
+        "controller",
+        &cell,
+        &ns,
+        &out,
+        &["--duration", "1"],
+    );
+    std::thread::sleep(Duration::from_millis(1500));
+    controller.signal(SIGSTOP);
+    let supervisor = start(
+        &scratch,
+        "supervisor",
+        &cell,
+        &ns,
+        &out,
+        &["--duration", "1"],
+    );
+    let plant = start(&scratch, "plant", &cell, &ns, &out, &["--duration", "1"]);
+    std::thread::sleep(Duration::from_secs(4));
+    controller.signal(SIGCONT);
+    let plant = plant.wait(Duration::from_secs(30));
+    let supervisor = supervisor.wait(Duration::from_secs(30));
+    assert_eq!(
+        supervisor.status.code(),
+        Some(0),
+        "{}",
+        text(&supervisor.stderr)
+    );
+    assert_eq!(plant.status.code(), Some(0), "{}", text(&plant.stderr));
+    assert_eq!(
+        controller.wait(Duration::from_secs(20)).status.code(),
+        Some(0)
+    );
+    let summary = json(&out.join("summary.json"));
+    assert_eq!(summary["cycles"], 1000, "{summary}");
+    assert!(summary["safe_stop"].is_null(), "{summary}");
+}
+
 #[test]
 fn another_user_can_neither_write_the_cells_memory_nor_publish_torque() {
     if !nerve_testkit::precondition(

@@ -74,6 +74,10 @@ struct CommandCounts {
 pub fn run(args: &CellArgs, out: Option<&std::path::Path>) -> Result<ExitCode, String> {
     let cell = args.load()?;
     let ns = cell.namespace();
+    // The processes start in any order: the first one makes the run directory.
+    if let Some(dir) = out {
+        std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    }
     let ports = Ports::open(
         &ns,
         Role::Controller,

@@ -330,16 +330,23 @@ fn supervise(
     let mut flight_saved = false;
     let started_ns = now_ns();
     let (mut last_state_ns, mut next_interval_ns, mut interval) =
-        (None::<u64>, started_ns + interval_ns, 0u64);
+        (None::<(u64, u64)>, started_ns + interval_ns, 0u64);
     let end = loop {
         if stopped(stop) {
             break End::Signal;
         }
         let now = now_ns();
+        // Tick 0 is the handshake: the plant waits up to the start timeout for its peers'
+        // first answers (a controller still starting), so the state after it may take that
+        // long without the plant being gone.
+        let silence_ns = |seq: u64| match seq {
+            0 => plant_timeout_ns.max(start_timeout_ns),
+            _ => plant_timeout_ns,
+        };
         match last_state_ns {
             None if now.saturating_sub(started_ns) > start_timeout_ns => break End::NoPlant,
-            Some(at) if now.saturating_sub(at) > plant_timeout_ns => {
-                sup.plant_silent(plant_timeout_ns as f64 / 1e6);
+            Some((seq, at)) if now.saturating_sub(at) > silence_ns(seq) => {
+                sup.plant_silent(silence_ns(seq) as f64 / 1e6);
                 let _ = queues.flight.try_send(());
                 break End::PlantSilent;
             }
@@ -397,7 +404,7 @@ fn supervise(
                 while let Ok(Some(s)) = ports.receive_state() {
                     any = true;
                     records(sup, &mut gaps);
-                    last_state_ns = Some(now_ns());
+                    last_state_ns = Some((s.seq, now_ns()));
                     let outcome = sup.on_state(&s);
                     if outcome != StateOutcome::Rejected {
                         enqueue(&queues.states, s, lockstep, &mut gaps);
