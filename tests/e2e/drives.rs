@@ -38,6 +38,48 @@ fn watched_drive_cell(
     )
 }
 
+/// A 4 s drive-cell run whose joint 2 answers `late_by_us` late from 1 s after the first
+/// SYNC on, stopped for it (exit 2): its report, plant-status.json and run directory.
+fn run_late_from_1_s(
+    scratch: &Scratch,
+    test: &str,
+    offset: u16,
+    late_by_us: f64,
+) -> (String, serde_json::Value, PathBuf) {
+    let cell = drive_cell(
+        scratch,
+        test,
+        port(offset),
+        &format!(
+            "[loop]\nduration_s = 4.0\n{TOLERANT}[drive_sim.faults]\nlate_joint = 2\n\
+             late_by_us = {late_by_us:.1}\nlate_at_s = 1.0\n"
+        ),
+    );
+    let (out, dir) = run(scratch, &cell, &namespace(test), &[]);
+    let stdout = text(&out.stdout);
+    assert_eq!(
+        out.status.code(),
+        Some(2),
+        "{stdout}\n{}",
+        text(&out.stderr)
+    );
+    let plant = json(&dir.join("plant-status.json"));
+    (stdout, plant, dir)
+}
+
+/// The plant stopped the arm for `joint`'s missing measurements, or the supervisor first
+/// when the arm, driven on that joint's last measurement, crossed a bound (which comes first
+/// depends on the VM's stalls).
+fn stopped_for_missing_joint(plant: &serde_json::Value, joint: usize) {
+    let reason = plant["safe_stop"]["reason"].as_str().unwrap();
+    let detail = plant["safe_stop"]["detail"].as_str().unwrap();
+    match reason {
+        "measurement_missing" => assert!(detail.contains(&format!("joint {joint}")), "{detail}"),
+        "tracking_error" | "joint_velocity" | "joint_position" => {}
+        other => panic!("stopped by {other}: {plant}"),
+    }
+}
+
 fn run(
     scratch: &Scratch,
     cell: &Path,
@@ -370,6 +412,75 @@ fn an_emergency_stops_the_arm_naming_the_drive_and_the_code() {
     assert_quick_stopped_then_disabled(&dir, 2, &status);
 }
 
+/// The quick stop ramp the cell states (`quick_stop_deceleration`, written to 0x6085 in
+/// increments/s^2 at the motor) is the one the arm is braked with on a safe stop: 4 rad/s^2
+/// here, a fifth of the simulator's own 20, and every tick of the braking slows each joint by
+/// at most 4 mrad/s, with some by (nearly) that much.
+#[test]
+fn the_quick_stop_ramp_the_cell_states_is_the_one_the_arm_is_braked_with() {
+    let _one_at_a_time = realtime_lock();
+    let test = "drives-ramp";
+    let scratch = Scratch::new(test);
+    // The drive cell's two drives (configs/paper-two-link-cia402.toml), with the ramp.
+    let eds = crate::harness::config("drives/nerve-drive-sim.eds");
+    let drive = |joint: u8, rated: u32| {
+        format!(
+            "[[plant.cia402.drive]]\njoint = {joint}\nnode = {joint}\ngear_ratio = 100.0\n\
+             increments_per_rev = 131072\nrated_torque_mnm = {rated}\nquick_stop_option = 6\n\
+             fault_reaction_option = 2\nquick_stop_deceleration = 4.0\neds = \"{}\"\n",
+            eds.display()
+        )
+    };
+    let cell = drive_cell(
+        &scratch,
+        test,
+        port(26),
+        &format!(
+            "{}{}[loop]\nduration_s = 3.0\n{TOLERANT}[drive_sim.faults]\nemcy_joint = 1\n\
+             emcy_at_s = 1.5\nemcy_code = 0x2310\n",
+            drive(1, 3000),
+            drive(2, 2000)
+        ),
+    );
+    let (out, dir) = run(&scratch, &cell, &namespace(test), &[]);
+    assert_eq!(out.status.code(), Some(2), "{}", text(&out.stderr));
+    let stop_t = json(&dir.join("plant-status.json"))["safe_stop"]["t_s"]
+        .as_f64()
+        .unwrap();
+    let csv = std::fs::read_to_string(dir.join("timeseries.csv")).unwrap();
+    let rows: Vec<[f64; 3]> = csv
+        .lines()
+        .skip(1)
+        .map(|l| {
+            let v: Vec<f64> = l
+                .split(',')
+                .map(|x| x.parse().unwrap_or(f64::NAN))
+                .collect();
+            [v[0], v[3], v[4]]
+        })
+        .filter(|r| r[0] > stop_t + 0.01)
+        .collect();
+    assert!(rows.len() > 100, "{} rows after the stop", rows.len());
+    let mut steepest = 0.0f64;
+    for w in rows.windows(2) {
+        for j in 1..3 {
+            let slowed = w[0][j].abs() - w[1][j].abs();
+            assert!(
+                slowed <= 4e-3 * 1.01 + 1e-6,
+                "joint {j} slowed by {slowed} rad/s in one tick at t = {}",
+                w[1][0]
+            );
+            steepest = steepest.max(slowed);
+        }
+    }
+    assert!(
+        steepest > 3.5e-3,
+        "the arm braked at {steepest} rad/s per tick"
+    );
+    let at_rest = rows.last().unwrap();
+    assert!(at_rest[1] == 0.0 && at_rest[2] == 0.0, "{at_rest:?}");
+}
+
 #[test]
 fn a_drive_that_reboots_while_it_runs_stops_the_arm_naming_it() {
     let _one_at_a_time = realtime_lock();
@@ -606,34 +717,11 @@ fn a_drive_that_answers_after_the_measurement_window_is_never_taken_for_this_tic
     // measurement window (a fifth of the 1 ms period) has closed: its TPDOs describe the
     // tick before when they come. The plant must count them late, never take them as the
     // next tick's, and stop after max_missed_cycles ticks without joint 2 (200 here).
-    let cell = drive_cell(
-        &scratch,
-        "late",
-        port(12),
-        &format!(
-            "[loop]\nduration_s = 4.0\n{TOLERANT}[drive_sim.faults]\nlate_joint = 2\n\
-             late_by_us = 500.0\nlate_at_s = 1.0\n"
-        ),
-    );
-    let (out, dir) = run(&scratch, &cell, &namespace("drives-late"), &[]);
-    let stdout = text(&out.stdout);
-    assert_eq!(
-        out.status.code(),
-        Some(2),
-        "{stdout}\n{}",
-        text(&out.stderr)
-    );
-    let plant = json(&dir.join("plant-status.json"));
+    let (stdout, plant, dir) = run_late_from_1_s(&scratch, "drives-late", 12, 500.0);
     // Joint 2 measured nothing fresh: the plant stops after max_missed_cycles such ticks (200
     // here), or the supervisor first when the arm, driven on joint 2's last measurement,
     // crosses a bound; which comes first depends on the VM's stalls.
-    let reason = plant["safe_stop"]["reason"].as_str().unwrap();
-    let detail = plant["safe_stop"]["detail"].as_str().unwrap();
-    match reason {
-        "measurement_missing" => assert!(detail.contains("joint 2"), "{detail}"),
-        "tracking_error" | "joint_velocity" | "joint_position" => {}
-        other => panic!("stopped by {other}: {plant}"),
-    }
+    stopped_for_missing_joint(&plant, 2);
     // The drive is late from 1 s after the first SYNC, which comes before the loop's t = 0
     // by as long as the rest of the start takes (0.1-0.4 s here): the stop comes after the
     // arm has run on the drive's answers for a while.
@@ -1136,6 +1224,51 @@ fn a_drive_too_slow_for_the_window_never_hands_the_loop_an_unmeasured_pose() {
         plant["health"]["late_tpdos_by_joint"][1].as_u64().unwrap() >= 100,
         "{plant}"
     );
+}
+
+/// A drive more than a period late from the first SYNC on: it honours the synchronous
+/// window the master wrote (0x1007, 0.9 ms here) and discards its answers, so the start's
+/// probe (SYNCs one at a time) has none and fails naming the drive, before any drive is
+/// enabled.
+#[test]
+fn a_drive_more_than_a_period_late_fails_the_start() {
+    start_fails(
+        "drives-period-late-start",
+        25,
+        "late_joint = 2\nlate_by_us = 1100.0\nlate_at_s = 0.0",
+        &[
+            "drive 2: answered 0 of the 16 SYNCs of the start's probe",
+            "no drive was enabled",
+        ],
+    );
+}
+
+/// A drive that turns more than a period late during the run: each of its TPDOs would come
+/// in the next tick's window and pass for that tick's. It honours the synchronous window
+/// the master wrote at start (0x1007, 0.9 ms here), so it discards them instead: the ticks
+/// miss joint 2, and the arm is stopped as for missing answers.
+#[test]
+fn a_drive_more_than_a_period_late_is_never_taken_for_the_next_tick() {
+    let _one_at_a_time = realtime_lock();
+    let test = "drives-period-late";
+    let scratch = Scratch::new(test);
+    let (stdout, plant, dir) = run_late_from_1_s(&scratch, test, 24, 1100.0);
+    stopped_for_missing_joint(&plant, 2);
+    let sim = json(&dir.join("drive-sim-status.json"));
+    assert!(
+        sim["tpdos_discarded_by_window"].as_u64().unwrap() >= 2 * 200,
+        "{sim}"
+    );
+    // Both drives answered the start's probe within the synchronous window (the SYNC to
+    // the plant's reading of the last TPDO: 0.2-0.3 ms here in a debug build).
+    let answers = plant["health"]["sync_answer_us_by_joint"]
+        .as_array()
+        .unwrap();
+    for a in answers {
+        let median = a["median_us"].as_u64().unwrap();
+        assert!(median > 0 && median <= 900, "{plant}");
+    }
+    assert!(stdout.contains("SYNC answers"), "{stdout}");
 }
 
 /// A drive's warning EMCY (here a temperature warning, then its all-clear) is diagnostics:

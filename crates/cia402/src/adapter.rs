@@ -379,6 +379,13 @@ impl PlantAdapter for Cia402Adapter {
                     }
                 })
                 .collect(),
+            sync_answer_us_by_joint: (0..self.q.len())
+                .map(|j| {
+                    self.master
+                        .sync_answer_of(j)
+                        .map(|(median, worst)| (median / 1000, worst / 1000))
+                })
+                .collect(),
         }
     }
 

@@ -111,6 +111,7 @@ pub fn master_params(cell: &CellConfig, cfg: &Cia402Config) -> MasterParams {
                 torque_limit_nm: limits.as_ref().map(|l| l[d.joint - 1]),
                 quick_stop_option: d.quick_stop_option,
                 fault_reaction_option: d.fault_reaction_option,
+                quick_stop_deceleration_rad_s2: d.quick_stop_deceleration,
                 identity: identity_of(d, eds.as_ref()),
                 eds,
             }
@@ -118,6 +119,11 @@ pub fn master_params(cell: &CellConfig, cfg: &Cia402Config) -> MasterParams {
         .collect();
     let period = Duration::from_secs_f64(1.0 / cell.timing.rate_hz);
     let mut p = MasterParams::new(node(cfg.master_node), period, drives);
+    // The synchronous window ends halfway from the plant's torque deadline (nerve-plant's
+    // SafetyParams) to the next SYNC, after the last torque command the plant would send.
+    let deadline = period.mul_f64(cell.plant.deadline_fraction);
+    p.sync_window = (deadline + period) / 2;
+    p.realtime = cell.timing.mode == nerve_config::LoopMode::Realtime;
     p.heartbeat_period = Duration::from_millis(cfg.heartbeat_ms.into());
     let mut consumer_ms = u64::from(cfg.drive_consumer_ms);
     if cell.timing.mode == nerve_config::LoopMode::Lockstep {
@@ -281,6 +287,7 @@ pub fn problems(cell: &CellConfig) -> Vec<Problem> {
                     node: d.node,
                     writes_quick_stop_option: d.quick_stop_option.is_some(),
                     writes_fault_reaction_option: d.fault_reaction_option.is_some(),
+                    writes_quick_stop_deceleration: d.quick_stop_deceleration.is_some(),
                     bitrate: cfg.bitrate,
                 };
                 let file = d
@@ -296,6 +303,18 @@ pub fn problems(cell: &CellConfig) -> Vec<Problem> {
                     ));
                 }
             }
+        }
+        if let Some(a) = d.quick_stop_deceleration
+            && geometry(d).acceleration_to_increments_per_s2(a).is_none()
+        {
+            problems.push(Problem::new(
+                format!("plant.cia402.drive[{i}].quick_stop_deceleration"),
+                format!(
+                    "joint {}: {a} rad/s^2 must be positive and, in increments/s^2 at the \
+                     motor (gear {} x {} increments/rev), fit 0x6085's u32",
+                    d.joint, d.gear_ratio, d.increments_per_rev
+                ),
+            ));
         }
         let (Some(rated), Some(limits)) = (d.rated_torque_mnm, &limits) else {
             continue;

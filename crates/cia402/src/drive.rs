@@ -2,9 +2,11 @@
 //! ([`SimDrive::on_frame`]), timers ([`SimDrive::poll`]), frames out (a [`FrameSink`]).
 //!
 //! It implements what the master relies on, as drives do: NMT states and boot-up; an SDO
-//! server for exactly the objects of [`crate::objects`] (0x1000, 0x1001, 0x1006, 0x1016,
+//! server for exactly the objects of [`crate::objects`] (0x1000, 0x1001, 0x1006, 0x1007 (the
+//! host honours its window, [`SimDrive::sync_window_ns`]), 0x1016,
 //! 0x1017, the four RPDO and TPDO communication and mapping records, 0x6007, 0x6040,
-//! 0x6041, 0x6060, 0x6061, 0x6064, 0x606C, 0x6071, 0x6076, 0x6077), aborting with
+//! 0x6041, 0x605A, 0x605E, 0x6060, 0x6061, 0x6064, 0x606C, 0x6071, 0x6076, 0x6077, 0x6085 (the
+//! host brakes by it, [`SimDrive::quick_stop_deceleration_rad_s2`]), aborting with
 //! 0x06020000 for any other object, 0x06090011 for a missing sub-index, 0x06010002 for a
 //! write to a read-only object, 0x06070010 for a wrong length, 0x06090030 for a value out
 //! of range (only mode 10, CST, is supported) and 0x08000022 / 0x06040041 / 0x06040042 for
@@ -235,6 +237,7 @@ fn object_info(at: Address) -> Result<ObjectInfo, AbortCode> {
         (0x1000, 0) => info(4, ReadOnly, No),
         (0x1001, 0) => info(1, ReadOnly, No),
         (0x1006, 0) => info(4, ReadWrite, No),
+        (0x1007, 0) => info(4, ReadWrite, No),
         (0x1016, 0) => info(1, ReadOnly, No),
         (0x1016, 1) => info(4, ReadWrite, No),
         (0x1017, 0) => info(2, ReadWrite, No),
@@ -255,6 +258,7 @@ fn object_info(at: Address) -> Result<ObjectInfo, AbortCode> {
         (0x603F, 0) => info(2, ReadOnly, No),
         (0x605A, 0) => info(2, ReadWrite, No),
         (0x605E, 0) => info(2, ReadWrite, No),
+        (0x6085, 0) => info(4, ReadWrite, No),
         (0x6040, 0) => info(2, ReadWrite, Receive),
         (0x6041, 0) => info(2, ReadOnly, Transmit),
         (0x6060, 0) => info(1, ReadWrite, No),
@@ -264,12 +268,12 @@ fn object_info(at: Address) -> Result<ObjectInfo, AbortCode> {
         (0x6071, 0) => info(2, ReadWrite, Receive),
         (0x6076, 0) => info(4, ReadOnly, No),
         (0x6077, 0) => info(2, ReadOnly, Transmit),
-        (0x1000 | 0x1001 | 0x1006 | 0x1016 | 0x1017 | 0x1018, _) => {
+        (0x1000 | 0x1001 | 0x1006 | 0x1007 | 0x1016 | 0x1017 | 0x1018, _) => {
             return Err(AbortCode::NO_SUB_INDEX);
         }
         (
-            0x6007 | 0x603F | 0x605A | 0x605E | 0x6040 | 0x6041 | 0x6060 | 0x6061 | 0x6064 | 0x606C
-            | 0x6071 | 0x6076 | 0x6077,
+            0x6007 | 0x603F | 0x605A | 0x605E | 0x6085 | 0x6040 | 0x6041 | 0x6060 | 0x6061 | 0x6064
+            | 0x606C | 0x6071 | 0x6076 | 0x6077,
             _,
         ) => {
             return Err(AbortCode::NO_SUB_INDEX);
@@ -363,6 +367,8 @@ fn check_mapping(entry: u32, direction: Mappable) -> Result<u8, AbortCode> {
 #[derive(Debug, Clone, Copy)]
 struct Communication {
     cycle_period_us: u32,
+    /// 0x1007: no synchronous TPDO later than this after its SYNC (0: no window).
+    sync_window_us: u32,
     producer_heartbeat_ms: u16,
     consumer_heartbeat: u32,
     /// RPDOs 1-4 (master to drive) and TPDOs 1-4.
@@ -382,6 +388,7 @@ impl Communication {
         };
         let mut c = Self {
             cycle_period_us: 0,
+            sync_window_us: 0,
             producer_heartbeat_ms: 0,
             consumer_heartbeat: 0,
             rpdo: cob::RPDO.map(pdo),
@@ -424,6 +431,8 @@ struct Application {
     abort_connection: i16,
     quick_stop_option: i16,
     fault_reaction_option: i16,
+    /// 0x6085 (increments/s^2; 0: none set, the host's own braking).
+    quick_stop_deceleration: u32,
     controlword: u16,
     mode: i8,
     mode_display: i8,
@@ -442,6 +451,7 @@ impl Default for Application {
             // disables the drive, the motor free to rotate.
             quick_stop_option: 2,
             fault_reaction_option: 0,
+            quick_stop_deceleration: 0,
             controlword: 0,
             mode: 0,
             mode_display: 0,
@@ -506,6 +516,22 @@ impl SimDrive {
             busy_answered: 0,
             config,
         })
+    }
+
+    /// The quick stop ramp the master wrote to 0x6085, rad/s^2 at the joint (None: none
+    /// written; the host brakes by its own figure): a host braking the joint uses it.
+    pub fn quick_stop_deceleration_rad_s2(&self) -> Option<f64> {
+        (self.app.quick_stop_deceleration > 0).then(|| {
+            self.scaling
+                .geometry()
+                .increments_per_s2_to_acceleration(self.app.quick_stop_deceleration)
+        })
+    }
+
+    /// The synchronous window the master wrote to 0x1007 (ns; None: no window): a host that
+    /// holds this drive's frames back discards its TPDOs that would go out after it.
+    pub fn sync_window_ns(&self) -> Option<u64> {
+        (self.comm.sync_window_us > 0).then(|| u64::from(self.comm.sync_window_us) * 1000)
     }
 
     pub fn node(&self) -> NodeId {
@@ -904,6 +930,7 @@ impl SimDrive {
             (0x1000, 0) => self.config.device_type,
             (0x1001, 0) => u32::from(self.error_register),
             (0x1006, 0) => c.cycle_period_us,
+            (0x1007, 0) => c.sync_window_us,
             (0x1016, 0) => 1,
             (0x1016, 1) => c.consumer_heartbeat,
             (0x1017, 0) => u32::from(c.producer_heartbeat_ms),
@@ -913,6 +940,7 @@ impl SimDrive {
             (0x603F, 0) => u32::from(self.emergency.unwrap_or(0)),
             (0x605A, 0) => a.quick_stop_option as u16 as u32,
             (0x605E, 0) => a.fault_reaction_option as u16 as u32,
+            (0x6085, 0) => a.quick_stop_deceleration,
             (0x6040, 0) => u32::from(a.controlword),
             (0x6041, 0) => u32::from(self.statusword()),
             (0x6060, 0) => a.mode as u8 as u32,
@@ -951,6 +979,7 @@ impl SimDrive {
         }
         match (at.index, at.sub) {
             (0x1006, 0) => self.comm.cycle_period_us = value,
+            (0x1007, 0) => self.comm.sync_window_us = value,
             (0x1016, 1) => {
                 if value >> 24 != 0 {
                     return Err(AbortCode::VALUE_RANGE);
@@ -964,6 +993,7 @@ impl SimDrive {
             }
             (0x605A, 0) => self.app.quick_stop_option = option_code(value, 8)?,
             (0x605E, 0) => self.app.fault_reaction_option = option_code(value, 4)?,
+            (0x6085, 0) => self.app.quick_stop_deceleration = value,
             (0x6007, 0) => {
                 let option = value as u16 as i16;
                 if !(0..=3).contains(&option) {

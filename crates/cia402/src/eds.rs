@@ -780,10 +780,16 @@ const REQUIRED: [Need; 12] = [
 ];
 
 /// Objects the master uses when the drive has them.
-const OPTIONAL: [Need; 5] = [
+const OPTIONAL: [Need; 7] = [
     need(
         CYCLE_PERIOD,
         "communication cycle period",
+        DataType::UNSIGNED32,
+        &[Use::Write],
+    ),
+    need(
+        SYNC_WINDOW,
+        "synchronous window length",
         DataType::UNSIGNED32,
         &[Use::Write],
     ),
@@ -806,6 +812,12 @@ const OPTIONAL: [Need; 5] = [
         DataType::INTEGER16,
         &[Use::Read],
     ),
+    need(
+        QUICK_STOP_DECELERATION,
+        "quick stop deceleration",
+        DataType::UNSIGNED32,
+        &[Use::Read],
+    ),
 ];
 
 /// What the cell asks of one drive beyond the objects every drive needs.
@@ -815,6 +827,8 @@ pub struct DriveNeeds {
     /// The cell writes 0x605A / 0x605E.
     pub writes_quick_stop_option: bool,
     pub writes_fault_reaction_option: bool,
+    /// The cell writes 0x6085.
+    pub writes_quick_stop_deceleration: bool,
     /// The bus's bitrate, bit/s.
     pub bitrate: u32,
 }
@@ -879,7 +893,8 @@ pub fn drive_problems(eds: &Eds, needs: &DriveNeeds) -> Vec<String> {
     }
     for n in &OPTIONAL {
         let written = (n.at == QUICK_STOP_OPTION && needs.writes_quick_stop_option)
-            || (n.at == FAULT_REACTION_OPTION && needs.writes_fault_reaction_option);
+            || (n.at == FAULT_REACTION_OPTION && needs.writes_fault_reaction_option)
+            || (n.at == QUICK_STOP_DECELERATION && needs.writes_quick_stop_deceleration);
         if written {
             check(n, &[Use::Write], &mut problems);
         } else if eds.has(n.at) {

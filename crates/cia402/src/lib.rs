@@ -51,6 +51,7 @@
 //!     torque_limit_nm: Some(300.0),
 //!     quick_stop_option: Some(6),
 //!     fault_reaction_option: None,
+//!     quick_stop_deceleration_rad_s2: Some(20.0),
 //!     identity: Default::default(),
 //!     eds: None,
 //! };
@@ -112,7 +113,7 @@ pub use drive::{
 };
 pub use master::{
     CommandError, CycleFault, DriveParams, Identity, JointState, MappingList, Master, MasterParams,
-    NodeSet, ParamsError, SecondDeviceEvidence, StartError, StartProgress, UsedPdo,
+    NodeSet, PROBE_SYNCS, ParamsError, SecondDeviceEvidence, StartError, StartProgress, UsedPdo,
 };
 pub use sink::{BusSink, DelayLine, FrameSink};
 pub use state::DriveState;

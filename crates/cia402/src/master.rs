@@ -8,8 +8,13 @@
 //! RPDO1 (controlword, target torque), TPDO1 (statusword, position, torque actual), TPDO2
 //! (velocity), disable the other PDOs, transmission type 1, set 0x1006, 0x1017, 0x1016 sub 1
 //! (the drive watches the master's heartbeat), 0x6007 = 3 (quick stop when the master is
-//! lost), 0x6060 = 10 and read 0x6061 until it shows 10. Only when every drive is
-//! configured: NMT start, then SYNC every period while each drive is walked to operation
+//! lost), 0x6060 = 10 and read 0x6061 until it shows 10; 0x1007 (synchronous window)
+//! where the drive has it. Only when every drive is configured: NMT start, then a probe of
+//! [`PROBE_SYNCS`] SYNCs sent one at a time, each once every drive answered the last (or it
+//! timed out), so no answer can pass for another SYNC's: a drive that answers too few, or
+//! whose median answer comes after the synchronous window, fails the start (a drive more
+//! than a period late would otherwise look current in the loop, each TPDO the tick
+//! before's). Then SYNC every period while each drive is walked to operation
 //! enabled (0x06, 0x07, 0x0F), each step confirmed in its statusword before the next.
 //! A failure anywhere names the node (and index, sub-index, abort code); no drive is
 //! enabled before all are configured, and a failure during the walk quick-stops them all.
@@ -49,6 +54,9 @@ pub struct DriveParams {
     /// 0x605A and 0x605E written at start when set; read (and reported) when not.
     pub quick_stop_option: Option<i16>,
     pub fault_reaction_option: Option<i16>,
+    /// 0x6085 (the quick stop ramp), rad/s^2 at the joint, written at start when set; read
+    /// (and reported) when not.
+    pub quick_stop_deceleration_rad_s2: Option<f64>,
     /// What 0x1018 must read, where known (the EDS's vendor and product, the cell's serial
     /// number): a different device on the node id (two drives swapped, a replaced one)
     /// fails the start instead of being driven.
@@ -74,6 +82,14 @@ pub struct MasterParams {
     pub master_node: NodeId,
     /// SYNC period, written to 0x1006.
     pub cycle_period: Duration,
+    /// The synchronous window length written to 0x1007 where a drive has it: no TPDO of a
+    /// SYNC comes after it, so none can pass for the next SYNC's. It must cover the torque
+    /// commands too (CiA 301 lets a drive discard RPDOs after it): the plant's torque
+    /// deadline and the frames' time on the bus.
+    pub sync_window: Duration,
+    /// Whether the loop keeps the clock (false: lockstep, which waits for every answer
+    /// however long it takes, so the probe does not judge the drives' answer times).
+    pub realtime: bool,
     /// How often the master sends its heartbeat.
     pub heartbeat_period: Duration,
     /// How long a drive waits for the master's heartbeat before its 0x6007 reaction
@@ -94,13 +110,15 @@ pub struct MasterParams {
 }
 
 impl MasterParams {
-    /// Defaults for everything but the drives: heartbeat every 20 ms, drives react after
+    /// Defaults for everything but the drives: synchronous window nine tenths of the period, heartbeat every 20 ms, drives react after
     /// 100 ms without one, drives' heartbeat 100 ms, SDO timeout 100 ms, 2 s for boot-up
     /// and for the enable walk, at rest below 0.01 rad/s.
     pub fn new(master_node: NodeId, cycle_period: Duration, drives: Vec<DriveParams>) -> Self {
         Self {
             master_node,
             cycle_period,
+            sync_window: cycle_period * 9 / 10,
+            realtime: true,
             heartbeat_period: Duration::from_millis(20),
             drive_consumer_timeout: Duration::from_millis(100),
             drive_heartbeat_period: Duration::from_millis(100),
@@ -139,6 +157,13 @@ pub enum ParamsError {
     },
     #[error("drive {node}: {error}")]
     Geometry { node: NodeId, error: UnitError },
+    #[error(
+        "drive {node}: quick stop deceleration {rad_s2} rad/s^2 must be positive and, in \
+         increments/s^2 at the motor, fit 0x6085's u32"
+    )]
+    QuickStopDeceleration { node: NodeId, rad_s2: f64 },
+    #[error("the synchronous window {sync:?} must be within the cycle period {period:?}")]
+    SyncWindow { sync: Duration, period: Duration },
 }
 
 /// Why start failed.
@@ -241,6 +266,29 @@ pub enum StartError {
          walk; no drive was enabled: the loop would start from a pose no TPDO described"
     )]
     NotMeasured { node: NodeId, syncs: u32 },
+    #[error(
+        "drive {node}: answered {answered} of the {probes} SYNCs of the start's probe with \
+         TPDO1 and TPDO2 within {timeout_ms} ms; no drive was enabled"
+    )]
+    SyncUnanswered {
+        node: NodeId,
+        answered: u8,
+        probes: u8,
+        timeout_ms: u64,
+    },
+    #[error(
+        "drive {node}: its TPDOs come {median_us} us after SYNC (median of {answered} probe \
+         SYNCs, worst {worst_us} us), after the {window_us} us of the period they may take \
+         (the synchronous window): in the loop each would come after the next SYNC and pass \
+         for its answer; no drive was enabled; give the cell a lower rate"
+    )]
+    SlowAnswers {
+        node: NodeId,
+        median_us: u64,
+        worst_us: u64,
+        answered: u8,
+        window_us: u64,
+    },
     #[error("CAN bus error during start: {0:?}")]
     Bus(ErrorFrame),
     #[error(
@@ -545,6 +593,8 @@ enum Check {
     /// drive without them is fine, and said to be.
     QuickStopOption,
     FaultReactionOption,
+    /// 0x6085, the drive's own quick stop ramp (the cell stated none).
+    QuickStopDeceleration,
 }
 
 /// The PDOs the cell uses, each with the mapping it needs.
@@ -624,6 +674,9 @@ impl Step {
 
 /// How often 0x6061 is read back before start gives up on it.
 const MODE_DISPLAY_READS: u8 = 10;
+/// The SYNCs of the start's probe, and how long each waits for every drive's answer.
+pub const PROBE_SYNCS: u8 = 16;
+const PROBE_TIMEOUT_MS: u64 = 20;
 /// Boot-ups during set-up after which a drive's set-up starts over, before start fails.
 const MAX_REBOOTS: u8 = 2;
 /// Fault resets of a drive that came to the start in fault, before start fails.
@@ -726,6 +779,13 @@ fn setup_script(node: NodeId, drive: &DriveParams, params: &MasterParams) -> Vec
     };
     steps.extend([
         at(CYCLE_PERIOD, params.cycle_period.as_micros() as u32, 4),
+        // Optional (CiA 301): a drive without it is probed at start like any other.
+        Step::Write {
+            at: SYNC_WINDOW,
+            value: params.sync_window.as_micros() as u32,
+            size: 4,
+            on_abort: OnAbort::Absent,
+        },
         at(
             PRODUCER_HEARTBEAT,
             ms(params.drive_heartbeat_period) as u32,
@@ -754,6 +814,17 @@ fn setup_script(node: NodeId, drive: &DriveParams, params: &MasterParams) -> Vec
             None => Step::Read {
                 at: FAULT_REACTION_OPTION,
                 check: Check::FaultReactionOption,
+            },
+        },
+        // Checked by `validate`: it converts.
+        match drive
+            .quick_stop_deceleration_rad_s2
+            .and_then(|a| drive.geometry.acceleration_to_increments_per_s2(a))
+        {
+            Some(increments) => at(QUICK_STOP_DECELERATION, increments, 4),
+            None => Step::Read {
+                at: QUICK_STOP_DECELERATION,
+                check: Check::QuickStopDeceleration,
             },
         },
         at(MODES_OF_OPERATION, MODE_CST as u8 as u32, 1),
@@ -828,12 +899,18 @@ struct Drive {
     /// Whether the walk has had both TPDOs from it, and after how many walk SYNCs not.
     measured: bool,
     walk_misses: u32,
+    /// The start's probe: SYNC to its last TPDO, per probe SYNC answered (ns).
+    probe_latencies: [u64; PROBE_SYNCS as usize],
+    probe_answered: u8,
     reset_from: Option<Option<u16>>,
     /// 0x603F as set-up read it (None: no such object, or 0: no fault).
     error_code: Option<u16>,
     /// The drive's own stop reactions as set-up read them (the cell stated none): the code,
     /// or None when the drive has no such object.
     own_reactions: [Option<Option<i16>>; 2],
+    /// Its own quick stop ramp (0x6085, increments/s^2) as set-up read it, or None when it
+    /// has no such object.
+    own_deceleration: Option<Option<u32>>,
 }
 
 impl Drive {
@@ -848,14 +925,34 @@ impl Drive {
     fn state(&self) -> Option<DriveState> {
         self.statusword.and_then(DriveState::from_statusword)
     }
+
+    /// The probe's median and worst SYNC-to-answer times (ns), once it answered any.
+    fn sync_answer(&self) -> Option<(u64, u64)> {
+        let mut answers = self.probe_latencies;
+        let answers = &mut answers[..usize::from(self.probe_answered)];
+        answers.sort_unstable();
+        Some((*answers.get(answers.len() / 2)?, *answers.last()?))
+    }
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Phase {
     Idle,
-    Booting { since_ns: u64 },
+    Booting {
+        since_ns: u64,
+    },
     Configuring,
-    Enabling { since_ns: u64, next_sync_ns: u64 },
+    /// SYNCs one at a time, each answered (or timed out) before the next: how long each
+    /// drive takes to answer a SYNC, measured where no answer can pass for another SYNC's.
+    Probing {
+        probes: u8,
+        sent_ns: Option<u64>,
+        last_sent_ns: u64,
+    },
+    Enabling {
+        since_ns: u64,
+        next_sync_ns: u64,
+    },
     Operational,
     Failed,
 }
@@ -903,6 +1000,7 @@ impl Master {
                     || d.fault_resets > 0
                     || d.busy_total > 0
                     || d.own_reactions.iter().any(Option::is_some)
+                    || d.own_deceleration.is_some()
             })
             .map(|d| {
                 let mut parts = Vec::new();
@@ -913,11 +1011,22 @@ impl Master {
                         d.busy_total
                     ));
                 }
-                if !d.absent.is_empty() {
-                    let list: Vec<String> = d.absent.iter().map(|a| a.to_string()).collect();
+                let pdos: Vec<String> = d
+                    .absent
+                    .iter()
+                    .filter(|a| **a != SYNC_WINDOW)
+                    .map(|a| a.to_string())
+                    .collect();
+                if !pdos.is_empty() {
                     parts.push(format!(
                         "has no {} (PDOs the cell does not use)",
-                        list.join(", ")
+                        pdos.join(", ")
+                    ));
+                }
+                if d.absent.contains(&SYNC_WINDOW) {
+                    parts.push(format!(
+                        "has no synchronous window ({SYNC_WINDOW}): nothing keeps an answer \
+                         later than a period from looking current"
                     ));
                 }
                 if d.fault_resets > 0 {
@@ -954,6 +1063,19 @@ impl Master {
                         Some(None) => parts.push(format!("{text} a reaction of its own (no {at})")),
                         None => {}
                     }
+                }
+                match d.own_deceleration {
+                    Some(Some(increments)) => parts.push(format!(
+                        "its own quick stop ramp {QUICK_STOP_DECELERATION} = {increments} \
+                         increments/s^2 ({:.3} rad/s^2 at the joint)",
+                        d.params
+                            .geometry
+                            .increments_per_s2_to_acceleration(increments)
+                    )),
+                    Some(None) => parts.push(format!(
+                        "a quick stop ramp of its own (no {QUICK_STOP_DECELERATION})"
+                    )),
+                    None => {}
                 }
                 if !d.static_pdos.is_empty() {
                     let list: Vec<&str> = d.static_pdos.iter().map(|p| p.name()).collect();
@@ -1010,9 +1132,12 @@ impl Master {
                     walk_began: false,
                     measured: false,
                     walk_misses: 0,
+                    probe_latencies: [0; PROBE_SYNCS as usize],
+                    probe_answered: 0,
                     reset_from: None,
                     error_code: None,
                     own_reactions: [None; 2],
+                    own_deceleration: None,
                 }
             })
             .collect();
@@ -1125,9 +1250,73 @@ impl Master {
                             .encode(),
                         );
                     }
-                    self.phase = Phase::Enabling {
-                        since_ns: now_ns,
-                        next_sync_ns: now_ns,
+                    self.phase = Phase::Probing {
+                        probes: 0,
+                        sent_ns: None,
+                        last_sent_ns: 0,
+                    };
+                }
+            }
+            Phase::Probing {
+                mut probes,
+                mut sent_ns,
+                last_sent_ns,
+            } => {
+                let timeout = PROBE_TIMEOUT_MS * 1_000_000;
+                if let Some(sent) = sent_ns
+                    && (self
+                        .drives
+                        .iter()
+                        .all(|d| d.tpdo1.is_some() && d.tpdo2.is_some())
+                        || now_ns.saturating_sub(sent) > timeout)
+                {
+                    for d in &mut self.drives {
+                        if let (Some((_, at1)), Some((_, at2))) = (d.tpdo1, d.tpdo2) {
+                            d.probe_latencies[usize::from(d.probe_answered)] =
+                                at1.max(at2).saturating_sub(sent);
+                            d.probe_answered += 1;
+                        }
+                    }
+                    probes += 1;
+                    sent_ns = None;
+                }
+                if sent_ns.is_none() {
+                    if probes == PROBE_SYNCS {
+                        if let Some(failure) = self.judge_probe() {
+                            return Err(self.fail(failure, tx));
+                        }
+                        self.phase = Phase::Enabling {
+                            since_ns: now_ns,
+                            next_sync_ns: now_ns,
+                        };
+                        return self.poll_start(now_ns, tx);
+                    }
+                    // One SYNC at a time, never faster than the cell's period.
+                    let period = ns(self.params.cycle_period);
+                    if probes == 0 || now_ns >= last_sent_ns + period {
+                        for d in &mut self.drives {
+                            d.tpdo1 = None;
+                            d.tpdo2 = None;
+                        }
+                        self.state.sync_ns = now_ns;
+                        tx.send(Sync { counter: None }.encode());
+                        self.phase = Phase::Probing {
+                            probes,
+                            sent_ns: Some(now_ns),
+                            last_sent_ns: now_ns,
+                        };
+                    } else {
+                        self.phase = Phase::Probing {
+                            probes,
+                            sent_ns,
+                            last_sent_ns,
+                        };
+                    }
+                } else {
+                    self.phase = Phase::Probing {
+                        probes,
+                        sent_ns,
+                        last_sent_ns,
                     };
                 }
             }
@@ -1202,6 +1391,16 @@ impl Master {
                 }
             }
             Phase::Enabling { next_sync_ns, .. } => next = next.min(next_sync_ns),
+            Phase::Probing {
+                sent_ns,
+                last_sent_ns,
+                ..
+            } => {
+                next = next.min(match sent_ns {
+                    Some(sent) => sent + PROBE_TIMEOUT_MS * 1_000_000 + 1,
+                    None => last_sent_ns + ns(self.params.cycle_period),
+                })
+            }
             _ => {}
         }
         next.max(now_ns)
@@ -1212,7 +1411,9 @@ impl Master {
             return;
         }
         let state = match self.phase {
-            Phase::Enabling { .. } | Phase::Operational => NmtState::Operational,
+            Phase::Probing { .. } | Phase::Enabling { .. } | Phase::Operational => {
+                NmtState::Operational
+            }
             _ => NmtState::PreOperational,
         };
         tx.send(
@@ -1227,6 +1428,36 @@ impl Master {
         if self.next_heartbeat_ns <= now_ns {
             self.next_heartbeat_ns = now_ns + period;
         }
+    }
+
+    /// What the probe found: a drive that answered too few of its SYNCs, or whose median
+    /// answer came after the synchronous window (a drive without 0x1007 that would answer
+    /// after the next SYNC), fails the start. One slower than the plant's measurement
+    /// window starts: the loop counts its late answers and stops the arm on too many.
+    fn judge_probe(&mut self) -> Option<StartError> {
+        let window = ns(self.params.sync_window);
+        for d in &mut self.drives {
+            let answered = d.probe_answered;
+            if answered < PROBE_SYNCS / 2 {
+                return Some(StartError::SyncUnanswered {
+                    node: d.node(),
+                    answered,
+                    probes: PROBE_SYNCS,
+                    timeout_ms: PROBE_TIMEOUT_MS,
+                });
+            }
+            let (median, worst) = d.sync_answer().expect("answered");
+            if self.params.realtime && median > window {
+                return Some(StartError::SlowAnswers {
+                    node: d.node(),
+                    median_us: median / 1000,
+                    worst_us: worst / 1000,
+                    answered,
+                    window_us: window / 1000,
+                });
+            }
+        }
+        None
     }
 
     /// Sends each idle drive's next SDO request; returns a timeout as a failure.
@@ -1385,14 +1616,17 @@ impl Master {
         failure
     }
 
-    fn send_to_all(&self, controlword: u16, tx: &mut impl FrameSink) {
+    /// Whether every drive's frame went out.
+    fn send_to_all(&self, controlword: u16, tx: &mut impl FrameSink) -> bool {
+        let mut all_sent = true;
         for d in &self.drives {
             let rpdo = Rpdo1 {
                 controlword,
                 target_torque: 0,
             };
-            tx.send(rpdo.encode(d.node()));
+            all_sent &= tx.send(rpdo.encode(d.node()));
         }
+        all_sent
     }
 
     /// Takes one received frame, during start and during cycles. `received_ns` is its
@@ -1552,6 +1786,12 @@ impl Master {
             .map_or_else(StatusBits::default, |d| d.bits)
     }
 
+    /// Drive `i`'s SYNC-to-TPDO times in the start's probe (ns): the median and the worst
+    /// of the probe SYNCs it answered (none before the probe).
+    pub fn sync_answer_of(&self, i: usize) -> Option<(u64, u64)> {
+        self.drives.get(i).and_then(Drive::sync_answer)
+    }
+
     /// Drive `i`'s TPDOs so far that came after their cycle's measurement had ended (never
     /// taken), and those that came twice in a cycle (the first answered an earlier SYNC).
     pub fn late_and_stale_tpdos_of(&self, i: usize) -> (u64, u64) {
@@ -1684,7 +1924,10 @@ impl Master {
             (
                 Step::Read {
                     check:
-                        check @ (Check::ErrorCode | Check::QuickStopOption | Check::FaultReactionOption),
+                        check @ (Check::ErrorCode
+                        | Check::QuickStopOption
+                        | Check::FaultReactionOption
+                        | Check::QuickStopDeceleration),
                     ..
                 },
                 SdoResponse::Abort { code, .. },
@@ -1692,6 +1935,7 @@ impl Master {
                 match check {
                     Check::QuickStopOption => d.own_reactions[0] = Some(None),
                     Check::FaultReactionOption => d.own_reactions[1] = Some(None),
+                    Check::QuickStopDeceleration => d.own_deceleration = Some(None),
                     _ => {}
                 }
                 Ok(true)
@@ -1865,7 +2109,9 @@ impl Master {
         if self.phase != Phase::Operational {
             return Err(CommandError::NotStarted);
         }
-        match self.intent {
+        // A round of commands that did not all go out counts towards CycleFault::Unsent,
+        // whatever it commanded; one that did (a quick stop's too) ends the count.
+        let all_sent = match self.intent {
             Intent::QuickStop => self.send_to_all(controlword::QUICK_STOP, tx),
             Intent::Disable => self.send_disable(tx),
             Intent::Torque => {
@@ -1888,20 +2134,21 @@ impl Master {
                     all_sent &= tx.send(rpdo.encode(d.node()));
                 }
                 // A drive without its RPDO goes on with the last torque it was sent.
-                self.unsent_cycles = if all_sent {
-                    0
-                } else {
-                    self.unsent_cycles.saturating_add(1)
-                };
+                all_sent
             }
-        }
+        };
+        self.unsent_cycles = if all_sent {
+            0
+        } else {
+            self.unsent_cycles.saturating_add(1)
+        };
         Ok(())
     }
 
     /// Quick stop to every drive, now and in every later [`Master::command`].
     pub fn quick_stop(&mut self, tx: &mut impl FrameSink) {
         self.intent = Intent::QuickStop;
-        self.send_to_all(controlword::QUICK_STOP, tx);
+        let _ = self.send_to_all(controlword::QUICK_STOP, tx);
     }
 
     /// Disables every drive, now and in every later [`Master::command`]: a drive in
@@ -1911,10 +2158,12 @@ impl Master {
     /// from operation enabled to disable voltage, which lets a drive coast.
     pub fn disable(&mut self, tx: &mut impl FrameSink) {
         self.intent = Intent::Disable;
-        self.send_disable(tx);
+        let _ = self.send_disable(tx);
     }
 
-    fn send_disable(&self, tx: &mut impl FrameSink) {
+    /// Whether every drive's frame went out.
+    fn send_disable(&self, tx: &mut impl FrameSink) -> bool {
+        let mut all_sent = true;
         for d in &self.drives {
             let controlword = if d.state() == Some(DriveState::OperationEnabled) {
                 controlword::SWITCH_ON
@@ -1925,8 +2174,9 @@ impl Master {
                 controlword,
                 target_torque: 0,
             };
-            tx.send(rpdo.encode(d.node()));
+            all_sent &= tx.send(rpdo.encode(d.node()));
         }
+        all_sent
     }
 
     /// Every drive answered the last cycle, none is producing torque (no longer operation
@@ -1992,6 +2242,7 @@ fn check_value(d: &mut Drive, check: Check, value: u32) -> Result<bool, StartErr
         Check::ErrorCode => d.error_code = (value as u16 != 0).then_some(value as u16),
         Check::QuickStopOption => d.own_reactions[0] = Some(Some(value as u16 as i16)),
         Check::FaultReactionOption => d.own_reactions[1] = Some(Some(value as u16 as i16)),
+        Check::QuickStopDeceleration => d.own_deceleration = Some(Some(value)),
         Check::StaticCount(pdo) => {
             let count = (value as u8).min(8);
             d.static_read.clear();
@@ -2090,6 +2341,14 @@ fn validate(params: &MasterParams) -> Result<(), ParamsError> {
                 node: d.node,
                 error,
             })?;
+        if let Some(a) = d.quick_stop_deceleration_rad_s2
+            && d.geometry.acceleration_to_increments_per_s2(a).is_none()
+        {
+            return Err(ParamsError::QuickStopDeceleration {
+                node: d.node,
+                rad_s2: a,
+            });
+        }
     }
     if seen.contains(params.master_node) {
         return Err(ParamsError::MasterNodeIsADrive(params.master_node));
@@ -2114,6 +2373,12 @@ fn validate(params: &MasterParams) -> Result<(), ParamsError> {
         return Err(ParamsError::ConsumerTimeout {
             consumer: params.drive_consumer_timeout,
             heartbeat: params.heartbeat_period,
+        });
+    }
+    if params.sync_window.is_zero() || params.sync_window > params.cycle_period {
+        return Err(ParamsError::SyncWindow {
+            sync: params.sync_window,
+            period: params.cycle_period,
         });
     }
     Ok(())

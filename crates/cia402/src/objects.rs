@@ -15,6 +15,10 @@ pub const ERROR_REGISTER: Address = at(0x1001, 0);
 pub const IDENTITY: u16 = 0x1018;
 /// Communication cycle period (u32, us).
 pub const CYCLE_PERIOD: Address = at(0x1006, 0);
+/// Synchronous window length (u32, us): a drive that has it sends no synchronous TPDO
+/// later than this after a SYNC (CiA 301 lets it discard them, and the RPDOs that come
+/// later, until the next SYNC).
+pub const SYNC_WINDOW: Address = at(0x1007, 0);
 /// Consumer heartbeat time, entry 1 (u32): `node << 16 | ms`.
 pub const CONSUMER_HEARTBEAT: Address = at(0x1016, 1);
 /// Producer heartbeat time (u16, ms).
@@ -38,6 +42,9 @@ pub const EVERY_SYNC: u8 = 1;
 pub const ABORT_CONNECTION_OPTION: Address = at(0x6007, 0);
 /// CiA 402's quick stop option code (i16): what the drive does on a quick stop.
 pub const QUICK_STOP_OPTION: Address = at(0x605A, 0);
+/// Quick stop deceleration (u32, the drive's acceleration unit: increments/s^2 here): the
+/// ramp of quick stop options 2 and 6.
+pub const QUICK_STOP_DECELERATION: Address = at(0x6085, 0);
 /// CiA 402's fault reaction option code (i16): what the drive does when it faults.
 pub const FAULT_REACTION_OPTION: Address = at(0x605E, 0);
 

@@ -64,6 +64,11 @@ impl<B: CanBus> FrameSink for BusSink<'_, B> {
 pub struct DelayLine {
     delay_ns: u64,
     now_ns: u64,
+    /// A drive's synchronous window (0x1007): with a delay beyond it, its TPDOs are
+    /// discarded, as a drive that honours the window does with answers it cannot send in it.
+    window_ns: Option<u64>,
+    /// TPDOs discarded for coming after the window.
+    pub discarded: u64,
     queue: [Option<(u64, Frame)>; 32],
     /// Frames that found the line full and went out without their delay.
     pub overflowed: u64,
@@ -77,6 +82,8 @@ impl DelayLine {
         Self {
             delay_ns,
             now_ns: 0,
+            window_ns: None,
+            discarded: 0,
             queue: [None; 32],
             overflowed: 0,
             delayed: 0,
@@ -87,6 +94,13 @@ impl DelayLine {
     /// The time the frames sent from now on were emitted at (their delay counts from it).
     pub fn at(&mut self, now_ns: u64) -> &mut Self {
         self.now_ns = now_ns;
+        self
+    }
+
+    /// The synchronous window of the drive whose frames go through the line (see
+    /// [`SimDrive::sync_window_ns`](crate::SimDrive::sync_window_ns)).
+    pub fn window(&mut self, window_ns: Option<u64>) -> &mut Self {
+        self.window_ns = window_ns;
         self
     }
 
@@ -123,6 +137,12 @@ impl DelayLine {
 
 impl FrameSink for DelayLine {
     fn send(&mut self, frame: Frame) -> bool {
+        let tpdo = matches!(&frame, Frame::Data(f) if !f.id().is_extended()
+            && matches!(f.id().raw() & 0x780, 0x180 | 0x280 | 0x380 | 0x480));
+        if tpdo && self.window_ns.is_some_and(|w| self.delay_ns > w) {
+            self.discarded += 1;
+            return true;
+        }
         let due = self.now_ns.saturating_add(self.delay_ns);
         match self.queue.iter_mut().find(|e| e.is_none()) {
             Some(slot) => {

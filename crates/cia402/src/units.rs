@@ -74,6 +74,22 @@ impl JointGeometry {
         Ok(())
     }
 
+    /// A joint acceleration (rad/s^2, positive) in the drive's increments/s^2 at the motor,
+    /// as 0x6085 holds it; None when it is not positive, finite and within u32.
+    pub fn acceleration_to_increments_per_s2(&self, rad_s2: f64) -> Option<u32> {
+        let increments = (rad_s2 / self.rad_per_increment().abs()).round();
+        (rad_s2.is_finite()
+            && rad_s2 > 0.0
+            && increments >= 1.0
+            && increments <= f64::from(u32::MAX))
+        .then_some(increments as u32)
+    }
+
+    /// Increments/s^2 at the motor as joint rad/s^2.
+    pub fn increments_per_s2_to_acceleration(&self, increments_per_s2: u32) -> f64 {
+        f64::from(increments_per_s2) * self.rad_per_increment().abs()
+    }
+
     /// Joint radians per increment.
     fn rad_per_increment(&self) -> f64 {
         TAU / f64::from(self.increments_per_rev) / self.gear_ratio * self.direction.sign()

@@ -215,6 +215,7 @@ fn needs(node: u8) -> DriveNeeds {
         node,
         writes_quick_stop_option: true,
         writes_fault_reaction_option: false,
+        writes_quick_stop_deceleration: false,
         bitrate: 1_000_000,
     }
 }
@@ -225,6 +226,19 @@ fn both_files_describe_drives_the_master_can_run() {
     assert_eq!(drive_problems(&sim, &needs(5)), Vec::<String>::new());
     let foreign = Eds::load(&foreign_dcf()).unwrap();
     assert_eq!(drive_problems(&foreign, &needs(3)), Vec::<String>::new());
+    // A quick stop ramp the cell would write to a drive that has no 0x6085.
+    let ramp = DriveNeeds {
+        writes_quick_stop_deceleration: true,
+        ..needs(3)
+    };
+    assert_eq!(
+        drive_problems(&foreign, &ramp),
+        ["0x6085:00 quick stop deceleration: absent"]
+    );
+    assert_eq!(
+        drive_problems(&sim, &DriveNeeds { node: 5, ..ramp }),
+        Vec::<String>::new()
+    );
     assert_eq!(foreign.device.vendor_name.as_deref(), Some("Acme Motion"));
     assert_eq!(foreign.node_id, Some(3));
 }

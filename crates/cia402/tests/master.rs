@@ -9,8 +9,9 @@ use nerve_can::{CanId, ErrorFrame, Frame, error_class};
 use nerve_cia402::codec::{Heartbeat, Message, Nmt, NmtCommand, NmtState};
 use nerve_cia402::state::controlword;
 use nerve_cia402::{
-    AbortCode, Actuation, Address, CycleFault, DriveFaults, DriveState, EmcyFault, NodeSet,
-    NodeState, ParamsError, StartError, StaticMapping, UnitError,
+    AbortCode, Actuation, Address, CycleFault, DelayLine, DriveFaults, DriveState, EmcyFault,
+    NodeSet, NodeState, PROBE_SYNCS, ParamsError, StartError, StartProgress, StaticMapping,
+    UnitError,
 };
 
 fn cell(ids: &[u8]) -> Cell {
@@ -509,18 +510,117 @@ fn is_tpdo2_of_node_2(f: &Frame) -> bool {
 
 #[test]
 fn no_drive_is_enabled_before_every_joint_was_measured() {
-    // Drive 2's velocity never reaches the master: its joint is never measured.
+    // Drive 2's velocity never reaches the master: the probe finds it unanswered.
     let mut c = Cell::new(
         master_params(&[1, 2]),
         vec![drive_config(1), drive_config(2)],
     );
     c.drop_to_master = is_tpdo2_of_node_2;
     let err = c.start().unwrap_err();
+    assert_eq!(
+        err,
+        StartError::SyncUnanswered {
+            node: node(2),
+            answered: 0,
+            probes: PROBE_SYNCS,
+            timeout_ms: 20
+        }
+    );
+    assert!(err.to_string().contains("no drive was enabled"), "{err}");
+    for n in &c.nodes {
+        assert_ne!(n.drive.status().state, DriveState::OperationEnabled);
+    }
+
+    // It stops answering after the probe, during the walk: its joint is never measured.
+    let mut c = Cell::new(
+        master_params(&[1, 2]),
+        vec![drive_config(1), drive_config(2)],
+    );
+    let mut spy = c.bus.endpoint();
+    let mut syncs = 0;
+    let err = loop {
+        match c.start_step() {
+            Ok(StartProgress::Done) => panic!("started"),
+            Ok(_) => {}
+            Err(e) => break e,
+        }
+        while let Some(r) = nerve_can::CanBus::try_receive(&mut spy).unwrap() {
+            syncs += usize::from(nerve_cia402::codec::is_sync(&r.frame));
+        }
+        if syncs >= usize::from(PROBE_SYNCS) {
+            c.drop_to_master = is_tpdo2_of_node_2;
+        }
+    };
     assert!(
         matches!(err, StartError::NotMeasured { node, syncs } if node.get() == 2 && syncs > 100),
         "{err:?}"
     );
-    assert!(err.to_string().contains("no drive was enabled"), "{err}");
+    for n in &c.nodes {
+        assert_ne!(n.drive.status().state, DriveState::OperationEnabled);
+    }
+}
+
+#[test]
+fn the_probe_measures_each_drive_and_writes_the_synchronous_window() {
+    let mut c = started(&[1, 2]);
+    // On simulated time the drives answer at once; 0x1007 is nine tenths of the period.
+    assert_eq!(c.master.sync_answer_of(0), Some((0, 0)));
+    assert_eq!(c.master.sync_answer_of(1), Some((0, 0)));
+    for n in &c.nodes {
+        assert_eq!(n.drive.sync_window_ns(), Some(900_000));
+    }
+    c.cycle(&[0.0, 0.0]).unwrap();
+
+    // A drive 0.4 ms late, within the period: measured and started; the loop counts its
+    // answers late when they come after the plant's measurement window.
+    let mut c = cell(&[1, 2]);
+    c.late = Some((1, DelayLine::new(400_000)));
+    c.start().unwrap();
+    let (median, worst) = c.master.sync_answer_of(1).unwrap();
+    assert!((400_000..=500_000).contains(&median), "{median}");
+    assert!(worst >= median);
+}
+
+#[test]
+fn a_drive_more_than_a_period_late_fails_the_start() {
+    // 1.5 ms late: in the loop each TPDO would come in the next cycle, looking current.
+    // The drive honours the synchronous window the master wrote (0.9 ms) and discards
+    // them; the probe sees none.
+    let mut c = cell(&[1, 2]);
+    c.late = Some((1, DelayLine::new(1_500_000)));
+    let err = c.start().unwrap_err();
+    assert!(
+        matches!(err, StartError::SyncUnanswered { node: n, answered: 0, .. } if n == node(2)),
+        "{err:?}"
+    );
+    assert!(c.late.as_ref().unwrap().1.discarded >= 2 * u64::from(PROBE_SYNCS));
+    for n in &c.nodes {
+        assert_ne!(n.drive.status().state, DriveState::OperationEnabled);
+    }
+
+    // Without the window (a drive that has no 0x1007), the probe, one SYNC at a time,
+    // measures it as it is and refuses it.
+    let mut c = cell(&[1, 2]);
+    c.late = Some((1, DelayLine::new(1_500_000)));
+    c.late_honours_window = false;
+    let err = c.start().unwrap_err();
+    let StartError::SlowAnswers {
+        node: n,
+        median_us,
+        window_us,
+        answered,
+        ..
+    } = err
+    else {
+        panic!("{err:?}");
+    };
+    assert_eq!((n, window_us, answered), (node(2), 900, PROBE_SYNCS));
+    assert!((1500..=1600).contains(&median_us), "{median_us}");
+    assert!(
+        err.to_string()
+            .contains("after the 900 us of the period they may take"),
+        "{err}"
+    );
     for n in &c.nodes {
         assert_ne!(n.drive.status().state, DriveState::OperationEnabled);
     }
@@ -647,18 +747,31 @@ fn the_stop_reactions_are_written_when_the_cell_states_them_and_reported_when_no
     let mut params = master_params(&[1, 2]);
     params.drives[1].quick_stop_option = None;
     params.drives[1].fault_reaction_option = None;
+    params.drives[1].quick_stop_deceleration_rad_s2 = None;
     let mut c = Cell::new(params, vec![drive_config(1), drive_config(2)]);
     c.start().unwrap();
     let s = c.nodes[0].drive.status();
     assert_eq!((s.quick_stop_option, s.fault_reaction_option), (6, 2));
+    // The ramp in increments/s^2 at the motor: 20 rad/s^2 x gear 100 x 2^17 / 2 pi.
+    let ramp = c.nodes[0].drive.quick_stop_deceleration_rad_s2().unwrap();
+    assert!((ramp - BRAKE).abs() < 1e-6, "{ramp}");
+    assert_eq!(c.nodes[1].drive.quick_stop_deceleration_rad_s2(), None);
     assert_eq!(
         c.master.start_notes(),
         [
             "drive 2: on a quick stop its own reaction 0x605a:00 = 2 (slow down on the quick stop \
           ramp, then switch on disabled); on a fault its own reaction 0x605e:00 = 0 (disable \
-          drive function, the motor free to rotate)"
+          drive function, the motor free to rotate); its own quick stop ramp 0x6085:00 = 0 \
+          increments/s^2 (0.000 rad/s^2 at the joint)"
         ]
     );
+    // A ramp that does not fit 0x6085 is refused with the parameters.
+    let mut params = master_params(&[1]);
+    params.drives[0].quick_stop_deceleration_rad_s2 = Some(-1.0);
+    assert!(matches!(
+        nerve_cia402::Master::new(params).err(),
+        Some(ParamsError::QuickStopDeceleration { .. })
+    ));
     // A code the drive does not take fails the start naming it.
     let mut params = master_params(&[1]);
     params.drives[0].quick_stop_option = Some(9);
@@ -1007,6 +1120,12 @@ fn invalid_parameters_are_refused() {
     let mut p = master_params(&[1]);
     p.cycle_period = Duration::ZERO;
     assert!(matches!(err(p), ParamsError::CyclePeriod(_)));
+    let mut p = master_params(&[1]);
+    p.sync_window = p.cycle_period * 2;
+    assert_eq!(
+        err(p).to_string(),
+        "the synchronous window 2ms must be within the cycle period 1ms"
+    );
 }
 
 #[test]
@@ -1114,6 +1233,32 @@ fn torque_commands_that_cannot_be_sent_fail_the_cycle_after_the_missed_cycle_bud
     c.rpdos_refused = false;
     let _ = c.cycle(&[1.0, 1.0]);
     c.cycle(&[1.0, 1.0]).unwrap();
+
+    // The plant's answer to the fault, a quick stop: its rounds count the same way, and
+    // the first that goes out ends the fault (it once stood for as long as the stop).
+    c.rpdos_refused = true;
+    let results: Vec<_> = (0..6).map(|_| c.cycle(&[1.0, 1.0])).collect();
+    assert!(
+        matches!(results[5], Err(CycleFault::Unsent { .. })),
+        "{results:?}"
+    );
+    c.quick_stop();
+    for _ in 0..3 {
+        assert!(matches!(
+            c.cycle(&[1.0, 1.0]),
+            Err(CycleFault::Unsent { .. })
+        ));
+    }
+    c.rpdos_refused = false;
+    let _ = c.cycle(&[1.0, 1.0]);
+    for _ in 0..3 {
+        c.cycle(&[1.0, 1.0]).unwrap();
+    }
+    assert!(
+        c.nodes
+            .iter()
+            .all(|n| n.drive.status().state != DriveState::OperationEnabled)
+    );
 }
 
 #[test]

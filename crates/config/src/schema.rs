@@ -282,6 +282,11 @@ pub struct Cia402DriveConfig {
     /// drive's own, read and reported.
     #[serde(default)]
     pub fault_reaction_option: Option<i16>,
+    /// The quick stop ramp (0x6085), rad/s^2 at the joint, written at start in the drive's
+    /// increments/s^2 at the motor: how hard the arm is braked on a safe stop (quick stop
+    /// options 2 and 6). Absent: the drive's own, read and reported at start.
+    #[serde(default)]
+    pub quick_stop_deceleration: Option<f64>,
     /// The drive's EDS or DCF (CiA 306), relative to the config file that names it: read
     /// at load and held against what the master needs (objects, data types, access, PDO
     /// mapping, a static mapping's contents, the bitrate) before anything is sent; start

@@ -53,8 +53,10 @@ struct DriveSimStatus {
     /// count each frame lands in, and of those the frames of each joint's drive.
     noise: std::collections::BTreeMap<&'static str, u64>,
     noise_by_joint: Vec<u64>,
-    /// Frames the late drive (`[drive_sim.faults] late_joint`) sent late.
+    /// Frames the late drive (`[drive_sim.faults] late_joint`) sent late, and the TPDOs
+    /// it discarded because they would have come after its synchronous window (0x1007).
     frames_sent_late: u64,
+    tpdos_discarded_by_window: u64,
 }
 
 #[derive(Debug, Serialize)]
@@ -116,15 +118,22 @@ impl Cell {
     /// One period: every drive's actuation, then every drive measures the result. Any drive
     /// braking brakes the whole arm (the simulator brakes all joints together).
     fn advance(&mut self) {
-        let mut braking = false;
+        // The gentlest quick stop ramp (0x6085) of the braking drives that were given one,
+        // else the simulator's own.
+        let mut braking: Option<f64> = None;
         for (j, d) in self.drives.iter().enumerate() {
             match d.actuation() {
                 Actuation::Torque(t) => self.tau[j] = t,
-                Actuation::Brake => braking = true,
+                Actuation::Brake => {
+                    let ramp = d
+                        .quick_stop_deceleration_rad_s2()
+                        .unwrap_or(self.brake_deceleration);
+                    braking = Some(braking.map_or(ramp, |b| b.min(ramp)));
+                }
             }
         }
-        if braking {
-            self.plant.brake_step(self.brake_deceleration);
+        if let Some(deceleration) = braking {
+            self.plant.brake_step(deceleration);
         } else if self.plant.step(&self.tau).is_err() {
             // The arm went unstable: the drives hold it (their brakes) from here on.
             self.plant.hold();
@@ -315,7 +324,8 @@ pub fn run(args: &CellArgs, out: Option<&Path>) -> Result<ExitCode, String> {
             let late = late_now(first_sync_ns);
             for (j, d) in arm.drives.iter_mut().enumerate() {
                 if late == Some(j) {
-                    d.on_frame(now, &r.frame, delay.at(now));
+                    let window = d.sync_window_ns();
+                    d.on_frame(now, &r.frame, delay.at(now).window(window));
                 } else {
                     d.on_frame(now, &r.frame, &mut BusSink::new(&mut bus));
                 }
@@ -327,7 +337,8 @@ pub fn run(args: &CellArgs, out: Option<&Path>) -> Result<ExitCode, String> {
         let late = late_now(first_sync_ns);
         for (j, d) in arm.drives.iter_mut().enumerate() {
             if late == Some(j) {
-                d.poll(now, delay.at(now));
+                let window = d.sync_window_ns();
+                d.poll(now, delay.at(now).window(window));
             } else {
                 d.poll(now, &mut BusSink::new(&mut bus));
             }
@@ -372,6 +383,7 @@ pub fn run(args: &CellArgs, out: Option<&Path>) -> Result<ExitCode, String> {
             .collect(),
         noise_by_joint,
         frames_sent_late: delay.delayed,
+        tpdos_discarded_by_window: delay.discarded,
     };
     say!(
         "drive-sim",

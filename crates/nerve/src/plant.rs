@@ -434,6 +434,16 @@ fn status_of(cell: &CellConfig, o: &LoopOutcome, adapter: &dyn PlantAdapter) -> 
                     follows_reported: b.follows_reported,
                 })
                 .collect(),
+            sync_answer_us_by_joint: diagnostics
+                .sync_answer_us_by_joint
+                .iter()
+                .map(|a| {
+                    a.map(|(median_us, worst_us)| nerve_report::SyncAnswerReport {
+                        median_us,
+                        worst_us,
+                    })
+                })
+                .collect(),
         },
         cycle_allocations: o.cycle_allocations,
         publish_failures: o.publish_failures,

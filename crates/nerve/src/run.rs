@@ -301,6 +301,26 @@ pub fn run(args: &CellArgs, out: Option<&Path>, no_check: bool) -> Result<ExitCo
         );
     }
     if let Some(h) = plant_status.as_ref().map(|p| &p.health) {
+        if h.sync_answer_us_by_joint.iter().any(Option::is_some) {
+            let joints: Vec<String> = h
+                .sync_answer_us_by_joint
+                .iter()
+                .enumerate()
+                .filter_map(|(j, a)| {
+                    let a = a.as_ref()?;
+                    Some(format!(
+                        "joint {}: median {} us, worst {} us",
+                        j + 1,
+                        a.median_us,
+                        a.worst_us
+                    ))
+                })
+                .collect();
+            println!(
+                "  SYNC answers    {} (the start's probe, SYNC to the last TPDO)",
+                joints.join(", ")
+            );
+        }
         for (what, counts) in [
             ("late TPDOs     ", &h.late_tpdos_by_joint),
             ("stale TPDOs    ", &h.stale_tpdos_by_joint),

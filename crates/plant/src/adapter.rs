@@ -276,6 +276,9 @@ pub struct Diagnostics {
     /// Drives: per joint, what its statusword said beside its state over the cycles it was
     /// commanded torque (empty for the simulator).
     pub status_bits_by_joint: Vec<StatusBitCounts>,
+    /// Drives: per joint, the start's probe of how long its drive takes to answer a SYNC
+    /// (us): the median and the worst (empty for the simulator).
+    pub sync_answer_us_by_joint: Vec<Option<(u64, u64)>>,
 }
 
 /// A drive's statusword bits beside its state, counted over the cycles it was commanded

@@ -82,6 +82,17 @@ pub struct HealthReport {
     /// commanded torque in operation enabled.
     #[serde(default)]
     pub status_bits_by_joint: Vec<StatusBitsReport>,
+    /// Drives: per joint, how long its drive took to answer a SYNC in the start's probe
+    /// (SYNCs one at a time, so no answer passes for another's).
+    #[serde(default)]
+    pub sync_answer_us_by_joint: Vec<Option<SyncAnswerReport>>,
+}
+
+/// A drive's SYNC-to-TPDO times in the start's probe, us.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct SyncAnswerReport {
+    pub median_us: u64,
+    pub worst_us: u64,
 }
 
 /// A drive's statusword bits (CiA 402 7, 9, 11, 12) over the cycles it was commanded torque.
@@ -157,6 +168,13 @@ mod tests {
                         follows_reported: true,
                     },
                 ],
+                sync_answer_us_by_joint: vec![
+                    Some(SyncAnswerReport {
+                        median_us: 48,
+                        worst_us: 130,
+                    }),
+                    None,
+                ],
             },
             cycle_allocations: Some(0),
             publish_failures: 0,
@@ -174,6 +192,10 @@ mod tests {
         assert_eq!(
             back.health.status_bits_by_joint,
             status.health.status_bits_by_joint
+        );
+        assert_eq!(
+            back.health.sync_answer_us_by_joint,
+            status.health.sync_answer_us_by_joint
         );
         std::fs::remove_dir_all(&dir).unwrap();
     }

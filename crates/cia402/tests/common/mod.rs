@@ -8,9 +8,9 @@ use std::time::Duration;
 
 use nerve_can::{CanBus, Frame, InProcessBus, InProcessEndpoint};
 use nerve_cia402::{
-    Actuation, BusSink, CycleFault, Direction, DriveConfig, DriveParams, FrameSink, JointGeometry,
-    JointMeasurement, JointState, Master, MasterParams, NodeId, SimDrive, StartError,
-    StartProgress,
+    Actuation, BusSink, CycleFault, DelayLine, Direction, DriveConfig, DriveParams, FrameSink,
+    JointGeometry, JointMeasurement, JointState, Master, MasterParams, NodeId, SimDrive,
+    StartError, StartProgress,
 };
 
 pub const PERIOD: Duration = Duration::from_millis(1);
@@ -40,6 +40,7 @@ pub fn drive_params(id: u8) -> DriveParams {
         torque_limit_nm: Some(300.0),
         quick_stop_option: Some(6),
         fault_reaction_option: Some(2),
+        quick_stop_deceleration_rad_s2: Some(BRAKE),
         identity: Default::default(),
         eds: None,
     }
@@ -101,6 +102,11 @@ pub struct Cell {
     pub master_alive: bool,
     /// The master's RPDOs find the transmit queue full (ENOBUFS): refused, never sent.
     pub rpdos_refused: bool,
+    /// A drive (by index) whose every frame is held back by the line's delay, as a slow
+    /// drive answers; its TPDOs beyond its synchronous window (0x1007) discarded.
+    pub late: Option<(usize, DelayLine)>,
+    /// Whether the late drive honours its synchronous window (false: one without 0x1007).
+    pub late_honours_window: bool,
 }
 
 /// A transmit queue that is full: every frame refused.
@@ -140,6 +146,8 @@ impl Cell {
             drop_to_master: keep,
             master_alive: true,
             rpdos_refused: false,
+            late: None,
+            late_honours_window: true,
         };
         cell.deliver();
         cell
@@ -153,9 +161,14 @@ impl Cell {
     /// joint one period and measures it.
     pub fn deliver(&mut self) {
         let dt = self.period_ns() as f64 * 1e-9;
+        let honours = self.late_honours_window;
         loop {
             let mut moved = false;
-            for n in &mut self.nodes {
+            for (j, n) in self.nodes.iter_mut().enumerate() {
+                let mut late = self.late.as_mut().filter(|(i, _)| *i == j).map(|(_, d)| d);
+                if let Some(line) = late.as_mut() {
+                    line.flush(self.now_ns, &mut BusSink::new(&mut n.bus));
+                }
                 while let Some(r) = n.bus.try_receive().unwrap() {
                     if nerve_cia402::codec::is_sync(&r.frame) {
                         n.joint.step(n.drive.actuation(), dt);
@@ -165,11 +178,28 @@ impl Cell {
                             torque_nm: n.joint.applied,
                         });
                     }
-                    n.drive
-                        .on_frame(self.now_ns, &r.frame, &mut BusSink::new(&mut n.bus));
+                    let window = n.drive.sync_window_ns().filter(|_| honours);
+                    match late.as_mut() {
+                        Some(line) => n.drive.on_frame(
+                            self.now_ns,
+                            &r.frame,
+                            line.at(self.now_ns).window(window),
+                        ),
+                        None => {
+                            n.drive
+                                .on_frame(self.now_ns, &r.frame, &mut BusSink::new(&mut n.bus))
+                        }
+                    }
                     moved = true;
                 }
-                n.drive.poll(self.now_ns, &mut BusSink::new(&mut n.bus));
+                match late {
+                    Some(line) => {
+                        let window = n.drive.sync_window_ns().filter(|_| honours);
+                        n.drive
+                            .poll(self.now_ns, line.at(self.now_ns).window(window));
+                    }
+                    None => n.drive.poll(self.now_ns, &mut BusSink::new(&mut n.bus)),
+                }
             }
             while let Some(r) = self.master_bus.try_receive().unwrap() {
                 if self.master_alive && !(self.drop_to_master)(&r.frame) {
