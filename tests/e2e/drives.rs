@@ -617,6 +617,21 @@ fn a_drive_that_rejects_cyclic_synchronous_torque_fails_the_start_naming_it() {
     );
 }
 
+/// A drive left with a max torque (0x6072) below the cell's torque limit would clip what
+/// the plant lets through, and nobody would know: start reads it and refuses the cell.
+#[test]
+fn a_drive_that_would_clip_the_cells_torque_limit_fails_the_start() {
+    start_fails(
+        "drives-max-torque",
+        27,
+        "max_torque_joint = 2\nmax_torque_per_mille = 900",
+        &[
+            "drive 2: max torque (0x6072) is 900 per mille of the rated torque",
+            "torque limit 200 N m is 1000 per mille: the drive would clip it silently",
+        ],
+    );
+}
+
 #[test]
 fn drives_with_two_pdos_and_a_static_mapping_start_and_run() {
     let _one_at_a_time = realtime_lock();

@@ -193,6 +193,15 @@ pub fn sim_drives(cell: &CellConfig, cfg: &Cia402Config, run_start_ns: u64) -> V
                 } else {
                     0
                 },
+                max_torque_per_mille: (f.max_torque_joint == this)
+                    .then_some(f.max_torque_per_mille)
+                    .flatten(),
+                polarity: if f.polarity_joint == this {
+                    f.polarity
+                } else {
+                    0
+                },
+                encoder_increments: None,
                 static_tpdo1: (f.static_tpdo1_joint == this).then(|| {
                     match f.static_tpdo1.unwrap_or(StaticTpdo1::AsTheCellNeeds) {
                         StaticTpdo1::AsTheCellNeeds => StaticMapping::AsTheCellNeeds,

@@ -90,6 +90,15 @@ pub struct DriveFaults {
     /// The drive answers its first this many SDO requests with abort 0x08000022 (the
     /// present device state: busy, as while a brake releases).
     pub busy_sdo_answers: u32,
+    /// 0x607E as the drive was left (bit 7: position inverted, bit 6: velocity inverted;
+    /// it reports them so).
+    pub polarity: u8,
+    /// 0x6072 as the drive was left (per mille; `None`: 32767, no clipping short of the
+    /// register); it clips every target torque to it.
+    pub max_torque_per_mille: Option<u16>,
+    /// 0x608F:01 as the drive reports it (`None`: the geometry's increments per revolution,
+    /// the encoder it measures with).
+    pub encoder_increments: Option<u32>,
 }
 
 /// A fixed TPDO1 mapping, as simple drives have.
@@ -268,12 +277,16 @@ fn object_info(at: Address) -> Result<ObjectInfo, AbortCode> {
         (0x6071, 0) => info(2, ReadWrite, Receive),
         (0x6076, 0) => info(4, ReadOnly, No),
         (0x6077, 0) => info(2, ReadOnly, Transmit),
+        (0x6072, 0) => info(2, ReadWrite, No),
+        (0x607E, 0) => info(1, ReadWrite, No),
+        (0x608F, 0) => info(1, ReadOnly, No),
+        (0x608F, 1..=2) => info(4, ReadOnly, No),
         (0x1000 | 0x1001 | 0x1006 | 0x1007 | 0x1016 | 0x1017 | 0x1018, _) => {
             return Err(AbortCode::NO_SUB_INDEX);
         }
         (
-            0x6007 | 0x603F | 0x605A | 0x605E | 0x6085 | 0x6040 | 0x6041 | 0x6060 | 0x6061 | 0x6064
-            | 0x606C | 0x6071 | 0x6076 | 0x6077,
+            0x6007 | 0x603F | 0x605A | 0x605E | 0x6072 | 0x607E | 0x6085 | 0x6040 | 0x6041 | 0x6060
+            | 0x6061 | 0x6064 | 0x606C | 0x6071 | 0x6076 | 0x6077,
             _,
         ) => {
             return Err(AbortCode::NO_SUB_INDEX);
@@ -437,9 +450,24 @@ struct Application {
     mode: i8,
     mode_display: i8,
     target_torque: i16,
+    /// 0x6072 and 0x607E.
+    max_torque: u16,
+    polarity: u8,
     position: i32,
     velocity: i32,
     torque_actual: i16,
+}
+
+impl Application {
+    /// The defaults, with the objects the drive was left with (its faults' polarity and
+    /// max torque), as it powers on.
+    fn as_left(faults: &DriveFaults) -> Self {
+        Self {
+            polarity: faults.polarity,
+            max_torque: faults.max_torque_per_mille.unwrap_or(i16::MAX as u16),
+            ..Self::default()
+        }
+    }
 }
 
 impl Default for Application {
@@ -456,6 +484,8 @@ impl Default for Application {
             mode: 0,
             mode_display: 0,
             target_torque: 0,
+            max_torque: i16::MAX as u16,
+            polarity: 0,
             position: 0,
             velocity: 0,
             torque_actual: 0,
@@ -498,7 +528,7 @@ impl SimDrive {
             scaling,
             nmt: NodeState::Initialising,
             comm: Communication::defaults(config.node, &config.faults),
-            app: Application::default(),
+            app: Application::as_left(&config.faults),
             state: DriveState::NotReadyToSwitchOn,
             error_register: 0,
             emergency: None,
@@ -557,7 +587,7 @@ impl SimDrive {
             position: self.app.position,
             velocity: self.app.velocity,
             torque_actual: self.app.torque_actual,
-            ..Application::default()
+            ..Application::as_left(&self.config.faults)
         };
         self.app = measured;
         self.state = DriveState::SwitchOnDisabled;
@@ -630,7 +660,10 @@ impl SimDrive {
     /// What the drive does to the joint until the next SYNC.
     pub fn actuation(&self) -> Actuation {
         if self.following() {
-            Actuation::Torque(self.scaling.per_mille_to_torque(self.app.target_torque))
+            // Clipped to the max torque (0x6072), as a drive does.
+            let max = i16::try_from(self.app.max_torque).unwrap_or(i16::MAX);
+            let per_mille = self.app.target_torque.clamp(-max, max);
+            Actuation::Torque(self.scaling.per_mille_to_torque(per_mille))
         } else {
             Actuation::Brake
         }
@@ -638,8 +671,11 @@ impl SimDrive {
 
     /// The joint's measured state for the next TPDOs, quantised to the drive's units.
     pub fn set_measured(&mut self, m: JointMeasurement) {
-        self.app.position = self.scaling.angle_to_increments(m.position_rad);
-        self.app.velocity = self.scaling.velocity_to_increments_per_s(m.velocity_rad_s);
+        // Polarity (0x607E) inverts what the drive reports.
+        let sign = |bit: u8| if self.app.polarity & bit != 0 { -1 } else { 1 };
+        self.app.position = self.scaling.angle_to_increments(m.position_rad) * sign(0x80);
+        self.app.velocity =
+            self.scaling.velocity_to_increments_per_s(m.velocity_rad_s) * sign(0x40);
         self.app.torque_actual = self.scaling.torque_to_per_mille(m.torque_nm);
     }
 
@@ -815,7 +851,7 @@ impl SimDrive {
                 self.boot(now_ns, tx);
             }
             NmtCommand::ResetNode => {
-                self.app = Application::default();
+                self.app = Application::as_left(&self.config.faults);
                 self.state = DriveState::SwitchOnDisabled;
                 self.error_register = 0;
                 self.emergency = None;
@@ -948,6 +984,15 @@ impl SimDrive {
             (0x6064, 0) => a.position as u32,
             (0x606C, 0) => a.velocity as u32,
             (0x6071, 0) => a.target_torque as u16 as u32,
+            (0x6072, 0) => u32::from(a.max_torque),
+            (0x607E, 0) => u32::from(a.polarity),
+            (0x608F, 0) => 2,
+            (0x608F, 1) => self
+                .config
+                .faults
+                .encoder_increments
+                .unwrap_or(self.config.geometry.increments_per_rev),
+            (0x608F, 2) => 1,
             (0x6076, 0) => self.config.rated_torque_mnm,
             (0x6077, 0) => a.torque_actual as u16 as u32,
             (_, sub) => {
@@ -1027,6 +1072,8 @@ impl SimDrive {
         match (at.index, at.sub) {
             (0x6040, 0) => self.on_controlword(value as u16, tx),
             (0x6071, 0) => self.app.target_torque = value as u16 as i16,
+            (0x6072, 0) => self.app.max_torque = value as u16,
+            (0x607E, 0) => self.app.polarity = value as u8,
             _ => {}
         }
     }

@@ -780,7 +780,27 @@ const REQUIRED: [Need; 12] = [
 ];
 
 /// Objects the master uses when the drive has them.
-const OPTIONAL: [Need; 7] = [
+const OPTIONAL: [Need; 11] = [
+    need(POLARITY, "polarity", DataType::UNSIGNED8, &[Use::Read]),
+    need(
+        Address {
+            index: ENCODER_RESOLUTION,
+            sub: 1,
+        },
+        "position encoder resolution: encoder increments",
+        DataType::UNSIGNED32,
+        &[Use::Read],
+    ),
+    need(
+        Address {
+            index: ENCODER_RESOLUTION,
+            sub: 2,
+        },
+        "position encoder resolution: motor revolutions",
+        DataType::UNSIGNED32,
+        &[Use::Read],
+    ),
+    need(MAX_TORQUE, "max torque", DataType::UNSIGNED16, &[Use::Read]),
     need(
         CYCLE_PERIOD,
         "communication cycle period",

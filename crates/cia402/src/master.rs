@@ -235,6 +235,34 @@ pub enum StartError {
     },
     #[error("drive {node}: {error}")]
     Units { node: NodeId, error: UnitError },
+    #[error(
+        "drive {node}: polarity (0x607E) is {value:#04x}{}{}: the drive reports them inverted, \
+         and the cell's `direction` is nerve's only sign; set 0x607E to 0 in the drive",
+        if value & 0x80 != 0 { ", position inverted" } else { "" },
+        if value & 0x40 != 0 { ", velocity inverted" } else { "" }
+    )]
+    Polarity { node: NodeId, value: u8 },
+    #[error(
+        "drive {node}: position encoder resolution (0x608F) is {increments} increments per \
+         {revolutions} motor revolution(s); the cell declares increments_per_rev = {expected}"
+    )]
+    EncoderResolution {
+        node: NodeId,
+        increments: u32,
+        revolutions: u32,
+        expected: u32,
+    },
+    #[error(
+        "drive {node}: max torque (0x6072) is {max_per_mille} per mille of the rated torque, \
+         and the cell's torque limit {limit_nm} N m is {limit_per_mille} per mille: the drive \
+         would clip it silently"
+    )]
+    MaxTorque {
+        node: NodeId,
+        max_per_mille: u16,
+        limit_nm: f64,
+        limit_per_mille: i16,
+    },
     #[error("drive {node}: modes of operation display (0x6061) shows {displayed}, not 10 (CST)")]
     ModeNotConfirmed { node: NodeId, displayed: i8 },
     #[error("drive {node}: emergency {code:#06x} (error register {register:#04x}) during start")]
@@ -589,6 +617,15 @@ enum Check {
         sub: u8,
         expected: u32,
     },
+    /// 0x607E, which must be 0 (the cell's `direction` is the only sign); a drive without
+    /// it is not checked.
+    Polarity,
+    /// 0x608F:01 / :02: encoder increments per motor revolutions, which must be the cell's
+    /// increments per revolution; a drive without it is not checked.
+    EncoderIncrements,
+    EncoderRevolutions,
+    /// 0x6072 (per mille), which must not clip the cell's torque limit; read after 0x6076.
+    MaxTorque,
     /// 0x605A / 0x605E, the drive's own stop reactions (the cell did not state them); a
     /// drive without them is fine, and said to be.
     QuickStopOption,
@@ -725,10 +762,36 @@ fn setup_script(node: NodeId, drive: &DriveParams, params: &MasterParams) -> Vec
             });
         }
     }
-    steps.extend([Step::Read {
-        at: ERROR_CODE,
-        check: Check::ErrorCode,
-    }]);
+    // Units and polarity as the drive has them (each optional: a drive without the object
+    // is not checked, and said to be).
+    steps.extend([
+        Step::Read {
+            at: POLARITY,
+            check: Check::Polarity,
+        },
+        Step::Read {
+            at: Address {
+                index: ENCODER_RESOLUTION,
+                sub: 1,
+            },
+            check: Check::EncoderIncrements,
+        },
+        Step::Read {
+            at: Address {
+                index: ENCODER_RESOLUTION,
+                sub: 2,
+            },
+            check: Check::EncoderRevolutions,
+        },
+        Step::Read {
+            at: MAX_TORQUE,
+            check: Check::MaxTorque,
+        },
+        Step::Read {
+            at: ERROR_CODE,
+            check: Check::ErrorCode,
+        },
+    ]);
     let mut map = |communication: u16, pdo: UsedPdo, cob_id: u32| {
         let (mapping_index, entries) = (pdo.mapping_index(), pdo.entries());
         steps.push(write(communication, 1, PDO_DISABLED | cob_id, 4));
@@ -911,6 +974,10 @@ struct Drive {
     /// Its own quick stop ramp (0x6085, increments/s^2) as set-up read it, or None when it
     /// has no such object.
     own_deceleration: Option<Option<u32>>,
+    /// 0x608F:01 as read, until :02 comes; the optional checks the drive had no object
+    /// for.
+    encoder_increments: Option<u32>,
+    unchecked: Vec<Address>,
 }
 
 impl Drive {
@@ -1001,6 +1068,7 @@ impl Master {
                     || d.busy_total > 0
                     || d.own_reactions.iter().any(Option::is_some)
                     || d.own_deceleration.is_some()
+                    || !d.unchecked.is_empty()
             })
             .map(|d| {
                 let mut parts = Vec::new();
@@ -1021,6 +1089,13 @@ impl Master {
                     parts.push(format!(
                         "has no {} (PDOs the cell does not use)",
                         pdos.join(", ")
+                    ));
+                }
+                if !d.unchecked.is_empty() {
+                    let list: Vec<String> = d.unchecked.iter().map(|a| a.to_string()).collect();
+                    parts.push(format!(
+                        "has no {} (polarity, encoder resolution, max torque: not checked)",
+                        list.join(", ")
                     ));
                 }
                 if d.absent.contains(&SYNC_WINDOW) {
@@ -1138,6 +1213,8 @@ impl Master {
                     error_code: None,
                     own_reactions: [None; 2],
                     own_deceleration: None,
+                    encoder_increments: None,
+                    unchecked: Vec::new(),
                 }
             })
             .collect();
@@ -1927,7 +2004,11 @@ impl Master {
                         check @ (Check::ErrorCode
                         | Check::QuickStopOption
                         | Check::FaultReactionOption
-                        | Check::QuickStopDeceleration),
+                        | Check::QuickStopDeceleration
+                        | Check::Polarity
+                        | Check::EncoderIncrements
+                        | Check::EncoderRevolutions
+                        | Check::MaxTorque),
                     ..
                 },
                 SdoResponse::Abort { code, .. },
@@ -1936,6 +2017,14 @@ impl Master {
                     Check::QuickStopOption => d.own_reactions[0] = Some(None),
                     Check::FaultReactionOption => d.own_reactions[1] = Some(None),
                     Check::QuickStopDeceleration => d.own_deceleration = Some(None),
+                    Check::Polarity
+                    | Check::EncoderIncrements
+                    | Check::EncoderRevolutions
+                    | Check::MaxTorque
+                        if !d.unchecked.iter().any(|a| a.index == at.index) =>
+                    {
+                        d.unchecked.push(at);
+                    }
                     _ => {}
                 }
                 Ok(true)
@@ -2243,6 +2332,43 @@ fn check_value(d: &mut Drive, check: Check, value: u32) -> Result<bool, StartErr
         Check::QuickStopOption => d.own_reactions[0] = Some(Some(value as u16 as i16)),
         Check::FaultReactionOption => d.own_reactions[1] = Some(Some(value as u16 as i16)),
         Check::QuickStopDeceleration => d.own_deceleration = Some(Some(value)),
+        Check::Polarity => {
+            if value as u8 != 0 {
+                return Err(StartError::Polarity {
+                    node,
+                    value: value as u8,
+                });
+            }
+        }
+        Check::EncoderIncrements => d.encoder_increments = Some(value),
+        Check::EncoderRevolutions => {
+            let increments = d.encoder_increments.unwrap_or(0);
+            let expected = d.params.geometry.increments_per_rev;
+            if value == 0 || u64::from(increments) != u64::from(expected) * u64::from(value) {
+                return Err(StartError::EncoderResolution {
+                    node,
+                    increments,
+                    revolutions: value,
+                    expected,
+                });
+            }
+        }
+        Check::MaxTorque => {
+            let max = value as u16;
+            if let (Some(limit), Some(scaling)) = (d.params.torque_limit_nm, &d.scaling) {
+                let per_mille = scaling
+                    .check_torque_limit(limit)
+                    .map_err(|error| StartError::Units { node, error })?;
+                if i32::from(per_mille) > i32::from(max) {
+                    return Err(StartError::MaxTorque {
+                        node,
+                        max_per_mille: max,
+                        limit_nm: limit,
+                        limit_per_mille: per_mille,
+                    });
+                }
+            }
+        }
         Check::StaticCount(pdo) => {
             let count = (value as u8).min(8);
             d.static_read.clear();

@@ -91,6 +91,10 @@ pub const VELOCITY_ACTUAL: Address = at(0x606C, 0);
 pub const TARGET_TORQUE: Address = at(0x6071, 0);
 /// Max torque (u16, per mille of the rated torque): what the drive clips any target to.
 pub const MAX_TORQUE: Address = at(0x6072, 0);
+/// Polarity (u8): bit 7 inverts the position values, bit 6 the velocity values.
+pub const POLARITY: Address = at(0x607E, 0);
+/// Position encoder resolution (record of u32): 1 encoder increments per 2 motor revolutions.
+pub const ENCODER_RESOLUTION: u16 = 0x608F;
 /// Motor rated torque (u32, mN m).
 pub const MOTOR_RATED_TORQUE: Address = at(0x6076, 0);
 /// Torque actual value (i16, per mille of the rated torque).

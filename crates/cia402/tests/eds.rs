@@ -198,7 +198,7 @@ fn the_simulated_drive_is_what_its_eds_says() {
             sub: 0,
         },
         Address {
-            index: 0x6072,
+            index: 0x6073,
             sub: 0,
         },
     ] {

@@ -1300,3 +1300,56 @@ fn a_busy_drive_is_asked_again_with_a_back_off_and_one_that_stays_busy_fails_say
         "{text}"
     );
 }
+
+#[test]
+fn units_and_polarity_are_read_from_the_drive_and_a_mismatch_fails_the_start() {
+    // Polarity: a drive that reports positions inverted would turn the loop's feedback
+    // positive.
+    let mut configs = vec![drive_config(1), drive_config(2)];
+    configs[1].faults.polarity = 0x80;
+    let mut c = Cell::new(master_params(&[1, 2]), configs);
+    let err = c.start().unwrap_err();
+    assert_eq!(
+        err.to_string(),
+        "drive 2: polarity (0x607E) is 0x80, position inverted: the drive reports them \
+         inverted, and the cell's `direction` is nerve's only sign; set 0x607E to 0 in the drive"
+    );
+    for n in &c.nodes {
+        assert_ne!(n.drive.status().state, DriveState::OperationEnabled);
+    }
+
+    // Encoder resolution: the drive measures with 2^16 increments per motor revolution,
+    // the cell declares 2^17 (every angle would be off by two).
+    let mut configs = vec![drive_config(1)];
+    configs[0].faults.encoder_increments = Some(1 << 16);
+    let mut c = Cell::new(master_params(&[1]), configs);
+    assert_eq!(
+        c.start().unwrap_err(),
+        StartError::EncoderResolution {
+            node: node(1),
+            increments: 1 << 16,
+            revolutions: 1,
+            expected: 1 << 17
+        }
+    );
+
+    // Max torque: the cell's 300 N m limit is 1200 per mille of 2.5 N m x gear 100; a drive
+    // left at 1000 would clip it.
+    let mut configs = vec![drive_config(1)];
+    configs[0].faults.max_torque_per_mille = Some(1000);
+    let mut c = Cell::new(master_params(&[1]), configs);
+    let err = c.start().unwrap_err();
+    assert_eq!(
+        err.to_string(),
+        "drive 1: max torque (0x6072) is 1000 per mille of the rated torque, and the cell's \
+         torque limit 300 N m is 1200 per mille: the drive would clip it silently"
+    );
+    // At 1200 it starts, and clips nothing the cell sends.
+    let mut configs = vec![drive_config(1)];
+    configs[0].faults.max_torque_per_mille = Some(1200);
+    let mut c = Cell::new(master_params(&[1]), configs);
+    c.start().unwrap();
+    c.cycle(&[300.0]).unwrap();
+    c.cycle(&[0.0]).unwrap();
+    assert_eq!(c.nodes[0].drive.actuation(), Actuation::Torque(300.0));
+}

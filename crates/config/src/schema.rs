@@ -428,6 +428,18 @@ pub struct DriveSimFaults {
     pub busy_joint: Option<usize>,
     #[serde(default)]
     pub busy_sdo_answers: u32,
+    /// This joint's drive was left with max torque (0x6072) `max_torque_per_mille` (per
+    /// mille of its rated torque), and clips every target torque to it.
+    #[serde(default)]
+    pub max_torque_joint: Option<usize>,
+    #[serde(default)]
+    pub max_torque_per_mille: Option<u16>,
+    /// This joint's drive was left with polarity (0x607E) `polarity` (bit 7 position, bit 6
+    /// velocity inverted), and reports them so.
+    #[serde(default)]
+    pub polarity_joint: Option<usize>,
+    #[serde(default)]
+    pub polarity: u8,
 }
 
 /// A fixed TPDO1 mapping of a simulated drive.

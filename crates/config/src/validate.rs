@@ -1262,6 +1262,8 @@ fn cia402(c: &mut Checker, cell: &CellConfig, n: usize) {
         ("drive_sim.faults.reboot_joint", f.reboot_joint),
         ("drive_sim.faults.ignore_joint", f.ignore_joint),
         ("drive_sim.faults.busy_joint", f.busy_joint),
+        ("drive_sim.faults.max_torque_joint", f.max_torque_joint),
+        ("drive_sim.faults.polarity_joint", f.polarity_joint),
     ] {
         if let Some(j) = joint
             && (j == 0 || j > n)
@@ -1318,6 +1320,18 @@ fn cia402(c: &mut Checker, cell: &CellConfig, n: usize) {
         c.fail(
             "drive_sim.faults.swap_serials",
             format!("needs two joints to swap, the cell has {n}"),
+        );
+    }
+    if f.max_torque_joint.is_some() != f.max_torque_per_mille.is_some() {
+        c.fail(
+            "drive_sim.faults.max_torque_joint",
+            "max_torque_joint and max_torque_per_mille go together",
+        );
+    }
+    if f.polarity_joint.is_some() != (f.polarity != 0) {
+        c.fail(
+            "drive_sim.faults.polarity_joint",
+            "polarity_joint and a nonzero polarity (bit 7 position, bit 6 velocity) go together",
         );
     }
     if f.busy_joint.is_some() && f.busy_sdo_answers == 0 {
