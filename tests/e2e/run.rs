@@ -142,6 +142,50 @@ fn lockstep_equals_offline_with_an_active_torque_limit_and_an_actuation_delay() 
     }
 }
 
+/// `nerve run`'s own script client is a process the scheduler can keep waiting: in
+/// lockstep, where everything runs under normal scheduling, a 400 ms stall of it (SIGSTOP)
+/// must not lose it control (it did after 100 ms, and the cell held: the scripted test
+/// below failed so under CI load).
+#[test]
+fn a_stalled_script_client_keeps_control_in_lockstep() {
+    let _one_at_a_time = realtime_lock();
+    let scratch = Scratch::new("script-stall");
+    let script = "[loop]\nduration_s = 6.0\n\
+        [[commands.script]]\nat_s = 1.0\nkind = \"move\"\ntask = [0.9, 1.1]\nvelocity_scaling = 0.5\n\
+        [[commands.script]]\nat_s = 4.5\nkind = \"hold\"\n";
+    let cell = cell(&scratch, "stalled", "paper-two-link-approach.toml", script);
+    let out = scratch.path("run");
+    let ns = namespace("script-stall");
+    let run = Proc::start(
+        &scratch.dir,
+        &[
+            "run",
+            cell.to_str().unwrap(),
+            "--mode",
+            "lockstep",
+            "--namespace",
+            &ns,
+            "--out",
+            out.to_str().unwrap(),
+        ],
+    );
+    crate::harness::wait_for_file(&out.join("progress.json"), Duration::from_secs(30));
+    run.signal(SIGSTOP);
+    std::thread::sleep(Duration::from_millis(400));
+    run.signal(SIGCONT);
+    let done = run.wait(Duration::from_secs(60));
+    assert_eq!(done.status.code(), Some(0), "{}", text(&done.stderr));
+    let events = std::fs::read_to_string(out.join("events.jsonl")).unwrap();
+    assert!(!events.contains("client_lost"), "{events}");
+    let started: Vec<u64> = events
+        .lines()
+        .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap())
+        .filter(|e| e["event"] == "started")
+        .map(|e| e["at_seq"].as_u64().unwrap())
+        .collect();
+    assert_eq!(started, [1000, 4500, 6000], "{events}");
+}
+
 #[test]
 fn a_command_script_replayed_offline_and_through_the_command_stream_gives_equal_metrics() {
     let _one_at_a_time = realtime_lock();

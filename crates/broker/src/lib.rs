@@ -142,7 +142,18 @@ pub fn serve(
             "socket": server.as_ref().map(|s| s.path().display().to_string()),
         }),
     );
-    let mut arbiter = Arbiter::new(Validator::from_cell(cell), cell.commands.client_timeout_ms);
+    // Lockstep runs every process under normal scheduling and a tick may wait up to the
+    // lockstep timeout: a client silent for the realtime 100 ms there is most likely one the
+    // scheduler kept waiting (nerve run's own script client was taken for lost under CI
+    // load, and the cell held).
+    let client_timeout_ms = match cell.timing.mode {
+        nerve_config::LoopMode::Lockstep => cell
+            .commands
+            .client_timeout_ms
+            .max(cell.plant.lockstep_timeout_s * 1e3),
+        nerve_config::LoopMode::Realtime => cell.commands.client_timeout_ms,
+    };
+    let mut arbiter = Arbiter::new(Validator::from_cell(cell), client_timeout_ms);
     let mut report = BrokerReport {
         counts: Counts::default(),
         status_published: 0,

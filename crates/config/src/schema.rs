@@ -853,7 +853,7 @@ pub struct ScriptCommand {
 #[serde(deny_unknown_fields)]
 pub struct CommandsConfig {
     /// A client that holds control and sends nothing (no command, no keep-alive) for this
-    /// long loses it, and the cell holds.
+    /// long loses it, and the cell holds (lockstep: at least `plant.lockstep_timeout_s`).
     #[serde(default = "default_client_timeout")]
     pub client_timeout_ms: f64,
     /// The members of this group (and the cell's own user) may command the cell through its
