@@ -295,13 +295,15 @@ fn a_drive_cell_started_at_any_pose_approaches_without_a_miss_or_a_bound() {
 fn killing_the_plant_leaves_the_drives_to_quick_stop_by_themselves() {
     let _one_at_a_time = realtime_lock();
     let scratch = Scratch::new("drives-kill-plant");
-    // Half a second: long enough for this VM's usual stalls, short enough to watch.
+    // Half a second: long enough for this VM's usual stalls, short enough to watch. Joint
+    // 2's drive has no heartbeat consumer: it watches the master by node guarding (the
+    // master's remote frames every 20 ms, a node life time of 25 x 20 ms).
     let cell = watched_drive_cell(
         &scratch,
         "kp",
         port(1),
         500,
-        &format!("[loop]\nduration_s = 20.0\n{TOLERANT}"),
+        &format!("[loop]\nduration_s = 20.0\n{TOLERANT}[drive_sim.faults]\nguarding_joint = 2\n"),
     );
     let out = scratch.path("run");
     let ns = namespace("drives-kill-plant");
@@ -321,11 +323,21 @@ fn killing_the_plant_leaves_the_drives_to_quick_stop_by_themselves() {
     std::thread::sleep(Duration::from_millis(1000));
     kill_child(run.pid(), "plant", SIGKILL);
     let done = run.wait(Duration::from_secs(30));
-    assert_eq!(done.status.code(), Some(2), "{}", text(&done.stderr));
+    let stderr = text(&done.stderr);
+    assert_eq!(done.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains(
+            "drive 2: has no heartbeat consumer (0x1016:01): watches the master by node \
+             guarding (0x100c:00 = 20 ms, 0x100d:00 = 25)"
+        ),
+        "{stderr}"
+    );
     assert_eq!(
         json(&out.join("summary.json"))["safe_stop"]["reason"],
         "plant_silent"
     );
+    // Each drive reacted to the lost master by itself: joint 1's by its heartbeat
+    // consumer, joint 2's by its node life time.
     let status = json(&out.join("drive-sim-status.json"));
     for d in status["drives"].as_array().unwrap() {
         assert!(d["heartbeat_consumer_fired_s"].is_f64(), "{d}");
@@ -680,13 +692,14 @@ fn drives_with_two_pdos_and_a_static_mapping_start_and_run() {
 fn noise_on_the_bus_is_counted_by_kind_and_drive_and_stops_nothing() {
     let _one_at_a_time = realtime_lock();
     let scratch = Scratch::new("drives-noise");
-    // 1600 frames a second the master must leave alone (nerve_cia402::noise), from 0.5 s.
+    // 1600 frames a second the master must leave alone (nerve_cia402::noise), for 10 s from
+    // 0.5 s: the issue's fuzz, inside a realtime run of the drive cell.
     let cell = drive_cell(
         &scratch,
         "noise",
         port(11),
         &format!(
-            "[loop]\nduration_s = 4.0\n{TOLERANT}[drive_sim.faults]\nnoise_per_s = 1600.0\n\
+            "[loop]\nduration_s = 10.5\n{TOLERANT}[drive_sim.faults]\nnoise_per_s = 1600.0\n\
              noise_from_s = 0.5\n"
         ),
     );
@@ -700,7 +713,7 @@ fn noise_on_the_bus_is_counted_by_kind_and_drive_and_stops_nothing() {
     let sent = sim["noise"].as_object().unwrap();
     let counted = plant["health"]["unused_frames"].as_object().unwrap();
     let total: u64 = sent.values().map(|v| v.as_u64().unwrap()).sum();
-    assert!(total > 4000, "{sim}");
+    assert!(total > 15_000, "{sim}");
     // Every kind counted as what it is; the frames of the last SYNC or two may reach a
     // master that has ended.
     for (kind, n) in sent {
@@ -1072,6 +1085,13 @@ fn python_canopen_drives_run_the_paper_cell_at_500_hz_within_5_percent_of_the_si
         );
         let plant = json(&dir.join("plant-status.json"));
         let h = &plant["health"];
+        // Their device name (0x1008, 11 bytes in the EDS python canopen serves) came by
+        // segmented uploads.
+        assert_eq!(
+            h["device_name_by_joint"],
+            serde_json::json!(["AX-40 Servo", "AX-40 Servo"]),
+            "{plant}"
+        );
         // These drives never set statusword bit 12 (follows the command) in CST, as many
         // real ones do not: reported, never judged by it.
         let bits = h["status_bits_by_joint"].as_array().unwrap();

@@ -187,6 +187,11 @@ impl PlantAdapter for Cia402Adapter {
                 for note in self.master.start_notes() {
                     eprintln!("{note}");
                 }
+                for (j, node) in self.master.nodes().enumerate() {
+                    if let Some(name) = self.master.device_name_of(j) {
+                        eprintln!("drive {node}: {name:?} (0x1008), joint {}", j + 1);
+                    }
+                }
                 return Ok(());
             };
             let wait = next_poll_ns.saturating_sub(now).min(10_000_000);
@@ -378,6 +383,9 @@ impl PlantAdapter for Cia402Adapter {
                         follows_reported: b.follows_reported,
                     }
                 })
+                .collect(),
+            device_name_by_joint: (0..self.q.len())
+                .map(|j| self.master.device_name_of(j).map(str::to_owned))
                 .collect(),
             sync_answer_us_by_joint: (0..self.q.len())
                 .map(|j| {

@@ -202,6 +202,7 @@ pub fn sim_drives(cell: &CellConfig, cfg: &Cia402Config, run_start_ns: u64) -> V
                     0
                 },
                 encoder_increments: None,
+                guarding_only: f.guarding_joint == this,
                 static_tpdo1: (f.static_tpdo1_joint == this).then(|| {
                     match f.static_tpdo1.unwrap_or(StaticTpdo1::AsTheCellNeeds) {
                         StaticTpdo1::AsTheCellNeeds => StaticMapping::AsTheCellNeeds,

@@ -304,6 +304,11 @@ impl Expedited {
     pub fn value(&self) -> u32 {
         u32::from_le_bytes(self.bytes)
     }
+
+    /// Its bytes, as sent.
+    pub fn as_slice(&self) -> &[u8] {
+        &self.bytes[..usize::from(self.len)]
+    }
 }
 
 /// The SDO abort codes of CiA 301 that nerve's master and drives use.
@@ -313,6 +318,7 @@ pub struct AbortCode(pub u32);
 impl AbortCode {
     pub const TIMEOUT: Self = Self(0x0504_0000);
     pub const UNKNOWN_COMMAND: Self = Self(0x0504_0001);
+    pub const TOGGLE_NOT_ALTERNATED: Self = Self(0x0503_0000);
     pub const UNSUPPORTED_ACCESS: Self = Self(0x0601_0000);
     pub const WRITE_ONLY: Self = Self(0x0601_0001);
     pub const READ_ONLY: Self = Self(0x0601_0002);
@@ -391,6 +397,11 @@ pub enum SdoRequest {
     Upload {
         at: Address,
     },
+    /// The next segment of a segmented upload (CiA 301 7.2.4.3.5); `toggle` alternates,
+    /// starting clear.
+    UploadSegment {
+        toggle: bool,
+    },
     Abort {
         at: Address,
         code: AbortCode,
@@ -409,10 +420,37 @@ pub enum SdoResponse {
         at: Address,
         data: Expedited,
     },
+    /// A segmented upload begins: the value is longer than 4 bytes (its size, when the
+    /// server says), and comes in [`SdoResponse::UploadSegment`]s.
+    UploadInitiated {
+        at: Address,
+        size: Option<u32>,
+    },
+    /// Up to 7 bytes of a segmented upload; `last` ends it. It names no object: it belongs
+    /// to the transfer under way.
+    UploadSegment {
+        toggle: bool,
+        data: [u8; 7],
+        len: u8,
+        last: bool,
+    },
     Abort {
         at: Address,
         code: AbortCode,
     },
+}
+
+impl SdoResponse {
+    /// The object the response is about; None for a segment (the transfer under way's).
+    pub fn address(&self) -> Option<Address> {
+        match *self {
+            Self::Download { at }
+            | Self::Upload { at, .. }
+            | Self::UploadInitiated { at, .. }
+            | Self::Abort { at, .. } => Some(at),
+            Self::UploadSegment { .. } => None,
+        }
+    }
 }
 
 fn sdo_frame(cob_id: u16, command: u8, at: Address, data: [u8; 4]) -> Frame {
@@ -477,12 +515,20 @@ impl SdoRequest {
                 sdo_frame(cob_id, command, at, data.bytes)
             }
             Self::Upload { at } => sdo_frame(cob_id, 0x40, at, [0; 4]),
+            Self::UploadSegment { toggle } => {
+                frame(cob_id, &[0x60 | u8::from(toggle) << 4, 0, 0, 0, 0, 0, 0, 0])
+            }
             Self::Abort { at, code } => sdo_frame(cob_id, 0x80, at, code.0.to_le_bytes()),
         }
     }
 
     fn from_data(data: &[u8]) -> Result<Self, DecodeError> {
         let (command, at, bytes) = sdo_fields(data)?;
+        if command & 0xEF == 0x60 {
+            return Ok(Self::UploadSegment {
+                toggle: command & 0x10 != 0,
+            });
+        }
         let unsupported = DecodeError::SdoCommand {
             command,
             index: at.index,
@@ -515,6 +561,23 @@ impl SdoResponse {
             Self::Upload { at, data } => {
                 sdo_frame(cob_id, expedited_command(0x40, &data), at, data.bytes)
             }
+            Self::UploadInitiated { at, size } => match size {
+                Some(n) => sdo_frame(cob_id, 0x41, at, n.to_le_bytes()),
+                None => sdo_frame(cob_id, 0x40, at, [0; 4]),
+            },
+            Self::UploadSegment {
+                toggle,
+                data,
+                len,
+                last,
+            } => {
+                let len = len.min(7);
+                let command = u8::from(toggle) << 4 | (7 - len) << 1 | u8::from(last);
+                let mut bytes = [0u8; 8];
+                bytes[0] = command;
+                bytes[1..1 + usize::from(len)].copy_from_slice(&data[..usize::from(len)]);
+                frame(cob_id, &bytes)
+            }
             Self::Abort { at, code } => sdo_frame(cob_id, 0x80, at, code.0.to_le_bytes()),
         }
     }
@@ -527,7 +590,22 @@ impl SdoResponse {
             sub: at.sub,
         };
         match command >> 5 {
+            0 => {
+                let d = exact(data, 8, "an SDO", "8")?;
+                let mut segment = [0u8; 7];
+                segment.copy_from_slice(&d[1..8]);
+                Ok(Self::UploadSegment {
+                    toggle: command & 0x10 != 0,
+                    data: segment,
+                    len: 7 - (command >> 1 & 0x07),
+                    last: command & 0x01 != 0,
+                })
+            }
             3 if command == 0x60 => Ok(Self::Download { at }),
+            2 if command & 0x02 == 0 => Ok(Self::UploadInitiated {
+                at,
+                size: (command & 0x01 != 0).then(|| u32::from_le_bytes(bytes)),
+            }),
             2 => {
                 let (data, _) = expedited_data(command, bytes).ok_or(unsupported)?;
                 Ok(Self::Upload { at, data })

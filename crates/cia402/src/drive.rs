@@ -99,6 +99,10 @@ pub struct DriveFaults {
     /// 0x608F:01 as the drive reports it (`None`: the geometry's increments per revolution,
     /// the encoder it measures with).
     pub encoder_increments: Option<u32>,
+    /// The drive has no heartbeat consumer (0x1016 does not exist): it watches the master
+    /// by node guarding (0x100C guard time, 0x100D life time factor) instead, answering
+    /// the master's remote frames on 0x700 + node with its state and a toggle bit.
+    pub guarding_only: bool,
 }
 
 /// A fixed TPDO1 mapping, as simple drives have.
@@ -137,6 +141,8 @@ pub struct DriveConfig {
 /// serial number of the drive on node n: `SIM_SERIAL_BASE + n` unless the cell sets one.
 pub const SIM_IDENTITY: [u32; 3] = [0x0000_0000, 0x0000_0001, 0x0000_0001];
 pub const SIM_SERIAL_BASE: u32 = 0x4E56_0000;
+/// nerve's simulated drive's device name (0x1008), longer than an expedited transfer.
+pub const SIM_DEVICE_NAME: &str = "nerve drive-sim";
 
 impl DriveConfig {
     /// A fault-free servo drive.
@@ -247,6 +253,8 @@ fn object_info(at: Address) -> Result<ObjectInfo, AbortCode> {
         (0x1001, 0) => info(1, ReadOnly, No),
         (0x1006, 0) => info(4, ReadWrite, No),
         (0x1007, 0) => info(4, ReadWrite, No),
+        (0x100C, 0) => info(2, ReadWrite, No),
+        (0x100D, 0) => info(1, ReadWrite, No),
         (0x1016, 0) => info(1, ReadOnly, No),
         (0x1016, 1) => info(4, ReadWrite, No),
         (0x1017, 0) => info(2, ReadWrite, No),
@@ -281,7 +289,7 @@ fn object_info(at: Address) -> Result<ObjectInfo, AbortCode> {
         (0x607E, 0) => info(1, ReadWrite, No),
         (0x608F, 0) => info(1, ReadOnly, No),
         (0x608F, 1..=2) => info(4, ReadOnly, No),
-        (0x1000 | 0x1001 | 0x1006 | 0x1007 | 0x1016 | 0x1017 | 0x1018, _) => {
+        (0x1000 | 0x1001 | 0x1006 | 0x1007 | 0x100C | 0x100D | 0x1016 | 0x1017 | 0x1018, _) => {
             return Err(AbortCode::NO_SUB_INDEX);
         }
         (
@@ -379,6 +387,9 @@ fn check_mapping(entry: u32, direction: Mappable) -> Result<u8, AbortCode> {
 /// communication.
 #[derive(Debug, Clone, Copy)]
 struct Communication {
+    /// 0x100C (ms) and 0x100D: node guarding, the life time their product.
+    guard_time_ms: u16,
+    life_time_factor: u8,
     cycle_period_us: u32,
     /// 0x1007: no synchronous TPDO later than this after its SYNC (0: no window).
     sync_window_us: u32,
@@ -400,6 +411,8 @@ impl Communication {
             map: PdoMap::default(),
         };
         let mut c = Self {
+            guard_time_ms: 0,
+            life_time_factor: 0,
             cycle_period_us: 0,
             sync_window_us: 0,
             producer_heartbeat_ms: 0,
@@ -509,6 +522,9 @@ pub struct SimDrive {
     next_heartbeat_ns: Option<u64>,
     master_seen_ns: Option<u64>,
     consumer_fired_at_ns: Option<u64>,
+    /// Node guarding: the toggle of the next answer, and when the master last guarded.
+    guard_toggle: bool,
+    guarded_at_ns: Option<u64>,
     silent: bool,
     /// Ignoring the target torque (`DriveFaults::ignore_at_ns` came).
     ignoring: bool,
@@ -519,6 +535,9 @@ pub struct SimDrive {
     tpdos_dropped: u64,
     /// SDO requests answered busy so far.
     busy_answered: u32,
+    /// The segmented upload of 0x1008 under way: the bytes sent so far and the toggle the
+    /// next segment request must carry.
+    upload: Option<(usize, bool)>,
 }
 
 impl SimDrive {
@@ -537,6 +556,8 @@ impl SimDrive {
             next_heartbeat_ns: None,
             master_seen_ns: None,
             consumer_fired_at_ns: None,
+            guard_toggle: false,
+            guarded_at_ns: None,
             silent: false,
             ignoring: false,
             emcy_raised: false,
@@ -544,6 +565,7 @@ impl SimDrive {
             rng: config.faults.drop_seed,
             tpdos_dropped: 0,
             busy_answered: 0,
+            upload: None,
             config,
         })
     }
@@ -602,6 +624,8 @@ impl SimDrive {
         self.comm = Communication::defaults(self.config.node, &self.config.faults);
         self.pending = [None; 4];
         self.master_seen_ns = None;
+        self.guard_toggle = false;
+        self.guarded_at_ns = None;
         self.next_heartbeat_ns = None;
         self.nmt = NodeState::PreOperational;
         self.send(
@@ -729,6 +753,19 @@ impl SimDrive {
             );
             self.schedule_heartbeat(now_ns);
         }
+        // Life guarding: no guard request from the master within the node life time.
+        let life_ms = u64::from(self.comm.guard_time_ms) * u64::from(self.comm.life_time_factor);
+        if let Some(at) = self.guarded_at_ns
+            && life_ms > 0
+            && now_ns.saturating_sub(at) > life_ms * 1_000_000
+        {
+            self.guarded_at_ns = None;
+            self.consumer_fired_at_ns = Some(now_ns);
+            // 0x8130: life guard error or heartbeat error.
+            if !self.lose_connection(emcy_code::HEARTBEAT, tx) {
+                self.send(tx, self.emcy(emcy_code::HEARTBEAT).encode());
+            }
+        }
         if let (Some((_, ms)), Some(seen)) = (self.comm.consumer(), self.master_seen_ns)
             && now_ns.saturating_sub(seen) > ms * 1_000_000
         {
@@ -791,6 +828,29 @@ impl SimDrive {
         }
         self.fault_hooks(now_ns, tx);
         if self.silent {
+            return;
+        }
+        // Node guarding: the master's remote frame on 0x700 + node, answered with the NMT
+        // state and the toggle bit.
+        if let Frame::Remote(r) = frame
+            && !r.id().is_extended()
+            && r.id().raw() == u32::from(cob::HEARTBEAT) + u32::from(self.config.node.get())
+        {
+            // CiA 301: a node whose heartbeat producer runs answers no guarding.
+            if self.config.faults.guarding_only && self.comm.producer_heartbeat_ms == 0 {
+                let state = match self.nmt {
+                    NodeState::Operational => 0x05,
+                    NodeState::Stopped => 0x04,
+                    _ => 0x7F,
+                };
+                let byte = state | u8::from(self.guard_toggle) << 7;
+                self.guard_toggle = !self.guard_toggle;
+                self.guarded_at_ns = Some(now_ns);
+                let id = r.id();
+                if let Ok(answer) = Frame::data(id, &[byte]) {
+                    self.send(tx, answer);
+                }
+            }
             return;
         }
         let Some(data) = frame.as_data() else {
@@ -944,6 +1004,12 @@ impl SimDrive {
     /// [`object_info`] of this drive: without the PDOs beyond its count, and with its static
     /// mapping read only.
     fn info(&self, at: Address) -> Result<ObjectInfo, AbortCode> {
+        // A drive that guards instead has no heartbeat consumer, and one that has a
+        // consumer no node guarding.
+        let guarding = self.config.faults.guarding_only;
+        if (at.index == 0x1016 && guarding) || (matches!(at.index, 0x100C | 0x100D) && !guarding) {
+            return Err(AbortCode::NO_OBJECT);
+        }
         let mut info = object_info(at)?;
         if let Some((direction, part, n)) = pdo_record(at.index) {
             if n >= usize::from(self.config.faults.pdos.unwrap_or(4)) {
@@ -967,6 +1033,8 @@ impl SimDrive {
             (0x1001, 0) => u32::from(self.error_register),
             (0x1006, 0) => c.cycle_period_us,
             (0x1007, 0) => c.sync_window_us,
+            (0x100C, 0) => u32::from(c.guard_time_ms),
+            (0x100D, 0) => u32::from(c.life_time_factor),
             (0x1016, 0) => 1,
             (0x1016, 1) => c.consumer_heartbeat,
             (0x1017, 0) => u32::from(c.producer_heartbeat_ms),
@@ -1025,6 +1093,8 @@ impl SimDrive {
         match (at.index, at.sub) {
             (0x1006, 0) => self.comm.cycle_period_us = value,
             (0x1007, 0) => self.comm.sync_window_us = value,
+            (0x100C, 0) => self.comm.guard_time_ms = value as u16,
+            (0x100D, 0) => self.comm.life_time_factor = value as u8,
             (0x1016, 1) => {
                 if value >> 24 != 0 {
                     return Err(AbortCode::VALUE_RANGE);
@@ -1118,6 +1188,41 @@ impl SimDrive {
             });
         }
         Some(match request {
+            // The device name, longer than 4 bytes: a segmented upload.
+            SdoRequest::Upload { at } if at == DEVICE_NAME => {
+                self.upload = Some((0, false));
+                SdoResponse::UploadInitiated {
+                    at,
+                    size: Some(SIM_DEVICE_NAME.len() as u32),
+                }
+            }
+            SdoRequest::UploadSegment { toggle } => match self.upload {
+                None => SdoResponse::Abort {
+                    at: DEVICE_NAME,
+                    code: AbortCode::UNKNOWN_COMMAND,
+                },
+                Some((_, expected)) if expected != toggle => {
+                    self.upload = None;
+                    SdoResponse::Abort {
+                        at: DEVICE_NAME,
+                        code: AbortCode::TOGGLE_NOT_ALTERNATED,
+                    }
+                }
+                Some((sent, _)) => {
+                    let rest = &SIM_DEVICE_NAME.as_bytes()[sent..];
+                    let len = rest.len().min(7);
+                    let mut data = [0u8; 7];
+                    data[..len].copy_from_slice(&rest[..len]);
+                    let last = len == rest.len();
+                    self.upload = (!last).then_some((sent + len, !toggle));
+                    SdoResponse::UploadSegment {
+                        toggle,
+                        data,
+                        len: len as u8,
+                        last,
+                    }
+                }
+            },
             SdoRequest::Upload { at } => match (self.read(at), self.info(at)) {
                 (Ok(value), Ok(info)) => SdoResponse::Upload {
                     at,

@@ -704,18 +704,12 @@ const fn sub(index: u16, sub: u8) -> Address {
 }
 
 /// The objects every drive must have for nerve's master.
-const REQUIRED: [Need; 12] = [
+const REQUIRED: [Need; 11] = [
     need(
         DEVICE_TYPE,
         "device type",
         DataType::UNSIGNED32,
         &[Use::Read],
-    ),
-    need(
-        CONSUMER_HEARTBEAT,
-        "consumer heartbeat time (the drive watches the master)",
-        DataType::UNSIGNED32,
-        &[Use::Write],
     ),
     need(
         ABORT_CONNECTION_OPTION,
@@ -910,6 +904,40 @@ pub fn drive_problems(eds: &Eds, needs: &DriveNeeds) -> Vec<String> {
     };
     for n in &REQUIRED {
         check(n, n.uses, &mut problems);
+    }
+    // The drive watches the master: by its heartbeat consumer, else by node guarding.
+    let consumer = need(
+        CONSUMER_HEARTBEAT,
+        "consumer heartbeat time (the drive watches the master)",
+        DataType::UNSIGNED32,
+        &[Use::Write],
+    );
+    let guarding = [
+        need(
+            GUARD_TIME,
+            "guard time",
+            DataType::UNSIGNED16,
+            &[Use::Write],
+        ),
+        need(
+            LIFE_TIME_FACTOR,
+            "life time factor",
+            DataType::UNSIGNED8,
+            &[Use::Write],
+        ),
+    ];
+    if eds.has(CONSUMER_HEARTBEAT) {
+        check(&consumer, consumer.uses, &mut problems);
+    } else if guarding.iter().all(|n| eds.has(n.at)) {
+        for n in &guarding {
+            check(n, n.uses, &mut problems);
+        }
+    } else {
+        problems.push(format!(
+            "{} {}: absent, and no node guarding ({GUARD_TIME}, {LIFE_TIME_FACTOR}) either: \
+             the drive could not tell the master is gone",
+            consumer.at, consumer.what
+        ));
     }
     for n in &OPTIONAL {
         let written = (n.at == QUICK_STOP_OPTION && needs.writes_quick_stop_option)

@@ -108,8 +108,8 @@ pub use adapter::Cia402Adapter;
 pub use codec::{AbortCode, Address, NodeId};
 pub use drive::{
     Actuation, DriveConfig, DriveFaults, DriveStatus, EmcyFault, JointMeasurement, NodeState,
-    SERVO_DRIVE_DEVICE_TYPE, SIM_IDENTITY, SIM_SERIAL_BASE, SimDrive, StaticMapping,
-    WARNING_CLEARS_AFTER_NS, emcy_code,
+    SERVO_DRIVE_DEVICE_TYPE, SIM_DEVICE_NAME, SIM_IDENTITY, SIM_SERIAL_BASE, SimDrive,
+    StaticMapping, WARNING_CLEARS_AFTER_NS, emcy_code,
 };
 pub use master::{
     CommandError, CycleFault, DriveParams, Identity, JointState, MappingList, Master, MasterParams,

@@ -29,7 +29,7 @@
 use std::fmt;
 use std::time::Duration;
 
-use nerve_can::{ErrorFrame, Frame};
+use nerve_can::{CanId, ErrorFrame, Frame};
 
 use crate::codec::AbortCode;
 use crate::codec::{
@@ -235,6 +235,17 @@ pub enum StartError {
     },
     #[error("drive {node}: {error}")]
     Units { node: NodeId, error: UnitError },
+    #[error(
+        "drive {node}: has neither a heartbeat consumer (0x1016) nor node guarding (0x100C, \
+         0x100D): it could not tell the master is gone, and would go on with its last torque"
+    )]
+    NoMasterWatch { node: NodeId },
+    #[error("drive {node}: the SDO upload of {at} broke CiA 301's protocol: the drive {what}")]
+    SdoProtocol {
+        node: NodeId,
+        at: Address,
+        what: &'static str,
+    },
     #[error(
         "drive {node}: polarity (0x607E) is {value:#04x}{}{}: the drive reports them inverted, \
          and the cell's `direction` is nerve's only sign; set 0x607E to 0 in the drive",
@@ -626,6 +637,8 @@ enum Check {
     EncoderRevolutions,
     /// 0x6072 (per mille), which must not clip the cell's torque limit; read after 0x6076.
     MaxTorque,
+    /// 0x1008, reported; a drive without it is fine.
+    DeviceName,
     /// 0x605A / 0x605E, the drive's own stop reactions (the cell did not state them); a
     /// drive without them is fine, and said to be.
     QuickStopOption,
@@ -681,6 +694,9 @@ enum OnAbort {
     /// The first write of a mapping the cell uses: "read only" (0x06010002) means a static
     /// mapping, read back instead and accepted when it is the one the cell needs.
     Static(UsedPdo),
+    /// The heartbeat consumer (0x1016:01): a drive without one watches the master by node
+    /// guarding instead (0x100C, 0x100D written next); one with neither fails the start.
+    Guarding,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -791,6 +807,11 @@ fn setup_script(node: NodeId, drive: &DriveParams, params: &MasterParams) -> Vec
             at: ERROR_CODE,
             check: Check::ErrorCode,
         },
+        // Reported (a segmented upload when longer than 4 bytes).
+        Step::Read {
+            at: DEVICE_NAME,
+            check: Check::DeviceName,
+        },
     ]);
     let mut map = |communication: u16, pdo: UsedPdo, cob_id: u32| {
         let (mapping_index, entries) = (pdo.mapping_index(), pdo.entries());
@@ -854,11 +875,13 @@ fn setup_script(node: NodeId, drive: &DriveParams, params: &MasterParams) -> Vec
             ms(params.drive_heartbeat_period) as u32,
             2,
         ),
-        at(
-            CONSUMER_HEARTBEAT,
-            u32::from(params.master_node.get()) << 16 | ms(params.drive_consumer_timeout) as u32,
-            4,
-        ),
+        Step::Write {
+            at: CONSUMER_HEARTBEAT,
+            value: u32::from(params.master_node.get()) << 16
+                | ms(params.drive_consumer_timeout) as u32,
+            size: 4,
+            on_abort: OnAbort::Guarding,
+        },
         at(
             ABORT_CONNECTION_OPTION,
             ABORT_CONNECTION_QUICK_STOP as u16 as u32,
@@ -897,11 +920,38 @@ fn setup_script(node: NodeId, drive: &DriveParams, params: &MasterParams) -> Vec
         },
     ]);
     // What the drive's EDS says it does not have is not asked for: the PDOs beyond those
-    // used, and the optional objects (the required ones were checked at load).
+    // used, and the optional objects (the required ones were checked at load). One without
+    // a heartbeat consumer is guarded (checked at load: it has 0x100C and 0x100D).
     if let Some(eds) = &drive.eds {
+        if !eds.has(CONSUMER_HEARTBEAT)
+            && let Some(i) = steps.iter().position(|s| s.at() == CONSUMER_HEARTBEAT)
+        {
+            steps.splice(i..=i, guarding_steps(params));
+        }
         steps.retain(|step| eds.has(step.at()));
     }
     steps
+}
+
+/// Node guarding: the master's guard requests every heartbeat period, and the drive's life
+/// time as near the heartbeat consumer's timeout as whole periods make it. Its own heartbeat
+/// off first (0x1017 = 0): CiA 301 has a drive with a heartbeat period answer no guarding.
+fn guarding_steps(params: &MasterParams) -> [Step; 3] {
+    let guard_ms = ms(params.heartbeat_period).max(1);
+    let factor = ms(params.drive_consumer_timeout)
+        .div_ceil(guard_ms)
+        .clamp(1, 255);
+    let write = |at, value, size| Step::Write {
+        at,
+        value,
+        size,
+        on_abort: OnAbort::Fail,
+    };
+    [
+        write(PRODUCER_HEARTBEAT, 0, 2),
+        write(GUARD_TIME, guard_ms.min(u64::from(u16::MAX)) as u32, 2),
+        write(LIFE_TIME_FACTOR, factor as u32, 1),
+    ]
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -978,6 +1028,34 @@ struct Drive {
     /// for.
     encoder_increments: Option<u32>,
     unchecked: Vec<Address>,
+    /// 0x1008 as read, and the segmented upload under way.
+    device_name: Option<String>,
+    segment: Option<Segmented>,
+    /// Watched by node guarding (it has no heartbeat consumer): the master's guard requests,
+    /// the toggle its next answer must carry, and the answers whose toggle did not alternate.
+    guarded: bool,
+    guard_toggle: bool,
+    guard_answers: u64,
+    guard_toggle_errors: u64,
+}
+
+/// A segmented upload under way: the toggle its next segment must carry, the bytes so far,
+/// and whether the next segment's request is still to be sent.
+#[derive(Debug)]
+struct Segmented {
+    toggle: bool,
+    bytes: Vec<u8>,
+    request_due: bool,
+}
+
+/// The longest device name the master takes.
+const MAX_DEVICE_NAME: u32 = 255;
+
+/// A VISIBLE_STRING's text, without the NULs some devices pad it with.
+fn visible_string(bytes: &[u8]) -> String {
+    String::from_utf8_lossy(bytes)
+        .trim_end_matches('\0')
+        .to_owned()
 }
 
 impl Drive {
@@ -1069,6 +1147,7 @@ impl Master {
                     || d.own_reactions.iter().any(Option::is_some)
                     || d.own_deceleration.is_some()
                     || !d.unchecked.is_empty()
+                    || d.guarded
             })
             .map(|d| {
                 let mut parts = Vec::new();
@@ -1089,6 +1168,16 @@ impl Master {
                     parts.push(format!(
                         "has no {} (PDOs the cell does not use)",
                         pdos.join(", ")
+                    ));
+                }
+                if d.guarded {
+                    let [_, guard, factor] = guarding_steps(&self.params).map(|s| match s {
+                        Step::Write { value, .. } => value,
+                        Step::Read { .. } => 0,
+                    });
+                    parts.push(format!(
+                        "has no heartbeat consumer ({CONSUMER_HEARTBEAT}): watches the master by \
+                         node guarding ({GUARD_TIME} = {guard} ms, {LIFE_TIME_FACTOR} = {factor})"
                     ));
                 }
                 if !d.unchecked.is_empty() {
@@ -1215,6 +1304,12 @@ impl Master {
                     own_deceleration: None,
                     encoder_increments: None,
                     unchecked: Vec::new(),
+                    device_name: None,
+                    segment: None,
+                    guarded: d.eds.as_ref().is_some_and(|e| !e.has(CONSUMER_HEARTBEAT)),
+                    guard_toggle: false,
+                    guard_answers: 0,
+                    guard_toggle_errors: 0,
                 }
             })
             .collect();
@@ -1500,6 +1595,14 @@ impl Master {
             }
             .encode(),
         );
+        // Node guarding, at the same period: a remote frame on each guarded drive's 0x700 +
+        // node (its answer keeps the drive's life guarding quiet).
+        for d in self.drives.iter().filter(|d| d.guarded) {
+            let id = CanId::standard(cob::HEARTBEAT + u16::from(d.node().get())).expect("11-bit");
+            if let Ok(request) = Frame::remote(id, 1) {
+                tx.send(request);
+            }
+        }
         let period = ns(self.params.heartbeat_period);
         self.next_heartbeat_ns += period;
         if self.next_heartbeat_ns <= now_ns {
@@ -1561,6 +1664,16 @@ impl Master {
                 continue;
             };
             if now_ns < d.retry_at_ns {
+                continue;
+            }
+            // A segmented upload's next segment, with its toggle.
+            if let Some(seg) = d.segment.as_mut().filter(|s| s.request_due) {
+                seg.request_due = false;
+                tx.send(SdoRequest::UploadSegment { toggle: seg.toggle }.encode(d.node()));
+                d.outstanding = Some(Outstanding {
+                    step,
+                    sent_ns: now_ns,
+                });
                 continue;
             }
             let request = match step {
@@ -1738,6 +1851,18 @@ impl Master {
                 return;
             }
         };
+        // A guarded drive's answer to node guarding: its NMT state with a toggle bit (a
+        // boot-up, 0x00, is a boot-up still).
+        if let Frame::Data(f) = frame
+            && cob_id & 0x780 == cob::HEARTBEAT
+            && let [byte] = *f.data()
+            && byte != 0
+            && let Some(i) = self.index_of[usize::from(cob_id & 0x7F)]
+            && self.drives[usize::from(i)].guarded
+        {
+            self.on_guard_answer(usize::from(i), byte);
+            return;
+        }
         let message = match Message::decode(frame) {
             Ok(m) => m,
             Err(_) => {
@@ -1863,6 +1988,11 @@ impl Master {
             .map_or_else(StatusBits::default, |d| d.bits)
     }
 
+    /// Drive `i`'s device name (0x1008) as start read it, where it has one.
+    pub fn device_name_of(&self, i: usize) -> Option<&str> {
+        self.drives.get(i).and_then(|d| d.device_name.as_deref())
+    }
+
     /// Drive `i`'s SYNC-to-TPDO times in the start's probe (ns): the median and the worst
     /// of the probe SYNCs it answered (none before the probe).
     pub fn sync_answer_of(&self, i: usize) -> Option<(u64, u64)> {
@@ -1887,6 +2017,39 @@ impl Master {
                 self.failure.get_or_insert(StartError::Bus(e));
             }
         }
+    }
+
+    /// A guarded drive's answer: the toggle must alternate (counted when it does not, the
+    /// next expected from what came); a state other than operational while running stops
+    /// the arm as a heartbeat's would.
+    fn on_guard_answer(&mut self, i: usize, byte: u8) {
+        let d = &mut self.drives[i];
+        let toggle = byte & 0x80 != 0;
+        d.guard_answers += 1;
+        if toggle != d.guard_toggle {
+            d.guard_toggle_errors += 1;
+        }
+        d.guard_toggle = !toggle;
+        let state = match byte & 0x7F {
+            0x04 => NmtState::Stopped,
+            0x05 => NmtState::Operational,
+            0x7F => NmtState::PreOperational,
+            _ => {
+                self.unused_of(i, |u| &mut u.malformed);
+                return;
+            }
+        };
+        let node = d.node();
+        self.on_heartbeat(i, Heartbeat { node, state });
+    }
+
+    /// Drive `i`'s node guarding, where it is guarded: its answers and those whose toggle
+    /// bit did not alternate.
+    pub fn guarding_of(&self, i: usize) -> Option<(u64, u64)> {
+        self.drives
+            .get(i)
+            .filter(|d| d.guarded)
+            .map(|d| (d.guard_answers, d.guard_toggle_errors))
     }
 
     fn on_heartbeat(&mut self, i: usize, h: Heartbeat) {
@@ -1963,9 +2126,12 @@ impl Master {
             return false;
         };
         let at = out.step.at();
-        let answered = match response {
-            SdoResponse::Download { at } | SdoResponse::Upload { at, .. } => at,
-            SdoResponse::Abort { at, .. } => at,
+        // A segment belongs to the segmented upload under way, if one is.
+        let Some(answered) = response
+            .address()
+            .or_else(|| d.segment.as_ref().map(|_| at))
+        else {
+            return false;
         };
         // An answer about another object is a stale one (to a request from before the
         // drive's set-up restarted); the real answer, or the timeout, is still to come.
@@ -1990,6 +2156,25 @@ impl Master {
             }
             (
                 Step::Write {
+                    on_abort: OnAbort::Guarding,
+                    ..
+                },
+                SdoResponse::Abort { code, .. },
+            ) if code == AbortCode::NO_OBJECT || code == AbortCode::NO_SUB_INDEX => {
+                let at = d.next_step + 1;
+                let steps = guarding_steps(&self.params);
+                d.script.splice(at..at, steps);
+                d.guarded = true;
+                Ok(true)
+            }
+            (Step::Write { .. }, SdoResponse::Abort { code, .. })
+                if at == GUARD_TIME
+                    && (code == AbortCode::NO_OBJECT || code == AbortCode::NO_SUB_INDEX) =>
+            {
+                Err(StartError::NoMasterWatch { node })
+            }
+            (
+                Step::Write {
                     on_abort: OnAbort::Static(pdo),
                     ..
                 },
@@ -2008,7 +2193,8 @@ impl Master {
                         | Check::Polarity
                         | Check::EncoderIncrements
                         | Check::EncoderRevolutions
-                        | Check::MaxTorque),
+                        | Check::MaxTorque
+                        | Check::DeviceName),
                     ..
                 },
                 SdoResponse::Abort { code, .. },
@@ -2052,6 +2238,79 @@ impl Master {
                 code,
             }),
             (Step::Write { .. }, SdoResponse::Download { .. }) => Ok(true),
+            // The device name: expedited when it fits 4 bytes, else segment by segment
+            // (each requested by the next poll, `advance_scripts`).
+            (
+                Step::Read {
+                    check: Check::DeviceName,
+                    ..
+                },
+                SdoResponse::Upload { data, .. },
+            ) => {
+                d.device_name = Some(visible_string(data.as_slice()));
+                Ok(true)
+            }
+            (
+                Step::Read {
+                    check: Check::DeviceName,
+                    ..
+                },
+                SdoResponse::UploadInitiated { size, .. },
+            ) => {
+                if size.is_some_and(|n| n > MAX_DEVICE_NAME) {
+                    Err(StartError::SdoProtocol {
+                        node,
+                        at,
+                        what: "announced a device name longer than 255 bytes",
+                    })
+                } else {
+                    d.segment = Some(Segmented {
+                        toggle: false,
+                        bytes: Vec::with_capacity(size.unwrap_or(32) as usize),
+                        request_due: true,
+                    });
+                    Ok(false)
+                }
+            }
+            (
+                Step::Read {
+                    check: Check::DeviceName,
+                    ..
+                },
+                SdoResponse::UploadSegment {
+                    toggle,
+                    data,
+                    len,
+                    last,
+                },
+            ) => match d.segment.as_mut() {
+                Some(seg) if seg.toggle != toggle => Err(StartError::SdoProtocol {
+                    node,
+                    at,
+                    what: "answered a segment with the toggle bit not alternated",
+                }),
+                Some(seg) if seg.bytes.len() + usize::from(len) > MAX_DEVICE_NAME as usize => {
+                    Err(StartError::SdoProtocol {
+                        node,
+                        at,
+                        what: "sent a device name longer than 255 bytes",
+                    })
+                }
+                Some(seg) => {
+                    seg.bytes
+                        .extend_from_slice(&data[..usize::from(len.min(7))]);
+                    if last {
+                        d.device_name = Some(visible_string(&seg.bytes));
+                        d.segment = None;
+                        Ok(true)
+                    } else {
+                        seg.toggle = !seg.toggle;
+                        seg.request_due = true;
+                        Ok(false)
+                    }
+                }
+                None => Err(StartError::UnexpectedSdoResponse { node, at, response }),
+            },
             (Step::Read { check, .. }, SdoResponse::Upload { data, .. }) => {
                 check_value(d, check, data.value())
             }
@@ -2332,6 +2591,8 @@ fn check_value(d: &mut Drive, check: Check, value: u32) -> Result<bool, StartErr
         Check::QuickStopOption => d.own_reactions[0] = Some(Some(value as u16 as i16)),
         Check::FaultReactionOption => d.own_reactions[1] = Some(Some(value as u16 as i16)),
         Check::QuickStopDeceleration => d.own_deceleration = Some(Some(value)),
+        // Taken as bytes where the response is matched (`on_sdo_response`).
+        Check::DeviceName => {}
         Check::Polarity => {
             if value as u8 != 0 {
                 return Err(StartError::Polarity {

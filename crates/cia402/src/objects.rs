@@ -13,6 +13,13 @@ pub const DEVICE_TYPE: Address = at(0x1000, 0);
 pub const ERROR_REGISTER: Address = at(0x1001, 0);
 /// Identity object (record of u32): 1 vendor-ID, 2 product code, 3 revision, 4 serial.
 pub const IDENTITY: u16 = 0x1018;
+/// Manufacturer device name (VISIBLE_STRING, read by a segmented upload when longer than
+/// 4 bytes).
+pub const DEVICE_NAME: Address = at(0x1008, 0);
+/// Node guarding: guard time (u16, ms) and life time factor (u8); the drive's node life
+/// time is their product, after which without the master's guarding it reacts (0x6007).
+pub const GUARD_TIME: Address = at(0x100C, 0);
+pub const LIFE_TIME_FACTOR: Address = at(0x100D, 0);
 /// Communication cycle period (u32, us).
 pub const CYCLE_PERIOD: Address = at(0x1006, 0);
 /// Synchronous window length (u32, us): a drive that has it sends no synchronous TPDO

@@ -53,6 +53,7 @@ fn python_canopen_masters_a_nerve_simulated_drive() {
         "booted",
         "device_type 00020192",
         "rated_torque 2500",
+        "device_name nerve drive-sim",
         "mode_display 10",
         "abort 2000:00 06020000",
         "abort 1000:01 06090011",

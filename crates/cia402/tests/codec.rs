@@ -180,6 +180,33 @@ fn sdo_uploads_responses_and_aborts() {
             },
             [0x80, 0x60, 0x60, 0x00, 0x30, 0x00, 0x09, 0x06],
         ),
+        // A segmented upload of 0x1008 (CiA 301 7.2.4.3.4-7): 11 bytes announced, then
+        // 7 bytes (toggle clear, n = 0) and the last 4 (toggle set, n = 3, c).
+        (
+            SdoResponse::UploadInitiated {
+                at: at(0x1008, 0),
+                size: Some(11),
+            },
+            [0x41, 0x08, 0x10, 0x00, 11, 0, 0, 0],
+        ),
+        (
+            SdoResponse::UploadSegment {
+                toggle: false,
+                data: *b"AX-40 S",
+                len: 7,
+                last: false,
+            },
+            [0x00, b'A', b'X', b'-', b'4', b'0', b' ', b'S'],
+        ),
+        (
+            SdoResponse::UploadSegment {
+                toggle: true,
+                data: [b'e', b'r', b'v', b'o', 0, 0, 0],
+                len: 4,
+                last: true,
+            },
+            [0x17, b'e', b'r', b'v', b'o', 0, 0, 0],
+        ),
     ];
     for (response, bytes) in answers {
         check(
@@ -189,6 +216,18 @@ fn sdo_uploads_responses_and_aborts() {
             Message::SdoResponse {
                 node: node(2),
                 response,
+            },
+        );
+    }
+    for (toggle, command) in [(false, 0x60), (true, 0x70)] {
+        let request = SdoRequest::UploadSegment { toggle };
+        check(
+            request.encode(node(2)),
+            0x602,
+            &[command, 0, 0, 0, 0, 0, 0, 0],
+            Message::SdoRequest {
+                node: node(2),
+                request,
             },
         );
     }

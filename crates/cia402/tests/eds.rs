@@ -121,6 +121,34 @@ fn ask(drive: &mut SimDrive, request: SdoRequest) -> SdoResponse {
     answer.unwrap_or_else(|| panic!("no answer to {request:?}: {out:?}"))
 }
 
+/// A segmented upload of `at` from the drive, segment by segment with the toggle.
+fn read_segmented(drive: &mut SimDrive, at: Address) -> String {
+    let SdoResponse::UploadInitiated { size, .. } = ask(drive, SdoRequest::Upload { at }) else {
+        panic!("{at}: not a segmented upload");
+    };
+    let mut bytes = Vec::new();
+    let mut toggle = false;
+    loop {
+        let SdoResponse::UploadSegment {
+            toggle: t,
+            data,
+            len,
+            last,
+        } = ask(drive, SdoRequest::UploadSegment { toggle })
+        else {
+            panic!("{at}: not a segment");
+        };
+        assert_eq!(t, toggle);
+        bytes.extend_from_slice(&data[..usize::from(len)]);
+        toggle = !toggle;
+        if last {
+            break;
+        }
+    }
+    assert_eq!(size, Some(bytes.len() as u32));
+    String::from_utf8(bytes).unwrap()
+}
+
 fn bytes_of(t: DataType) -> u8 {
     match t {
         DataType::BOOLEAN | DataType::INTEGER8 | DataType::UNSIGNED8 => 1,
@@ -141,6 +169,15 @@ fn the_simulated_drive_is_what_its_eds_says() {
     for object in eds.objects.values() {
         for v in object.subs.values() {
             let at = v.address;
+            // A string longer than 4 bytes comes by a segmented upload.
+            if v.data_type == DataType::VISIBLE_STRING {
+                assert_eq!(
+                    read_segmented(&mut drive, at),
+                    v.default.as_deref().unwrap()
+                );
+                checked += 1;
+                continue;
+            }
             let size = bytes_of(v.data_type);
             match ask(&mut drive, SdoRequest::Upload { at }) {
                 SdoResponse::Upload { data, .. } => {

@@ -563,6 +563,12 @@ fn no_drive_is_enabled_before_every_joint_was_measured() {
 #[test]
 fn the_probe_measures_each_drive_and_writes_the_synchronous_window() {
     let mut c = started(&[1, 2]);
+    // The device names came by segmented uploads (15 bytes, three segments).
+    assert_eq!(
+        c.master.device_name_of(0),
+        Some(nerve_cia402::SIM_DEVICE_NAME)
+    );
+    assert_eq!(c.master.device_name_of(1), Some("nerve drive-sim"));
     // On simulated time the drives answer at once; 0x1007 is nine tenths of the period.
     assert_eq!(c.master.sync_answer_of(0), Some((0, 0)));
     assert_eq!(c.master.sync_answer_of(1), Some((0, 0)));
@@ -1352,4 +1358,50 @@ fn units_and_polarity_are_read_from_the_drive_and_a_mismatch_fails_the_start() {
     c.cycle(&[300.0]).unwrap();
     c.cycle(&[0.0]).unwrap();
     assert_eq!(c.nodes[0].drive.actuation(), Actuation::Torque(300.0));
+}
+
+#[test]
+fn a_drive_without_a_heartbeat_consumer_is_watched_by_node_guarding() {
+    let mut configs = vec![drive_config(1), drive_config(2)];
+    configs[1].faults.guarding_only = true;
+    let mut c = Cell::new(master_params(&[1, 2]), configs);
+    let mut spy = c.bus.endpoint();
+    c.start().unwrap();
+    // Guarded every heartbeat period (20 ms), its life time the consumer's 100 ms.
+    assert_eq!(
+        c.master.start_notes(),
+        [
+            "drive 2: has no heartbeat consumer (0x1016:01): watches the master by node guarding \
+          (0x100c:00 = 20 ms, 0x100d:00 = 5)"
+        ]
+    );
+    while nerve_can::CanBus::try_receive(&mut spy).unwrap().is_some() {}
+    // 200 ms: ten guard requests to drive 2 (and none to drive 1), each answered with the
+    // toggle alternating; no answer counted as an unused frame.
+    let mut requests = [0; 2];
+    for _ in 0..200 {
+        c.cycle(&[0.0, 0.0]).unwrap();
+        while let Some(r) = nerve_can::CanBus::try_receive(&mut spy).unwrap() {
+            if let Frame::Remote(f) = r.frame {
+                match f.id().raw() {
+                    0x701 => requests[0] += 1,
+                    0x702 => requests[1] += 1,
+                    _ => {}
+                }
+            }
+        }
+    }
+    assert_eq!(requests[0], 0);
+    assert!((9..=11).contains(&requests[1]), "{requests:?}");
+    let (answers, toggle_errors) = c.master.guarding_of(1).unwrap();
+    assert!(answers >= 9, "{answers}");
+    assert_eq!(toggle_errors, 0);
+    assert_eq!(c.master.guarding_of(0), None);
+    assert_eq!(c.master.unused_frames_of(1), 0);
+    // The master goes silent: past its node life time the drive quick-stops by itself.
+    c.master_alive = false;
+    c.idle(Duration::from_millis(300));
+    let s = c.nodes[1].drive.status();
+    assert_eq!(s.state, DriveState::QuickStopActive);
+    assert!(s.heartbeat_consumer_fired_at_ns.is_some());
 }

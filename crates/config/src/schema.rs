@@ -440,6 +440,10 @@ pub struct DriveSimFaults {
     pub polarity_joint: Option<usize>,
     #[serde(default)]
     pub polarity: u8,
+    /// This joint's drive has no heartbeat consumer (0x1016): it watches the master by node
+    /// guarding (0x100C, 0x100D) instead.
+    #[serde(default)]
+    pub guarding_joint: Option<usize>,
 }
 
 /// A fixed TPDO1 mapping of a simulated drive.

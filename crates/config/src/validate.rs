@@ -1264,6 +1264,7 @@ fn cia402(c: &mut Checker, cell: &CellConfig, n: usize) {
         ("drive_sim.faults.busy_joint", f.busy_joint),
         ("drive_sim.faults.max_torque_joint", f.max_torque_joint),
         ("drive_sim.faults.polarity_joint", f.polarity_joint),
+        ("drive_sim.faults.guarding_joint", f.guarding_joint),
     ] {
         if let Some(j) = joint
             && (j == 0 || j > n)

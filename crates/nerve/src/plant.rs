@@ -434,6 +434,7 @@ fn status_of(cell: &CellConfig, o: &LoopOutcome, adapter: &dyn PlantAdapter) -> 
                     follows_reported: b.follows_reported,
                 })
                 .collect(),
+            device_name_by_joint: diagnostics.device_name_by_joint,
             sync_answer_us_by_joint: diagnostics
                 .sync_answer_us_by_joint
                 .iter()

@@ -279,6 +279,8 @@ pub struct Diagnostics {
     /// Drives: per joint, the start's probe of how long its drive takes to answer a SYNC
     /// (us): the median and the worst (empty for the simulator).
     pub sync_answer_us_by_joint: Vec<Option<(u64, u64)>>,
+    /// Drives: per joint, its drive's device name (0x1008), where it has one.
+    pub device_name_by_joint: Vec<Option<String>>,
 }
 
 /// A drive's statusword bits beside its state, counted over the cycles it was commanded

@@ -86,6 +86,9 @@ pub struct HealthReport {
     /// (SYNCs one at a time, so no answer passes for another's).
     #[serde(default)]
     pub sync_answer_us_by_joint: Vec<Option<SyncAnswerReport>>,
+    /// Drives: per joint, its drive's device name (0x1008), where it has one.
+    #[serde(default)]
+    pub device_name_by_joint: Vec<Option<String>>,
 }
 
 /// A drive's SYNC-to-TPDO times in the start's probe, us.
@@ -175,6 +178,7 @@ mod tests {
                     }),
                     None,
                 ],
+                device_name_by_joint: vec![Some("nerve drive-sim".into()), None],
             },
             cycle_allocations: Some(0),
             publish_failures: 0,

@@ -36,6 +36,8 @@ def main():
 
         print(f"device_type {u32(node.sdo.upload(0x1000, 0)):08x}", flush=True)
         print(f"rated_torque {u32(node.sdo.upload(0x6076, 0))}", flush=True)
+        # Longer than 4 bytes: python canopen's client reads it by a segmented upload.
+        print(f"device_name {node.sdo.upload(0x1008, 0).decode()}", flush=True)
         node.sdo.download(0x6060, 0, bytes([10]))
         print(f"mode_display {node.sdo.upload(0x6061, 0)[0]}", flush=True)
 
