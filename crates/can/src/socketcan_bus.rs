@@ -76,6 +76,20 @@ impl SocketCanBus {
         })
     }
 
+    /// A socket that already speaks SocketCAN's frame format (`struct can_frame`, one per
+    /// datagram): a CAN_RAW socket opened elsewhere (a supervisor that holds the
+    /// capability, systemd socket activation), or a test's fake where the kernel has no
+    /// AF_CAN (one end of an AF_UNIX SOCK_SEQPACKET pair). Made non-blocking; send and
+    /// receive run the same code as on `can0`.
+    pub fn from_fd(fd: std::os::fd::OwnedFd) -> std::io::Result<Self> {
+        let socket = CanSocket::from(fd);
+        socket.set_nonblocking(true)?;
+        Ok(Self {
+            socket,
+            counters: BusCounters::default(),
+        })
+    }
+
     /// The socket, for a caller that waits on several sources at once.
     pub fn fd(&self) -> BorrowedFd<'_> {
         self.socket.as_fd()

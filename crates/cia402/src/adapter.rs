@@ -58,13 +58,30 @@ impl Cia402Adapter {
             joint: None,
             message: "the cell has no [plant.cia402] section".into(),
         })?;
+        let bus = AnyBus::open(&cell::bus_spec(cfg)).map_err(|e| StartError {
+            joint: None,
+            message: e.to_string(),
+        })?;
+        Self::on_bus(cell, bus, can_log)
+    }
+
+    /// As [`Cia402Adapter::from_config`], on a bus opened by the caller (a SocketCAN socket
+    /// handed over, or a test's fake of one).
+    pub fn on_bus(
+        cell: &CellConfig,
+        bus: AnyBus,
+        can_log: Option<&Path>,
+    ) -> Result<Self, StartError> {
+        let cfg = cell::section(cell).ok_or_else(|| StartError {
+            joint: None,
+            message: "the cell has no [plant.cia402] section".into(),
+        })?;
         let start_error = |message: String| StartError {
             joint: None,
             message,
         };
         let master = Master::new(cell::master_params(cell, cfg))
             .map_err(|e| start_error(format!("[plant.cia402]: {e}")))?;
-        let bus = AnyBus::open(&cell::bus_spec(cfg)).map_err(|e| start_error(e.to_string()))?;
         let (recorder, bus) = match can_log {
             Some(path) => {
                 let (recorder, tap) =
