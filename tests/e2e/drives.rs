@@ -473,21 +473,20 @@ fn the_quick_stop_ramp_the_cell_states_is_the_one_the_arm_is_braked_with() {
         .filter(|r| r[0] > stop_t + 0.01)
         .collect();
     assert!(rows.len() > 100, "{} rows after the stop", rows.len());
-    let mut steepest = 0.0f64;
-    for w in rows.windows(2) {
-        for j in 1..3 {
-            let slowed = w[0][j].abs() - w[1][j].abs();
-            assert!(
-                slowed <= 4e-3 * 1.01 + 1e-6,
-                "joint {j} slowed by {slowed} rad/s in one tick at t = {}",
-                w[1][0]
-            );
-            steepest = steepest.max(slowed);
-        }
-    }
+    // The simulator brakes one ramp step per SYNC, one SYNC per recorded tick; a tick whose
+    // TPDOs came late shows the velocity before it, and a stall skips ticks, so the rate is
+    // taken over the whole braking and counted in ticks: the fastest joint's speed over the
+    // ticks it took to stop.
+    let v0 = rows[0][1].abs().max(rows[0][2].abs());
+    let ticks = rows
+        .iter()
+        .position(|r| r[1] == 0.0 && r[2] == 0.0)
+        .expect("the arm came to rest");
+    let rate = v0 / (ticks as f64 * 1e-3);
+    assert!(v0 > 0.1, "the arm was moving at the stop: {v0} rad/s");
     assert!(
-        steepest > 3.5e-3,
-        "the arm braked at {steepest} rad/s per tick"
+        (3.6..=4.4).contains(&rate),
+        "the arm braked at {rate} rad/s^2 ({v0} rad/s to rest in {ticks} ticks)"
     );
     let at_rest = rows.last().unwrap();
     assert!(at_rest[1] == 0.0 && at_rest[2] == 0.0, "{at_rest:?}");
