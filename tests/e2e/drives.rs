@@ -1077,9 +1077,15 @@ fn python_canopen_drives_run_the_paper_cell_at_500_hz_within_5_percent_of_the_si
     for attempt in ["first", "second"] {
         let (out, dir, report, said) = on_python_drives(&scratch, &cell, port, &eds, attempt);
         let code = out.status.code();
+        // Exit 1 is an error of the run's own (summary.json `error`): say which.
         assert!(
             matches!(code, Some(0) | Some(2)),
-            "{code:?}: {}\npython: {said}",
+            "{code:?}: error {}\n{}\n{}\npython: {said}",
+            std::fs::read_to_string(dir.join("summary.json"))
+                .ok()
+                .and_then(|s| serde_json::from_str::<serde_json::Value>(&s).ok())
+                .map_or("(no summary)".to_owned(), |s| s["error"].to_string()),
+            text(&out.stdout),
             text(&out.stderr)
         );
         let plant = json(&dir.join("plant-status.json"));
