@@ -1432,15 +1432,11 @@ impl Master {
             Phase::Probing {
                 mut probes,
                 mut sent_ns,
-                last_sent_ns,
+                mut last_sent_ns,
             } => {
                 let timeout = PROBE_TIMEOUT_MS * 1_000_000;
                 if let Some(sent) = sent_ns
-                    && (self
-                        .drives
-                        .iter()
-                        .all(|d| d.tpdo1.is_some() && d.tpdo2.is_some())
-                        || now_ns.saturating_sub(sent) > timeout)
+                    && (self.cycle_complete() || now_ns.saturating_sub(sent) > timeout)
                 {
                     for d in &mut self.drives {
                         if let (Some((_, at1)), Some((_, at2))) = (d.tpdo1, d.tpdo2) {
@@ -1452,45 +1448,32 @@ impl Master {
                     probes += 1;
                     sent_ns = None;
                 }
-                if sent_ns.is_none() {
-                    if probes == PROBE_SYNCS {
-                        if let Some(failure) = self.judge_probe() {
-                            return Err(self.fail(failure, tx));
-                        }
-                        self.phase = Phase::Enabling {
-                            since_ns: now_ns,
-                            next_sync_ns: now_ns,
-                        };
-                        return self.poll_start(now_ns, tx);
+                if sent_ns.is_none() && probes == PROBE_SYNCS {
+                    if let Some(failure) = self.judge_probe() {
+                        return Err(self.fail(failure, tx));
                     }
-                    // One SYNC at a time, never faster than the cell's period.
-                    let period = ns(self.params.cycle_period);
-                    if probes == 0 || now_ns >= last_sent_ns + period {
-                        for d in &mut self.drives {
-                            d.tpdo1 = None;
-                            d.tpdo2 = None;
-                        }
-                        self.state.sync_ns = now_ns;
-                        tx.send(Sync { counter: None }.encode());
-                        self.phase = Phase::Probing {
-                            probes,
-                            sent_ns: Some(now_ns),
-                            last_sent_ns: now_ns,
-                        };
-                    } else {
-                        self.phase = Phase::Probing {
-                            probes,
-                            sent_ns,
-                            last_sent_ns,
-                        };
-                    }
-                } else {
-                    self.phase = Phase::Probing {
-                        probes,
-                        sent_ns,
-                        last_sent_ns,
+                    self.phase = Phase::Enabling {
+                        since_ns: now_ns,
+                        next_sync_ns: now_ns,
                     };
+                    return self.poll_start(now_ns, tx);
                 }
+                // One SYNC at a time, never faster than the cell's period.
+                let period = ns(self.params.cycle_period);
+                if sent_ns.is_none() && (probes == 0 || now_ns >= last_sent_ns + period) {
+                    for d in &mut self.drives {
+                        d.tpdo1 = None;
+                        d.tpdo2 = None;
+                    }
+                    self.state.sync_ns = now_ns;
+                    tx.send(Sync { counter: None }.encode());
+                    (sent_ns, last_sent_ns) = (Some(now_ns), now_ns);
+                }
+                self.phase = Phase::Probing {
+                    probes,
+                    sent_ns,
+                    last_sent_ns,
+                };
             }
             Phase::Enabling {
                 since_ns,

@@ -138,7 +138,7 @@ impl DelayLine {
 impl FrameSink for DelayLine {
     fn send(&mut self, frame: Frame) -> bool {
         let tpdo = matches!(&frame, Frame::Data(f) if !f.id().is_extended()
-            && matches!(f.id().raw() & 0x780, 0x180 | 0x280 | 0x380 | 0x480));
+            && crate::codec::cob::TPDO.contains(&((f.id().raw() & 0x780) as u16)));
         if tpdo && self.window_ns.is_some_and(|w| self.delay_ns > w) {
             self.discarded += 1;
             return true;
