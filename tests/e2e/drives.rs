@@ -643,6 +643,21 @@ fn a_drive_that_would_clip_the_cells_torque_limit_fails_the_start() {
     );
 }
 
+/// A drive shipped with velocity in rev/min (0x60A9) would have every velocity read as
+/// increments/s: start reads the factor group and refuses it, naming the unit.
+#[test]
+fn a_drive_whose_velocity_is_in_rpm_fails_the_start_naming_the_unit() {
+    start_fails(
+        "drives-rpm",
+        28,
+        "rpm_joint = 1",
+        &[
+            "drive 1: SI unit velocity (0x60A9) is rev/min (0x00b44700)",
+            "the cell reads velocity actual (0x606C) in increments/s",
+        ],
+    );
+}
+
 #[test]
 fn drives_with_two_pdos_and_a_static_mapping_start_and_run() {
     let _one_at_a_time = realtime_lock();

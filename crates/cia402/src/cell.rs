@@ -11,6 +11,7 @@ use nerve_config::{BusKind, CellConfig, Cia402Config, Problem, StaticTpdo1};
 use crate::codec::NodeId;
 use crate::drive::{DriveConfig, DriveFaults, EmcyFault, SIM_SERIAL_BASE, StaticMapping};
 use crate::eds::{DriveNeeds, Eds, drive_problems};
+use crate::factor::SI_VELOCITY_RPM;
 use crate::master::{DriveParams, Identity, MasterParams};
 use crate::units::{BusLoad, Direction, JointGeometry, JointScaling};
 
@@ -202,6 +203,11 @@ pub fn sim_drives(cell: &CellConfig, cfg: &Cia402Config, run_start_ns: u64) -> V
                     0
                 },
                 encoder_increments: None,
+                gear: (f.drive_gear_joint == this)
+                    .then_some(f.drive_gear)
+                    .flatten(),
+                velocity_unit: (f.rpm_joint == this).then_some(SI_VELOCITY_RPM),
+                without_unit_objects: false,
                 guarding_only: f.guarding_joint == this,
                 static_tpdo1: (f.static_tpdo1_joint == this).then(|| {
                     match f.static_tpdo1.unwrap_or(StaticTpdo1::AsTheCellNeeds) {

@@ -33,6 +33,7 @@ use crate::codec::{
     AbortCode, Address, DecodeError, Emcy, Expedited, Heartbeat, Message, Nmt, NmtCommand,
     NmtState, NodeId, PdoData, SdoRequest, SdoResponse, cob,
 };
+use crate::factor::{SI_POSITION_INCREMENTS, SI_VELOCITY_INCREMENTS_PER_S, SI_VELOCITY_RPM};
 use crate::objects::*;
 use crate::sink::FrameSink;
 use crate::state::{Command, DriveState, statusword};
@@ -99,6 +100,16 @@ pub struct DriveFaults {
     /// 0x608F:01 as the drive reports it (`None`: the geometry's increments per revolution,
     /// the encoder it measures with).
     pub encoder_increments: Option<u32>,
+    /// 0x6091 as the drive was left (motor revolutions per shaft revolution; `None`: 1:1),
+    /// with the feed constant (0x6092) one motor revolution's increments: it reports
+    /// positions and velocities in units of `gear` increments.
+    pub gear: Option<u32>,
+    /// 0x60A9 as the drive was left (`None`: increments/s): [`SI_VELOCITY_RPM`] makes it
+    /// report velocity actual in rev/min of the motor. It takes only these two.
+    pub velocity_unit: Option<u32>,
+    /// The drive has none of the optional objects start checks its units and torque by
+    /// (0x607E, 0x608F, 0x6091, 0x6092, 0x60A8, 0x60A9, 0x6072), as a simple drive.
+    pub without_unit_objects: bool,
     /// The drive has no heartbeat consumer (0x1016 does not exist): it watches the master
     /// by node guarding (0x100C guard time, 0x100D life time factor) instead, answering
     /// the master's remote frames on 0x700 + node with its state and a toggle bit.
@@ -289,12 +300,16 @@ fn object_info(at: Address) -> Result<ObjectInfo, AbortCode> {
         (0x607E, 0) => info(1, ReadWrite, No),
         (0x608F, 0) => info(1, ReadOnly, No),
         (0x608F, 1..=2) => info(4, ReadOnly, No),
+        (0x6091 | 0x6092, 0) => info(1, ReadOnly, No),
+        (0x6091 | 0x6092, 1..=2) => info(4, ReadWrite, No),
+        (0x60A8 | 0x60A9, 0) => info(4, ReadWrite, No),
         (0x1000 | 0x1001 | 0x1006 | 0x1007 | 0x100C | 0x100D | 0x1016 | 0x1017 | 0x1018, _) => {
             return Err(AbortCode::NO_SUB_INDEX);
         }
         (
             0x6007 | 0x603F | 0x605A | 0x605E | 0x6072 | 0x607E | 0x6085 | 0x6040 | 0x6041 | 0x6060
-            | 0x6061 | 0x6064 | 0x606C | 0x6071 | 0x6076 | 0x6077,
+            | 0x6061 | 0x6064 | 0x606C | 0x6071 | 0x6076 | 0x6077 | 0x6091 | 0x6092 | 0x60A8
+            | 0x60A9,
             _,
         ) => {
             return Err(AbortCode::NO_SUB_INDEX);
@@ -466,6 +481,11 @@ struct Application {
     /// 0x6072 and 0x607E.
     max_torque: u16,
     polarity: u8,
+    /// The factor group: 0x6091 and 0x6092 (each numerator, denominator), 0x60A8, 0x60A9.
+    gear: [u32; 2],
+    feed: [u32; 2],
+    si_position: u32,
+    si_velocity: u32,
     position: i32,
     velocity: i32,
     torque_actual: i16,
@@ -474,12 +494,24 @@ struct Application {
 impl Application {
     /// The defaults, with the objects the drive was left with (its faults' polarity and
     /// max torque), as it powers on.
-    fn as_left(faults: &DriveFaults) -> Self {
+    fn as_left(faults: &DriveFaults, geometry: &JointGeometry) -> Self {
         Self {
             polarity: faults.polarity,
             max_torque: faults.max_torque_per_mille.unwrap_or(i16::MAX as u16),
+            gear: [faults.gear.unwrap_or(1), 1],
+            feed: [geometry.increments_per_rev, 1],
+            si_velocity: faults.velocity_unit.unwrap_or(SI_VELOCITY_INCREMENTS_PER_S),
             ..Self::default()
         }
+    }
+
+    /// Increments per position unit (the position factor, 0x608F x 0x6091 / 0x6092), as
+    /// a fraction.
+    fn position_factor(&self, increments_per_rev: u32) -> (f64, f64) {
+        let numerator = f64::from(increments_per_rev) * f64::from(self.gear[0]);
+        let denominator =
+            f64::from(self.gear[1]) * f64::from(self.feed[0]) / f64::from(self.feed[1]);
+        (numerator, denominator)
     }
 }
 
@@ -499,6 +531,10 @@ impl Default for Application {
             target_torque: 0,
             max_torque: i16::MAX as u16,
             polarity: 0,
+            gear: [1, 1],
+            feed: [1, 1],
+            si_position: SI_POSITION_INCREMENTS,
+            si_velocity: SI_VELOCITY_INCREMENTS_PER_S,
             position: 0,
             velocity: 0,
             torque_actual: 0,
@@ -547,7 +583,7 @@ impl SimDrive {
             scaling,
             nmt: NodeState::Initialising,
             comm: Communication::defaults(config.node, &config.faults),
-            app: Application::as_left(&config.faults),
+            app: Application::as_left(&config.faults, &config.geometry),
             state: DriveState::NotReadyToSwitchOn,
             error_register: 0,
             emergency: None,
@@ -609,7 +645,7 @@ impl SimDrive {
             position: self.app.position,
             velocity: self.app.velocity,
             torque_actual: self.app.torque_actual,
-            ..Application::as_left(&self.config.faults)
+            ..Application::as_left(&self.config.faults, &self.config.geometry)
         };
         self.app = measured;
         self.state = DriveState::SwitchOnDisabled;
@@ -697,9 +733,20 @@ impl SimDrive {
     pub fn set_measured(&mut self, m: JointMeasurement) {
         // Polarity (0x607E) inverts what the drive reports.
         let sign = |bit: u8| if self.app.polarity & bit != 0 { -1 } else { 1 };
-        self.app.position = self.scaling.angle_to_increments(m.position_rad) * sign(0x80);
-        self.app.velocity =
-            self.scaling.velocity_to_increments_per_s(m.velocity_rad_s) * sign(0x40);
+        // The factor group scales both into the drive's position units; 0x60A9 may make
+        // velocity rev/min.
+        let increments_per_rev = self.config.geometry.increments_per_rev;
+        let (numerator, denominator) = self.app.position_factor(increments_per_rev);
+        let units = |increments: i32| (f64::from(increments) * denominator / numerator).round();
+        let position = self.scaling.angle_to_increments(m.position_rad);
+        self.app.position = units(position) as i32 * sign(0x80);
+        let velocity = self.scaling.velocity_to_increments_per_s(m.velocity_rad_s);
+        let velocity = if self.app.si_velocity == SI_VELOCITY_RPM {
+            (f64::from(velocity) * 60.0 / f64::from(increments_per_rev)).round()
+        } else {
+            units(velocity)
+        };
+        self.app.velocity = velocity as i32 * sign(0x40);
         self.app.torque_actual = self.scaling.torque_to_per_mille(m.torque_nm);
     }
 
@@ -911,7 +958,7 @@ impl SimDrive {
                 self.boot(now_ns, tx);
             }
             NmtCommand::ResetNode => {
-                self.app = Application::as_left(&self.config.faults);
+                self.app = Application::as_left(&self.config.faults, &self.config.geometry);
                 self.state = DriveState::SwitchOnDisabled;
                 self.error_register = 0;
                 self.emergency = None;
@@ -1010,6 +1057,14 @@ impl SimDrive {
         if (at.index == 0x1016 && guarding) || (matches!(at.index, 0x100C | 0x100D) && !guarding) {
             return Err(AbortCode::NO_OBJECT);
         }
+        if self.config.faults.without_unit_objects
+            && matches!(
+                at.index,
+                0x607E | 0x608F | 0x6091 | 0x6092 | 0x60A8 | 0x60A9 | 0x6072
+            )
+        {
+            return Err(AbortCode::NO_OBJECT);
+        }
         let mut info = object_info(at)?;
         if let Some((direction, part, n)) = pdo_record(at.index) {
             if n >= usize::from(self.config.faults.pdos.unwrap_or(4)) {
@@ -1061,6 +1116,11 @@ impl SimDrive {
                 .encoder_increments
                 .unwrap_or(self.config.geometry.increments_per_rev),
             (0x608F, 2) => 1,
+            (0x6091 | 0x6092, 0) => 2,
+            (0x6091, s) => a.gear[usize::from(s) - 1],
+            (0x6092, s) => a.feed[usize::from(s) - 1],
+            (0x60A8, 0) => a.si_position,
+            (0x60A9, 0) => a.si_velocity,
             (0x6076, 0) => self.config.rated_torque_mnm,
             (0x6077, 0) => a.torque_actual as u16 as u32,
             (_, sub) => {
@@ -1109,6 +1169,16 @@ impl SimDrive {
             (0x605A, 0) => self.app.quick_stop_option = option_code(value, 8)?,
             (0x605E, 0) => self.app.fault_reaction_option = option_code(value, 4)?,
             (0x6085, 0) => self.app.quick_stop_deceleration = value,
+            (0x6091 | 0x6092, _) if value == 0 => return Err(AbortCode::VALUE_RANGE),
+            (0x6091, s) => self.app.gear[usize::from(s) - 1] = value,
+            (0x6092, s) => self.app.feed[usize::from(s) - 1] = value,
+            // The units this drive can work in.
+            (0x60A8, 0) if value != SI_POSITION_INCREMENTS => return Err(AbortCode::VALUE_RANGE),
+            (0x60A8, 0) => self.app.si_position = value,
+            (0x60A9, 0) if value != SI_VELOCITY_INCREMENTS_PER_S && value != SI_VELOCITY_RPM => {
+                return Err(AbortCode::VALUE_RANGE);
+            }
+            (0x60A9, 0) => self.app.si_velocity = value,
             (0x6007, 0) => {
                 let option = value as u16 as i16;
                 if !(0..=3).contains(&option) {

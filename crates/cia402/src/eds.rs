@@ -774,7 +774,7 @@ const REQUIRED: [Need; 11] = [
 ];
 
 /// Objects the master uses when the drive has them.
-const OPTIONAL: [Need; 11] = [
+const OPTIONAL: [Need; 17] = [
     need(POLARITY, "polarity", DataType::UNSIGNED8, &[Use::Read]),
     need(
         Address {
@@ -791,6 +791,54 @@ const OPTIONAL: [Need; 11] = [
             sub: 2,
         },
         "position encoder resolution: motor revolutions",
+        DataType::UNSIGNED32,
+        &[Use::Read],
+    ),
+    need(
+        Address {
+            index: GEAR_RATIO,
+            sub: 1,
+        },
+        "gear ratio: motor revolutions",
+        DataType::UNSIGNED32,
+        &[Use::Read],
+    ),
+    need(
+        Address {
+            index: GEAR_RATIO,
+            sub: 2,
+        },
+        "gear ratio: shaft revolutions",
+        DataType::UNSIGNED32,
+        &[Use::Read],
+    ),
+    need(
+        Address {
+            index: FEED_CONSTANT,
+            sub: 1,
+        },
+        "feed constant: feed",
+        DataType::UNSIGNED32,
+        &[Use::Read],
+    ),
+    need(
+        Address {
+            index: FEED_CONSTANT,
+            sub: 2,
+        },
+        "feed constant: shaft revolutions",
+        DataType::UNSIGNED32,
+        &[Use::Read],
+    ),
+    need(
+        SI_UNIT_POSITION,
+        "SI unit position",
+        DataType::UNSIGNED32,
+        &[Use::Read],
+    ),
+    need(
+        SI_UNIT_VELOCITY,
+        "SI unit velocity",
         DataType::UNSIGNED32,
         &[Use::Read],
     ),

@@ -7,6 +7,8 @@
 //!   with abort codes, PDOs, EMCY, heartbeat), typed, with decoders that never panic.
 //! - [`eds`]: CiA 306 EDS and DCF files read, and held against what the master needs of a
 //!   drive before anything is sent.
+//! - [`factor`]: the factor group (0x608F, 0x6091, 0x6092, 0x60A8, 0x60A9) held against the
+//!   cell's units: positions in increments, velocities in increments per second.
 //! - [`objects`]: the object dictionary entries the master sets up (0x1000 ... 0x6077).
 //! - [`state`]: the CiA 402 state machine (statusword masks, controlword commands).
 //! - [`units`]: joint torque <-> per mille of the rated torque, joint angle <-> increments,
@@ -97,6 +99,7 @@ pub mod cell;
 pub mod codec;
 mod drive;
 pub mod eds;
+pub mod factor;
 mod master;
 pub mod noise;
 pub mod objects;

@@ -37,6 +37,7 @@ use crate::codec::{
     SdoRequest, SdoResponse, Sync, Tpdo1, Tpdo2, cob,
 };
 use crate::eds::Eds;
+use crate::factor::{FactorGroup, UnitsMismatch};
 use crate::objects::*;
 use crate::sink::FrameSink;
 use crate::state::{DriveState, controlword, statusword};
@@ -253,15 +254,11 @@ pub enum StartError {
         if value & 0x40 != 0 { ", velocity inverted" } else { "" }
     )]
     Polarity { node: NodeId, value: u8 },
-    #[error(
-        "drive {node}: position encoder resolution (0x608F) is {increments} increments per \
-         {revolutions} motor revolution(s); the cell declares increments_per_rev = {expected}"
-    )]
-    EncoderResolution {
+    /// The drive reports positions or velocities in other units than the cell reads them in.
+    #[error("drive {node}: {mismatch}")]
+    DriveUnits {
         node: NodeId,
-        increments: u32,
-        revolutions: u32,
-        expected: u32,
+        mismatch: UnitsMismatch,
     },
     #[error(
         "drive {node}: max torque (0x6072) is {max_per_mille} per mille of the rated torque, \
@@ -631,10 +628,10 @@ enum Check {
     /// 0x607E, which must be 0 (the cell's `direction` is the only sign); a drive without
     /// it is not checked.
     Polarity,
-    /// 0x608F:01 / :02: encoder increments per motor revolutions, which must be the cell's
-    /// increments per revolution; a drive without it is not checked.
-    EncoderIncrements,
-    EncoderRevolutions,
+    /// One object of the factor group (0x608F, 0x6091, 0x6092, 0x60A8, 0x60A9), judged
+    /// whole after its last read ([`FactorGroup::judge`]); a drive without one is not
+    /// checked for it.
+    Factor(FactorObject),
     /// 0x6072 (per mille), which must not clip the cell's torque limit; read after 0x6076.
     MaxTorque,
     /// 0x1008, reported; a drive without it is fine.
@@ -645,6 +642,74 @@ enum Check {
     FaultReactionOption,
     /// 0x6085, the drive's own quick stop ramp (the cell stated none).
     QuickStopDeceleration,
+}
+
+/// What an optional object start checks is, for its note when the drive has none.
+fn checked_object_name(index: u16) -> &'static str {
+    match index {
+        ENCODER_RESOLUTION => "position encoder resolution",
+        GEAR_RATIO => "gear ratio",
+        FEED_CONSTANT => "feed constant",
+        i if i == SI_UNIT_POSITION.index => "SI unit position",
+        i if i == SI_UNIT_VELOCITY.index => "SI unit velocity",
+        i if i == POLARITY.index => "polarity",
+        i if i == MAX_TORQUE.index => "max torque",
+        _ => "object",
+    }
+}
+
+/// The factor group's objects, in the order start reads them.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum FactorObject {
+    EncoderIncrements,
+    EncoderRevolutions,
+    GearMotor,
+    GearShaft,
+    Feed,
+    FeedShaft,
+    SiPosition,
+    SiVelocity,
+}
+
+impl FactorObject {
+    const ALL: [Self; 8] = [
+        Self::EncoderIncrements,
+        Self::EncoderRevolutions,
+        Self::GearMotor,
+        Self::GearShaft,
+        Self::Feed,
+        Self::FeedShaft,
+        Self::SiPosition,
+        Self::SiVelocity,
+    ];
+
+    fn address(self) -> Address {
+        let sub = |index, sub| Address { index, sub };
+        match self {
+            Self::EncoderIncrements => sub(ENCODER_RESOLUTION, 1),
+            Self::EncoderRevolutions => sub(ENCODER_RESOLUTION, 2),
+            Self::GearMotor => sub(GEAR_RATIO, 1),
+            Self::GearShaft => sub(GEAR_RATIO, 2),
+            Self::Feed => sub(FEED_CONSTANT, 1),
+            Self::FeedShaft => sub(FEED_CONSTANT, 2),
+            Self::SiPosition => SI_UNIT_POSITION,
+            Self::SiVelocity => SI_UNIT_VELOCITY,
+        }
+    }
+
+    fn store(self, group: &mut FactorGroup, value: u32) {
+        let slot = match self {
+            Self::EncoderIncrements => &mut group.encoder[0],
+            Self::EncoderRevolutions => &mut group.encoder[1],
+            Self::GearMotor => &mut group.gear[0],
+            Self::GearShaft => &mut group.gear[1],
+            Self::Feed => &mut group.feed[0],
+            Self::FeedShaft => &mut group.feed[1],
+            Self::SiPosition => &mut group.si_position,
+            Self::SiVelocity => &mut group.si_velocity,
+        };
+        *slot = Some(value);
+    }
 }
 
 /// The PDOs the cell uses, each with the mapping it needs.
@@ -780,25 +845,15 @@ fn setup_script(node: NodeId, drive: &DriveParams, params: &MasterParams) -> Vec
     }
     // Units and polarity as the drive has them (each optional: a drive without the object
     // is not checked, and said to be).
+    steps.extend([Step::Read {
+        at: POLARITY,
+        check: Check::Polarity,
+    }]);
+    steps.extend(FactorObject::ALL.map(|o| Step::Read {
+        at: o.address(),
+        check: Check::Factor(o),
+    }));
     steps.extend([
-        Step::Read {
-            at: POLARITY,
-            check: Check::Polarity,
-        },
-        Step::Read {
-            at: Address {
-                index: ENCODER_RESOLUTION,
-                sub: 1,
-            },
-            check: Check::EncoderIncrements,
-        },
-        Step::Read {
-            at: Address {
-                index: ENCODER_RESOLUTION,
-                sub: 2,
-            },
-            check: Check::EncoderRevolutions,
-        },
         Step::Read {
             at: MAX_TORQUE,
             check: Check::MaxTorque,
@@ -1024,9 +1079,8 @@ struct Drive {
     /// Its own quick stop ramp (0x6085, increments/s^2) as set-up read it, or None when it
     /// has no such object.
     own_deceleration: Option<Option<u32>>,
-    /// 0x608F:01 as read, until :02 comes; the optional checks the drive had no object
-    /// for.
-    encoder_increments: Option<u32>,
+    /// The factor group as read so far; the optional checks the drive had no object for.
+    factor: FactorGroup,
     unchecked: Vec<Address>,
     /// 0x1008 as read, and the segmented upload under way.
     device_name: Option<String>,
@@ -1181,11 +1235,12 @@ impl Master {
                     ));
                 }
                 if !d.unchecked.is_empty() {
-                    let list: Vec<String> = d.unchecked.iter().map(|a| a.to_string()).collect();
-                    parts.push(format!(
-                        "has no {} (polarity, encoder resolution, max torque: not checked)",
-                        list.join(", ")
-                    ));
+                    let list: Vec<String> = d
+                        .unchecked
+                        .iter()
+                        .map(|a| format!("{} ({:#06x})", checked_object_name(a.index), a.index))
+                        .collect();
+                    parts.push(format!("has no {}: not checked", list.join(", ")));
                 }
                 if d.absent.contains(&SYNC_WINDOW) {
                     parts.push(format!(
@@ -1302,7 +1357,7 @@ impl Master {
                     error_code: None,
                     own_reactions: [None; 2],
                     own_deceleration: None,
-                    encoder_increments: None,
+                    factor: FactorGroup::default(),
                     unchecked: Vec::new(),
                     device_name: None,
                     segment: None,
@@ -2174,8 +2229,7 @@ impl Master {
                         | Check::FaultReactionOption
                         | Check::QuickStopDeceleration
                         | Check::Polarity
-                        | Check::EncoderIncrements
-                        | Check::EncoderRevolutions
+                        | Check::Factor(_)
                         | Check::MaxTorque
                         | Check::DeviceName),
                     ..
@@ -2186,10 +2240,7 @@ impl Master {
                     Check::QuickStopOption => d.own_reactions[0] = Some(None),
                     Check::FaultReactionOption => d.own_reactions[1] = Some(None),
                     Check::QuickStopDeceleration => d.own_deceleration = Some(None),
-                    Check::Polarity
-                    | Check::EncoderIncrements
-                    | Check::EncoderRevolutions
-                    | Check::MaxTorque
+                    Check::Polarity | Check::Factor(_) | Check::MaxTorque
                         if !d.unchecked.iter().any(|a| a.index == at.index) =>
                     {
                         d.unchecked.push(at);
@@ -2299,6 +2350,25 @@ impl Master {
             }
             _ => Err(StartError::UnexpectedSdoResponse { node, at, response }),
         };
+        // The factor group is judged whole once its last object is read (or found absent).
+        let result = result.and_then(|done| {
+            let is_factor = |s: &Step| {
+                matches!(
+                    s,
+                    Step::Read {
+                        check: Check::Factor(_),
+                        ..
+                    }
+                )
+            };
+            if done && is_factor(&out.step) && !d.script[d.next_step + 1..].iter().any(is_factor) {
+                let increments_per_rev = d.params.geometry.increments_per_rev;
+                d.factor
+                    .judge(increments_per_rev)
+                    .map_err(|mismatch| StartError::DriveUnits { node, mismatch })?;
+            }
+            Ok(done)
+        });
         match result {
             Ok(true) => {
                 d.next_step += 1;
@@ -2584,19 +2654,7 @@ fn check_value(d: &mut Drive, check: Check, value: u32) -> Result<bool, StartErr
                 });
             }
         }
-        Check::EncoderIncrements => d.encoder_increments = Some(value),
-        Check::EncoderRevolutions => {
-            let increments = d.encoder_increments.unwrap_or(0);
-            let expected = d.params.geometry.increments_per_rev;
-            if value == 0 || u64::from(increments) != u64::from(expected) * u64::from(value) {
-                return Err(StartError::EncoderResolution {
-                    node,
-                    increments,
-                    revolutions: value,
-                    expected,
-                });
-            }
-        }
+        Check::Factor(o) => o.store(&mut d.factor, value),
         Check::MaxTorque => {
             let max = value as u16;
             if let (Some(limit), Some(scaling)) = (d.params.torque_limit_nm, &d.scaling) {

@@ -102,6 +102,13 @@ pub const MAX_TORQUE: Address = at(0x6072, 0);
 pub const POLARITY: Address = at(0x607E, 0);
 /// Position encoder resolution (record of u32): 1 encoder increments per 2 motor revolutions.
 pub const ENCODER_RESOLUTION: u16 = 0x608F;
+/// Gear ratio (record of u32): 1 motor revolutions per 2 shaft revolutions.
+pub const GEAR_RATIO: u16 = 0x6091;
+/// Feed constant (record of u32): 1 feed per 2 shaft revolutions.
+pub const FEED_CONSTANT: u16 = 0x6092;
+/// SI unit position and velocity (u32, CiA 303-2 encoding; see [`crate::factor`]).
+pub const SI_UNIT_POSITION: Address = at(0x60A8, 0);
+pub const SI_UNIT_VELOCITY: Address = at(0x60A9, 0);
 /// Motor rated torque (u32, mN m).
 pub const MOTOR_RATED_TORQUE: Address = at(0x6076, 0);
 /// Torque actual value (i16, per mille of the rated torque).

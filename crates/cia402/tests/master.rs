@@ -7,6 +7,7 @@ use std::time::Duration;
 use common::*;
 use nerve_can::{CanId, ErrorFrame, Frame, error_class};
 use nerve_cia402::codec::{Heartbeat, Message, Nmt, NmtCommand, NmtState};
+use nerve_cia402::factor::{SI_VELOCITY_RPM, UnitsMismatch};
 use nerve_cia402::state::controlword;
 use nerve_cia402::{
     AbortCode, Actuation, Address, CycleFault, DelayLine, DriveFaults, DriveState, EmcyFault,
@@ -401,6 +402,25 @@ fn a_drive_that_rejects_mode_10_fails_start_naming_node_object_and_abort_code() 
     }
     // The failure is latched.
     assert_eq!(c.start(), Err(err));
+}
+
+#[test]
+fn a_drive_without_the_unit_objects_starts_and_its_note_says_what_went_unchecked() {
+    let mut configs = vec![drive_config(1), drive_config(2)];
+    configs[1].faults.without_unit_objects = true;
+    let mut c = Cell::new(master_params(&[1, 2]), configs);
+    c.start().unwrap();
+    assert_eq!(
+        c.master.start_notes(),
+        [
+            "drive 2: has no polarity (0x607e), position encoder resolution (0x608f), gear \
+          ratio (0x6091), feed constant (0x6092), SI unit position (0x60a8), SI unit velocity \
+          (0x60a9), max torque (0x6072): not checked"
+        ]
+    );
+    c.cycle(&[1.0, -1.0]).unwrap();
+    c.cycle(&[1.0, -1.0]).unwrap();
+    assert_eq!(c.nodes[1].drive.actuation(), Actuation::Torque(-1.0));
 }
 
 #[test]
@@ -1331,13 +1351,46 @@ fn units_and_polarity_are_read_from_the_drive_and_a_mismatch_fails_the_start() {
     let mut c = Cell::new(master_params(&[1]), configs);
     assert_eq!(
         c.start().unwrap_err(),
-        StartError::EncoderResolution {
+        StartError::DriveUnits {
             node: node(1),
-            increments: 1 << 16,
-            revolutions: 1,
-            expected: 1 << 17
+            mismatch: UnitsMismatch::EncoderResolution {
+                increments: 1 << 16,
+                revolutions: 1,
+                expected: 1 << 17
+            }
         }
     );
+
+    // Velocity in rev/min (0x60A9), as many drives ship: every velocity would be read as
+    // increments/s, 2^17 / 60 times too small.
+    let mut configs = vec![drive_config(1), drive_config(2)];
+    configs[1].faults.velocity_unit = Some(SI_VELOCITY_RPM);
+    let mut c = Cell::new(master_params(&[1, 2]), configs);
+    assert_eq!(
+        c.start().unwrap_err().to_string(),
+        "drive 2: SI unit velocity (0x60A9) is rev/min (0x00b44700): the cell reads velocity \
+         actual (0x606C) in increments/s (0x00b50300)"
+    );
+    for n in &c.nodes {
+        assert_ne!(n.drive.status().state, DriveState::OperationEnabled);
+    }
+
+    // A gear of the drive's own (0x6091 = 100:1, the feed one motor revolution): positions
+    // in hundreds of increments, every angle 100 times too small.
+    let mut configs = vec![drive_config(1)];
+    configs[0].faults.gear = Some(100);
+    let mut c = Cell::new(master_params(&[1]), configs);
+    assert!(matches!(
+        c.start().unwrap_err(),
+        StartError::DriveUnits {
+            mismatch: UnitsMismatch::PositionFactor {
+                numerator: 100,
+                denominator: 1,
+                ..
+            },
+            ..
+        }
+    ));
 
     // Max torque: the cell's 300 N m limit is 1200 per mille of 2.5 N m x gear 100; a drive
     // left at 1000 would clip it.

@@ -444,6 +444,17 @@ pub struct DriveSimFaults {
     /// guarding (0x100C, 0x100D) instead.
     #[serde(default)]
     pub guarding_joint: Option<usize>,
+    /// This joint's drive was left with velocity in rev/min (0x60A9 = 0x00B44700) and
+    /// reports velocity actual (0x606C) so.
+    #[serde(default)]
+    pub rpm_joint: Option<usize>,
+    /// This joint's drive was left applying a gear of its own (0x6091 = `drive_gear`:1, the
+    /// feed constant one motor revolution), and reports positions and velocities in units
+    /// of `drive_gear` increments.
+    #[serde(default)]
+    pub drive_gear_joint: Option<usize>,
+    #[serde(default)]
+    pub drive_gear: Option<u32>,
 }
 
 /// A fixed TPDO1 mapping of a simulated drive.

@@ -1265,6 +1265,8 @@ fn cia402(c: &mut Checker, cell: &CellConfig, n: usize) {
         ("drive_sim.faults.max_torque_joint", f.max_torque_joint),
         ("drive_sim.faults.polarity_joint", f.polarity_joint),
         ("drive_sim.faults.guarding_joint", f.guarding_joint),
+        ("drive_sim.faults.rpm_joint", f.rpm_joint),
+        ("drive_sim.faults.drive_gear_joint", f.drive_gear_joint),
     ] {
         if let Some(j) = joint
             && (j == 0 || j > n)
@@ -1328,6 +1330,15 @@ fn cia402(c: &mut Checker, cell: &CellConfig, n: usize) {
             "drive_sim.faults.max_torque_joint",
             "max_torque_joint and max_torque_per_mille go together",
         );
+    }
+    if f.drive_gear_joint.is_some() != f.drive_gear.is_some() {
+        c.fail(
+            "drive_sim.faults.drive_gear_joint",
+            "drive_gear_joint and drive_gear go together",
+        );
+    }
+    if f.drive_gear == Some(0) {
+        c.fail("drive_sim.faults.drive_gear", "must be at least 1, got 0");
     }
     if f.polarity_joint.is_some() != (f.polarity != 0) {
         c.fail(
