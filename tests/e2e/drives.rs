@@ -229,6 +229,20 @@ fn lockstep_on_drives_matches_the_simulator_with_one_period_of_delay() {
     for v in status["final_dq"].as_array().unwrap() {
         assert!(v.as_f64().unwrap().abs() < 0.01, "{status}");
     }
+    // Then the brakes the cell names were watched holding the disabled arm.
+    for b in plant["health"]["brake_by_joint"].as_array().unwrap() {
+        assert_eq!(
+            (&b["holding_brake"], &b["failed"]),
+            (&true.into(), &false.into())
+        );
+        assert!(b["moved_rad"].as_f64().unwrap() < 1e-4, "{b}");
+    }
+    let report = text(&out.stdout);
+    assert!(
+        report
+            .contains("brakes          joint 1: brake held, moved 0.0000 rad, joint 2: brake held"),
+        "{report}"
+    );
     for s in [
         "plant-status.json",
         "controller-status.json",
@@ -643,6 +657,46 @@ fn a_drive_that_would_clip_the_cells_torque_limit_fails_the_start() {
     );
 }
 
+/// A holding brake that no longer holds lets its joint fall once the run's end has
+/// disabled the drives: the master's brake check names it, and the end fails.
+#[test]
+fn a_brake_that_does_not_hold_at_the_end_fails_the_run_naming_the_joint() {
+    let _one_at_a_time = realtime_lock();
+    let test = "drives-brake-slip";
+    let scratch = Scratch::new(test);
+    let cell = drive_cell(
+        &scratch,
+        test,
+        port(29),
+        &format!(
+            "brake_check_ms = 500\n[loop]\nduration_s = 2.0\n{TOLERANT}[drive_sim.faults]\n\
+             brake_slip_joint = 2\nbrake_slip_at_s = 1.0\n"
+        ),
+    );
+    let (out, dir) = run(&scratch, &cell, &namespace(test), &[]);
+    let stderr = text(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    assert!(
+        stderr.contains("joint 2: its holding brake did not hold: moved")
+            && stderr.contains("in the 500 ms after its drive was disabled"),
+        "{stderr}"
+    );
+    assert!(
+        stderr.contains("the plant's end failed: the holding brake did not hold the joint once its drive was disabled (joint 2)"),
+        "{stderr}"
+    );
+    // The run itself ended at rest before the drives were disabled.
+    let plant = json(&dir.join("plant-status.json"));
+    assert_eq!(plant["at_rest"], true, "{plant}");
+    let brakes = plant["health"]["brake_by_joint"].as_array().unwrap();
+    assert_eq!(brakes[0]["failed"], false, "{plant}");
+    assert!(brakes[0]["moved_rad"].as_f64().unwrap() < 1e-4, "{plant}");
+    assert_eq!(brakes[1]["failed"], true, "{plant}");
+    // Under gravity, not a rounding: it fell by more than ten times the slip allowed (the
+    // paper arm's end pose leaves link 2 near vertical: 0.03-0.04 rad in 300 ms here).
+    assert!(brakes[1]["moved_rad"].as_f64().unwrap() > 0.02, "{plant}");
+}
+
 /// A drive shipped with velocity in rev/min (0x60A9) would have every velocity read as
 /// increments/s: start reads the factor group and refuses it, naming the unit.
 #[test]
@@ -663,14 +717,16 @@ fn drives_with_two_pdos_and_a_static_mapping_start_and_run() {
     let _one_at_a_time = realtime_lock();
     let scratch = Scratch::new("drives-layouts");
     // Two RPDOs and two TPDOs each (CiA 301 leaves the number to the device), joint 1's
-    // TPDO1 mapping fixed, as the cell needs it, and joint 2's drive in a fault it kept.
+    // TPDO1 mapping fixed in an order of its own (position, torque, statusword), and joint
+    // 2's drive in a fault it kept.
     let cell = drive_cell(
         &scratch,
         "layouts",
         port(9),
         &format!(
             "[loop]\nduration_s = 2.0\n{TOLERANT}[drive_sim.faults]\npdos = 2\n\
-             static_tpdo1_joint = 1\nboot_fault_joint = 2\nboot_fault_code = 0x2310\n"
+             static_tpdo1_joint = 1\nstatic_tpdo1 = \"other_order\"\nboot_fault_joint = 2\n\
+             boot_fault_code = 0x2310\n"
         ),
     );
     let (out, dir) = run(&scratch, &cell, &namespace("drives-layouts"), &[]);
@@ -678,7 +734,7 @@ fn drives_with_two_pdos_and_a_static_mapping_start_and_run() {
     assert_eq!(out.status.code(), Some(0), "{stderr}");
     let absent = "has no 0x1402:01, 0x1403:01, 0x1802:01, 0x1803:01 (PDOs the cell does not use)";
     for line in [
-        format!("drive 1: {absent}; TPDO1 mapped static, as the cell needs"),
+        format!("drive 1: {absent}; TPDO1 (in its own order) mapped static, as the cell needs"),
         format!(
             "drive 2: {absent}; came to the start in fault (error code 0x2310), reset by 1 \
              fault reset(s)"
@@ -700,6 +756,23 @@ fn drives_with_two_pdos_and_a_static_mapping_start_and_run() {
     ] {
         assert!(log.contains(frame), "no {frame} in can.log");
     }
+    // Drive 1's TPDO1 ends with its statusword (operation enabled, remote, following:
+    // 0x1237), drive 2's carries it first; both joints tracked (the run ended normally).
+    let enabled = |node: u8, at_end: bool| {
+        log.lines().any(|l| {
+            l.split_once(&format!(" 18{node}#")).is_some_and(|(_, d)| {
+                if at_end {
+                    d.ends_with("3712")
+                } else {
+                    d.starts_with("3712")
+                }
+            })
+        })
+    };
+    assert!(
+        enabled(1, true) && enabled(2, false),
+        "TPDO1 layouts in can.log"
+    );
 }
 
 #[test]
@@ -1027,29 +1100,20 @@ fn python_canopen_drives_run_the_paper_cell_at_500_hz_within_5_percent_of_the_si
     let _one_at_a_time = realtime_lock();
     let scratch = Scratch::new("drives-canopen");
     let port = port(17);
+    // Foreign peers for what the master checks beside the run: the serial numbers the
+    // cell names (0x1018:04, and the EDS's vendor-ID and product code), node 6 answering
+    // its first two SDO uploads busy (0x08000022, from canopen's own SDO server), node 5
+    // warning by EMCY 0x4310 (temperature) at 2 s and clearing it 0.5 s later.
+    let peers = [
+        "--serials",
+        "4001,4002",
+        "--busy",
+        "6:2",
+        "--warning",
+        "5:0x4310:2.0",
+    ];
     let eds = crate::harness::config("../tools/peers/acme-ax40.eds");
-    let drive = |joint: u8, node: u8, gear: &str, increments: u32, direction: i8| {
-        format!(
-            "[[plant.cia402.drive]]\njoint = {joint}\nnode = {node}\ngear_ratio = {gear}\n\
-             increments_per_rev = {increments}\ndirection = {direction}\n\
-             quick_stop_option = 6\nfault_reaction_option = 2\neds = \"{}\"\n",
-            eds.display()
-        )
-    };
-    let cell = crate::harness::cell(
-        &scratch,
-        "canopen",
-        "paper-two-link-cia402.toml",
-        &format!(
-            "[loop]\nrate_hz = 500.0\n{}[plant.cia402]\nport = {port}\n\
-             drive_consumer_ms = 2000\n{}{}[drive_sim]\nenabled = false\n",
-            // Python answers a SYNC in 0.2 ms at p50, 0.4 ms at p99: give the measurement
-            // 60 % of the 1.6 ms torque window.
-            TOLERANT.replace("[plant]\n", "[plant]\nmeasure_fraction = 0.6\n"),
-            drive(1, 5, "60.0", 1 << 20, 1),
-            drive(2, 6, "80.0", 10_000, -1)
-        ),
-    );
+    let cell = python_drives_cell(&scratch, "canopen", port, &eds);
     let (_, sim) = simulated_with_delay(&scratch, "[loop]\nrate_hz = 500.0\n");
     let f = |v: &serde_json::Value| v.as_f64().unwrap();
 
@@ -1073,11 +1137,16 @@ fn python_canopen_drives_run_the_paper_cell_at_500_hz_within_5_percent_of_the_si
         );
         assert!(on_drives["safe_stop"].is_null(), "{on_drives}");
         // Every SYNC of the run answered by both drives, which ended at rest, disabled.
-        for d in report["drives"].as_array().unwrap() {
+        for (d, emcy) in report["drives"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .zip([serde_json::json!([0x4310]), serde_json::json!([])])
+        {
             assert!(d["syncs"].as_u64().unwrap() >= 5000, "{d}");
             assert!(d["tpdos"].as_u64().unwrap() >= 2 * 5000, "{d}");
             assert_ne!(d["state"], 3, "still operation enabled: {d}");
-            assert_eq!(d["emcy"], serde_json::json!([]), "{d}");
+            assert_eq!(d["emcy"], emcy, "{d}");
         }
         let dq = report["dq"].as_array().unwrap();
         assert!(dq.iter().all(|v| f(v).abs() < 1e-3), "{report}");
@@ -1090,7 +1159,8 @@ fn python_canopen_drives_run_the_paper_cell_at_500_hz_within_5_percent_of_the_si
     // above) must show it and, if stopped, for a reason lateness explains; then one more
     // run. The first run the drives kept up with tracks like the simulator.
     for attempt in ["first", "second"] {
-        let (out, dir, report, said) = on_python_drives(&scratch, &cell, port, &eds, attempt);
+        let (out, dir, report, said) =
+            on_python_drives(&scratch, &cell, port, &eds, attempt, &peers);
         let code = out.status.code();
         // Exit 1 is an error of the run's own (summary.json `error`): say which.
         assert!(
@@ -1105,6 +1175,32 @@ fn python_canopen_drives_run_the_paper_cell_at_500_hz_within_5_percent_of_the_si
         );
         let plant = json(&dir.join("plant-status.json"));
         let h = &plant["health"];
+        // The busy answers were asked again, and the start went on.
+        assert!(
+            text(&out.stderr).contains("drive 6: answered 2 SDO request(s) busy"),
+            "{}",
+            text(&out.stderr)
+        );
+        assert_eq!(report["drives"][1]["busy_left"], 0, "{report}");
+        // A run that lasted past the warning counted it, stopped nothing for it, and saw
+        // it cleared.
+        if plant["cycles"].as_u64().unwrap() > 1500 {
+            assert_eq!(
+                h["emcy_warnings_by_joint"],
+                serde_json::json!([1, 0]),
+                "{plant}"
+            );
+            assert_eq!(
+                h["last_emcy_warning_by_joint"],
+                serde_json::json!([0x4310, null]),
+                "{plant}"
+            );
+            assert_eq!(
+                h["emcy_warning_active_by_joint"],
+                serde_json::json!([false, false]),
+                "{plant}"
+            );
+        }
         // Their device name (0x1008, 11 bytes in the EDS python canopen serves) came by
         // segmented uploads.
         assert_eq!(
@@ -1163,15 +1259,81 @@ fn python_canopen_drives_run_the_paper_cell_at_500_hz_within_5_percent_of_the_si
     );
 }
 
+/// The paper cell at 500 Hz on tools/peers/canopen_drive.py's drives (nodes 5 and 6 with
+/// other gears, encoders and signs than nerve's, serial numbers 4001 and 4002, `eds` their
+/// data sheet) on `port`.
+fn python_drives_cell(scratch: &Scratch, name: &str, port: u16, eds: &Path) -> PathBuf {
+    let drive = |joint: u8, node: u8, gear: &str, increments: u32, direction: i8| {
+        format!(
+            "[[plant.cia402.drive]]\njoint = {joint}\nnode = {node}\ngear_ratio = {gear}\n\
+             increments_per_rev = {increments}\ndirection = {direction}\n\
+             quick_stop_option = 6\nfault_reaction_option = 2\nserial_number = 400{joint}\n\
+             eds = \"{}\"\n",
+            eds.display()
+        )
+    };
+    crate::harness::cell(
+        scratch,
+        name,
+        "paper-two-link-cia402.toml",
+        &format!(
+            "[loop]\nrate_hz = 500.0\n{}[plant.cia402]\nport = {port}\n\
+             drive_consumer_ms = 2000\n{}{}[drive_sim]\nenabled = false\n",
+            // Python answers a SYNC in 0.2 ms at p50, 0.4 ms at p99: give the measurement
+            // 60 % of the 1.6 ms torque window.
+            TOLERANT.replace("[plant]\n", "[plant]\nmeasure_fraction = 0.6\n"),
+            drive(1, 5, "60.0", 1 << 20, 1),
+            drive(2, 6, "80.0", 10_000, -1)
+        ),
+    )
+}
+
+/// Two drives nerve did not write, wired to each other's joints: the serial numbers their
+/// SDO servers report are not the ones the cell names, and the start fails before anything
+/// is enabled.
+#[test]
+fn swapped_python_canopen_drives_fail_the_start_naming_the_serial_number() {
+    if !nerve_can::testing::require_python_modules(&[("can", "4.6.1"), ("canopen", "2.4.1")]) {
+        return;
+    }
+    let _one_at_a_time = realtime_lock();
+    let scratch = Scratch::new("drives-canopen-swapped");
+    let port = port(30);
+    let eds = crate::harness::config("../tools/peers/acme-ax40.eds");
+    let cell = python_drives_cell(&scratch, "canopen-swapped", port, &eds);
+    let (out, dir, report, said) = on_python_drives(
+        &scratch,
+        &cell,
+        port,
+        &eds,
+        "swapped",
+        &["--serials", "4002,4001"],
+    );
+    let stderr = text(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{stderr}\npython: {said}");
+    assert!(
+        stderr.contains(
+            "drive 5: serial number (0x1018:04) is 0x00000fa2, the cell expects 0x00000fa1: \
+             another device on this node id"
+        ),
+        "{stderr}"
+    );
+    assert_eq!(json(&dir.join("summary.json"))["cycles"], 0);
+    for d in report["drives"].as_array().unwrap() {
+        assert_ne!(d["state"], 3, "enabled: {d}");
+    }
+}
+
 /// tools/peers/canopen_drive.py as nodes 5 and 6 on `port` for one `nerve run` of `cell` in
-/// realtime (`attempt` names its files): the run's output and directory, the drives' last
-/// report and all they said.
+/// realtime (`attempt` names its files, `extra` goes to the script): the run's output and
+/// directory, the drives' last report and all they said.
 fn on_python_drives(
     scratch: &Scratch,
     cell: &Path,
     port: u16,
     eds: &Path,
     attempt: &str,
+    extra: &[&str],
 ) -> (std::process::Output, PathBuf, serde_json::Value, String) {
     let script = crate::harness::config("../tools/peers/canopen_drive.py");
     let log = scratch.path(&format!("canopen-drive-{attempt}.out"));
@@ -1186,6 +1348,7 @@ fn on_python_drives(
             .args(["--nodes", "5,6", "--gear", "60,80"])
             .args(["--increments", "1048576,10000", "--direction", "1,-1"])
             .args(["--q0", "0,1.5707963267948966", "--rate", "500"])
+            .args(extra)
             .stdout(std::fs::File::create(&log).unwrap())
             .stderr(std::process::Stdio::piped())
             .spawn()

@@ -7,7 +7,13 @@ arm, RK4) are this script's own, written from CiA 301 / CiA 402, not from nerve'
 
 usage: canopen_drive.py --port PORT --eds FILE --nodes 5,6 --gear 60,80
                         --increments 1048576,10000 --direction 1,-1 --q0 0,1.5708
-                        --rate 500 [--group GROUP]
+                        --rate 500 [--group GROUP] [--serials 11,12]
+                        [--busy NODE:N] [--warning NODE:CODE:SECONDS]
+
+--serials sets each drive's 0x1018:04; --busy makes NODE answer its first N SDO uploads
+with abort 0x08000022 (canopen's SDO server sends the abort a read callback raises);
+--warning makes NODE send EMCY CODE (a warning: its statusword shows no fault) SECONDS
+after the first SYNC, and the error reset EMCY (0x0000) 0.5 s later.
 
 The rated torque (0x6076) and the max torque (0x6072, which clips every target) are the
 EDS's.
@@ -91,6 +97,10 @@ class Drive:
         self.tpdos = 0
         self.master_seen = None
         self.emcy_sent = []
+        self.busy_left = 0
+        # Serving one of the master's SDO requests (the script's own reads and canopen's
+        # go through the same callbacks, and are never answered busy).
+        self.serving = False
         self.node.add_read_callback(self.on_read)
         self.node.add_write_callback(self.on_write)
         self.mode = 0
@@ -102,6 +112,9 @@ class Drive:
 
     # What the master reads by SDO: the live values.
     def on_read(self, index, subindex, od):
+        if self.busy_left > 0 and self.serving:
+            self.busy_left -= 1
+            raise canopen.SdoAbortedError(0x08000022)
         if index == 0x6041:
             return self.statusword()
         if index == 0x6061:
@@ -239,6 +252,9 @@ def main():
     p.add_argument("--q0", required=True)
     p.add_argument("--rate", type=float, required=True)
     p.add_argument("--substeps", type=int, default=4)
+    p.add_argument("--serials")
+    p.add_argument("--busy")
+    p.add_argument("--warning")
     a = p.parse_args()
     floats = lambda s: [float(v) for v in s.split(",")]
     ints = lambda s: [int(v) for v in s.split(",")]
@@ -249,6 +265,18 @@ def main():
         Drive(network, n, a.eds, g, i, d)
         for n, g, i, d in zip(ints(a.nodes), floats(a.gear), ints(a.increments), ints(a.direction))
     ]
+    if a.serials:
+        for d, serial in zip(drives, ints(a.serials)):
+            d.node.sdo[0x1018][4].raw = serial
+    by_node = {d.id: d for d in drives}
+    if a.busy:
+        node, n = ints(a.busy.replace(":", ","))
+        by_node[node].busy_left = n
+    warning = None  # (drive, code, seconds after the first SYNC, sent, cleared)
+    if a.warning:
+        node, code, at = a.warning.split(":")
+        warning = [by_node[int(node)], int(code, 0), float(at), False, False]
+    first_sync = None
     by_rpdo = {}
     for d in drives:
         for n in range(4):
@@ -304,6 +332,16 @@ def main():
             continue
         cob, data = msg.arbitration_id, bytes(msg.data)
         if cob == 0x80:  # SYNC: the arm moves one period, then each drive reports
+            first_sync = first_sync or now
+            if warning and not warning[4]:
+                w, code, at = warning[:3]
+                if not warning[3] and now - first_sync >= at:
+                    w.node.emcy.send(code, 0x01)
+                    w.emcy_sent.append(code)
+                    warning[3] = True
+                elif warning[3] and now - first_sync >= at + 0.5:
+                    w.node.emcy.reset()
+                    warning[4] = True
             if ahead is None or any(d.changed for d in drives):
                 ahead = step(q, dq)
                 computed_at_sync += 1
@@ -340,14 +378,19 @@ def main():
                 if d.consumer[1] and cob - 0x700 == d.consumer[0]:
                     d.master_seen = now
             continue
+        serving = by_node.get(cob - 0x600)
+        if serving:
+            serving.serving = True
         network.notify(cob, data, now)
+        if serving:
+            serving.serving = False
 
     latencies.sort()
     pick = lambda f: round(latencies[int(f * (len(latencies) - 1))] * 1e6, 1) if latencies else None
     print(json.dumps({
         "drives": [{
             "node": d.id, "syncs": d.syncs, "tpdos": d.tpdos, "state": d.state,
-            "statusword": d.statusword(), "emcy": d.emcy_sent,
+            "statusword": d.statusword(), "emcy": d.emcy_sent, "busy_left": d.busy_left,
         } for d in drives],
         "sync_to_tpdo_us": {"p50": pick(0.5), "p99": pick(0.99), "max": pick(1.0)},
         "q": q, "dq": dq, "computed_at_sync": computed_at_sync,

@@ -18,6 +18,7 @@ use nerve_plant::{
     Diagnostics, FaultKind, Health, HealthStatus, Measurement, PlantAdapter, PlantFault, StartError,
 };
 
+use crate::brake::BrakeWatch;
 use crate::cell;
 use crate::codec::NmtState;
 use crate::master::{CycleFault, Master, StartProgress};
@@ -47,6 +48,12 @@ pub struct Cia402Adapter {
     stopping: bool,
     incomplete: u64,
     fault: Option<PlantFault>,
+    /// The brake check at the end: per joint whether the cell says it has a holding brake,
+    /// how long to watch, the slip allowed, and the outcome once watched.
+    holding_brakes: Vec<bool>,
+    brake_check_ns: u64,
+    brake_slip_rad: f64,
+    brake_checks: Vec<nerve_plant::BrakeCheck>,
 }
 
 impl Cia402Adapter {
@@ -116,6 +123,13 @@ impl Cia402Adapter {
             stopping: false,
             incomplete: 0,
             fault: None,
+            holding_brakes: cell::drives_by_joint(cfg)
+                .iter()
+                .map(|d| d.holding_brake)
+                .collect(),
+            brake_check_ns: u64::from(cfg.brake_check_ms) * 1_000_000,
+            brake_slip_rad: cfg.brake_slip_rad,
+            brake_checks: Vec::new(),
         })
     }
 
@@ -126,6 +140,97 @@ impl Cia402Adapter {
     fn drain(&mut self) {
         while let Ok(Some(r)) = self.bus.try_receive() {
             self.master.on_frame(r.timestamp_ns, &r.frame);
+        }
+    }
+
+    /// One cycle after the loop (the drives being disabled, or disabled): SYNC, the
+    /// answers until the period ends, the disable again. The joints whose drives answered
+    /// (bit j for joint j).
+    fn cycle_after_loop(&mut self) -> u64 {
+        let now = nerve_can::monotonic_ns();
+        let _ = self
+            .master
+            .begin_cycle(now, &mut BusSink::new(&mut self.bus));
+        // The whole period, at the cell's rate: a drive's SYNC monitoring (0x1006) and a
+        // simulated arm's clock both count on it.
+        let until = now + self.period_ns;
+        loop {
+            let now = nerve_can::monotonic_ns();
+            if now >= until {
+                break;
+            }
+            let wait = (until - now).min(self.period_ns / 4);
+            let _ = self.bus.wait_readable(Duration::from_nanos(wait));
+            self.drain();
+        }
+        let answered = match self.master.end_cycle() {
+            Ok(_) => u64::MAX,
+            Err(CycleFault::Missing(nodes)) => nodes
+                .iter()
+                .filter_map(|n| self.joint_of(n))
+                .fold(u64::MAX, |mask, j| mask & !(1 << j)),
+            Err(_) => 0,
+        };
+        let _ = self.master.command(&[], &mut BusSink::new(&mut self.bus));
+        answered
+    }
+
+    /// The brake check (see [`crate::brake`]): watches every joint for the cell's
+    /// `brake_check_ms` with the drives disabled. A joint the cell says is braked that
+    /// moved beyond the slip is the error; a joint without a brake that moved is said.
+    fn check_brakes(&mut self) -> Result<(), PlantFault> {
+        if self.brake_check_ns == 0 {
+            return Ok(());
+        }
+        let mut watch = BrakeWatch::new(self.holding_brakes.clone(), self.brake_slip_rad);
+        let until = nerve_can::monotonic_ns() + self.brake_check_ns;
+        while nerve_can::monotonic_ns() < until {
+            let answered = self.cycle_after_loop();
+            let q = &self.master.state().position;
+            for (j, &q) in q.iter().enumerate() {
+                if answered >> j & 1 == 1 {
+                    watch.observe(j, q);
+                }
+            }
+        }
+        self.brake_checks = watch.checks();
+        let watched_ms = self.brake_check_ns / 1_000_000;
+        let mut failed = None;
+        for (j, c) in self.brake_checks.iter().enumerate() {
+            let moved = c
+                .moved_rad
+                .map_or("was not measured".into(), |m| format!("moved {m:.4} rad"));
+            if c.failed() {
+                eprintln!(
+                    "joint {}: its holding brake did not hold: {moved} in the {watched_ms} ms \
+                     after its drive was disabled (plant.cia402.brake_slip_rad = {})",
+                    j + 1,
+                    self.brake_slip_rad
+                );
+                failed.get_or_insert(j);
+            } else if !c.holding_brake && c.moved_beyond_slip {
+                eprintln!(
+                    "joint {}: has no holding brake in the cell ([[plant.cia402.drive]] \
+                     holding_brake) and {moved} in the {watched_ms} ms after its drive was \
+                     disabled: nothing holds it",
+                    j + 1
+                );
+            } else if c.holding_brake && c.moved_rad.is_none() {
+                eprintln!(
+                    "joint {}: its brake was not checked: its drive did not answer in the \
+                     {watched_ms} ms after it was disabled",
+                    j + 1
+                );
+            }
+        }
+        match failed {
+            Some(j) => Err(PlantFault {
+                kind: FaultKind::BrakeNotHolding,
+                joint: Some(j),
+                code: None,
+                t_s: self.cycle as f64 / self.rate_hz,
+            }),
+            None => Ok(()),
         }
     }
 
@@ -312,24 +417,16 @@ impl PlantAdapter for Cia402Adapter {
     /// the master goes on cycling (SYNC, TPDOs, the disable command again) until every drive
     /// shows switch on disabled, for at most the SDO timeout (a drive that does not confirm
     /// is left to its heartbeat consumer, which quick-stops it once the master is gone).
+    /// Then the brake check: a braked joint that moves fails the stop
+    /// ([`FaultKind::BrakeNotHolding`]).
     fn stop(&mut self) -> Result<(), PlantFault> {
         self.master.disable(&mut BusSink::new(&mut self.bus));
         let give_up =
             nerve_can::monotonic_ns() + self.master.params().sdo_timeout.as_nanos() as u64;
-        let period = self.master.params().cycle_period.as_nanos() as u64;
         while !self.master.is_disabled() && nerve_can::monotonic_ns() < give_up {
-            let now = nerve_can::monotonic_ns();
-            let _ = self
-                .master
-                .begin_cycle(now, &mut BusSink::new(&mut self.bus));
-            let until = now + period;
-            while !self.master.cycle_complete() && nerve_can::monotonic_ns() < until {
-                let _ = self.bus.wait_readable(Duration::from_nanos(period / 4));
-                self.drain();
-            }
-            let _ = self.master.end_cycle();
-            let _ = self.master.command(&[], &mut BusSink::new(&mut self.bus));
+            self.cycle_after_loop();
         }
+        let brakes = self.check_brakes();
         // After the loop, so a line on stderr costs the cycle nothing: a candump log that
         // misses frames must say so.
         if let Some(recorder) = self.recorder.take() {
@@ -343,7 +440,7 @@ impl PlantAdapter for Cia402Adapter {
                 Err(e) => eprintln!("can.log: {e}"),
             }
         }
-        Ok(())
+        brakes
     }
 
     fn health(&self) -> Health {
@@ -404,6 +501,7 @@ impl PlantAdapter for Cia402Adapter {
             device_name_by_joint: (0..self.q.len())
                 .map(|j| self.master.device_name_of(j).map(str::to_owned))
                 .collect(),
+            brake_by_joint: self.brake_checks.clone(),
             sync_answer_us_by_joint: (0..self.q.len())
                 .map(|j| {
                     self.master

@@ -85,7 +85,7 @@ fn identity_of(d: &nerve_config::Cia402DriveConfig, eds: Option<&Eds>) -> Identi
 }
 
 /// The drives' entries in joint order (validation checked one per joint).
-fn drives_by_joint(cfg: &Cia402Config) -> Vec<&nerve_config::Cia402DriveConfig> {
+pub(crate) fn drives_by_joint(cfg: &Cia402Config) -> Vec<&nerve_config::Cia402DriveConfig> {
     let mut drives: Vec<_> = cfg.drive.iter().collect();
     drives.sort_by_key(|d| d.joint);
     drives
@@ -189,6 +189,9 @@ pub fn sim_drives(cell: &CellConfig, cfg: &Cia402Config, run_start_ns: u64) -> V
                 ignore_at_ns: (f.ignore_joint == this)
                     .then(|| f.ignore_at_s.map(ns))
                     .flatten(),
+                brake_slips_at_ns: (f.brake_slip_joint == this)
+                    .then(|| f.brake_slip_at_s.map(ns))
+                    .flatten(),
                 busy_sdo_answers: if f.busy_joint == this {
                     f.busy_sdo_answers
                 } else {
@@ -213,6 +216,7 @@ pub fn sim_drives(cell: &CellConfig, cfg: &Cia402Config, run_start_ns: u64) -> V
                     match f.static_tpdo1.unwrap_or(StaticTpdo1::AsTheCellNeeds) {
                         StaticTpdo1::AsTheCellNeeds => StaticMapping::AsTheCellNeeds,
                         StaticTpdo1::WithoutTorque => StaticMapping::WithoutTorque,
+                        StaticTpdo1::OtherOrder => StaticMapping::OtherOrder,
                     }
                 }),
             };

@@ -56,6 +56,12 @@ pub enum DecodeError {
         expected: &'static str,
         got: usize,
     },
+    #[error("{what} must have {expected} data bytes (its mapping's), this one has {got}")]
+    MappedLength {
+        what: &'static str,
+        expected: u8,
+        got: usize,
+    },
     #[error("node id {0} is out of range (1..=127)")]
     NodeOutOfRange(u8),
     #[error("unknown NMT command specifier {0:#04x}")]
@@ -647,6 +653,95 @@ impl PdoData {
     }
 }
 
+/// Where the objects of a PDO the cell uses sit in its frames: the byte offset of each
+/// entry the cell needs (in the order of its mapping in [`crate::objects`]) and the frame's
+/// length. nerve's own mappings pack them in that order; a drive whose mapping is static
+/// may hold them in another, and a TPDO may carry more objects beside them.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct PdoLayout {
+    offsets: [u8; 8],
+    len: u8,
+}
+
+impl PdoLayout {
+    /// `needed` mapped as it is, each entry after the last (at most 8 entries, 64 bits).
+    pub const fn packed(needed: &[u32]) -> Self {
+        let mut offsets = [0u8; 8];
+        let mut at = 0u8;
+        let mut i = 0;
+        while i < needed.len() {
+            offsets[i] = at;
+            at += (needed[i] & 0xFF) as u8 / 8;
+            i += 1;
+        }
+        Self { offsets, len: at }
+    }
+
+    /// Where `needed`'s entries sit in `mapping` (a drive's, read back): each entry there
+    /// once, on a byte boundary, the whole at most 8 bytes. `None` otherwise.
+    pub fn find(needed: &[u32], mapping: &[u32]) -> Option<Self> {
+        if needed.len() > 8 || mapping.len() > 8 {
+            return None;
+        }
+        let mut starts = [0u32; 8];
+        let mut bits = 0u32;
+        for (i, e) in mapping.iter().enumerate() {
+            starts[i] = bits;
+            bits += e & 0xFF;
+        }
+        if bits > 64 {
+            return None;
+        }
+        let mut offsets = [0u8; 8];
+        for (i, n) in needed.iter().enumerate() {
+            let mut found = mapping.iter().enumerate().filter(|(_, e)| *e == n);
+            let (at, _) = found.next()?;
+            if found.next().is_some() || starts[at] % 8 != 0 {
+                return None;
+            }
+            offsets[i] = (starts[at] / 8) as u8;
+        }
+        Some(Self {
+            offsets,
+            len: bits.div_ceil(8) as u8,
+        })
+    }
+
+    /// The byte offset of the `i`th entry the cell needs.
+    pub fn offset(&self, i: usize) -> usize {
+        usize::from(self.offsets[i])
+    }
+
+    /// The frame's length, bytes.
+    pub fn len(&self) -> usize {
+        usize::from(self.len)
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+
+    fn checked<'a>(&self, data: &'a [u8], what: &'static str) -> Result<&'a [u8], DecodeError> {
+        if data.len() == self.len() {
+            Ok(data)
+        } else {
+            Err(DecodeError::MappedLength {
+                what,
+                expected: self.len,
+                got: data.len(),
+            })
+        }
+    }
+}
+
+fn u16_at(d: &[u8], at: usize) -> u16 {
+    u16::from_le_bytes([d[at], d[at + 1]])
+}
+
+fn i32_at(d: &[u8], at: usize) -> i32 {
+    i32::from_le_bytes([d[at], d[at + 1], d[at + 2], d[at + 3]])
+}
+
 /// The master's receive PDO 1 of each drive in CST: controlword and target torque.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Rpdo1 {
@@ -668,6 +763,16 @@ impl Rpdo1 {
             controlword: u16::from_le_bytes([d[0], d[1]]),
             target_torque: i16::from_le_bytes([d[2], d[3]]),
         })
+    }
+
+    /// As [`Rpdo1::encode`], in a drive's own order of the two (`layout` of
+    /// [`crate::objects::RPDO1_MAPPING`], which carries nothing else).
+    pub fn encode_in(&self, node: NodeId, layout: &PdoLayout) -> Frame {
+        let mut bytes = [0u8; 8];
+        let (c, t) = (layout.offset(0), layout.offset(1));
+        bytes[c..c + 2].copy_from_slice(&self.controlword.to_le_bytes());
+        bytes[t..t + 2].copy_from_slice(&self.target_torque.to_le_bytes());
+        frame(node_cob(cob::RPDO[0], node), &bytes[..layout.len()])
     }
 }
 
@@ -700,6 +805,16 @@ impl Tpdo1 {
             torque: i16::from_le_bytes([d[6], d[7]]),
         })
     }
+
+    /// From a drive's own layout of [`crate::objects::TPDO1_MAPPING`].
+    pub fn from_layout(data: &[u8], layout: &PdoLayout) -> Result<Self, DecodeError> {
+        let d = layout.checked(data, "TPDO1 (statusword, position, torque)")?;
+        Ok(Self {
+            statusword: u16_at(d, layout.offset(0)),
+            position: i32_at(d, layout.offset(1)),
+            torque: u16_at(d, layout.offset(2)) as i16,
+        })
+    }
 }
 
 /// Transmit PDO 2 of each drive: velocity actual.
@@ -718,6 +833,14 @@ impl Tpdo2 {
         let d = exact(data, 4, "TPDO2 (velocity)", "4")?;
         Ok(Self {
             velocity: i32::from_le_bytes([d[0], d[1], d[2], d[3]]),
+        })
+    }
+
+    /// From a drive's own layout of [`crate::objects::TPDO2_MAPPING`].
+    pub fn from_layout(data: &[u8], layout: &PdoLayout) -> Result<Self, DecodeError> {
+        let d = layout.checked(data, "TPDO2 (velocity)")?;
+        Ok(Self {
+            velocity: i32_at(d, layout.offset(0)),
         })
     }
 }
@@ -791,5 +914,106 @@ impl Message {
                 }
             }
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::objects::{RPDO1_MAPPING, TPDO1_MAPPING, mapping};
+
+    #[test]
+    fn a_layout_finds_the_cells_objects_in_any_order_and_refuses_what_it_cannot_read() {
+        let packed = PdoLayout::packed(&TPDO1_MAPPING);
+        assert_eq!(
+            (
+                packed.offset(0),
+                packed.offset(1),
+                packed.offset(2),
+                packed.len()
+            ),
+            (0, 2, 6, 8)
+        );
+        assert_eq!(
+            PdoLayout::find(&TPDO1_MAPPING, &TPDO1_MAPPING),
+            Some(packed)
+        );
+        // Position, torque, statusword.
+        let [s, p, t] = TPDO1_MAPPING;
+        let other = PdoLayout::find(&TPDO1_MAPPING, &[p, t, s]).unwrap();
+        assert_eq!(
+            (other.offset(0), other.offset(1), other.offset(2)),
+            (6, 0, 4)
+        );
+        // With an object the cell does not use beside them (8 bits of digital inputs).
+        let extra = mapping(
+            crate::codec::Address {
+                index: 0x60FD,
+                sub: 0,
+            },
+            8,
+        );
+        let velocity = crate::objects::TPDO2_MAPPING[0];
+        let l = PdoLayout::find(&[velocity], &[extra, velocity]).unwrap();
+        assert_eq!((l.offset(0), l.len()), (1, 5));
+        // Missing, twice, off a byte boundary, over 8 bytes.
+        assert_eq!(PdoLayout::find(&TPDO1_MAPPING, &[s, p]), None);
+        assert_eq!(PdoLayout::find(&[velocity], &[velocity, velocity]), None);
+        let nibble = mapping(
+            crate::codec::Address {
+                index: 0x2000,
+                sub: 1,
+            },
+            4,
+        );
+        assert_eq!(PdoLayout::find(&[velocity], &[nibble, velocity]), None);
+        assert_eq!(PdoLayout::find(&TPDO1_MAPPING, &[s, p, t, p]), None);
+        assert_eq!(PdoLayout::find(&[velocity], &[p, p, velocity]), None);
+    }
+
+    #[test]
+    fn pdos_read_and_write_by_their_layout() {
+        let node = NodeId::new(3).unwrap();
+        let t = Tpdo1 {
+            statusword: 0x1237,
+            position: -123_456,
+            torque: -42,
+        };
+        let Frame::Data(f) = t.encode(node) else {
+            unreachable!()
+        };
+        let packed = PdoLayout::packed(&TPDO1_MAPPING);
+        assert_eq!(Tpdo1::from_layout(f.data(), &packed), Ok(t));
+        // The same values as a drive mapping position, torque, statusword sends them.
+        let [s, p, q] = TPDO1_MAPPING;
+        let other = PdoLayout::find(&TPDO1_MAPPING, &[p, q, s]).unwrap();
+        let mut bytes = Vec::new();
+        bytes.extend_from_slice(&t.position.to_le_bytes());
+        bytes.extend_from_slice(&t.torque.to_le_bytes());
+        bytes.extend_from_slice(&t.statusword.to_le_bytes());
+        assert_eq!(Tpdo1::from_layout(&bytes, &other), Ok(t));
+        assert!(matches!(
+            Tpdo1::from_layout(&bytes[..7], &other),
+            Err(DecodeError::MappedLength {
+                expected: 8,
+                got: 7,
+                ..
+            })
+        ));
+        // RPDO1 with target torque first.
+        let [c, tq] = RPDO1_MAPPING;
+        let swapped = PdoLayout::find(&RPDO1_MAPPING, &[tq, c]).unwrap();
+        let r = Rpdo1 {
+            controlword: 0x000F,
+            target_torque: -300,
+        };
+        let Frame::Data(f) = r.encode_in(node, &swapped) else {
+            unreachable!()
+        };
+        assert_eq!(f.data(), &[0xD4, 0xFE, 0x0F, 0x00]);
+        let Frame::Data(own) = r.encode_in(node, &PdoLayout::packed(&RPDO1_MAPPING)) else {
+            unreachable!()
+        };
+        assert_eq!(Frame::Data(own), r.encode(node));
     }
 }

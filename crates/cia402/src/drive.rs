@@ -107,6 +107,9 @@ pub struct DriveFaults {
     /// 0x60A9 as the drive was left (`None`: increments/s): [`SI_VELOCITY_RPM`] makes it
     /// report velocity actual in rev/min of the motor. It takes only these two.
     pub velocity_unit: Option<u32>,
+    /// From this time on the joint's holding brake does not hold: whenever the power stage
+    /// is off the joint is free ([`Actuation::Free`]).
+    pub brake_slips_at_ns: Option<u64>,
     /// The drive has none of the optional objects start checks its units and torque by
     /// (0x607E, 0x608F, 0x6091, 0x6092, 0x60A8, 0x60A9, 0x6072), as a simple drive.
     pub without_unit_objects: bool,
@@ -123,14 +126,18 @@ pub enum StaticMapping {
     AsTheCellNeeds,
     /// Statusword and position actual only.
     WithoutTorque,
+    /// What the cell needs in another order: position actual, torque actual, statusword.
+    OtherOrder,
 }
 
 impl StaticMapping {
     fn entries(self) -> &'static [u32] {
         const WITHOUT_TORQUE: [u32; 2] = [TPDO1_MAPPING[0], TPDO1_MAPPING[1]];
+        const OTHER_ORDER: [u32; 3] = [TPDO1_MAPPING[1], TPDO1_MAPPING[2], TPDO1_MAPPING[0]];
         match self {
             Self::AsTheCellNeeds => &TPDO1_MAPPING,
             Self::WithoutTorque => &WITHOUT_TORQUE,
+            Self::OtherOrder => &OTHER_ORDER,
         }
     }
 }
@@ -192,6 +199,10 @@ pub enum Actuation {
     /// Any other state: the drive brakes the joint to standstill and holds it (its quick
     /// stop ramp, then its holding brake).
     Brake,
+    /// The power stage off (not operation enabled, quick stop active nor a fault reaction)
+    /// and a holding brake that does not hold (`DriveFaults::brake_slips_at_ns`): the motor
+    /// applies nothing and the joint moves under gravity and its own dynamics.
+    Free,
 }
 
 /// NMT state of the node.
@@ -564,6 +575,8 @@ pub struct SimDrive {
     silent: bool,
     /// Ignoring the target torque (`DriveFaults::ignore_at_ns` came).
     ignoring: bool,
+    /// Its holding brake no longer holds (`DriveFaults::brake_slips_at_ns` came).
+    brake_slipping: bool,
     emcy_raised: bool,
     /// 0: the warning not sent yet, 1: sent, 2: cleared.
     warning_sent: u8,
@@ -596,6 +609,7 @@ impl SimDrive {
             guarded_at_ns: None,
             silent: false,
             ignoring: false,
+            brake_slipping: false,
             emcy_raised: false,
             warning_sent: 0,
             rng: config.faults.drop_seed,
@@ -724,6 +738,15 @@ impl SimDrive {
             let max = i16::try_from(self.app.max_torque).unwrap_or(i16::MAX);
             let per_mille = self.app.target_torque.clamp(-max, max);
             Actuation::Torque(self.scaling.per_mille_to_torque(per_mille))
+        } else if self.brake_slipping
+            && !matches!(
+                self.state,
+                DriveState::OperationEnabled
+                    | DriveState::QuickStopActive
+                    | DriveState::FaultReactionActive
+            )
+        {
+            Actuation::Free
         } else {
             Actuation::Brake
         }
@@ -757,6 +780,14 @@ impl SimDrive {
         }
         if self.config.faults.ignore_at_ns.is_some_and(|t| now_ns >= t) {
             self.ignoring = true;
+        }
+        if self
+            .config
+            .faults
+            .brake_slips_at_ns
+            .is_some_and(|t| now_ns >= t)
+        {
+            self.brake_slipping = true;
         }
         if let Some(emcy) = self.config.faults.emcy
             && now_ns >= emcy.at_ns

@@ -18,7 +18,7 @@ use std::collections::BTreeMap;
 use std::fmt;
 use std::path::Path;
 
-use crate::codec::Address;
+use crate::codec::{Address, PdoLayout};
 use crate::objects::*;
 
 /// CiA 301 data types (the `DataType` key), by code.
@@ -1080,15 +1080,19 @@ fn pdo_problems(
         }
         return;
     }
-    // A static mapping: what the file says it holds.
-    let values: Result<Vec<i64>, String> = (0..=entries.len() as u8)
-        .map(|s| match eds.get(sub(mapping, s)) {
-            None => Err(format!("{} absent", sub(mapping, s))),
-            Some(v) => v
-                .integer(node)?
-                .ok_or_else(|| format!("{} has no DefaultValue", sub(mapping, s))),
-        })
-        .collect();
+    // A static mapping: what the file says it holds (its count, then that many entries).
+    let value = |s: u8| match eds.get(sub(mapping, s)) {
+        None => Err(format!("{} absent", sub(mapping, s))),
+        Some(v) => v
+            .integer(node)?
+            .ok_or_else(|| format!("{} has no DefaultValue", sub(mapping, s))),
+    };
+    let values: Result<Vec<i64>, String> = value(0).and_then(|count| {
+        let count = count.clamp(0, 8) as u8;
+        std::iter::once(Ok(i64::from(count)))
+            .chain((1..=count).map(value))
+            .collect()
+    });
     let describe = |list: &[u32]| -> String {
         list.iter()
             .map(|e| {
@@ -1104,17 +1108,19 @@ fn pdo_problems(
             count.access.code()
         )),
         Ok(v) => {
-            let held: Vec<u32> = v[1..]
-                .iter()
-                .take(v[0].clamp(0, 64) as usize)
-                .map(|e| *e as u32)
-                .collect();
-            if held != entries {
+            let held: Vec<u32> = v[1..].iter().map(|e| *e as u32).collect();
+            // The objects the cell needs in any order; a TPDO may carry more beside them,
+            // an RPDO (every object of which the master writes) nothing else.
+            let only = mapping == RPDO_MAPPING;
+            let carries =
+                PdoLayout::find(entries, &held).is_some() && (!only || held.len() == entries.len());
+            if !carries {
                 problems.push(format!(
-                    "{what} mapping {mapping:#06x} is read-only ({}) and maps [{}]; the cell needs [{}]",
+                    "{what} mapping {mapping:#06x} is read-only ({}) and maps [{}]; the cell needs [{}], in any order{}",
                     count.access.code(),
                     describe(&held),
-                    describe(entries)
+                    describe(entries),
+                    if only { " and nothing else" } else { "" }
                 ));
             }
         }

@@ -19,6 +19,8 @@
 //! - [`SimDrive`]: a simulated drive node speaking the same protocol (SDO server, PDO
 //!   mapping, state machine, heartbeat producer and consumer with the 0x6007 reaction,
 //!   EMCY, fault hooks), for tests and `nerve drive-sim`.
+//! - [`brake`]: the brake check at a run's end (every joint watched with its drive disabled,
+//!   a braked one that moves named).
 //! - [`Cia402Adapter`]: the master behind nerve-plant's adapter contract, on the bus a
 //!   cell's `[plant.cia402]` names, recording every frame into `can.log`; [`cell`] maps the
 //!   cell config onto the master's and the simulated drives' parameters and runs the checks
@@ -95,6 +97,7 @@
 //! ```
 
 mod adapter;
+pub mod brake;
 pub mod cell;
 pub mod codec;
 mod drive;

@@ -33,8 +33,8 @@ use nerve_can::{CanId, ErrorFrame, Frame};
 
 use crate::codec::AbortCode;
 use crate::codec::{
-    Address, Emcy, Expedited, Heartbeat, Message, Nmt, NmtCommand, NmtState, NodeId, Rpdo1,
-    SdoRequest, SdoResponse, Sync, Tpdo1, Tpdo2, cob,
+    Address, Emcy, Expedited, Heartbeat, Message, Nmt, NmtCommand, NmtState, NodeId, PdoLayout,
+    Rpdo1, SdoRequest, SdoResponse, Sync, Tpdo1, Tpdo2, cob,
 };
 use crate::eds::Eds;
 use crate::factor::{FactorGroup, UnitsMismatch};
@@ -329,7 +329,8 @@ pub enum StartError {
     Bus(ErrorFrame),
     #[error(
         "drive {node}: {pdo}'s mapping ({index:#06x}) is static (read only) and maps {maps}; \
-         the cell needs {needs}, in that order"
+         the cell needs {needs}, in any order{}",
+        if *.pdo == "RPDO1" { " and nothing else" } else { "" }
     )]
     StaticMapping {
         node: NodeId,
@@ -729,6 +730,16 @@ impl UsedPdo {
         }
     }
 
+    /// Its place in a drive's layouts.
+    fn slot(self) -> usize {
+        self as usize
+    }
+
+    /// nerve's own layout of it (the mapping it writes).
+    fn packed(self) -> PdoLayout {
+        PdoLayout::packed(self.entries())
+    }
+
     /// Its mapping parameter's index.
     pub fn mapping_index(self) -> u16 {
         match self {
@@ -1082,6 +1093,9 @@ struct Drive {
     /// The factor group as read so far; the optional checks the drive had no object for.
     factor: FactorGroup,
     unchecked: Vec<Address>,
+    /// Where the used PDOs' objects sit in their frames (RPDO1, TPDO1, TPDO2): nerve's own
+    /// order, or a static mapping's.
+    layouts: [PdoLayout; 3],
     /// 0x1008 as read, and the segmented upload under way.
     device_name: Option<String>,
     segment: Option<Segmented>,
@@ -1119,6 +1133,11 @@ impl Drive {
 
     fn configured(&self) -> bool {
         self.next_step == self.script.len() && self.outstanding.is_none()
+    }
+
+    /// RPDO1 as this drive maps it.
+    fn rpdo_frame(&self, rpdo: Rpdo1) -> Frame {
+        rpdo.encode_in(self.node(), &self.layouts[UsedPdo::Rpdo1.slot()])
     }
 
     fn state(&self) -> Option<DriveState> {
@@ -1297,7 +1316,17 @@ impl Master {
                     None => {}
                 }
                 if !d.static_pdos.is_empty() {
-                    let list: Vec<&str> = d.static_pdos.iter().map(|p| p.name()).collect();
+                    let list: Vec<String> = d
+                        .static_pdos
+                        .iter()
+                        .map(|&p| {
+                            if d.layouts[p.slot()] == p.packed() {
+                                p.name().to_owned()
+                            } else {
+                                format!("{} (in its own order)", p.name())
+                            }
+                        })
+                        .collect();
                     parts.push(format!(
                         "{} mapped static, as the cell needs",
                         list.join(", ")
@@ -1334,6 +1363,7 @@ impl Master {
                     static_read: Vec::with_capacity(8),
                     absent: Vec::new(),
                     static_pdos: Vec::new(),
+                    layouts: [UsedPdo::Rpdo1, UsedPdo::Tpdo1, UsedPdo::Tpdo2].map(UsedPdo::packed),
                     unused_frames: 0,
                     emcy_warnings: 0,
                     last_warning: None,
@@ -1799,7 +1829,7 @@ impl Master {
                     controlword: cw,
                     target_torque: 0,
                 };
-                tx.send(rpdo.encode(d.node()));
+                tx.send(d.rpdo_frame(rpdo));
                 continue;
             }
             if d.fault_resets > 0 && d.reset_from.is_none() {
@@ -1828,7 +1858,7 @@ impl Master {
                 controlword: cw,
                 target_torque: 0,
             };
-            tx.send(rpdo.encode(d.node()));
+            tx.send(d.rpdo_frame(rpdo));
         }
         Ok(all_enabled)
     }
@@ -1852,7 +1882,7 @@ impl Master {
                 controlword,
                 target_torque: 0,
             };
-            all_sent &= tx.send(rpdo.encode(d.node()));
+            all_sent &= tx.send(d.rpdo_frame(rpdo));
         }
         all_sent
     }
@@ -1952,7 +1982,10 @@ impl Master {
         match message {
             Message::Tpdo {
                 number: 1, data, ..
-            } => match Tpdo1::from_data(data.as_slice()) {
+            } => match Tpdo1::from_layout(
+                data.as_slice(),
+                &self.drives[i].layouts[UsedPdo::Tpdo1.slot()],
+            ) {
                 Ok(t) => {
                     let d = &mut self.drives[i];
                     if fresh(d, d.tpdo1.is_some()) {
@@ -1966,7 +1999,10 @@ impl Master {
             },
             Message::Tpdo {
                 number: 2, data, ..
-            } => match Tpdo2::from_data(data.as_slice()) {
+            } => match Tpdo2::from_layout(
+                data.as_slice(),
+                &self.drives[i].layouts[UsedPdo::Tpdo2.slot()],
+            ) {
                 Ok(t) => {
                     let d = &mut self.drives[i];
                     if fresh(d, d.tpdo2.is_some()) {
@@ -2532,7 +2568,7 @@ impl Master {
                         controlword: controlword::ENABLE_OPERATION,
                         target_torque: scaling.torque_to_per_mille(torque),
                     };
-                    all_sent &= tx.send(rpdo.encode(d.node()));
+                    all_sent &= tx.send(d.rpdo_frame(rpdo));
                 }
                 // A drive without its RPDO goes on with the last torque it was sent.
                 all_sent
@@ -2575,7 +2611,7 @@ impl Master {
                 controlword,
                 target_torque: 0,
             };
-            all_sent &= tx.send(rpdo.encode(d.node()));
+            all_sent &= tx.send(d.rpdo_frame(rpdo));
         }
         all_sent
     }
@@ -2623,9 +2659,16 @@ fn read_back(d: &mut Drive, pdo: UsedPdo) {
     }
 }
 
-/// A static mapping read back whole: the one the cell needs, or the start fails naming it.
-fn static_mapping_checked(d: &Drive, pdo: UsedPdo) -> Result<bool, StartError> {
-    if d.static_read == pdo.entries() {
+/// A static mapping read back whole: it carries the objects the cell needs, in any order
+/// (a TPDO may carry more beside them; an RPDO, whose every object the master writes,
+/// nothing else), and the master reads and writes its frames by it; or the start fails
+/// naming it.
+fn static_mapping_checked(d: &mut Drive, pdo: UsedPdo) -> Result<bool, StartError> {
+    let only = pdo == UsedPdo::Rpdo1;
+    if let Some(layout) = PdoLayout::find(pdo.entries(), &d.static_read)
+        && (!only || d.static_read.len() == pdo.entries().len())
+    {
+        d.layouts[pdo.slot()] = layout;
         return Ok(true);
     }
     Err(StartError::StaticMapping {

@@ -694,6 +694,35 @@ fn a_static_mapping_is_read_back_and_taken_when_it_is_the_cells() {
 }
 
 #[test]
+fn a_static_mapping_in_another_order_is_read_by_its_own_layout() {
+    // Joint 1's TPDO1 is fixed to position, torque, statusword; joint 2's is nerve's own.
+    let mut configs = vec![drive_config(1), drive_config(2)];
+    configs[0].faults.static_tpdo1 = Some(StaticMapping::OtherOrder);
+    let mut c = Cell::new(master_params(&[1, 2]), configs);
+    c.start().unwrap();
+    assert_eq!(
+        c.master.start_notes(),
+        ["drive 1: TPDO1 (in its own order) mapped static, as the cell needs"]
+    );
+    // Both joints measure the same thing from their different frames: a torque of 2 N m
+    // moves the toy joints alike, and their statuswords say operation enabled.
+    let mut state = c.cycle(&[2.0, 2.0]).unwrap().clone();
+    for _ in 0..20 {
+        state = c.cycle(&[2.0, 2.0]).unwrap().clone();
+    }
+    assert!((state.torque[0] - 2.0).abs() < 0.05, "{:?}", state.torque);
+    assert_eq!(state.torque[0], state.torque[1]);
+    assert!(state.position[0] > 0.0 && state.position[0] == state.position[1]);
+    assert_eq!(state.statusword[0], state.statusword[1]);
+    assert_eq!(
+        DriveState::from_statusword(state.statusword[0]),
+        Some(DriveState::OperationEnabled)
+    );
+    // Every frame of that drive was taken (none counted as of the wrong length).
+    assert_eq!(c.master.unused_frames_of(0), 0);
+}
+
+#[test]
 fn a_static_mapping_without_what_the_cell_needs_fails_naming_the_objects() {
     let mut configs = vec![drive_config(1), drive_config(2)];
     configs[1].faults.static_tpdo1 = Some(StaticMapping::WithoutTorque);
@@ -703,7 +732,7 @@ fn a_static_mapping_without_what_the_cell_needs_fails_naming_the_objects() {
         err.to_string(),
         "drive 2: TPDO1's mapping (0x1a00) is static (read only) and maps 0x6041:00 (16 bit), \
          0x6064:00 (32 bit); the cell needs 0x6041:00 (16 bit), 0x6064:00 (32 bit), 0x6077:00 \
-         (16 bit), in that order"
+         (16 bit), in any order"
     );
     for n in &c.nodes {
         assert_eq!(n.drive.status().state, DriveState::SwitchOnDisabled);

@@ -247,6 +247,13 @@ pub struct Cia402Config {
     /// How long the master waits for an SDO answer, ms.
     #[serde(default = "default_sdo_timeout")]
     pub sdo_timeout_ms: u32,
+    /// At the end of a run, once the drives are disabled, how long the master goes on
+    /// watching every joint, ms (0: not watched): a joint the cell says is held by a brake
+    /// (`holding_brake`) that moves more than `brake_slip_rad` fails the run's end.
+    #[serde(default = "default_brake_check")]
+    pub brake_check_ms: u32,
+    #[serde(default = "default_brake_slip")]
+    pub brake_slip_rad: f64,
     pub drive: Vec<Cia402DriveConfig>,
 }
 
@@ -293,6 +300,11 @@ pub struct Cia402DriveConfig {
     /// then sends nothing to an object the file says the drive does not have.
     #[serde(default)]
     pub eds: Option<std::path::PathBuf>,
+    /// The joint has a holding brake that holds it once its drive is disabled (checked at
+    /// the end of every run, `plant.cia402.brake_check_ms`). A joint without one is not
+    /// held by anything once the run ends: under gravity it falls, and the end says so.
+    #[serde(default)]
+    pub holding_brake: bool,
     /// The drive's serial number (0x1018:04), checked at start: two drives of one model
     /// swapped between joints (or one replaced) fail the start instead of being driven.
     /// The vendor-ID and product code are checked against the EDS's, where it names them.
@@ -314,6 +326,12 @@ fn default_drive_consumer() -> u32 {
 }
 fn default_sdo_timeout() -> u32 {
     100
+}
+fn default_brake_check() -> u32 {
+    300
+}
+fn default_brake_slip() -> f64 {
+    2e-3
 }
 fn default_direction() -> i8 {
     1
@@ -379,8 +397,9 @@ pub struct DriveSimFaults {
     /// This joint's drive has TPDO1's mapping fixed (read only), as `static_tpdo1` says.
     #[serde(default)]
     pub static_tpdo1_joint: Option<usize>,
-    /// `"as_the_cell_needs"` (statusword, position, torque: nerve's layout, the default) or
-    /// `"without_torque"` (statusword and position only).
+    /// `"as_the_cell_needs"` (statusword, position, torque: nerve's layout, the default),
+    /// `"other_order"` (position, torque, statusword) or `"without_torque"` (statusword and
+    /// position only).
     #[serde(default)]
     pub static_tpdo1: Option<StaticTpdo1>,
     /// Frames a second of noise on the bus from `noise_from_s` (after the first SYNC):
@@ -455,6 +474,12 @@ pub struct DriveSimFaults {
     pub drive_gear_joint: Option<usize>,
     #[serde(default)]
     pub drive_gear: Option<u32>,
+    /// This joint's holding brake stops holding at `brake_slip_at_s` after the first SYNC:
+    /// from then on, whenever its drive's power stage is off, the joint moves under gravity.
+    #[serde(default)]
+    pub brake_slip_joint: Option<usize>,
+    #[serde(default)]
+    pub brake_slip_at_s: Option<f64>,
 }
 
 /// A fixed TPDO1 mapping of a simulated drive.
@@ -463,6 +488,7 @@ pub struct DriveSimFaults {
 pub enum StaticTpdo1 {
     AsTheCellNeeds,
     WithoutTorque,
+    OtherOrder,
 }
 
 fn default_max_missed() -> u32 {

@@ -1159,6 +1159,8 @@ fn cia402(c: &mut Checker, cell: &CellConfig, n: usize) {
     c.count("plant.cia402.master_node", cfg.master_node as u32, 1, 127);
     c.count("plant.cia402.heartbeat_ms", cfg.heartbeat_ms, 1, 60_000);
     c.count("plant.cia402.sdo_timeout_ms", cfg.sdo_timeout_ms, 1, 60_000);
+    c.count("plant.cia402.brake_check_ms", cfg.brake_check_ms, 0, 60_000);
+    c.positive("plant.cia402.brake_slip_rad", cfg.brake_slip_rad);
     if c.count(
         "plant.cia402.drive_consumer_ms",
         cfg.drive_consumer_ms,
@@ -1267,6 +1269,7 @@ fn cia402(c: &mut Checker, cell: &CellConfig, n: usize) {
         ("drive_sim.faults.guarding_joint", f.guarding_joint),
         ("drive_sim.faults.rpm_joint", f.rpm_joint),
         ("drive_sim.faults.drive_gear_joint", f.drive_gear_joint),
+        ("drive_sim.faults.brake_slip_joint", f.brake_slip_joint),
     ] {
         if let Some(j) = joint
             && (j == 0 || j > n)
@@ -1304,6 +1307,12 @@ fn cia402(c: &mut Checker, cell: &CellConfig, n: usize) {
             f.ignore_joint,
             "drive_sim.faults.ignore_at_s",
             f.ignore_at_s,
+        ),
+        (
+            "drive_sim.faults.brake_slip_joint",
+            f.brake_slip_joint,
+            "drive_sim.faults.brake_slip_at_s",
+            f.brake_slip_at_s,
         ),
     ] {
         match (joint, at) {

@@ -116,11 +116,14 @@ struct Cell {
 
 impl Cell {
     /// One period: every drive's actuation, then every drive measures the result. Any drive
-    /// braking brakes the whole arm (the simulator brakes all joints together).
+    /// braking brakes the whole arm (the simulator brakes all joints together) until it
+    /// stands; then the joints whose brakes do not hold ([`Actuation::Free`]) move under
+    /// gravity beside the others, held.
     fn advance(&mut self) {
         // The gentlest quick stop ramp (0x6085) of the braking drives that were given one,
         // else the simulator's own.
         let mut braking: Option<f64> = None;
+        let (mut held, mut free) = (0u64, 0u64);
         for (j, d) in self.drives.iter().enumerate() {
             match d.actuation() {
                 Actuation::Torque(t) => self.tau[j] = t,
@@ -129,10 +132,22 @@ impl Cell {
                         .quick_stop_deceleration_rad_s2()
                         .unwrap_or(self.brake_deceleration);
                     braking = Some(braking.map_or(ramp, |b| b.min(ramp)));
+                    held |= 1 << j;
+                }
+                Actuation::Free => {
+                    self.tau[j] = 0.0;
+                    free |= 1 << j;
                 }
             }
         }
-        if let Some(deceleration) = braking {
+        let held_stand = (0..self.drives.len())
+            .filter(|j| held >> j & 1 == 1)
+            .all(|j| self.plant.state().1[j] == 0.0);
+        if free != 0 && held_stand {
+            if self.plant.step_with_locked(&self.tau, held).is_err() {
+                self.plant.hold();
+            }
+        } else if let Some(deceleration) = braking {
             self.plant.brake_step(deceleration);
         } else if self.plant.step(&self.tau).is_err() {
             // The arm went unstable: the drives hold it (their brakes) from here on.

@@ -107,7 +107,7 @@ pub fn run(args: &CellArgs, out: Option<&PathBuf>) -> Result<ExitCode, String> {
         write_json(dir, PlantStatus::FILE, &status)?;
     }
     if let Err(e) = disabled {
-        return Err(format!("the plant adapter did not disable: {e}"));
+        return Err(format!("the plant's end failed: {e}"));
     }
     Ok(if status.safe_stop.is_some() {
         ExitCode::from(2)
@@ -435,6 +435,15 @@ fn status_of(cell: &CellConfig, o: &LoopOutcome, adapter: &dyn PlantAdapter) -> 
                 })
                 .collect(),
             device_name_by_joint: diagnostics.device_name_by_joint,
+            brake_by_joint: diagnostics
+                .brake_by_joint
+                .iter()
+                .map(|c| nerve_report::BrakeReport {
+                    holding_brake: c.holding_brake,
+                    moved_rad: c.moved_rad,
+                    failed: c.failed(),
+                })
+                .collect(),
             sync_answer_us_by_joint: diagnostics
                 .sync_answer_us_by_joint
                 .iter()

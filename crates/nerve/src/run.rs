@@ -321,6 +321,28 @@ pub fn run(args: &CellArgs, out: Option<&Path>, no_check: bool) -> Result<ExitCo
                 joints.join(", ")
             );
         }
+        if !h.brake_by_joint.is_empty() {
+            let joints: Vec<String> = h
+                .brake_by_joint
+                .iter()
+                .enumerate()
+                .map(|(j, b)| {
+                    let moved = b
+                        .moved_rad
+                        .map_or("not measured".into(), |m| format!("moved {m:.4} rad"));
+                    let verdict = match (b.holding_brake, b.failed) {
+                        (true, false) => "brake held",
+                        (true, true) => "BRAKE DID NOT HOLD",
+                        (false, _) => "no brake",
+                    };
+                    format!("joint {}: {verdict}, {moved}", j + 1)
+                })
+                .collect();
+            println!(
+                "  brakes          {} (drives disabled, at the end)",
+                joints.join(", ")
+            );
+        }
         for (what, counts) in [
             ("late TPDOs     ", &h.late_tpdos_by_joint),
             ("stale TPDOs    ", &h.stale_tpdos_by_joint),

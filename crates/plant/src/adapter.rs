@@ -107,10 +107,13 @@ pub enum FaultKind {
     /// The torque commands of `plant.max_missed_cycles` cycles in a row did not all go out
     /// (the transmit queue full): the drives go on with the last torque they got.
     CommandsUnsent = 9,
+    /// At the end, a joint the cell says is held by a brake moved beyond the slip allowed
+    /// once its drive was disabled.
+    BrakeNotHolding = 10,
 }
 
 impl FaultKind {
-    pub const ALL: [FaultKind; 9] = [
+    pub const ALL: [FaultKind; 10] = [
         FaultKind::NonFiniteState,
         FaultKind::SingularInertia,
         FaultKind::DriveFault,
@@ -120,6 +123,7 @@ impl FaultKind {
         FaultKind::LeftOperational,
         FaultKind::NotFollowing,
         FaultKind::CommandsUnsent,
+        FaultKind::BrakeNotHolding,
     ];
 
     pub fn code(self) -> u32 {
@@ -152,6 +156,7 @@ impl FaultKind {
             FaultKind::LeftOperational => "left_operational",
             FaultKind::NotFollowing => "not_following",
             FaultKind::CommandsUnsent => "commands_unsent",
+            FaultKind::BrakeNotHolding => "brake_not_holding",
         }
     }
 }
@@ -189,6 +194,9 @@ impl fmt::Display for PlantFault {
                 "the torque commands of plant.max_missed_cycles cycles in a row could not all \
                  be sent (the transmit queue stayed full): the drives went on with the last \
                  torque they got"
+            }
+            FaultKind::BrakeNotHolding => {
+                "the holding brake did not hold the joint once its drive was disabled"
             }
         };
         write!(f, "{what}")?;
@@ -256,7 +264,7 @@ impl HealthStatus {
 
 /// What an adapter counted beyond its [`Health`], read once after the loop (allocates):
 /// counts by name, for the whole plant and per joint.
-#[derive(Debug, Clone, Default, PartialEq, Eq)]
+#[derive(Debug, Clone, Default, PartialEq)]
 pub struct Diagnostics {
     /// Frames the adapter received and did not use, by kind (CAN: a TPDO of the wrong
     /// length, an SDO response nobody asked for, ...); kinds with none left out.
@@ -281,6 +289,29 @@ pub struct Diagnostics {
     pub sync_answer_us_by_joint: Vec<Option<(u64, u64)>>,
     /// Drives: per joint, its drive's device name (0x1008), where it has one.
     pub device_name_by_joint: Vec<Option<String>>,
+    /// Drives: per joint, the brake check once the drives were disabled at the end (empty
+    /// when not watched).
+    pub brake_by_joint: Vec<BrakeCheck>,
+}
+
+/// One joint's brake check at the end of a run: how far it moved while its drive was
+/// disabled.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BrakeCheck {
+    /// The cell says the joint has a holding brake.
+    pub holding_brake: bool,
+    /// The largest distance from where it stood when the watch began, rad; `None` when its
+    /// drive never answered during the watch.
+    pub moved_rad: Option<f64>,
+    /// Moved more than the slip allowed.
+    pub moved_beyond_slip: bool,
+}
+
+impl BrakeCheck {
+    /// A brake the cell names that did not hold (a joint never measured is not judged).
+    pub fn failed(&self) -> bool {
+        self.holding_brake && self.moved_beyond_slip
+    }
 }
 
 /// A drive's statusword bits beside its state, counted over the cycles it was commanded

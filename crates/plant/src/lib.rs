@@ -29,8 +29,8 @@ mod reason;
 mod safety;
 
 pub use adapter::{
-    Diagnostics, FaultKind, Health, HealthStatus, Measurement, PlantAdapter, PlantFault,
-    StartError, StatusBitCounts,
+    BrakeCheck, Diagnostics, FaultKind, Health, HealthStatus, Measurement, PlantAdapter,
+    PlantFault, StartError, StatusBitCounts,
 };
 pub use end::{EndStep, RunEnd};
 pub use limits::TorqueLimit;

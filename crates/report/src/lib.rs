@@ -16,7 +16,9 @@ mod run_dir;
 mod summary;
 mod trace;
 
-pub use plant_status::{EndReport, HealthReport, PlantStatus, StatusBitsReport, SyncAnswerReport};
+pub use plant_status::{
+    BrakeReport, EndReport, HealthReport, PlantStatus, StatusBitsReport, SyncAnswerReport,
+};
 pub use run_dir::{create_run_dir, remove_previous_run, write_json};
 pub use summary::{
     PlantHealth, RunEndSummary, SafeStop, SampleCounts, StreamCounts, Summary, TimingSummary,

@@ -89,6 +89,21 @@ pub struct HealthReport {
     /// Drives: per joint, its drive's device name (0x1008), where it has one.
     #[serde(default)]
     pub device_name_by_joint: Vec<Option<String>>,
+    /// Drives: per joint, the brake check once the drives were disabled at the end (empty
+    /// when not watched).
+    #[serde(default)]
+    pub brake_by_joint: Vec<BrakeReport>,
+}
+
+/// One joint's brake check at the end: how far it moved with its drive disabled.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct BrakeReport {
+    /// The cell says the joint has a holding brake.
+    pub holding_brake: bool,
+    /// rad; null when its drive did not answer during the watch.
+    pub moved_rad: Option<f64>,
+    /// A brake the cell names that let the joint move beyond plant.cia402.brake_slip_rad.
+    pub failed: bool,
 }
 
 /// A drive's SYNC-to-TPDO times in the start's probe, us.
@@ -179,6 +194,14 @@ mod tests {
                     None,
                 ],
                 device_name_by_joint: vec![Some("nerve drive-sim".into()), None],
+                brake_by_joint: vec![
+                    BrakeReport {
+                        holding_brake: true,
+                        moved_rad: Some(1e-5),
+                        failed: false,
+                    },
+                    BrakeReport::default(),
+                ],
             },
             cycle_allocations: Some(0),
             publish_failures: 0,
@@ -201,6 +224,7 @@ mod tests {
             back.health.sync_answer_us_by_joint,
             status.health.sync_answer_us_by_joint
         );
+        assert_eq!(back.health.brake_by_joint, status.health.brake_by_joint);
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }

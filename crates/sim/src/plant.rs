@@ -346,9 +346,13 @@ impl SimPlant {
         &self.applied
     }
 
-    /// ddq = M^-1 (tau + d(t) - friction(dq) - C dq - G) at (t, q, dq), into `ddq`.
+    /// ddq = M^-1 (tau + d(t) - friction(dq) - C dq - G) at (t, q, dq), into `ddq`; the
+    /// joints of `locked` (bit i for joint i) held: their ddq is 0, the others move under
+    /// the reduced system M_ff ddq_f = (tau - h)_f (the brakes take whatever torque the
+    /// locked joints need).
     #[allow(clippy::too_many_arguments)]
     fn acceleration(
+        locked: u64,
         robot: &Robot,
         viscous: &[f64],
         coulomb: &[f64],
@@ -377,6 +381,12 @@ impl SimPlant {
             };
             ddq[i] -= h[i] + viscous[i] * dq[i] + coulomb[i] * coulomb_sign;
         }
+        for i in (0..ddq.len()).filter(|i| locked >> i & 1 == 1) {
+            m.row_mut(i).fill(0.0);
+            m.column_mut(i).fill(0.0);
+            m[(i, i)] = 1.0;
+            ddq[i] = 0.0;
+        }
         cholesky_solve_in_place(m, ddq).is_ok()
     }
 }
@@ -394,6 +404,21 @@ impl SimPlant {
     /// Sends `commanded` and advances one period under the torque that acts now (see
     /// [`due_torque`](Self::due_torque)), held constant over the period.
     pub fn step(&mut self, commanded: &DVector<f64>) -> Result<(), PlantError> {
+        self.step_with_locked(commanded, 0)
+    }
+
+    /// [`step`](Self::step) with the joints of `locked` (bit i for joint i, at most 64)
+    /// held by their brakes over the period: they stand, and the others move under the
+    /// torque that acts and gravity (a joint whose brake does not hold, say, beside joints
+    /// whose brakes do).
+    pub fn step_with_locked(
+        &mut self,
+        commanded: &DVector<f64>,
+        locked: u64,
+    ) -> Result<(), PlantError> {
+        for i in (0..self.dq.len()).filter(|i| locked >> i & 1 == 1) {
+            self.dq[i] = 0.0;
+        }
         self.delay.push(commanded, &mut self.applied);
         let t0 = self.time_s();
         let h = 1.0 / (self.rate_hz * self.substeps as f64);
@@ -429,6 +454,7 @@ impl SimPlant {
                 }
                 s.kq[stage].copy_from(&s.dq);
                 let ok = Self::acceleration(
+                    locked,
                     robot,
                     viscous,
                     coulomb,

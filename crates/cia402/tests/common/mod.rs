@@ -79,6 +79,8 @@ impl Joint {
                 self.applied = -self.velocity.signum() * dv / dt * INERTIA;
                 self.velocity -= self.velocity.signum() * dv;
             }
+            // The toy arm has no gravity: a free joint coasts.
+            Actuation::Free => self.applied = 0.0,
         }
         self.position += self.velocity * dt;
     }
