@@ -211,6 +211,7 @@ pub fn sim_drives(cell: &CellConfig, cfg: &Cia402Config, run_start_ns: u64) -> V
                     .flatten(),
                 velocity_unit: (f.rpm_joint == this).then_some(SI_VELOCITY_RPM),
                 without_unit_objects: false,
+                sync_counter_overflow: 0,
                 guarding_only: f.guarding_joint == this,
                 static_tpdo1: (f.static_tpdo1_joint == this).then(|| {
                     match f.static_tpdo1.unwrap_or(StaticTpdo1::AsTheCellNeeds) {

@@ -50,6 +50,8 @@ pub mod emcy_code {
     pub const PDO_LENGTH: u16 = 0x8210;
     /// Communication error: the master left (NMT state change, reset communication).
     pub const COMMUNICATION: u16 = 0x8100;
+    /// Unexpected SYNC data length (a SYNC without the counter 0x1019 asks for).
+    pub const SYNC_LENGTH: u16 = 0x8240;
 }
 
 /// How long a simulated warning stands before the drive's all-clear EMCY.
@@ -110,6 +112,10 @@ pub struct DriveFaults {
     /// From this time on the joint's holding brake does not hold: whenever the power stage
     /// is off the joint is free ([`Actuation::Free`]).
     pub brake_slips_at_ns: Option<u64>,
+    /// 0x1019 as the drive keeps it stored (back at every reset communication; 0: SYNC
+    /// without a counter): a drive expecting a counter takes a SYNC without one for the
+    /// wrong length (EMCY 0x8240 once) and does not act on it.
+    pub sync_counter_overflow: u8,
     /// The drive has none of the optional objects start checks its units and torque by
     /// (0x607E, 0x608F, 0x6091, 0x6092, 0x60A8, 0x60A9, 0x6072), as a simple drive.
     pub without_unit_objects: bool,
@@ -275,6 +281,7 @@ fn object_info(at: Address) -> Result<ObjectInfo, AbortCode> {
         (0x1001, 0) => info(1, ReadOnly, No),
         (0x1006, 0) => info(4, ReadWrite, No),
         (0x1007, 0) => info(4, ReadWrite, No),
+        (0x1019, 0) => info(1, ReadWrite, No),
         (0x100C, 0) => info(2, ReadWrite, No),
         (0x100D, 0) => info(1, ReadWrite, No),
         (0x1016, 0) => info(1, ReadOnly, No),
@@ -314,13 +321,18 @@ fn object_info(at: Address) -> Result<ObjectInfo, AbortCode> {
         (0x6091 | 0x6092, 0) => info(1, ReadOnly, No),
         (0x6091 | 0x6092, 1..=2) => info(4, ReadWrite, No),
         (0x60A8 | 0x60A9, 0) => info(4, ReadWrite, No),
-        (0x1000 | 0x1001 | 0x1006 | 0x1007 | 0x100C | 0x100D | 0x1016 | 0x1017 | 0x1018, _) => {
+        (0x60C2, 0) => info(1, ReadOnly, No),
+        (0x60C2, 1..=2) => info(1, ReadWrite, No),
+        (
+            0x1000 | 0x1001 | 0x1006 | 0x1007 | 0x100C | 0x100D | 0x1016 | 0x1017 | 0x1018 | 0x1019,
+            _,
+        ) => {
             return Err(AbortCode::NO_SUB_INDEX);
         }
         (
             0x6007 | 0x603F | 0x605A | 0x605E | 0x6072 | 0x607E | 0x6085 | 0x6040 | 0x6041 | 0x6060
             | 0x6061 | 0x6064 | 0x606C | 0x6071 | 0x6076 | 0x6077 | 0x6091 | 0x6092 | 0x60A8
-            | 0x60A9,
+            | 0x60A9 | 0x60C2,
             _,
         ) => {
             return Err(AbortCode::NO_SUB_INDEX);
@@ -419,6 +431,8 @@ struct Communication {
     cycle_period_us: u32,
     /// 0x1007: no synchronous TPDO later than this after its SYNC (0: no window).
     sync_window_us: u32,
+    /// 0x1019: the SYNC's counter wraps here (0: SYNC without a counter).
+    sync_counter_overflow: u8,
     producer_heartbeat_ms: u16,
     consumer_heartbeat: u32,
     /// RPDOs 1-4 (master to drive) and TPDOs 1-4.
@@ -441,6 +455,7 @@ impl Communication {
             life_time_factor: 0,
             cycle_period_us: 0,
             sync_window_us: 0,
+            sync_counter_overflow: faults.sync_counter_overflow,
             producer_heartbeat_ms: 0,
             consumer_heartbeat: 0,
             rpdo: cob::RPDO.map(pdo),
@@ -497,6 +512,8 @@ struct Application {
     feed: [u32; 2],
     si_position: u32,
     si_velocity: u32,
+    /// 0x60C2: value x 10^index s.
+    interpolation_period: (u8, i8),
     position: i32,
     velocity: i32,
     torque_actual: i16,
@@ -546,6 +563,7 @@ impl Default for Application {
             feed: [1, 1],
             si_position: SI_POSITION_INCREMENTS,
             si_velocity: SI_VELOCITY_INCREMENTS_PER_S,
+            interpolation_period: (1, -3),
             position: 0,
             velocity: 0,
             torque_actual: 0,
@@ -577,6 +595,8 @@ pub struct SimDrive {
     ignoring: bool,
     /// Its holding brake no longer holds (`DriveFaults::brake_slips_at_ns` came).
     brake_slipping: bool,
+    /// A SYNC of the wrong length was reported (EMCY 0x8240).
+    sync_length_reported: bool,
     emcy_raised: bool,
     /// 0: the warning not sent yet, 1: sent, 2: cleared.
     warning_sent: u8,
@@ -610,6 +630,7 @@ impl SimDrive {
             silent: false,
             ignoring: false,
             brake_slipping: false,
+            sync_length_reported: false,
             emcy_raised: false,
             warning_sent: 0,
             rng: config.faults.drop_seed,
@@ -628,6 +649,16 @@ impl SimDrive {
                 .geometry()
                 .increments_per_s2_to_acceleration(self.app.quick_stop_deceleration)
         })
+    }
+
+    /// The SYNC timing the master set up: 0x1006 (us), 0x1019, and 0x60C2 in seconds.
+    pub fn sync_timing(&self) -> (u32, u8, f64) {
+        let (value, index) = self.app.interpolation_period;
+        (
+            self.comm.cycle_period_us,
+            self.comm.sync_counter_overflow,
+            f64::from(value) * 10f64.powi(i32::from(index)),
+        )
     }
 
     /// The synchronous window the master wrote to 0x1007 (ns; None: no window): a host that
@@ -857,6 +888,14 @@ impl SimDrive {
         }
     }
 
+    /// A SYNC without the counter 0x1019 asks for: not acted on, reported once.
+    fn on_sync_of_wrong_length(&mut self, tx: &mut impl FrameSink) {
+        if !self.sync_length_reported {
+            self.sync_length_reported = true;
+            self.send(tx, self.emcy(emcy_code::SYNC_LENGTH).encode());
+        }
+    }
+
     fn emcy(&self, code: u16) -> Emcy {
         Emcy {
             node: self.config.node,
@@ -948,6 +987,13 @@ impl SimDrive {
         let me = self.config.node;
         match Message::decode(frame) {
             Ok(Message::Nmt(nmt)) if nmt.addresses(me) => self.on_nmt(now_ns, nmt, tx),
+            Ok(Message::Sync(sync))
+                if operational
+                    && self.comm.sync_counter_overflow != 0
+                    && sync.counter.is_none() =>
+            {
+                self.on_sync_of_wrong_length(tx);
+            }
             Ok(Message::Sync(_)) if operational => self.on_sync(tx),
             Ok(Message::SdoRequest { node, request })
                 if node == me && self.nmt != NodeState::Stopped =>
@@ -1119,6 +1165,7 @@ impl SimDrive {
             (0x1001, 0) => u32::from(self.error_register),
             (0x1006, 0) => c.cycle_period_us,
             (0x1007, 0) => c.sync_window_us,
+            (0x1019, 0) => u32::from(c.sync_counter_overflow),
             (0x100C, 0) => u32::from(c.guard_time_ms),
             (0x100D, 0) => u32::from(c.life_time_factor),
             (0x1016, 0) => 1,
@@ -1152,6 +1199,9 @@ impl SimDrive {
             (0x6092, s) => a.feed[usize::from(s) - 1],
             (0x60A8, 0) => a.si_position,
             (0x60A9, 0) => a.si_velocity,
+            (0x60C2, 0) => 2,
+            (0x60C2, 1) => u32::from(a.interpolation_period.0),
+            (0x60C2, 2) => a.interpolation_period.1 as u8 as u32,
             (0x6076, 0) => self.config.rated_torque_mnm,
             (0x6077, 0) => a.torque_actual as u16 as u32,
             (_, sub) => {
@@ -1184,6 +1234,14 @@ impl SimDrive {
         match (at.index, at.sub) {
             (0x1006, 0) => self.comm.cycle_period_us = value,
             (0x1007, 0) => self.comm.sync_window_us = value,
+            // CiA 301: only while the cycle period is 0; 1 and beyond 240 are no counter.
+            (0x1019, 0) if self.comm.cycle_period_us != 0 => {
+                return Err(AbortCode::DEVICE_STATE);
+            }
+            (0x1019, 0) if value == 1 || value > 240 => return Err(AbortCode::VALUE_RANGE),
+            (0x1019, 0) => self.comm.sync_counter_overflow = value as u8,
+            (0x60C2, 1) => self.app.interpolation_period.0 = value as u8,
+            (0x60C2, 2) => self.app.interpolation_period.1 = value as u8 as i8,
             (0x100C, 0) => self.comm.guard_time_ms = value as u16,
             (0x100D, 0) => self.comm.life_time_factor = value as u8,
             (0x1016, 1) => {

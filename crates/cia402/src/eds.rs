@@ -774,7 +774,7 @@ const REQUIRED: [Need; 11] = [
 ];
 
 /// Objects the master uses when the drive has them.
-const OPTIONAL: [Need; 17] = [
+const OPTIONAL: [Need; 20] = [
     need(POLARITY, "polarity", DataType::UNSIGNED8, &[Use::Read]),
     need(
         Address {
@@ -841,6 +841,30 @@ const OPTIONAL: [Need; 17] = [
         "SI unit velocity",
         DataType::UNSIGNED32,
         &[Use::Read],
+    ),
+    need(
+        SYNC_COUNTER_OVERFLOW,
+        "synchronous counter overflow value",
+        DataType::UNSIGNED8,
+        &[Use::Write],
+    ),
+    need(
+        Address {
+            index: INTERPOLATION_PERIOD,
+            sub: 1,
+        },
+        "interpolation time period: value",
+        DataType::UNSIGNED8,
+        &[Use::Write],
+    ),
+    need(
+        Address {
+            index: INTERPOLATION_PERIOD,
+            sub: 2,
+        },
+        "interpolation time period: index",
+        DataType::INTEGER8,
+        &[Use::Write],
     ),
     need(MAX_TORQUE, "max torque", DataType::UNSIGNED16, &[Use::Read]),
     need(

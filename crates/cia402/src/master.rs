@@ -41,7 +41,7 @@ use crate::factor::{FactorGroup, UnitsMismatch};
 use crate::objects::*;
 use crate::sink::FrameSink;
 use crate::state::{DriveState, controlword, statusword};
-use crate::units::{JointGeometry, JointScaling, UnitError};
+use crate::units::{JointGeometry, JointScaling, UnitError, interpolation_period};
 
 /// One drive (one joint).
 #[derive(Debug, Clone, PartialEq)]
@@ -645,6 +645,11 @@ enum Check {
     QuickStopDeceleration,
 }
 
+/// A PDO communication or mapping parameter (0x1400-0x1BFF).
+fn pdo_record(index: u16) -> bool {
+    (0x1400..0x1C00).contains(&index)
+}
+
 /// What an optional object start checks is, for its note when the drive has none.
 fn checked_object_name(index: u16) -> &'static str {
     match index {
@@ -927,8 +932,37 @@ fn setup_script(node: NodeId, drive: &DriveParams, params: &MasterParams) -> Vec
         size,
         on_abort: OnAbort::Fail,
     };
+    let (period_value, period_index) = interpolation_period(params.cycle_period);
+    let optional = |a: Address, value: u32, size: u8| Step::Write {
+        at: a,
+        value,
+        size,
+        on_abort: OnAbort::Absent,
+    };
     steps.extend([
+        // SYNC without a counter (0x1019 = 0, optional), which CiA 301 lets a drive take
+        // only while its cycle period is 0: a drive left expecting a counter would take
+        // the master's SYNCs for malformed.
+        at(CYCLE_PERIOD, 0, 4),
+        optional(SYNC_COUNTER_OVERFLOW, 0, 1),
         at(CYCLE_PERIOD, params.cycle_period.as_micros() as u32, 4),
+        // The cycle a drive in CST expects its targets at (0x60C2, optional).
+        optional(
+            Address {
+                index: INTERPOLATION_PERIOD,
+                sub: 1,
+            },
+            u32::from(period_value),
+            1,
+        ),
+        optional(
+            Address {
+                index: INTERPOLATION_PERIOD,
+                sub: 2,
+            },
+            period_index as u8 as u32,
+            1,
+        ),
         // Optional (CiA 301): a drive without it is probed at start like any other.
         Step::Write {
             at: SYNC_WINDOW,
@@ -1212,17 +1246,7 @@ impl Master {
     pub fn start_notes(&self) -> Vec<String> {
         self.drives
             .iter()
-            .filter(|d| {
-                !d.absent.is_empty()
-                    || !d.static_pdos.is_empty()
-                    || d.fault_resets > 0
-                    || d.busy_total > 0
-                    || d.own_reactions.iter().any(Option::is_some)
-                    || d.own_deceleration.is_some()
-                    || !d.unchecked.is_empty()
-                    || d.guarded
-            })
-            .map(|d| {
+            .filter_map(|d| {
                 let mut parts = Vec::new();
                 if d.busy_total > 0 {
                     parts.push(format!(
@@ -1234,7 +1258,7 @@ impl Master {
                 let pdos: Vec<String> = d
                     .absent
                     .iter()
-                    .filter(|a| **a != SYNC_WINDOW)
+                    .filter(|a| pdo_record(a.index))
                     .map(|a| a.to_string())
                     .collect();
                 if !pdos.is_empty() {
@@ -1332,7 +1356,7 @@ impl Master {
                         list.join(", ")
                     ));
                 }
-                format!("drive {}: {}", d.node(), parts.join("; "))
+                (!parts.is_empty()).then(|| format!("drive {}: {}", d.node(), parts.join("; ")))
             })
             .collect()
     }

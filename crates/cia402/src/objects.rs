@@ -26,6 +26,12 @@ pub const CYCLE_PERIOD: Address = at(0x1006, 0);
 /// later than this after a SYNC (CiA 301 lets it discard them, and the RPDOs that come
 /// later, until the next SYNC).
 pub const SYNC_WINDOW: Address = at(0x1007, 0);
+/// Synchronous counter overflow value (u8, optional): 0, SYNC without a counter, as the
+/// master sends it. CiA 301 lets it change only while 0x1006 is 0.
+pub const SYNC_COUNTER_OVERFLOW: Address = at(0x1019, 0);
+/// Interpolation time period (CiA 402, optional record): 1 value (u8) x 10^(2 index, i8)
+/// s, the cycle a drive in a cyclic synchronous mode expects its targets at.
+pub const INTERPOLATION_PERIOD: u16 = 0x60C2;
 /// Consumer heartbeat time, entry 1 (u32): `node << 16 | ms`.
 pub const CONSUMER_HEARTBEAT: Address = at(0x1016, 1);
 /// Producer heartbeat time (u16, ms).

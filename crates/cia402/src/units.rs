@@ -187,6 +187,28 @@ impl JointScaling {
     }
 }
 
+/// The cycle period in 0x60C2's form (interpolation time period: value x 10^index s, value
+/// u8, index i8): exact where one exists (1 ms: 1 x 10^-3; 1.25 ms: 125 x 10^-5), else the
+/// nearest with the most digits a u8 holds.
+pub fn interpolation_period(period: std::time::Duration) -> (u8, i8) {
+    let ns = period.as_nanos();
+    // Coarsest first: the exact form with the smallest value.
+    for index in (-9i8..=0).rev() {
+        let unit = 10u128.pow(u32::from((9 + index) as u8));
+        if ns.is_multiple_of(unit) && ns / unit <= 255 && ns / unit > 0 {
+            return ((ns / unit) as u8, index);
+        }
+    }
+    for index in -9i8..=0 {
+        let unit = 10u128.pow(u32::from((9 + index) as u8)) as f64;
+        let value = (ns as f64 / unit).round();
+        if value <= 255.0 {
+            return (value.max(1.0) as u8, index);
+        }
+    }
+    (255, 0)
+}
+
 /// Worst-case length in bits of a classic CAN frame with an 11-bit id and `data_bytes` bytes.
 pub fn frame_bits(data_bytes: u32) -> u32 {
     47 + 8 * data_bytes + (34 + 8 * data_bytes - 1) / 4
@@ -279,6 +301,19 @@ pub struct BusLoadError {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_cycle_period_takes_0x60c2s_form() {
+        let us = std::time::Duration::from_micros;
+        assert_eq!(interpolation_period(us(1000)), (1, -3));
+        assert_eq!(interpolation_period(us(2000)), (2, -3));
+        assert_eq!(interpolation_period(us(4000)), (4, -3));
+        assert_eq!(interpolation_period(us(1250)), (125, -5));
+        assert_eq!(interpolation_period(us(500)), (5, -4));
+        // 300 Hz: no exact form; 3.3 ms, the nearest a u8 value holds.
+        let third = std::time::Duration::from_nanos(3_333_333);
+        assert_eq!(interpolation_period(third), (33, -4));
+    }
 
     fn joint() -> JointScaling {
         JointScaling::new(

@@ -223,7 +223,7 @@ fn the_simulated_drive_is_what_its_eds_says() {
     // What the file does not name, the drive does not have.
     for at in [
         Address {
-            index: 0x1019,
+            index: 0x1020,
             sub: 0,
         },
         Address {

@@ -405,6 +405,23 @@ fn a_drive_that_rejects_mode_10_fails_start_naming_node_object_and_abort_code() 
 }
 
 #[test]
+fn sync_timing_objects_are_set_up_and_a_drive_left_expecting_a_sync_counter_takes_none() {
+    // Drive 2 keeps 0x1019 = 16 stored: without the master's 0x1019 = 0 it would take every
+    // SYNC (sent without a counter) for the wrong length, and answer none.
+    let mut configs = vec![drive_config(1), drive_config(2)];
+    configs[1].faults.sync_counter_overflow = 16;
+    let mut c = Cell::new(master_params(&[1, 2]), configs);
+    c.start().unwrap();
+    for n in &c.nodes {
+        // 0x1006 = 1000 us, 0x1019 = 0, 0x60C2 = 1 x 10^-3 s.
+        let (period_us, overflow, interpolation_s) = n.drive.sync_timing();
+        assert_eq!((period_us, overflow), (1000, 0));
+        assert!((interpolation_s - 1e-3).abs() < 1e-15, "{interpolation_s}");
+    }
+    c.cycle(&[1.0, -1.0]).unwrap();
+}
+
+#[test]
 fn a_drive_without_the_unit_objects_starts_and_its_note_says_what_went_unchecked() {
     let mut configs = vec![drive_config(1), drive_config(2)];
     configs[1].faults.without_unit_objects = true;
