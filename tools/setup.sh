@@ -23,10 +23,11 @@ done
 
 # The pinned ones at their versions (zstandard and lz4: what mcap 1.2.2 decompresses with;
 # ruckig: the official generator the motion tests check nerve's against; iceoryx2: the
-# bindings nerve's Python client, python/nerve_client, runs on),
+# bindings nerve's Python client, python/nerve_client, runs on; pin, Pinocchio, and
+# example-robot-data's URDFs: the reference nerve-model's spatial arms are checked against),
 # msgpack at any.
 python_peers=(python-can==4.6.1 msgpack canopen==2.4.1 mcap==1.2.2 zstandard==0.25.0 lz4==4.4.5
-    ruckig==0.19.4 iceoryx2==0.9.3)
+    ruckig==0.19.4 iceoryx2==0.9.3 pin==4.1.0 example-robot-data==6.0.0)
 if ! python3 - "${python_peers[@]}" 2>/dev/null <<'PY'
 import sys
 from importlib.metadata import version
@@ -36,7 +37,7 @@ for peer in sys.argv[1:]:
         sys.exit(1)
 PY
 then
-    echo "setup: installing ${python_peers[*]} (CAN interop, MCAP reader and generator test peers)"
+    echo "setup: installing ${python_peers[*]} (CAN interop, MCAP reader, generator and dynamics test peers)"
     python3 -m pip install --quiet --disable-pip-version-check --root-user-action=ignore \
         "${python_peers[@]}"
 fi

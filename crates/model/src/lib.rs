@@ -13,14 +13,21 @@
 //! task space is its planar position (x, y). C is the Christoffel-consistent factorisation, so
 //! dM/dt - 2C is skew-symmetric.
 //!
+//! Spatial arms (any fixed-base tree of revolute and prismatic joints, from a URDF) are in
+//! [`spatial`] and [`urdf`]: Featherstone's algorithms in world coordinates, checked against
+//! Pinocchio (crates/model/tests/pinocchio.rs). They do not implement [`Manipulator`] yet,
+//! whose task space is planar.
+//!
 //! Everything here is a pure function of the state: no I/O, and no heap allocation once the
 //! caller's output buffers exist (the chain keeps its per-link work on the stack), so the same
 //! code serves the offline simulator, the real-time plant and the controllers' nominal models.
 
 mod chain;
 mod linalg;
+pub mod spatial;
 mod task_space;
 mod two_link;
+pub mod urdf;
 
 pub use chain::{LinkShape, PlanarChain, PlanarLink};
 pub use linalg::{NotPositiveDefinite, cholesky_solve_in_place};

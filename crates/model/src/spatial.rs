@@ -1,0 +1,530 @@
+//! Spatial rigid-body trees: any fixed-base arm of revolute and prismatic joints (a serial
+//! chain, or a tree such as a hand with two fingers), with Featherstone's spatial algebra.
+//!
+//! Every quantity is expressed in the world frame, at the world origin (Plücker coordinates,
+//! motion vectors `[linear; angular]`, force vectors `[force; moment]`), as Pinocchio's
+//! `oMi`, `ov`, `oYcrb` are: a joint's motion subspace S_i is then a fixed vector of its
+//! body moving with it, S_i' = v_i x S_i, and sums over bodies need no transforms.
+//!
+//! - forward pass: oM_i = oM_parent X_tree,i J(q_i); S_i = the axis in the world (revolute:
+//!   `[p x w; w]` for the unit axis w through the joint origin p; prismatic: `[w; 0]`);
+//!   v_i = v_parent + S_i dq_i; the body's spatial inertia I_i moved to the world.
+//! - inverse dynamics, recursive Newton-Euler: a_i = a_parent + S_i ddq_i + (v_i x S_i)
+//!   dq_i from a_0 = -g (gravity as an upward base acceleration); f_i = I_i a_i + v_i x* I_i
+//!   v_i; backward, tau_i = S_i . f_i and f_parent += f_i. G is it at dq = ddq = 0 and the
+//!   bias h = C dq + G at ddq = 0.
+//! - M by the composite-rigid-body algorithm: Ic_i = I_i + sum of its children's; M_ji =
+//!   S_j . Ic_i S_i for j = i and every ancestor j of i.
+//! - C = sum_k J_k^T (I_k J_k' + B_k J_k), J_k body k's world Jacobian, with
+//!   B = (v x* I - I v x + (I v) xbar*) / 2, where (h xbar*) m = m x* h. Then C dq is the
+//!   velocity part of Newton-Euler (B v = v x* I v) and B + B^T = I' (the xbar* term is
+//!   skew), so dM/dt = C + C^T: dM/dt - 2C is skew-symmetric. With the composite sums Ic
+//!   and Bc, C_ij = S_i . (Ic_k S_j' + Bc_k S_j) where k is the deeper of i and j when one is
+//!   the other's ancestor (0 otherwise). This is the factorisation Pinocchio's
+//!   computeCoriolisMatrix computes.
+//! - the tip: its pose, its geometric Jacobian at the tip point in world axes (Pinocchio's
+//!   LOCAL_WORLD_ALIGNED: linear rows dp/dq, angular rows the angular velocity), and
+//!   dJ dq, the tip point's classical acceleration at ddq = 0: a_lin + a_ang x p + w x v_p.
+//! - forward dynamics: M ddq = tau - h by Cholesky.
+//!
+//! Per-body work lives in stack arrays of [`MAX_BODIES`]; no call allocates beyond the
+//! caller's output buffers.
+
+use nalgebra::{
+    DMatrix, DVector, Isometry3, Matrix3, Matrix6, Translation3, Unit, UnitQuaternion, Vector3,
+    Vector6,
+};
+
+use crate::linalg::{NotPositiveDefinite, cholesky_solve_in_place};
+
+/// Most moving joints a spatial model may have (Panda with its fingers has 9).
+pub const MAX_BODIES: usize = 12;
+
+/// How a joint moves its body.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum JointKind {
+    /// About the axis, q in rad (URDF revolute and continuous).
+    Revolute,
+    /// Along the axis, q in m.
+    Prismatic,
+}
+
+/// A body's mass distribution in its own frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BodyInertia {
+    pub mass: f64,
+    /// Centre of mass.
+    pub com: Vector3<f64>,
+    /// Rotational inertia about the centre of mass, in the body's axes.
+    pub inertia: Matrix3<f64>,
+}
+
+impl BodyInertia {
+    pub fn zero() -> Self {
+        Self {
+            mass: 0.0,
+            com: Vector3::zeros(),
+            inertia: Matrix3::zeros(),
+        }
+    }
+
+    /// This inertia seen from a frame in which the body's frame is at `pose`.
+    pub fn transformed(&self, pose: &Isometry3<f64>) -> Self {
+        let r = pose.rotation.to_rotation_matrix();
+        Self {
+            mass: self.mass,
+            com: pose
+                .transform_point(&nalgebra::Point3::from(self.com))
+                .coords,
+            inertia: r.matrix() * self.inertia * r.matrix().transpose(),
+        }
+    }
+
+    /// The two merged (a fixed joint's child added to its parent), both in one frame.
+    pub fn plus(&self, other: &Self) -> Self {
+        let mass = self.mass + other.mass;
+        if mass == 0.0 {
+            return Self::zero();
+        }
+        let com = (self.com * self.mass + other.com * other.mass) / mass;
+        // Each about the common centre of mass (parallel axis theorem).
+        let shift = |b: &Self| {
+            let d = b.com - com;
+            b.inertia + b.mass * (Matrix3::identity() * d.dot(&d) - d * d.transpose())
+        };
+        Self {
+            mass,
+            com,
+            inertia: shift(self) + shift(other),
+        }
+    }
+
+    /// The 6 x 6 spatial inertia at the frame's origin, `[linear; angular]` ordering:
+    /// `[[m 1, -m [c]x], [m [c]x, Ic - m [c]x [c]x]]`.
+    pub fn spatial(&self) -> Matrix6<f64> {
+        let m = self.mass;
+        let c = skew(&self.com);
+        let mut s = Matrix6::zeros();
+        s.fixed_view_mut::<3, 3>(0, 0)
+            .copy_from(&(Matrix3::identity() * m));
+        s.fixed_view_mut::<3, 3>(0, 3).copy_from(&(-m * c));
+        s.fixed_view_mut::<3, 3>(3, 0).copy_from(&(m * c));
+        s.fixed_view_mut::<3, 3>(3, 3)
+            .copy_from(&(self.inertia - m * c * c));
+        s
+    }
+}
+
+/// One moving joint and the body it carries (with the fixed-jointed bodies merged in).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Body {
+    pub name: String,
+    /// The body carrying this one (`None`: the base).
+    pub parent: Option<usize>,
+    /// The joint frame in its parent's frame at q = 0.
+    pub x_tree: Isometry3<f64>,
+    pub kind: JointKind,
+    pub axis: Unit<Vector3<f64>>,
+    pub inertia: BodyInertia,
+}
+
+/// A fixed-base spatial rigid-body tree, bodies in an order where every parent comes before
+/// its children (q is in that order).
+#[derive(Debug, Clone, PartialEq)]
+pub struct SpatialModel {
+    bodies: Vec<Body>,
+    /// The body the tip frame is fixed to, and the tip in that body's frame.
+    tip: (usize, Isometry3<f64>),
+    /// Gravitational acceleration in the world, m/s^2 (URDF's convention: (0, 0, -9.81)).
+    gravity: Vector3<f64>,
+}
+
+/// Why a set of bodies is not a spatial model.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum SpatialModelError {
+    #[error("a spatial model needs at least one moving joint")]
+    NoJoints,
+    #[error("{0} moving joints; nerve's spatial model takes at most {MAX_BODIES}")]
+    TooManyJoints(usize),
+    #[error("body {body} ({name}) has parent {parent}, which does not come before it")]
+    ParentOrder {
+        body: usize,
+        name: String,
+        parent: usize,
+    },
+    #[error("the tip's body {0} does not exist")]
+    TipBody(usize),
+    #[error("body {body} ({name}): {what} is not finite")]
+    NotFinite {
+        body: usize,
+        name: String,
+        what: &'static str,
+    },
+}
+
+/// Per-body state of one forward pass, on the stack.
+struct Pass {
+    pose: [Isometry3<f64>; MAX_BODIES],
+    s: [Vector6<f64>; MAX_BODIES],
+    v: [Vector6<f64>; MAX_BODIES],
+    inertia: [Matrix6<f64>; MAX_BODIES],
+}
+
+/// The motion cross product v x m (motion on motion).
+fn cross_motion(v: &Vector6<f64>, m: &Vector6<f64>) -> Vector6<f64> {
+    let (vl, w) = (v.fixed_rows::<3>(0), v.fixed_rows::<3>(3));
+    let (ml, ma) = (m.fixed_rows::<3>(0), m.fixed_rows::<3>(3));
+    let lin = w.cross(&ml) + vl.cross(&ma);
+    let ang = w.cross(&ma);
+    Vector6::new(lin.x, lin.y, lin.z, ang.x, ang.y, ang.z)
+}
+
+/// The force cross product v x* f (motion on force).
+fn cross_force(v: &Vector6<f64>, f: &Vector6<f64>) -> Vector6<f64> {
+    let (vl, w) = (v.fixed_rows::<3>(0), v.fixed_rows::<3>(3));
+    let (fl, fa) = (f.fixed_rows::<3>(0), f.fixed_rows::<3>(3));
+    let lin = w.cross(&fl);
+    let ang = w.cross(&fa) + vl.cross(&fl);
+    Vector6::new(lin.x, lin.y, lin.z, ang.x, ang.y, ang.z)
+}
+
+/// [a]x, the matrix of a x (.).
+fn skew(a: &Vector3<f64>) -> Matrix3<f64> {
+    Matrix3::new(0.0, -a.z, a.y, a.z, 0.0, -a.x, -a.y, a.x, 0.0)
+}
+
+/// The matrix of v x (.) on motion vectors.
+fn cross_motion_matrix(v: &Vector6<f64>) -> Matrix6<f64> {
+    let vl = skew(&v.fixed_rows::<3>(0).into_owned());
+    let w = skew(&v.fixed_rows::<3>(3).into_owned());
+    let mut m = Matrix6::zeros();
+    m.fixed_view_mut::<3, 3>(0, 0).copy_from(&w);
+    m.fixed_view_mut::<3, 3>(0, 3).copy_from(&vl);
+    m.fixed_view_mut::<3, 3>(3, 3).copy_from(&w);
+    m
+}
+
+/// The matrix of m -> m x* h (a force h fixed, the motion m varying): Pinocchio's
+/// "xbar*" operator.
+fn cross_force_bar_matrix(h: &Vector6<f64>) -> Matrix6<f64> {
+    let hf = skew(&h.fixed_rows::<3>(0).into_owned());
+    let hn = skew(&h.fixed_rows::<3>(3).into_owned());
+    let mut m = Matrix6::zeros();
+    m.fixed_view_mut::<3, 3>(0, 3).copy_from(&(-hf));
+    m.fixed_view_mut::<3, 3>(3, 0).copy_from(&(-hf));
+    m.fixed_view_mut::<3, 3>(3, 3).copy_from(&(-hn));
+    m
+}
+
+impl SpatialModel {
+    /// A model of `bodies` (parents first) with its tip fixed to body `tip.0` at `tip.1`.
+    pub fn new(
+        bodies: Vec<Body>,
+        tip: (usize, Isometry3<f64>),
+        gravity: Vector3<f64>,
+    ) -> Result<Self, SpatialModelError> {
+        if bodies.is_empty() {
+            return Err(SpatialModelError::NoJoints);
+        }
+        if bodies.len() > MAX_BODIES {
+            return Err(SpatialModelError::TooManyJoints(bodies.len()));
+        }
+        for (i, b) in bodies.iter().enumerate() {
+            if let Some(p) = b.parent
+                && p >= i
+            {
+                return Err(SpatialModelError::ParentOrder {
+                    body: i,
+                    name: b.name.clone(),
+                    parent: p,
+                });
+            }
+            let finite = |what, ok: bool| {
+                if ok {
+                    Ok(())
+                } else {
+                    Err(SpatialModelError::NotFinite {
+                        body: i,
+                        name: b.name.clone(),
+                        what,
+                    })
+                }
+            };
+            let x = &b.x_tree;
+            finite(
+                "the joint origin",
+                x.translation.vector.iter().all(|v| v.is_finite())
+                    && x.rotation.coords.iter().all(|v| v.is_finite()),
+            )?;
+            finite("the axis", b.axis.iter().all(|v| v.is_finite()))?;
+            finite(
+                "the inertia",
+                b.inertia.mass.is_finite()
+                    && b.inertia.com.iter().all(|v| v.is_finite())
+                    && b.inertia.inertia.iter().all(|v| v.is_finite()),
+            )?;
+        }
+        if tip.0 >= bodies.len() {
+            return Err(SpatialModelError::TipBody(tip.0));
+        }
+        Ok(Self {
+            bodies,
+            tip,
+            gravity,
+        })
+    }
+
+    pub fn dof(&self) -> usize {
+        self.bodies.len()
+    }
+
+    /// The same model under another gravity (world frame, m/s^2).
+    pub fn with_gravity(mut self, gravity: Vector3<f64>) -> Self {
+        self.gravity = gravity;
+        self
+    }
+
+    pub fn bodies(&self) -> &[Body] {
+        &self.bodies
+    }
+
+    pub fn gravity_vector(&self) -> Vector3<f64> {
+        self.gravity
+    }
+
+    /// Whether body `a` is body `b` or one of its ancestors.
+    fn supports(&self, a: usize, b: usize) -> bool {
+        let mut k = Some(b);
+        while let Some(i) = k {
+            if i == a {
+                return true;
+            }
+            k = self.bodies[i].parent;
+        }
+        false
+    }
+
+    /// Poses, motion subspaces, velocities and world inertias of every body.
+    fn pass(&self, q: &DVector<f64>, dq: Option<&DVector<f64>>) -> Pass {
+        let mut p = Pass {
+            pose: [Isometry3::identity(); MAX_BODIES],
+            s: [Vector6::zeros(); MAX_BODIES],
+            v: [Vector6::zeros(); MAX_BODIES],
+            inertia: [Matrix6::zeros(); MAX_BODIES],
+        };
+        for (i, b) in self.bodies.iter().enumerate() {
+            let joint = match b.kind {
+                JointKind::Revolute => Isometry3::from_parts(
+                    Translation3::identity(),
+                    UnitQuaternion::from_axis_angle(&b.axis, q[i]),
+                ),
+                JointKind::Prismatic => Isometry3::from_parts(
+                    Translation3::from(b.axis.into_inner() * q[i]),
+                    UnitQuaternion::identity(),
+                ),
+            };
+            let parent = b.parent.map_or(Isometry3::identity(), |j| p.pose[j]);
+            let pose = parent * b.x_tree * joint;
+            let w = pose.rotation * b.axis.into_inner();
+            let s = match b.kind {
+                JointKind::Revolute => {
+                    let lin = pose.translation.vector.cross(&w);
+                    Vector6::new(lin.x, lin.y, lin.z, w.x, w.y, w.z)
+                }
+                JointKind::Prismatic => Vector6::new(w.x, w.y, w.z, 0.0, 0.0, 0.0),
+            };
+            let v_parent = b.parent.map_or(Vector6::zeros(), |j| p.v[j]);
+            p.v[i] = v_parent + s * dq.map_or(0.0, |dq| dq[i]);
+            p.s[i] = s;
+            p.pose[i] = pose;
+            p.inertia[i] = world_inertia(&b.inertia, &pose);
+        }
+        p
+    }
+
+    /// Inverse dynamics tau = M ddq + C dq + G by recursive Newton-Euler; `dq` or `ddq`
+    /// `None` is zero, `with_gravity` false leaves G out.
+    fn newton_euler(
+        &self,
+        q: &DVector<f64>,
+        dq: Option<&DVector<f64>>,
+        ddq: Option<&DVector<f64>>,
+        with_gravity: bool,
+        tau: &mut DVector<f64>,
+    ) {
+        let p = self.pass(q, dq);
+        let n = self.dof();
+        let mut a = [Vector6::zeros(); MAX_BODIES];
+        let mut f = [Vector6::zeros(); MAX_BODIES];
+        let base = if with_gravity {
+            let g = -self.gravity;
+            Vector6::new(g.x, g.y, g.z, 0.0, 0.0, 0.0)
+        } else {
+            Vector6::zeros()
+        };
+        for (i, b) in self.bodies.iter().enumerate() {
+            let a_parent = b.parent.map_or(base, |j| a[j]);
+            let dqi = dq.map_or(0.0, |dq| dq[i]);
+            let ddqi = ddq.map_or(0.0, |ddq| ddq[i]);
+            a[i] = a_parent + p.s[i] * ddqi + cross_motion(&p.v[i], &p.s[i]) * dqi;
+            f[i] = p.inertia[i] * a[i] + cross_force(&p.v[i], &(p.inertia[i] * p.v[i]));
+        }
+        for i in (0..n).rev() {
+            tau[i] = p.s[i].dot(&f[i]);
+            if let Some(j) = self.bodies[i].parent {
+                let fi = f[i];
+                f[j] += fi;
+            }
+        }
+    }
+
+    /// tau = M(q) ddq + C(q, dq) dq + G(q).
+    pub fn inverse_dynamics(
+        &self,
+        q: &DVector<f64>,
+        dq: &DVector<f64>,
+        ddq: &DVector<f64>,
+        tau: &mut DVector<f64>,
+    ) {
+        self.newton_euler(q, Some(dq), Some(ddq), true, tau);
+    }
+
+    /// G(q).
+    pub fn gravity(&self, q: &DVector<f64>, g: &mut DVector<f64>) {
+        self.newton_euler(q, None, None, true, g);
+    }
+
+    /// h = C(q, dq) dq + G(q).
+    pub fn bias(&self, q: &DVector<f64>, dq: &DVector<f64>, h: &mut DVector<f64>) {
+        self.newton_euler(q, Some(dq), None, true, h);
+    }
+
+    /// M(q), n x n, by the composite-rigid-body algorithm.
+    pub fn mass_matrix(&self, q: &DVector<f64>, m: &mut DMatrix<f64>) {
+        let p = self.pass(q, None);
+        let n = self.dof();
+        let mut composite = p.inertia;
+        m.fill(0.0);
+        for i in (0..n).rev() {
+            let force = composite[i] * p.s[i];
+            let mut k = Some(i);
+            while let Some(j) = k {
+                let mji = p.s[j].dot(&force);
+                m[(j, i)] = mji;
+                m[(i, j)] = mji;
+                k = self.bodies[j].parent;
+            }
+            if let Some(j) = self.bodies[i].parent {
+                let ci = composite[i];
+                composite[j] += ci;
+            }
+        }
+    }
+
+    /// C(q, dq), n x n, with dM/dt - 2C skew-symmetric (see the module documentation).
+    pub fn coriolis_matrix(&self, q: &DVector<f64>, dq: &DVector<f64>, c: &mut DMatrix<f64>) {
+        let p = self.pass(q, Some(dq));
+        let n = self.dof();
+        let mut composite = p.inertia;
+        let mut b = [Matrix6::zeros(); MAX_BODIES];
+        let mut s_dot = [Vector6::zeros(); MAX_BODIES];
+        for i in 0..n {
+            let (v, inertia) = (&p.v[i], &p.inertia[i]);
+            let vx = cross_motion_matrix(v);
+            let vx_star = -vx.transpose();
+            b[i] =
+                0.5 * (vx_star * inertia - inertia * vx + cross_force_bar_matrix(&(inertia * v)));
+            s_dot[i] = cross_motion(v, &p.s[i]);
+        }
+        // Composite sums from the tips.
+        for i in (0..n).rev() {
+            if let Some(j) = self.bodies[i].parent {
+                let (ci, bi) = (composite[i], b[i]);
+                composite[j] += ci;
+                b[j] += bi;
+            }
+        }
+        c.fill(0.0);
+        for i in 0..n {
+            for j in 0..n {
+                // The deeper of the two, when one supports the other.
+                let k = if self.supports(j, i) {
+                    i
+                } else if self.supports(i, j) {
+                    j
+                } else {
+                    continue;
+                };
+                c[(i, j)] = p.s[i].dot(&(composite[k] * s_dot[j] + b[k] * p.s[j]));
+            }
+        }
+    }
+
+    /// The tip's pose in the world.
+    pub fn tip_pose(&self, q: &DVector<f64>) -> Isometry3<f64> {
+        let p = self.pass(q, None);
+        p.pose[self.tip.0] * self.tip.1
+    }
+
+    /// The tip's geometric Jacobian, 6 x n, at the tip point in world axes: rows 0-2 the
+    /// tip point's velocity (dp/dq), rows 3-5 the angular velocity. Joints that do not move
+    /// the tip (another finger) have zero columns.
+    pub fn tip_jacobian(&self, q: &DVector<f64>, j: &mut DMatrix<f64>) {
+        let p = self.pass(q, None);
+        let tip = (p.pose[self.tip.0] * self.tip.1).translation.vector;
+        j.fill(0.0);
+        for i in 0..self.dof() {
+            if self.supports(i, self.tip.0) {
+                let s = &p.s[i];
+                let w = s.fixed_rows::<3>(3).into_owned();
+                let lin = s.fixed_rows::<3>(0) + w.cross(&tip);
+                for r in 0..3 {
+                    j[(r, i)] = lin[r];
+                    j[(r + 3, i)] = w[r];
+                }
+            }
+        }
+    }
+
+    /// dJ(q, dq) dq of [`tip_jacobian`](Self::tip_jacobian): the tip point's classical
+    /// acceleration and the angular acceleration at ddq = 0.
+    pub fn tip_jacobian_dot_dq(&self, q: &DVector<f64>, dq: &DVector<f64>) -> Vector6<f64> {
+        let p = self.pass(q, Some(dq));
+        let body = self.tip.0;
+        let tip = (p.pose[body] * self.tip.1).translation.vector;
+        let mut a = Vector6::zeros();
+        for i in 0..self.dof() {
+            if self.supports(i, body) {
+                a += cross_motion(&p.v[i], &p.s[i]) * dq[i];
+            }
+        }
+        let v = &p.v[body];
+        let w = v.fixed_rows::<3>(3).into_owned();
+        let v_tip = v.fixed_rows::<3>(0) + w.cross(&tip);
+        let a_ang = a.fixed_rows::<3>(3).into_owned();
+        let lin = a.fixed_rows::<3>(0) + a_ang.cross(&tip) + w.cross(&v_tip);
+        Vector6::new(lin.x, lin.y, lin.z, a_ang.x, a_ang.y, a_ang.z)
+    }
+
+    /// ddq = M^-1 (tau - h), into `ddq`; `m` is scratch (n x n).
+    pub fn forward_dynamics(
+        &self,
+        q: &DVector<f64>,
+        dq: &DVector<f64>,
+        tau: &DVector<f64>,
+        m: &mut DMatrix<f64>,
+        ddq: &mut DVector<f64>,
+    ) -> Result<(), NotPositiveDefinite> {
+        self.bias(q, dq, ddq);
+        for i in 0..ddq.len() {
+            ddq[i] = tau[i] - ddq[i];
+        }
+        self.mass_matrix(q, m);
+        cholesky_solve_in_place(m, ddq)
+    }
+}
+
+/// A body's spatial inertia in the world, its frame at `pose`.
+fn world_inertia(b: &BodyInertia, pose: &Isometry3<f64>) -> Matrix6<f64> {
+    b.transformed(pose).spatial()
+}

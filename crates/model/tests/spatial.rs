@@ -1,0 +1,190 @@
+//! The spatial model on its own: the paper's arm from its URDF equals the analytic arm, and
+//! on spatial arms the properties every rigid-body model has (dM/dt = C + C^T, C dq + G =
+//! h, M symmetric positive definite, J and dJ dq the derivatives of the tip's motion).
+
+use std::path::PathBuf;
+
+use nalgebra::{DMatrix, DVector, Vector3};
+use nerve_model::urdf::{UrdfArm, from_urdf_file};
+use nerve_model::{Manipulator, TwoLinkArm};
+
+fn config(rel: &str) -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../../configs")
+        .join(rel)
+}
+
+/// A small deterministic generator (no dependency for random states).
+struct Lcg(u64);
+
+impl Lcg {
+    fn uniform(&mut self, lo: f64, hi: f64) -> f64 {
+        self.0 = self
+            .0
+            .wrapping_mul(6_364_136_223_846_793_005)
+            .wrapping_add(1_442_695_040_888_963_407);
+        lo + (hi - lo) * ((self.0 >> 11) as f64 / (1u64 << 53) as f64)
+    }
+    fn vector(&mut self, n: usize, lo: f64, hi: f64) -> DVector<f64> {
+        DVector::from_iterator(n, (0..n).map(|_| self.uniform(lo, hi)))
+    }
+}
+
+fn close(a: &DMatrix<f64>, b: &DMatrix<f64>, tol: f64) -> bool {
+    (a - b).norm() <= tol * b.norm().max(1.0)
+}
+
+#[test]
+fn the_paper_arm_from_its_urdf_is_the_analytic_arm() {
+    let arm = from_urdf_file(&config("urdf/paper-two-link.urdf"), "tip").unwrap();
+    let model = arm.model.with_gravity(Vector3::new(0.0, 0.0, -10.0));
+    let paper = TwoLinkArm::paper();
+    assert_eq!(
+        arm.joints.iter().map(|j| j.effort).collect::<Vec<_>>(),
+        [300.0, 200.0]
+    );
+    let mut rng = Lcg(7);
+    let (mut m, mut m_ref) = (DMatrix::zeros(2, 2), DMatrix::zeros(2, 2));
+    let (mut c, mut c_ref) = (DMatrix::zeros(2, 2), DMatrix::zeros(2, 2));
+    let (mut j, mut j_ref) = (DMatrix::zeros(6, 2), DMatrix::zeros(2, 2));
+    let mut dj_ref = DMatrix::zeros(2, 2);
+    let (mut g, mut g_ref) = (DVector::zeros(2), DVector::zeros(2));
+    for _ in 0..1000 {
+        let q = rng.vector(2, -3.0, 3.0);
+        let dq = rng.vector(2, -2.0, 2.0);
+        model.mass_matrix(&q, &mut m);
+        paper.mass_matrix(&q, &mut m_ref);
+        assert!(close(&m, &m_ref, 1e-12), "M {m} vs {m_ref}");
+        model.coriolis_matrix(&q, &dq, &mut c);
+        paper.coriolis_matrix(&q, &dq, &mut c_ref);
+        assert!(close(&c, &c_ref, 1e-12), "C {c} vs {c_ref}");
+        model.gravity(&q, &mut g);
+        paper.gravity(&q, &mut g_ref);
+        assert!(
+            (&g - &g_ref).norm() <= 1e-12 * g_ref.norm().max(1.0),
+            "G {g} vs {g_ref}"
+        );
+        // The paper's (x, y) is the URDF's (x, z).
+        let p = model.tip_pose(&q).translation.vector;
+        let x = paper.end_effector(&q);
+        assert!((p.x - x.x).abs() < 1e-12 && (p.z - x.y).abs() < 1e-12 && p.y.abs() < 1e-12);
+        model.tip_jacobian(&q, &mut j);
+        paper.jacobian(&q, &mut j_ref);
+        let planar = DMatrix::from_fn(2, 2, |r, k| j[(if r == 0 { 0 } else { 2 }, k)]);
+        assert!(close(&planar, &j_ref, 1e-12), "J {j} vs {j_ref}");
+        let a = model.tip_jacobian_dot_dq(&q, &dq);
+        paper.jacobian_dot(&q, &dq, &mut dj_ref);
+        let a_ref = &dj_ref * &dq;
+        assert!((a.x - a_ref[0]).abs() < 1e-11 && (a.z - a_ref[1]).abs() < 1e-11);
+    }
+}
+
+/// Spatial arms nerve ships or tests with, from the URDFs in the repository.
+fn spatial_arms() -> Vec<(UrdfArm, &'static str)> {
+    // A three-axis arm with offsets and a tilted axis: nothing planar about it.
+    let text = r#"<robot name="spatial3">
+      <link name="base"/>
+      <link name="a"><inertial><origin xyz="0.1 0.02 0.3" rpy="0.1 0.2 0.3"/><mass value="3"/>
+        <inertia ixx="0.05" ixy="0.001" ixz="-0.002" iyy="0.04" iyz="0.003" izz="0.02"/></inertial></link>
+      <link name="b"><inertial><origin xyz="0.25 0 0.01"/><mass value="2"/>
+        <inertia ixx="0.01" ixy="0" ixz="0" iyy="0.03" iyz="0" izz="0.03"/></inertial></link>
+      <link name="c"><inertial><origin xyz="0 0.1 0"/><mass value="0.7"/>
+        <inertia ixx="0.002" ixy="0" ixz="0" iyy="0.001" iyz="0" izz="0.002"/></inertial></link>
+      <link name="slide"><inertial><origin xyz="0 0 0.05"/><mass value="0.3"/>
+        <inertia ixx="0.0001" ixy="0" ixz="0" iyy="0.0001" iyz="0" izz="0.0001"/></inertial></link>
+      <link name="flange"/>
+      <joint name="j1" type="revolute"><parent link="base"/><child link="a"/>
+        <origin xyz="0 0 0.2"/><axis xyz="0 0 1"/><limit lower="-3" upper="3" effort="100" velocity="3"/></joint>
+      <joint name="j2" type="revolute"><parent link="a"/><child link="b"/>
+        <origin xyz="0.05 0 0.4" rpy="1.5707963 0 0"/><axis xyz="0 0 1"/><limit lower="-3" upper="3" effort="100" velocity="3"/></joint>
+      <joint name="j3" type="revolute"><parent link="b"/><child link="c"/>
+        <origin xyz="0.5 0 0" rpy="0 0.3 0"/><axis xyz="0.3 0.2 0.9"/><limit lower="-3" upper="3" effort="50" velocity="3"/></joint>
+      <joint name="j4" type="prismatic"><parent link="c"/><child link="slide"/>
+        <origin xyz="0 0.2 0"/><axis xyz="0 1 0"/><limit lower="0" upper="0.1" effort="20" velocity="1"/></joint>
+      <joint name="f" type="fixed"><parent link="slide"/><child link="flange"/>
+        <origin xyz="0 0.05 0.02" rpy="0.2 0 0"/></joint>
+    </robot>"#;
+    vec![(
+        nerve_model::urdf::from_urdf_str(text, "flange").unwrap(),
+        "spatial3",
+    )]
+}
+
+#[test]
+fn spatial_arms_have_the_properties_of_rigid_bodies() {
+    let mut rng = Lcg(11);
+    for (arm, name) in spatial_arms() {
+        let model = &arm.model;
+        let n = model.dof();
+        let (mut m, mut c) = (DMatrix::zeros(n, n), DMatrix::zeros(n, n));
+        let (mut m_plus, mut m_minus) = (DMatrix::zeros(n, n), DMatrix::zeros(n, n));
+        let (mut g, mut h) = (DVector::zeros(n), DVector::zeros(n));
+        let mut j = DMatrix::zeros(6, n);
+        for _ in 0..200 {
+            let q = rng.vector(n, -1.0, 1.0);
+            let dq = rng.vector(n, -2.0, 2.0);
+            model.mass_matrix(&q, &mut m);
+            assert!((&m - m.transpose()).norm() < 1e-14, "{name}: M symmetric");
+            assert!(
+                m.clone().cholesky().is_some(),
+                "{name}: M positive definite"
+            );
+            // dM/dt = C + C^T, by central differences along dq.
+            let eps = 1e-6;
+            model.mass_matrix(&(&q + &dq * eps), &mut m_plus);
+            model.mass_matrix(&(&q - &dq * eps), &mut m_minus);
+            let m_dot = (&m_plus - &m_minus) / (2.0 * eps);
+            model.coriolis_matrix(&q, &dq, &mut c);
+            assert!(
+                close(&(&c + c.transpose()), &m_dot, 1e-7),
+                "{name}: dM/dt = C + C^T"
+            );
+            // C dq + G = h, and inverse dynamics at ddq is M ddq + h.
+            model.gravity(&q, &mut g);
+            model.bias(&q, &dq, &mut h);
+            assert!(
+                (&c * &dq + &g - &h).norm() < 1e-10 * h.norm().max(1.0),
+                "{name}: h"
+            );
+            let ddq = rng.vector(n, -1.0, 1.0);
+            let mut tau = DVector::zeros(n);
+            model.inverse_dynamics(&q, &dq, &ddq, &mut tau);
+            assert!(
+                (&m * &ddq + &h - &tau).norm() < 1e-10 * tau.norm().max(1.0),
+                "{name}"
+            );
+            // Forward dynamics inverts it.
+            let (mut scratch, mut back) = (DMatrix::zeros(n, n), DVector::zeros(n));
+            model
+                .forward_dynamics(&q, &dq, &tau, &mut scratch, &mut back)
+                .unwrap();
+            assert!((&back - &ddq).norm() < 1e-9, "{name}: forward dynamics");
+            // J dq is the tip's velocity, dJ dq its acceleration at ddq = 0 (differences
+            // of the pose along the motion q(t) = q + dq t).
+            model.tip_jacobian(&q, &mut j);
+            let pose = |t: f64| model.tip_pose(&(&q + &dq * t));
+            let (p0, pp, pm) = (pose(0.0), pose(eps), pose(-eps));
+            let v = (pp.translation.vector - pm.translation.vector) / (2.0 * eps);
+            let jv = &j * &dq;
+            assert!(
+                (jv.fixed_rows::<3>(0) - v).norm() < 1e-7,
+                "{name}: J linear"
+            );
+            let rot = (pp.rotation * pm.rotation.inverse()).scaled_axis() / (2.0 * eps);
+            assert!(
+                (jv.fixed_rows::<3>(3) - rot).norm() < 1e-7,
+                "{name}: J angular"
+            );
+            let step = 1e-4;
+            let (ap, am) = (pose(step), pose(-step));
+            let acc = (ap.translation.vector - 2.0 * p0.translation.vector + am.translation.vector)
+                / (step * step);
+            let a = model.tip_jacobian_dot_dq(&q, &dq);
+            assert!(
+                (a.fixed_rows::<3>(0) - acc).norm() < 1e-5 * acc.norm().max(1.0),
+                "{name}: dJ dq {} vs {acc}",
+                a.fixed_rows::<3>(0)
+            );
+        }
+    }
+}
