@@ -304,8 +304,8 @@ impl SpatialModel {
         false
     }
 
-    /// Poses, motion subspaces, velocities and world inertias of every body.
-    fn pass(&self, q: &DVector<f64>, dq: Option<&DVector<f64>>) -> Pass {
+    /// Poses, motion subspaces, velocities and (`with_inertia`) world inertias of every body.
+    fn pass(&self, q: &DVector<f64>, dq: Option<&DVector<f64>>, with_inertia: bool) -> Pass {
         let mut p = Pass {
             pose: [Isometry3::identity(); MAX_BODIES],
             s: [Vector6::zeros(); MAX_BODIES],
@@ -337,7 +337,9 @@ impl SpatialModel {
             p.v[i] = v_parent + s * dq.map_or(0.0, |dq| dq[i]);
             p.s[i] = s;
             p.pose[i] = pose;
-            p.inertia[i] = world_inertia(&b.inertia, &pose);
+            if with_inertia {
+                p.inertia[i] = world_inertia(&b.inertia, &pose);
+            }
         }
         p
     }
@@ -352,7 +354,7 @@ impl SpatialModel {
         with_gravity: bool,
         tau: &mut DVector<f64>,
     ) {
-        let p = self.pass(q, dq);
+        let p = self.pass(q, dq, true);
         let n = self.dof();
         let mut a = [Vector6::zeros(); MAX_BODIES];
         let mut f = [Vector6::zeros(); MAX_BODIES];
@@ -401,7 +403,7 @@ impl SpatialModel {
 
     /// M(q), n x n, by the composite-rigid-body algorithm.
     pub fn mass_matrix(&self, q: &DVector<f64>, m: &mut DMatrix<f64>) {
-        let p = self.pass(q, None);
+        let p = self.pass(q, None, true);
         let n = self.dof();
         let mut composite = p.inertia;
         m.fill(0.0);
@@ -423,7 +425,7 @@ impl SpatialModel {
 
     /// C(q, dq), n x n, with dM/dt - 2C skew-symmetric (see the module documentation).
     pub fn coriolis_matrix(&self, q: &DVector<f64>, dq: &DVector<f64>, c: &mut DMatrix<f64>) {
-        let p = self.pass(q, Some(dq));
+        let p = self.pass(q, Some(dq), true);
         let n = self.dof();
         let mut composite = p.inertia;
         let mut b = [Matrix6::zeros(); MAX_BODIES];
@@ -462,7 +464,7 @@ impl SpatialModel {
 
     /// The tip's pose in the world.
     pub fn tip_pose(&self, q: &DVector<f64>) -> Isometry3<f64> {
-        let p = self.pass(q, None);
+        let p = self.pass(q, None, false);
         p.pose[self.tip.0] * self.tip.1
     }
 
@@ -470,7 +472,7 @@ impl SpatialModel {
     /// tip point's velocity (dp/dq), rows 3-5 the angular velocity. Joints that do not move
     /// the tip (another finger) have zero columns.
     pub fn tip_jacobian(&self, q: &DVector<f64>, j: &mut DMatrix<f64>) {
-        let p = self.pass(q, None);
+        let p = self.pass(q, None, false);
         let tip = (p.pose[self.tip.0] * self.tip.1).translation.vector;
         j.fill(0.0);
         for i in 0..self.dof() {
@@ -489,7 +491,7 @@ impl SpatialModel {
     /// dJ(q, dq) dq of [`tip_jacobian`](Self::tip_jacobian): the tip point's classical
     /// acceleration and the angular acceleration at ddq = 0.
     pub fn tip_jacobian_dot_dq(&self, q: &DVector<f64>, dq: &DVector<f64>) -> Vector6<f64> {
-        let p = self.pass(q, Some(dq));
+        let p = self.pass(q, Some(dq), false);
         let body = self.tip.0;
         let tip = (p.pose[body] * self.tip.1).translation.vector;
         let mut a = Vector6::zeros();
