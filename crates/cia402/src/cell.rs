@@ -221,6 +221,10 @@ pub fn sim_drives(cell: &CellConfig, cfg: &Cia402Config, run_start_ns: u64) -> V
                     }
                 }),
             };
+            drive.sync_timeout_ns = cell
+                .drive_sim
+                .sync_timeout_ms
+                .map(|ms| (ms * 1e6).round() as u64);
             if f.not_a_drive_joint == this {
                 drive.device_type = IO_MODULE_DEVICE_TYPE;
             }

@@ -48,7 +48,8 @@ pub mod emcy_code {
     pub const HEARTBEAT: u16 = 0x8130;
     /// A PDO too short for its mapping.
     pub const PDO_LENGTH: u16 = 0x8210;
-    /// Communication error: the master left (NMT state change, reset communication).
+    /// Communication error: the master left (NMT state change, reset communication), or
+    /// its SYNCs stopped (SYNC monitoring).
     pub const COMMUNICATION: u16 = 0x8100;
     /// Unexpected SYNC data length (a SYNC without the counter 0x1019 asks for).
     pub const SYNC_LENGTH: u16 = 0x8240;
@@ -159,6 +160,10 @@ pub struct DriveConfig {
     pub faults: DriveFaults,
     /// 0x1018: vendor-ID, product code, revision number, serial number.
     pub identity: [u32; 4],
+    /// SYNC monitoring: once the master has written 0x1006 and sent a SYNC in operational,
+    /// a gap longer than this raises EMCY 0x8100 (once) and the 0x6007 reaction, as
+    /// CANopenNode's does at 1.5 x 0x1006. `None`: not monitored.
+    pub sync_timeout_ns: Option<u64>,
 }
 
 /// nerve's simulated drive's vendor-ID, product code and revision (its EDS's), and the
@@ -184,6 +189,7 @@ impl DriveConfig {
                 revision,
                 SIM_SERIAL_BASE + u32::from(node.get()),
             ],
+            sync_timeout_ns: None,
         }
     }
 }
@@ -597,6 +603,9 @@ pub struct SimDrive {
     brake_slipping: bool,
     /// A SYNC of the wrong length was reported (EMCY 0x8240).
     sync_length_reported: bool,
+    /// The last SYNC it acted on in operational, and whether its SYNC monitoring fired.
+    last_sync_ns: Option<u64>,
+    sync_timed_out: bool,
     emcy_raised: bool,
     /// 0: the warning not sent yet, 1: sent, 2: cleared.
     warning_sent: u8,
@@ -631,6 +640,8 @@ impl SimDrive {
             ignoring: false,
             brake_slipping: false,
             sync_length_reported: false,
+            last_sync_ns: None,
+            sync_timed_out: false,
             emcy_raised: false,
             warning_sent: 0,
             rng: config.faults.drop_seed,
@@ -705,6 +716,8 @@ impl SimDrive {
         self.comm = Communication::defaults(self.config.node, &self.config.faults);
         self.pending = [None; 4];
         self.master_seen_ns = None;
+        self.last_sync_ns = None;
+        self.sync_timed_out = false;
         self.guard_toggle = false;
         self.guarded_at_ns = None;
         self.next_heartbeat_ns = None;
@@ -862,6 +875,18 @@ impl SimDrive {
             );
             self.schedule_heartbeat(now_ns);
         }
+        // SYNC monitoring (0x1006 written, a SYNC seen): a gap past the timeout.
+        if let (Some(timeout), Some(last)) = (self.config.sync_timeout_ns, self.last_sync_ns)
+            && self.nmt == NodeState::Operational
+            && self.comm.cycle_period_us > 0
+            && !self.sync_timed_out
+            && now_ns.saturating_sub(last) > timeout
+        {
+            self.sync_timed_out = true;
+            if !self.lose_connection(emcy_code::COMMUNICATION, tx) {
+                self.send(tx, self.emcy(emcy_code::COMMUNICATION).encode());
+            }
+        }
         // Life guarding: no guard request from the master within the node life time.
         let life_ms = u64::from(self.comm.guard_time_ms) * u64::from(self.comm.life_time_factor);
         if let Some(at) = self.guarded_at_ns
@@ -994,7 +1019,10 @@ impl SimDrive {
             {
                 self.on_sync_of_wrong_length(tx);
             }
-            Ok(Message::Sync(_)) if operational => self.on_sync(tx),
+            Ok(Message::Sync(_)) if operational => {
+                self.last_sync_ns = Some(now_ns);
+                self.on_sync(tx)
+            }
             Ok(Message::SdoRequest { node, request })
                 if node == me && self.nmt != NodeState::Stopped =>
             {

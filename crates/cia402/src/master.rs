@@ -1238,6 +1238,10 @@ pub struct Master {
     window_open: bool,
     /// Cycles in a row whose torque commands did not all go out.
     unsent_cycles: u32,
+    /// When the master last sent SYNC, and whether that was [`Master::keep_alive`]'s (the
+    /// answers until the next cycle are then to no cycle of the loop's, and not late).
+    last_sync_ns: u64,
+    idle_sync: bool,
 }
 
 impl Master {
@@ -1444,6 +1448,8 @@ impl Master {
             unused: UnusedFrames::default(),
             window_open: false,
             unsent_cycles: 0,
+            last_sync_ns: 0,
+            idle_sync: false,
         })
     }
 
@@ -1593,6 +1599,7 @@ impl Master {
                     if self.walk_step(tx)? {
                         self.phase = Phase::Operational;
                         self.intent = Intent::Torque;
+                        self.last_sync_ns = now_ns;
                         return Ok(StartProgress::Done);
                     }
                     if now_ns.saturating_sub(since_ns) > ns(self.params.enable_timeout) {
@@ -1990,11 +1997,15 @@ impl Master {
         // Running, a TPDO is this cycle's only while its window is open, and only once.
         let operational = self.phase == Phase::Operational;
         let window_open = self.window_open;
+        let idle = self.idle_sync;
         let fresh = |d: &mut Drive, taken: bool| {
             if !operational {
                 true
             } else if !window_open {
-                d.late_tpdos += 1;
+                // An answer to keep_alive's SYNC is to no cycle; any other, late.
+                if !idle {
+                    d.late_tpdos += 1;
+                }
                 false
             } else {
                 if taken {
@@ -2461,16 +2472,32 @@ impl Master {
         }
         self.window_open = true;
         self.state.sync_ns = now_ns;
+        self.last_sync_ns = now_ns;
+        self.idle_sync = false;
         tx.send(Sync { counter: None }.encode());
         self.heartbeat_if_due(now_ns, tx);
         Ok(())
     }
 
-    /// Sends the master's heartbeat when it is due, between cycles: while the plant waits for
-    /// its peers or for a first torque, the drives must still hear the master (or their
-    /// heartbeat consumer quick-stops them).
+    /// Between cycles (while the plant waits for its peers or for a first torque): the
+    /// master's heartbeat when it is due (or the drives' heartbeat consumer quick-stops
+    /// them), and once started a SYNC every period that passes without a cycle (writing
+    /// 0x1006 armed the drives' SYNC monitoring: CANopenNode's raises EMCY 0x8100 after 1.5
+    /// periods without one and leaves operational). Their TPDOs answer no cycle of the loop's
+    /// and are not counted late. Realtime only: in lockstep the simulated drives move the arm
+    /// one period per SYNC, and a SYNC of no cycle would move it past the loop.
     pub fn keep_alive(&mut self, now_ns: u64, tx: &mut impl FrameSink) {
         self.heartbeat_if_due(now_ns, tx);
+        let period = ns(self.params.cycle_period);
+        if self.params.realtime
+            && self.phase == Phase::Operational
+            && !self.window_open
+            && now_ns >= self.last_sync_ns.saturating_add(period)
+        {
+            self.last_sync_ns = now_ns;
+            self.idle_sync = true;
+            tx.send(Sync { counter: None }.encode());
+        }
     }
 
     /// Whether every drive's TPDOs of this cycle have arrived.

@@ -348,6 +348,11 @@ pub struct DriveSimConfig {
     /// `robot.q0`): a real arm stands wherever it was left.
     #[serde(default)]
     pub initial_q: Option<Vec<f64>>,
+    /// The simulated drives' SYNC monitoring, ms (absent: none): a gap in the master's SYNCs
+    /// longer than this raises EMCY 0x8100 and the drive's 0x6007 reaction (quick stop),
+    /// as a CANopenNode drive does at 1.5 periods (which this machine's stalls would trip).
+    #[serde(default)]
+    pub sync_timeout_ms: Option<f64>,
     #[serde(default)]
     pub faults: DriveSimFaults,
 }

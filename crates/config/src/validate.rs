@@ -1247,6 +1247,9 @@ fn cia402(c: &mut Checker, cell: &CellConfig, n: usize) {
     {
         c.each("drive_sim.initial_q", q, Checker::finite);
     }
+    if let Some(ms) = drive_sim.sync_timeout_ms {
+        c.in_range("drive_sim.sync_timeout_ms", ms, 0.001, 60_000.0);
+    }
     let f = &drive_sim.faults;
     for (key, joint) in [
         ("drive_sim.faults.silent_joint", f.silent_joint),
