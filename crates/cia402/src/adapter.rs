@@ -163,14 +163,12 @@ impl Cia402Adapter {
             let _ = self.bus.wait_readable(Duration::from_nanos(wait));
             self.drain();
         }
-        let answered = match self.master.end_cycle() {
-            Ok(_) => u64::MAX,
-            Err(CycleFault::Missing(nodes)) => nodes
-                .iter()
-                .filter_map(|n| self.joint_of(n))
-                .fold(u64::MAX, |mask, j| mask & !(1 << j)),
-            Err(_) => 0,
-        };
+        // Whatever the cycle says (a drive that faulted says so every cycle), the joints
+        // whose drives answered were measured.
+        let _ = self.master.end_cycle();
+        let answered = (0..self.q.len())
+            .filter(|&j| self.master.answered_last_cycle(j))
+            .fold(0u64, |mask, j| mask | 1 << j);
         let _ = self.master.command(&[], &mut BusSink::new(&mut self.bus));
         answered
     }

@@ -126,6 +126,12 @@ pub enum UnitsMismatch {
         revolutions: u32,
         expected: u32,
     },
+    #[error("{object} is {a}:{b}: no ratio (a zero), so no position unit")]
+    ZeroRatio {
+        object: &'static str,
+        a: u32,
+        b: u32,
+    },
     #[error(
         "gear ratio (0x6091) is {motor}:{shaft} and there is no feed constant (0x6092): \
          the drive would scale positions by its gear, and the cell's gear_ratio is nerve's \
@@ -189,6 +195,16 @@ impl FactorGroup {
             None => (increments_per_rev, 1),
         };
         let gear = pair(self.gear);
+        for (object, pair) in [
+            ("gear ratio (0x6091)", gear),
+            ("feed constant (0x6092)", pair(self.feed)),
+        ] {
+            if let Some((a, b)) = pair
+                && (a == 0 || b == 0)
+            {
+                return Err(UnitsMismatch::ZeroRatio { object, a, b });
+            }
+        }
         match (gear, pair(self.feed)) {
             (Some((motor, shaft)), None) if motor != shaft => {
                 return Err(UnitsMismatch::GearWithoutFeed { motor, shaft });
@@ -358,6 +374,21 @@ mod tests {
             "SI unit velocity (0x60A9) is rev/min (0x00b44700): the cell reads velocity \
              actual (0x606C) in increments/s (0x00b50300)"
         );
+        // A zero in a ratio is no ratio.
+        let g = FactorGroup {
+            gear: [Some(0), Some(0)],
+            feed: [None, None],
+            ..group()
+        };
+        assert_eq!(
+            g.judge(INC).unwrap_err().to_string(),
+            "gear ratio (0x6091) is 0:0: no ratio (a zero), so no position unit"
+        );
+        let g = FactorGroup {
+            feed: [Some(0), Some(0)],
+            ..group()
+        };
+        assert!(matches!(g.judge(INC), Err(UnitsMismatch::ZeroRatio { .. })));
         // Zero revolutions is no resolution at all.
         let g = FactorGroup {
             encoder: [Some(INC), Some(0)],

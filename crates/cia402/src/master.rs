@@ -778,6 +778,9 @@ enum OnAbort {
     /// The heartbeat consumer (0x1016:01): a drive without one watches the master by node
     /// guarding instead (0x100C, 0x100D written next); one with neither fails the start.
     Guarding,
+    /// A set-up the drive may not take (0x1019, 0x60C2): absent, read only (a constant of
+    /// its own) or out of its range; start goes on, and its note names the abort.
+    Declinable,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -937,7 +940,7 @@ fn setup_script(node: NodeId, drive: &DriveParams, params: &MasterParams) -> Vec
         at: a,
         value,
         size,
-        on_abort: OnAbort::Absent,
+        on_abort: OnAbort::Declinable,
     };
     steps.extend([
         // SYNC without a counter (0x1019 = 0, optional), which CiA 301 lets a drive take
@@ -1126,6 +1129,8 @@ struct Drive {
     own_deceleration: Option<Option<u32>>,
     /// The factor group as read so far; the optional checks the drive had no object for.
     factor: FactorGroup,
+    /// Optional set-up writes the drive declined (read only, out of range), with the abort.
+    declined: Vec<(Address, AbortCode)>,
     unchecked: Vec<Address>,
     /// Where the used PDOs' objects sit in their frames (RPDO1, TPDO1, TPDO2): nerve's own
     /// order, or a static mapping's.
@@ -1238,10 +1243,6 @@ pub struct Master {
     window_open: bool,
     /// Cycles in a row whose torque commands did not all go out.
     unsent_cycles: u32,
-    /// When the master last sent SYNC, and whether that was [`Master::keep_alive`]'s (the
-    /// answers until the next cycle are then to no cycle of the loop's, and not late).
-    last_sync_ns: u64,
-    idle_sync: bool,
 }
 
 impl Master {
@@ -1288,6 +1289,14 @@ impl Master {
                         .map(|a| format!("{} ({:#06x})", checked_object_name(a.index), a.index))
                         .collect();
                     parts.push(format!("has no {}: not checked", list.join(", ")));
+                }
+                if !d.declined.is_empty() {
+                    let list: Vec<String> = d
+                        .declined
+                        .iter()
+                        .map(|(a, code)| format!("{a} ({code})"))
+                        .collect();
+                    parts.push(format!("declined {}: left as it has them", list.join(", ")));
                 }
                 if d.absent.contains(&SYNC_WINDOW) {
                     parts.push(format!(
@@ -1416,6 +1425,7 @@ impl Master {
                     own_reactions: [None; 2],
                     own_deceleration: None,
                     factor: FactorGroup::default(),
+                    declined: Vec::new(),
                     unchecked: Vec::new(),
                     device_name: None,
                     segment: None,
@@ -1448,8 +1458,6 @@ impl Master {
             unused: UnusedFrames::default(),
             window_open: false,
             unsent_cycles: 0,
-            last_sync_ns: 0,
-            idle_sync: false,
         })
     }
 
@@ -1599,7 +1607,6 @@ impl Master {
                     if self.walk_step(tx)? {
                         self.phase = Phase::Operational;
                         self.intent = Intent::Torque;
-                        self.last_sync_ns = now_ns;
                         return Ok(StartProgress::Done);
                     }
                     if now_ns.saturating_sub(since_ns) > ns(self.params.enable_timeout) {
@@ -1997,15 +2004,11 @@ impl Master {
         // Running, a TPDO is this cycle's only while its window is open, and only once.
         let operational = self.phase == Phase::Operational;
         let window_open = self.window_open;
-        let idle = self.idle_sync;
         let fresh = |d: &mut Drive, taken: bool| {
             if !operational {
                 true
             } else if !window_open {
-                // An answer to keep_alive's SYNC is to no cycle; any other, late.
-                if !idle {
-                    d.late_tpdos += 1;
-                }
+                d.late_tpdos += 1;
                 false
             } else {
                 if taken {
@@ -2106,6 +2109,13 @@ impl Master {
     /// of the probe SYNCs it answered (none before the probe).
     pub fn sync_answer_of(&self, i: usize) -> Option<(u64, u64)> {
         self.drives.get(i).and_then(Drive::sync_answer)
+    }
+
+    /// Whether drive `i` answered the last cycle (both TPDOs), whatever else the cycle said.
+    pub fn answered_last_cycle(&self, i: usize) -> bool {
+        self.drives
+            .get(i)
+            .is_some_and(|d| self.fresh.contains(d.node()))
     }
 
     /// Drive `i`'s TPDOs so far that came after their cycle's measurement had ended (never
@@ -2253,7 +2263,7 @@ impl Master {
         let result = match (out.step, response) {
             (
                 Step::Write {
-                    on_abort: OnAbort::Absent,
+                    on_abort: OnAbort::Absent | OnAbort::Declinable,
                     ..
                 },
                 SdoResponse::Abort { code, .. },
@@ -2261,6 +2271,16 @@ impl Master {
                 if !d.absent.contains(&at) {
                     d.absent.push(at);
                 }
+                Ok(true)
+            }
+            (
+                Step::Write {
+                    on_abort: OnAbort::Declinable,
+                    ..
+                },
+                SdoResponse::Abort { code, .. },
+            ) if !code.is_busy() => {
+                d.declined.push((at, code));
                 Ok(true)
             }
             (
@@ -2472,32 +2492,17 @@ impl Master {
         }
         self.window_open = true;
         self.state.sync_ns = now_ns;
-        self.last_sync_ns = now_ns;
-        self.idle_sync = false;
         tx.send(Sync { counter: None }.encode());
         self.heartbeat_if_due(now_ns, tx);
         Ok(())
     }
 
-    /// Between cycles (while the plant waits for its peers or for a first torque): the
-    /// master's heartbeat when it is due (or the drives' heartbeat consumer quick-stops
-    /// them), and once started a SYNC every period that passes without a cycle (writing
-    /// 0x1006 armed the drives' SYNC monitoring: CANopenNode's raises EMCY 0x8100 after 1.5
-    /// periods without one and leaves operational). Their TPDOs answer no cycle of the loop's
-    /// and are not counted late. Realtime only: in lockstep the simulated drives move the arm
-    /// one period per SYNC, and a SYNC of no cycle would move it past the loop.
+    /// Sends the master's heartbeat when it is due, between cycles: while the plant waits for
+    /// its peers or for a first torque, the drives must still hear the master (or their
+    /// heartbeat consumer quick-stops them). No SYNC: an answer to a SYNC of no cycle could
+    /// come inside the next cycle's window and pass for its answer.
     pub fn keep_alive(&mut self, now_ns: u64, tx: &mut impl FrameSink) {
         self.heartbeat_if_due(now_ns, tx);
-        let period = ns(self.params.cycle_period);
-        if self.params.realtime
-            && self.phase == Phase::Operational
-            && !self.window_open
-            && now_ns >= self.last_sync_ns.saturating_add(period)
-        {
-            self.last_sync_ns = now_ns;
-            self.idle_sync = true;
-            tx.send(Sync { counter: None }.encode());
-        }
     }
 
     /// Whether every drive's TPDOs of this cycle have arrived.

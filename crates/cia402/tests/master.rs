@@ -422,31 +422,19 @@ fn sync_timing_objects_are_set_up_and_a_drive_left_expecting_a_sync_counter_take
 }
 
 #[test]
-fn sync_keeps_flowing_while_the_master_waits_between_cycles() {
-    // Drives whose SYNC monitoring fires after 3 ms without one (CANopenNode's would at 1.5
-    // periods): a first torque that takes 50 ms to come must not stop them.
-    let monitored = |id| {
-        let mut d = drive_config(id);
-        d.sync_timeout_ns = Some(3_000_000);
-        d
-    };
-    let mut c = Cell::new(master_params(&[1, 2]), vec![monitored(1), monitored(2)]);
-    c.start().unwrap();
-    c.cycle(&[1.0, -1.0]).unwrap();
-    c.wait_alive(Duration::from_millis(50));
-    for n in &c.nodes {
-        assert_eq!(n.drive.status().state, DriveState::OperationEnabled);
-    }
-    // The answers to the waiting SYNCs answer no cycle: none counted late.
-    assert_eq!(c.master.late_and_stale_tpdos_of(0), (0, 0));
-    c.cycle(&[1.0, -1.0]).unwrap();
-    c.cycle(&[1.0, -1.0]).unwrap();
-
-    // Without SYNC for 5 ms (the master doing nothing), the monitoring fires: EMCY 0x8100
-    // and the quick stop the cell set as 0x6007's reaction.
-    let mut c = Cell::new(master_params(&[1]), vec![monitored(1)]);
+fn a_drive_monitoring_sync_quick_stops_when_the_syncs_stop() {
+    // SYNC monitoring at 3 ms (CANopenNode's is 1.5 periods): the master doing nothing for
+    // 5 ms raises EMCY 0x8100 and the quick stop the cell set as 0x6007's reaction.
+    let mut d = drive_config(1);
+    d.sync_timeout_ns = Some(3_000_000);
+    let mut c = Cell::new(master_params(&[1]), vec![d]);
     c.start().unwrap();
     c.cycle(&[1.0]).unwrap();
+    c.cycle(&[1.0]).unwrap();
+    assert_eq!(
+        c.nodes[0].drive.status().state,
+        DriveState::OperationEnabled
+    );
     c.idle(Duration::from_millis(5));
     assert_eq!(c.nodes[0].drive.status().state, DriveState::QuickStopActive);
     assert!(matches!(

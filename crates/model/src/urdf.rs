@@ -157,76 +157,75 @@ fn from_robot(robot: &urdf_rs::Robot, tip: &str) -> Result<UrdfArm, UrdfModelErr
     // in that body's frame.
     let mut placed: HashMap<&str, (Option<usize>, Isometry3<f64>)> = HashMap::new();
     placed.insert(root, (None, Isometry3::identity()));
-    // Depth first, siblings in file order.
-    let mut stack: Vec<&str> = vec![root];
-    while let Some(link) = stack.pop() {
-        let (body, frame) = placed[link];
-        let below: Vec<&urdf_rs::Joint> = robot
+    // Depth first (each joint's whole subtree before its next sibling), siblings in file
+    // order: a stack of joints, each link's pushed in reverse.
+    let below = |link: &str| -> Vec<&urdf_rs::Joint> {
+        robot
             .joints
             .iter()
             .filter(|j| j.parent.link == link)
-            .collect();
-        for j in below.iter().rev() {
-            stack.push(j.child.link.as_str());
-        }
-        for j in below {
-            let child = j.child.link.as_str();
-            let origin = frame * pose(&j.origin);
-            let inertia = match links.get(child) {
-                Some(l) => link_inertia(l)?,
-                None => BodyInertia::zero(),
-            };
-            let kind = match j.joint_type {
-                urdf_rs::JointType::Fixed => None,
-                urdf_rs::JointType::Revolute | urdf_rs::JointType::Continuous => {
-                    Some(JointKind::Revolute)
-                }
-                urdf_rs::JointType::Prismatic => Some(JointKind::Prismatic),
-                ref other => {
-                    return Err(UrdfModelError::UnsupportedJoint {
-                        joint: j.name.clone(),
-                        kind: format!("{other:?}").to_lowercase(),
-                    });
-                }
-            };
-            let Some(kind) = kind else {
-                // Fixed: the child is part of the body it hangs from.
-                if let Some(b) = body {
-                    bodies[b].inertia = bodies[b].inertia.plus(&inertia.transformed(&origin));
-                }
-                placed.insert(child, (body, origin));
-                continue;
-            };
-            let axis = Vector3::from(j.axis.xyz.0);
-            let Some(axis) = Unit::try_new(axis, 1e-12) else {
-                return Err(UrdfModelError::ZeroAxis(j.name.clone()));
-            };
-            let continuous = j.joint_type == urdf_rs::JointType::Continuous;
-            let l = &j.limit;
-            joints.push(JointInfo {
-                name: j.name.clone(),
-                kind,
-                lower: if continuous {
-                    f64::NEG_INFINITY
-                } else {
-                    l.lower
-                },
-                upper: if continuous { f64::INFINITY } else { l.upper },
-                velocity: l.velocity,
-                effort: l.effort,
-                damping: j.dynamics.as_ref().map_or(0.0, |d| d.damping),
-                friction: j.dynamics.as_ref().map_or(0.0, |d| d.friction),
-            });
-            bodies.push(Body {
-                name: j.name.clone(),
-                parent: body,
-                x_tree: origin,
-                kind,
-                axis,
-                inertia,
-            });
-            placed.insert(child, (Some(bodies.len() - 1), Isometry3::identity()));
-        }
+            .collect()
+    };
+    let mut stack: Vec<&urdf_rs::Joint> = below(root).into_iter().rev().collect();
+    while let Some(j) = stack.pop() {
+        let (body, frame) = placed[j.parent.link.as_str()];
+        let child = j.child.link.as_str();
+        stack.extend(below(child).into_iter().rev());
+        let origin = frame * pose(&j.origin);
+        let inertia = match links.get(child) {
+            Some(l) => link_inertia(l)?,
+            None => BodyInertia::zero(),
+        };
+        let kind = match j.joint_type {
+            urdf_rs::JointType::Fixed => None,
+            urdf_rs::JointType::Revolute | urdf_rs::JointType::Continuous => {
+                Some(JointKind::Revolute)
+            }
+            urdf_rs::JointType::Prismatic => Some(JointKind::Prismatic),
+            ref other => {
+                return Err(UrdfModelError::UnsupportedJoint {
+                    joint: j.name.clone(),
+                    kind: format!("{other:?}").to_lowercase(),
+                });
+            }
+        };
+        let Some(kind) = kind else {
+            // Fixed: the child is part of the body it hangs from.
+            if let Some(b) = body {
+                bodies[b].inertia = bodies[b].inertia.plus(&inertia.transformed(&origin));
+            }
+            placed.insert(child, (body, origin));
+            continue;
+        };
+        let axis = Vector3::from(j.axis.xyz.0);
+        let Some(axis) = Unit::try_new(axis, 1e-12) else {
+            return Err(UrdfModelError::ZeroAxis(j.name.clone()));
+        };
+        let continuous = j.joint_type == urdf_rs::JointType::Continuous;
+        let l = &j.limit;
+        joints.push(JointInfo {
+            name: j.name.clone(),
+            kind,
+            lower: if continuous {
+                f64::NEG_INFINITY
+            } else {
+                l.lower
+            },
+            upper: if continuous { f64::INFINITY } else { l.upper },
+            velocity: l.velocity,
+            effort: l.effort,
+            damping: j.dynamics.as_ref().map_or(0.0, |d| d.damping),
+            friction: j.dynamics.as_ref().map_or(0.0, |d| d.friction),
+        });
+        bodies.push(Body {
+            name: j.name.clone(),
+            parent: body,
+            x_tree: origin,
+            kind,
+            axis,
+            inertia,
+        });
+        placed.insert(child, (Some(bodies.len() - 1), Isometry3::identity()));
     }
     let (tip_body, tip_frame) = match placed.get(tip) {
         None => return Err(UrdfModelError::UnknownTip(tip.to_owned())),
@@ -275,6 +274,29 @@ mod tests {
         let q = nalgebra::DVector::from_vec(vec![0.0, std::f64::consts::FRAC_PI_2]);
         let p = arm.model.tip_pose(&q).translation.vector;
         assert!((p - Vector3::new(1.0, 1.0, 0.0)).norm() < 1e-12, "{p}");
+    }
+
+    #[test]
+    fn a_tree_is_numbered_depth_first_as_pinocchio_numbers_it() {
+        // base -> a -> a2, base -> (fixed) f -> b -> b2: a's subtree first, then b's.
+        let text = r#"<robot name="tree">
+          <link name="base"/><link name="a"/><link name="a2"/><link name="f"/>
+          <link name="b"/><link name="b2"/>
+          <joint name="ja" type="revolute"><parent link="base"/><child link="a"/>
+            <limit lower="-1" upper="1" effort="1" velocity="1"/></joint>
+          <joint name="jf" type="fixed"><parent link="base"/><child link="f"/></joint>
+          <joint name="ja2" type="revolute"><parent link="a"/><child link="a2"/>
+            <limit lower="-1" upper="1" effort="1" velocity="1"/></joint>
+          <joint name="jb" type="revolute"><parent link="f"/><child link="b"/>
+            <limit lower="-1" upper="1" effort="1" velocity="1"/></joint>
+          <joint name="jb2" type="revolute"><parent link="b"/><child link="b2"/>
+            <limit lower="-1" upper="1" effort="1" velocity="1"/></joint>
+        </robot>"#;
+        let arm = from_urdf_str(text, "b2").unwrap();
+        let names: Vec<&str> = arm.joints.iter().map(|j| j.name.as_str()).collect();
+        assert_eq!(names, ["ja", "ja2", "jb", "jb2"]);
+        let parents: Vec<Option<usize>> = arm.model.bodies().iter().map(|b| b.parent).collect();
+        assert_eq!(parents, [None, Some(0), None, Some(2)]);
     }
 
     #[test]

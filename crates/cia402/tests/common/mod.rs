@@ -297,18 +297,6 @@ impl Cell {
         }
     }
 
-    /// Lets `duration` pass with the master waiting between cycles: `keep_alive` every
-    /// 100 us of simulated time, the frames it causes passed around.
-    pub fn wait_alive(&mut self, duration: Duration) {
-        let end = self.now_ns + duration.as_nanos() as u64;
-        while self.now_ns < end {
-            self.now_ns += 100_000;
-            self.master
-                .keep_alive(self.now_ns, &mut BusSink::new(&mut self.master_bus));
-            self.deliver();
-        }
-    }
-
     /// Sends a frame onto the bus from a node outside the cell.
     pub fn inject(&mut self, frame: Frame) {
         let mut stranger = self.bus.endpoint();
