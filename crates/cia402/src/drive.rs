@@ -1269,6 +1269,10 @@ impl SimDrive {
             (0x1019, 0) if value == 1 || value > 240 => return Err(AbortCode::VALUE_RANGE),
             (0x1019, 0) => self.comm.sync_counter_overflow = value as u8,
             (0x60C2, 1) => self.app.interpolation_period.0 = value as u8,
+            // Milliseconds or tenths of them, as many drives take it.
+            (0x60C2, 2) if !(-4..=-3).contains(&(value as u8 as i8)) => {
+                return Err(AbortCode::VALUE_RANGE);
+            }
             (0x60C2, 2) => self.app.interpolation_period.1 = value as u8 as i8,
             (0x100C, 0) => self.comm.guard_time_ms = value as u16,
             (0x100D, 0) => self.comm.life_time_factor = value as u8,

@@ -422,6 +422,24 @@ fn sync_timing_objects_are_set_up_and_a_drive_left_expecting_a_sync_counter_take
 }
 
 #[test]
+fn a_drive_that_declines_the_interpolation_period_starts_and_says_so() {
+    // 1.25 ms is 125 x 10^-5 s in 0x60C2's form; the simulated drive takes 10^-3 and
+    // 10^-4 only, and aborts the index with 0x06090030.
+    let mut params = master_params(&[1]);
+    params.cycle_period = Duration::from_micros(1250);
+    let mut c = Cell::new(params, vec![drive_config(1)]);
+    c.start().unwrap();
+    let notes = c.master.start_notes();
+    assert_eq!(notes.len(), 1, "{notes:?}");
+    assert!(
+        notes[0].starts_with("drive 1: declined 0x60c2:02 (0x06090030")
+            && notes[0].ends_with(": left as it has them"),
+        "{notes:?}"
+    );
+    c.cycle(&[1.0]).unwrap();
+}
+
+#[test]
 fn a_drive_monitoring_sync_quick_stops_when_the_syncs_stop() {
     // SYNC monitoring at 3 ms (CANopenNode's is 1.5 periods): the master doing nothing for
     // 5 ms raises EMCY 0x8100 and the quick stop the cell set as 0x6007's reaction.
