@@ -646,7 +646,7 @@ enum Check {
 }
 
 /// A PDO communication or mapping parameter (0x1400-0x1BFF).
-fn pdo_record(index: u16) -> bool {
+fn is_pdo_parameter(index: u16) -> bool {
     (0x1400..0x1C00).contains(&index)
 }
 
@@ -1263,7 +1263,7 @@ impl Master {
                 let pdos: Vec<String> = d
                     .absent
                     .iter()
-                    .filter(|a| pdo_record(a.index))
+                    .filter(|a| is_pdo_parameter(a.index))
                     .map(|a| a.to_string())
                     .collect();
                 if !pdos.is_empty() {

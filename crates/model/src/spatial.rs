@@ -103,7 +103,7 @@ impl BodyInertia {
     /// `[[m 1, -m [c]x], [m [c]x, Ic - m [c]x [c]x]]`.
     pub fn spatial(&self) -> Matrix6<f64> {
         let m = self.mass;
-        let c = skew(&self.com);
+        let c = self.com.cross_matrix();
         let mut s = Matrix6::zeros();
         s.fixed_view_mut::<3, 3>(0, 0)
             .copy_from(&(Matrix3::identity() * m));
@@ -188,15 +188,10 @@ fn cross_force(v: &Vector6<f64>, f: &Vector6<f64>) -> Vector6<f64> {
     Vector6::new(lin.x, lin.y, lin.z, ang.x, ang.y, ang.z)
 }
 
-/// [a]x, the matrix of a x (.).
-fn skew(a: &Vector3<f64>) -> Matrix3<f64> {
-    Matrix3::new(0.0, -a.z, a.y, a.z, 0.0, -a.x, -a.y, a.x, 0.0)
-}
-
 /// The matrix of v x (.) on motion vectors.
 fn cross_motion_matrix(v: &Vector6<f64>) -> Matrix6<f64> {
-    let vl = skew(&v.fixed_rows::<3>(0).into_owned());
-    let w = skew(&v.fixed_rows::<3>(3).into_owned());
+    let vl = v.fixed_rows::<3>(0).cross_matrix();
+    let w = v.fixed_rows::<3>(3).cross_matrix();
     let mut m = Matrix6::zeros();
     m.fixed_view_mut::<3, 3>(0, 0).copy_from(&w);
     m.fixed_view_mut::<3, 3>(0, 3).copy_from(&vl);
@@ -207,8 +202,8 @@ fn cross_motion_matrix(v: &Vector6<f64>) -> Matrix6<f64> {
 /// The matrix of m -> m x* h (a force h fixed, the motion m varying): Pinocchio's
 /// "xbar*" operator.
 fn cross_force_bar_matrix(h: &Vector6<f64>) -> Matrix6<f64> {
-    let hf = skew(&h.fixed_rows::<3>(0).into_owned());
-    let hn = skew(&h.fixed_rows::<3>(3).into_owned());
+    let hf = h.fixed_rows::<3>(0).cross_matrix();
+    let hn = h.fixed_rows::<3>(3).cross_matrix();
     let mut m = Matrix6::zeros();
     m.fixed_view_mut::<3, 3>(0, 3).copy_from(&(-hf));
     m.fixed_view_mut::<3, 3>(3, 0).copy_from(&(-hf));
