@@ -6,8 +6,8 @@ use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use crate::harness::{
-    Proc, SIGKILL, Scratch, TOLERANT, json, kill_child, namespace, nerve, nerve_run, realtime_lock,
-    text, wait_for_file,
+    Proc, SIGCONT, SIGKILL, SIGSTOP, Scratch, TOLERANT, child_pid, json, kill_child, namespace,
+    nerve, nerve_run, realtime_lock, signal, text, wait_for_file,
 };
 
 /// A port no other test (or run of the suite) uses: the process id spread over a range,
@@ -90,6 +90,25 @@ fn run(
     let mut args = vec!["--no-check"];
     args.extend_from_slice(extra);
     (nerve_run(scratch, cell, ns, &out, &args), out)
+}
+
+/// `nerve run CELL` in the background, in namespace `test`'s, into the scratch's `run`
+/// directory (for tests that act on it while it runs).
+fn start_run(scratch: &Scratch, cell: &Path, test: &str) -> (Proc, PathBuf) {
+    let out = scratch.path("run");
+    let run = Proc::start(
+        &scratch.dir,
+        &[
+            "run",
+            cell.to_str().unwrap(),
+            "--namespace",
+            &namespace(test),
+            "--out",
+            out.to_str().unwrap(),
+            "--no-check",
+        ],
+    );
+    (run, out)
 }
 
 /// The simulator with the drives' one period of actuation delay, started as the drive cell
@@ -319,20 +338,7 @@ fn killing_the_plant_leaves_the_drives_to_quick_stop_by_themselves() {
         500,
         &format!("[loop]\nduration_s = 20.0\n{TOLERANT}[drive_sim.faults]\nguarding_joint = 2\n"),
     );
-    let out = scratch.path("run");
-    let ns = namespace("drives-kill-plant");
-    let run = Proc::start(
-        &scratch.dir,
-        &[
-            "run",
-            cell.to_str().unwrap(),
-            "--namespace",
-            &ns,
-            "--out",
-            out.to_str().unwrap(),
-            "--no-check",
-        ],
-    );
+    let (run, out) = start_run(&scratch, &cell, "drives-kill-plant");
     wait_for_file(&out.join("progress.json"), Duration::from_secs(30));
     std::thread::sleep(Duration::from_millis(1000));
     kill_child(run.pid(), "plant", SIGKILL);
@@ -913,20 +919,7 @@ fn killing_the_controller_of_a_drive_cell_quick_stops_the_drives() {
         port(6),
         &format!("[loop]\nduration_s = 20.0\n{TOLERANT}"),
     );
-    let out = scratch.path("run");
-    let ns = namespace("drives-kill-controller");
-    let run = Proc::start(
-        &scratch.dir,
-        &[
-            "run",
-            cell.to_str().unwrap(),
-            "--namespace",
-            &ns,
-            "--out",
-            out.to_str().unwrap(),
-            "--no-check",
-        ],
-    );
+    let (run, out) = start_run(&scratch, &cell, "drives-kill-controller");
     wait_for_file(&out.join("progress.json"), Duration::from_secs(30));
     std::thread::sleep(Duration::from_millis(1000));
     kill_child(run.pid(), "controller", SIGKILL);
@@ -939,6 +932,80 @@ fn killing_the_controller_of_a_drive_cell_quick_stops_the_drives() {
     for node in [1, 2] {
         assert_quick_stopped_then_disabled(&out, node, &status);
     }
+}
+
+/// A controller late for the first torque (stalled 2.5 s, SIGSTOP, while the drives start):
+/// the drives wait switched on, their brakes holding, and go on hearing the master (its
+/// heartbeat, and SYNC at the cell's period for drives that watch it) until the first
+/// torque enables them. The run then goes as any other: nothing falls, nothing times out.
+#[test]
+fn a_controller_late_for_the_first_torque_finds_the_arm_held_and_the_drives_watched() {
+    let _one_at_a_time = realtime_lock();
+    let scratch = Scratch::new("drives-late-controller");
+    let cell = watched_drive_cell(
+        &scratch,
+        "lc",
+        port(31),
+        250,
+        &format!("[loop]\nduration_s = 2.0\n{TOLERANT}[drive_sim]\nsync_timeout_ms = 200\n"),
+    );
+    let (run, out) = start_run(&scratch, &cell, "drives-late-controller");
+    // The plant brings the drives up once its peers are there: stopped as soon as the first
+    // frame of the start is on the bus (can.log), long before the first state.
+    let began = std::time::Instant::now();
+    let log = out.join("can.log");
+    while std::fs::metadata(&log).map_or(0, |m| m.len()) == 0 {
+        assert!(
+            began.elapsed() < Duration::from_secs(30),
+            "no start on the bus"
+        );
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    let controller = child_pid(run.pid(), "controller").expect("the controller runs");
+    signal(controller, SIGSTOP);
+    std::thread::sleep(Duration::from_millis(2500));
+    signal(controller, SIGCONT);
+    let done = run.wait(Duration::from_secs(60));
+    let stdout = text(&done.stdout);
+    assert_eq!(
+        done.status.code(),
+        Some(0),
+        "{stdout}\n{}",
+        text(&done.stderr)
+    );
+    let summary = json(&out.join("summary.json"));
+    assert!(summary["safe_stop"].is_null(), "{summary}");
+    assert_eq!(summary["cycles"], 2000, "{summary}");
+    // The drives were kept hearing SYNC while the plant waited: more than the run's own.
+    let status = json(&out.join("drive-sim-status.json"));
+    assert!(status["syncs"].as_u64().unwrap() > 3000, "{status}");
+    // Their SYNC monitoring never fired (EMCY 0x8100); their heartbeat consumer did only
+    // once the plant had ended (a quick stop in the run would have stopped it).
+    for drive in status["drives"].as_array().unwrap() {
+        assert!(drive["emergency"].is_null(), "{status}");
+    }
+    // The first state is the held arm, before any torque: the first torque enabled the
+    // drives (can.log: RPDO1 with 0x0F only after the walk's 0x07s).
+    // It waited switched on (0x07) for the stalled controller, 2 s at least.
+    let log = std::fs::read_to_string(out.join("can.log")).unwrap();
+    let rpdo1: Vec<(f64, &str)> = log
+        .lines()
+        .filter_map(|l| {
+            let mut words = l.split_whitespace();
+            let t = words.next()?.trim_matches(['(', ')']).parse().ok()?;
+            Some((t, words.nth(1)?.strip_prefix("201#")?))
+        })
+        .collect();
+    let first_enable = rpdo1
+        .iter()
+        .position(|(_, d)| d.starts_with("0F00"))
+        .unwrap();
+    let (held_from, _) = rpdo1[..first_enable]
+        .iter()
+        .find(|(_, d)| d.starts_with("0700"))
+        .unwrap_or_else(|| panic!("never switched on first: {rpdo1:?}"));
+    let held_s = rpdo1[first_enable].0 - held_from;
+    assert!(held_s > 2.0, "held {held_s} s");
 }
 
 #[test]

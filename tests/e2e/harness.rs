@@ -212,6 +212,12 @@ pub fn child_pid(parent: i32, role: &str) -> Option<i32> {
     })
 }
 
+/// Sends `signal` to process `pid`.
+pub fn signal(pid: i32, signal: i32) {
+    // SAFETY: kill(2) on a process the test started (or its child).
+    unsafe { libc_kill(pid, signal) };
+}
+
 /// Sends `signal` to `nerve <role>`, a child of `parent` (a `nerve run`).
 pub fn kill_child(parent: i32, role: &str, signal: i32) {
     let children = std::fs::read_to_string(format!("/proc/{parent}/task/{parent}/children"))

@@ -14,17 +14,24 @@
 //! timed out), so no answer can pass for another SYNC's: a drive that answers too few, or
 //! whose median answer comes after the synchronous window, fails the start (a drive more
 //! than a period late would otherwise look current in the loop, each TPDO the tick
-//! before's). Then SYNC every period while each drive is walked to operation
-//! enabled (0x06, 0x07, 0x0F), each step confirmed in its statusword before the next.
+//! before's). Then SYNC every period while each drive is walked to switched on (0x06,
+//! 0x07), each step confirmed in its statusword before the next, until every joint is
+//! measured: start ends with the drives powered and their brakes holding, none producing
+//! torque. The first [`Master::command`] enables operation (0x0F) with the first torque,
+//! so an arm whose controller is late for it stays held, never enabled at zero torque.
 //! A failure anywhere names the node (and index, sub-index, abort code); no drive is
-//! enabled before all are configured, and a failure during the walk quick-stops them all.
+//! switched on before all are configured, and a failure during the walk quick-stops them
+//! all.
 //!
 //! A cycle: [`Master::begin_cycle`] (SYNC, and the master's heartbeat when due), the
 //! TPDOs through [`Master::on_frame`] until [`Master::cycle_complete`] or the caller's
 //! deadline, [`Master::end_cycle`] (joint state, or the fault of this cycle), then
 //! [`Master::command`] (RPDO1 of every drive). [`Master::quick_stop`] and
 //! [`Master::disable`] change what every later `command` sends, whatever the torques.
-//! Nothing in a cycle allocates.
+//! While the drives wait switched on for the first torque (the plant waiting for its
+//! controller), [`Master::keep_alive`] goes on with the heartbeat and with SYNC at the
+//! cell's period, so drives that watch either keep their control; the answers to such a
+//! SYNC are never taken for a cycle's. Nothing in a cycle allocates.
 
 use std::fmt;
 use std::time::Duration;
@@ -1096,6 +1103,14 @@ struct Drive {
     /// TPDOs that came twice in one cycle: the first answered an earlier SYNC (the newer
     /// one is taken).
     stale_tpdos: u64,
+    /// TPDO1 and TPDO2 answers to the last SYNC between cycles not yet come; at a cycle's
+    /// SYNC, those still owed: the first of each kind in the cycle is taken for the late
+    /// answer it may be, never for the cycle's.
+    idle_owed: [bool; 2],
+    idle_skip: [bool; 2],
+    /// Whether a cycle has seen it in operation enabled (from then on, switched on is a
+    /// drive that left operation).
+    enabled: bool,
     /// What its statusword said in the cycles it was commanded torque in operation enabled.
     bits: StatusBits,
     /// Busy aborts of the current step so far, and when its next try goes out; and of the
@@ -1243,6 +1258,15 @@ pub struct Master {
     window_open: bool,
     /// Cycles in a row whose torque commands did not all go out.
     unsent_cycles: u32,
+    /// The last SYNC sent (a cycle's or one between cycles), and whether it was one
+    /// between cycles ([`Master::keep_alive`]).
+    last_sync_ns: u64,
+    last_sync_idle: bool,
+    /// Whether a command has carried torque (enable operation) yet, and the SYNC that
+    /// followed the first: the drives have `enable_timeout` from then to show operation
+    /// enabled.
+    torque_sent: bool,
+    first_torque_ns: Option<u64>,
 }
 
 impl Master {
@@ -1411,6 +1435,9 @@ impl Master {
                     retry_at_ns: 0,
                     busy_total: 0,
                     stale_tpdos: 0,
+                    idle_owed: [false; 2],
+                    idle_skip: [false; 2],
+                    enabled: false,
                     last_answer: None,
                     twin: SecondDeviceEvidence::default(),
                     fault_resets: 0,
@@ -1458,6 +1485,10 @@ impl Master {
             unused: UnusedFrames::default(),
             window_open: false,
             unsent_cycles: 0,
+            last_sync_ns: 0,
+            last_sync_idle: false,
+            torque_sent: false,
+            first_torque_ns: None,
         })
     }
 
@@ -1613,7 +1644,7 @@ impl Master {
                         let d = self
                             .drives
                             .iter()
-                            .find(|d| d.state() != Some(DriveState::OperationEnabled))
+                            .find(|d| d.state() != Some(DriveState::SwitchedOn))
                             .unwrap_or(&self.drives[0]);
                         let failure = match self.drives.iter().find(|d| !d.measured) {
                             Some(late) if late.statusword.is_some() => StartError::NotMeasured {
@@ -1632,6 +1663,7 @@ impl Master {
                         d.tpdo2 = None;
                     }
                     self.state.sync_ns = now_ns;
+                    self.last_sync_ns = now_ns;
                     tx.send(Sync { counter: None }.encode());
                     let period = ns(self.params.cycle_period);
                     // After a stall, resume the period from now rather than burst SYNCs.
@@ -1801,8 +1833,6 @@ impl Master {
         None
     }
 
-    /// One SYNC period of the enable walk: each drive's next controlword from its last
-    /// statusword. True when every drive is in operation enabled.
     /// What came since the last walk SYNC: a drive whose TPDO1 and TPDO2 both came is
     /// measured, its joint's state taken from them (the pose the loop's first tick starts
     /// from, even if that tick's own TPDOs are late). Late answers count: until enabled the
@@ -1824,15 +1854,18 @@ impl Master {
         }
     }
 
+    /// One SYNC period of the walk: each drive's next controlword from its last
+    /// statusword. True when every drive is switched on and every joint measured.
     fn walk_step(&mut self, tx: &mut impl FrameSink) -> Result<bool, StartError> {
-        // Enable operation only once every joint has been measured: until then a switched
-        // on drive stays switched on (its brake holding).
+        // Start ends once every drive is switched on and every joint measured: operation
+        // is enabled by the first torque (a switched on drive produces none, its brake
+        // holding).
         let all_measured = self.drives.iter().all(|d| d.measured);
-        let mut all_enabled = true;
+        let mut all_switched_on = all_measured;
         for i in 0..self.drives.len() {
             let d = &self.drives[i];
             let Some(statusword) = d.statusword else {
-                all_enabled = false;
+                all_switched_on = false;
                 continue;
             };
             let state = DriveState::from_statusword(statusword);
@@ -1862,7 +1895,7 @@ impl Master {
                     controlword::FAULT_RESET
                 };
                 d.reset_bit_high = !d.reset_bit_high;
-                all_enabled = false;
+                all_switched_on = false;
                 let rpdo = Rpdo1 {
                     controlword: cw,
                     target_torque: 0,
@@ -1875,7 +1908,9 @@ impl Master {
             }
             let d = &self.drives[i];
             let cw = match state {
-                Some(DriveState::OperationEnabled) => controlword::ENABLE_OPERATION,
+                // Enabled from before (a drive that kept operation through a reset of
+                // communication): disable operation, back to switched on.
+                Some(DriveState::OperationEnabled) => controlword::SWITCH_ON,
                 Some(DriveState::Fault | DriveState::FaultReactionActive) => {
                     let failure = StartError::DriveFault {
                         node: d.node(),
@@ -1884,21 +1919,21 @@ impl Master {
                     return Err(self.fail(failure, tx));
                 }
                 Some(DriveState::SwitchOnDisabled) => controlword::SHUTDOWN,
-                Some(DriveState::ReadyToSwitchOn) => controlword::SWITCH_ON,
-                Some(DriveState::SwitchedOn) if all_measured => controlword::ENABLE_OPERATION,
-                Some(DriveState::SwitchedOn) => controlword::SWITCH_ON,
+                Some(DriveState::ReadyToSwitchOn | DriveState::SwitchedOn) => {
+                    controlword::SWITCH_ON
+                }
                 // Quick stop active (a previous run's stop): back to switch on disabled first.
                 Some(DriveState::QuickStopActive) => controlword::DISABLE_VOLTAGE,
                 Some(DriveState::NotReadyToSwitchOn) | None => controlword::DISABLE_VOLTAGE,
             };
-            all_enabled &= d.state() == Some(DriveState::OperationEnabled);
+            all_switched_on &= d.state() == Some(DriveState::SwitchedOn);
             let rpdo = Rpdo1 {
                 controlword: cw,
                 target_torque: 0,
             };
             tx.send(d.rpdo_frame(rpdo));
         }
-        Ok(all_enabled)
+        Ok(all_switched_on)
     }
 
     /// Latches a start failure; a failed walk quick-stops every drive.
@@ -2004,10 +2039,23 @@ impl Master {
         // Running, a TPDO is this cycle's only while its window is open, and only once.
         let operational = self.phase == Phase::Operational;
         let window_open = self.window_open;
-        let fresh = |d: &mut Drive, taken: bool| {
+        let idle = self.last_sync_idle;
+        // Whether to take TPDO `slot` (0: TPDO1, 1: TPDO2) of drive `d`, `taken` when this
+        // cycle has one already.
+        let fresh = |d: &mut Drive, slot: usize, taken: bool| {
             if !operational {
                 true
             } else if !window_open {
+                // An answer to a SYNC between cycles, or one after its cycle ended.
+                if idle && d.idle_owed[slot] {
+                    d.idle_owed[slot] = false;
+                } else {
+                    d.late_tpdos += 1;
+                }
+                false
+            } else if d.idle_skip[slot] {
+                // The first after a SYNC between cycles it had not answered yet.
+                d.idle_skip[slot] = false;
                 d.late_tpdos += 1;
                 false
             } else {
@@ -2026,7 +2074,7 @@ impl Master {
             ) {
                 Ok(t) => {
                     let d = &mut self.drives[i];
-                    if fresh(d, d.tpdo1.is_some()) {
+                    if fresh(d, 0, d.tpdo1.is_some()) {
                         d.tpdo1 = Some((t, received_ns));
                         if !operational {
                             d.statusword = Some(t.statusword);
@@ -2043,7 +2091,7 @@ impl Master {
             ) {
                 Ok(t) => {
                     let d = &mut self.drives[i];
-                    if fresh(d, d.tpdo2.is_some()) {
+                    if fresh(d, 1, d.tpdo2.is_some()) {
                         d.tpdo2 = Some((t, received_ns));
                     }
                 }
@@ -2489,19 +2537,43 @@ impl Master {
         for d in &mut self.drives {
             d.tpdo1 = None;
             d.tpdo2 = None;
+            d.idle_skip = std::mem::take(&mut d.idle_owed);
         }
         self.window_open = true;
         self.state.sync_ns = now_ns;
+        self.last_sync_ns = now_ns;
+        self.last_sync_idle = false;
+        if self.torque_sent && self.first_torque_ns.is_none() {
+            self.first_torque_ns = Some(now_ns);
+        }
         tx.send(Sync { counter: None }.encode());
         self.heartbeat_if_due(now_ns, tx);
         Ok(())
     }
 
-    /// Sends the master's heartbeat when it is due, between cycles: while the plant waits for
-    /// its peers or for a first torque, the drives must still hear the master (or their
-    /// heartbeat consumer quick-stops them). No SYNC: an answer to a SYNC of no cycle could
-    /// come inside the next cycle's window and pass for its answer.
+    /// Between cycles: the master's heartbeat when due; and while the drives wait switched
+    /// on for the first torque (the plant waiting for its controller, up to its start
+    /// timeout), a SYNC once none went out for a period, so drives that watch the
+    /// master's SYNC (CiA 301's 0x1006 monitoring, as CANopenNode has it) keep their
+    /// control. Once torque flows, only cycles send SYNC: a drive that moves by SYNC (a
+    /// simulated one in lockstep) must not be moved by another. Answers to a SYNC between
+    /// cycles are nobody's measurement: one still owed when the next cycle's SYNC goes out
+    /// is taken for the first TPDO of its kind in that cycle, which is counted late, never
+    /// taken for the cycle's answer.
     pub fn keep_alive(&mut self, now_ns: u64, tx: &mut impl FrameSink) {
+        let period = ns(self.params.cycle_period);
+        if self.phase == Phase::Operational
+            && !self.torque_sent
+            && !self.window_open
+            && now_ns >= self.last_sync_ns.saturating_add(period)
+        {
+            for d in &mut self.drives {
+                d.idle_owed = [true; 2];
+            }
+            self.last_sync_ns = now_ns;
+            self.last_sync_idle = true;
+            tx.send(Sync { counter: None }.encode());
+        }
         self.heartbeat_if_due(now_ns, tx);
     }
 
@@ -2528,6 +2600,7 @@ impl Master {
                     && DriveState::from_statusword(t1.statusword)
                         == Some(DriveState::OperationEnabled)
                 {
+                    d.enabled = true;
                     d.bits.count(t1.statusword);
                 }
             }
@@ -2565,7 +2638,14 @@ impl Master {
                     emcy_code: d.last_emcy,
                 });
             }
-            if self.intent == Intent::Torque && state != DriveState::OperationEnabled {
+            // Switched on is a drive not yet enabled by the first torque, for at most
+            // `enable_timeout` after it was sent.
+            let enabling = state == DriveState::SwitchedOn
+                && !d.enabled
+                && self.first_torque_ns.is_none_or(|t| {
+                    self.state.sync_ns.saturating_sub(t) <= ns(self.params.enable_timeout)
+                });
+            if self.intent == Intent::Torque && state != DriveState::OperationEnabled && !enabling {
                 return Err(CycleFault::NotEnabled {
                     node: d.node(),
                     statusword,
@@ -2617,6 +2697,8 @@ impl Master {
                 if let Some(joint) = torques.iter().position(|t| !t.is_finite()) {
                     return Err(CommandError::NotFinite { joint });
                 }
+                // The first torque enables operation, taking effect at the next SYNC.
+                self.torque_sent = true;
                 let mut all_sent = true;
                 for (d, &torque) in self.drives.iter().zip(torques) {
                     let scaling = d.scaling.as_ref().ok_or(CommandError::NotStarted)?;

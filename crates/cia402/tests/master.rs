@@ -29,24 +29,129 @@ fn started(ids: &[u8]) -> Cell {
 }
 
 #[test]
-fn start_brings_every_drive_to_operation_enabled_in_cst() {
+fn start_leaves_every_drive_switched_on_in_cst_and_the_first_torque_enables_it() {
     let mut c = cell(&[1, 2, 3]);
     c.start().unwrap();
     assert!(c.master.is_operational());
     for n in &c.nodes {
         let s = n.drive.status();
         assert_eq!(s.nmt, NodeState::Operational, "node {}", s.node);
-        assert_eq!(s.state, DriveState::OperationEnabled);
+        assert_eq!(s.state, DriveState::SwitchedOn, "held, producing no torque");
         assert_eq!(s.mode_display, 10);
-        assert_eq!(s.statusword & 0x1000, 0x1000, "bit 12: follows the command");
     }
     assert_eq!(
         c.master.scaling(0).unwrap().rated_torque_mnm(),
         RATED_TORQUE_MNM
     );
+    // The first tick measures the held arm; its torque enables operation at the next SYNC,
+    // which the statusword of the SYNC after shows.
     let state = c.cycle(&[0.0; 3]).unwrap();
     assert_eq!(state.statusword.len(), 3);
+    assert!(state.statusword.iter().all(|&sw| sw & 0x6F == 0x23));
+    c.cycle(&[0.0; 3]).unwrap();
+    let state = c.cycle(&[0.0; 3]).unwrap();
     assert!(state.statusword.iter().all(|&sw| sw & 0x6F == 0x27));
+    for n in &c.nodes {
+        let s = n.drive.status();
+        assert_eq!(s.state, DriveState::OperationEnabled);
+        assert_eq!(s.statusword & 0x1000, 0x1000, "bit 12: follows the command");
+    }
+}
+
+/// The plant waits for its controller's first torque (up to the start timeout): the drives
+/// stay switched on, the joints held, and go on hearing the master's heartbeat and SYNC
+/// (drives watching SYNC quick-stop after their timeout without it).
+#[test]
+fn a_late_first_torque_finds_the_drives_switched_on_and_still_hearing_sync() {
+    let mut configs = vec![drive_config(1), drive_config(2)];
+    for c in &mut configs {
+        c.sync_timeout_ns = Some(5 * PERIOD.as_nanos() as u64);
+    }
+    let mut c = Cell::new(master_params(&[1, 2]), configs);
+    c.start().unwrap();
+    // Tick 0 measured, its torque not there yet.
+    c.open_cycle();
+    let first = c.master.end_cycle().unwrap().position.clone();
+    // A controller 2.5 s late: pushed the joints would move; held, they do not.
+    c.nodes[0].joint.velocity = 0.5;
+    c.keep_alive_for(Duration::from_millis(2500));
+    for n in &c.nodes {
+        let s = n.drive.status();
+        assert_eq!(s.state, DriveState::SwitchedOn, "node {}", s.node);
+        assert_eq!(s.emergency, None, "node {}: SYNC monitoring fired", s.node);
+        assert_eq!(n.joint.velocity, 0.0, "held by its brake");
+    }
+    // Then the torque: enabled, and every cycle complete.
+    for _ in 0..20 {
+        c.cycle(&[1.0, 1.0]).unwrap();
+    }
+    assert!(
+        c.nodes
+            .iter()
+            .all(|n| n.drive.status().state == DriveState::OperationEnabled)
+    );
+    // The answers to the SYNCs between cycles were nobody's measurement or lateness.
+    assert_eq!(c.master.late_and_stale_tpdos_of(0), (0, 0));
+    assert!((first[0] - c.master.state().position[0]).abs() < 0.05);
+}
+
+/// An answer to a SYNC between cycles still owed when a cycle's SYNC goes out would come
+/// in that cycle's window: the first TPDO of each kind is taken for it, never for the
+/// cycle's measurement.
+#[test]
+fn an_answer_owed_to_a_sync_between_cycles_is_never_taken_for_the_next_cycles() {
+    let mut c = started(&[1]);
+    c.open_cycle();
+    c.master.end_cycle().unwrap();
+    c.keep_alive_for(Duration::from_millis(10));
+    c.now_ns += c.period_ns();
+    c.keep_alive_now(); // a SYNC, its answers not yet on the bus
+    // The cycle's SYNC right behind it: both are answered inside the cycle's window.
+    c.cycle(&[0.0]).unwrap();
+    assert_eq!(c.master.late_and_stale_tpdos_of(0), (2, 0));
+
+    // Once torque flows only cycles send SYNC (a drive moving by SYNC must not be moved
+    // by another): the heartbeat goes on.
+    let mut spy = c.bus.endpoint();
+    c.keep_alive_for(Duration::from_millis(100));
+    let (mut syncs, mut heartbeats) = (0, 0);
+    while let Some(r) = nerve_can::CanBus::try_receive(&mut spy).unwrap() {
+        match Message::decode(&r.frame) {
+            Ok(Message::Sync(_)) => syncs += 1,
+            Ok(Message::Heartbeat(h)) if h.node == node(127) => heartbeats += 1,
+            _ => {}
+        }
+    }
+    assert_eq!(syncs, 0);
+    assert!(heartbeats > 0);
+}
+
+/// The first torque enables operation; a drive still switched on `enable_timeout` after
+/// it (its RPDOs never sent here) stops the cycle naming it.
+#[test]
+fn a_drive_not_enabled_within_the_enable_timeout_of_the_first_torque_stops_the_cycle() {
+    let mut params = master_params(&[1]);
+    params.enable_timeout = Duration::from_millis(20);
+    params.max_unsent_cycles = 1_000;
+    let mut c = Cell::new(params, vec![drive_config(1)]);
+    c.start().unwrap();
+    c.rpdos_refused = true;
+    let mut cycles = 0;
+    let fault = loop {
+        match c.cycle(&[1.0]) {
+            Ok(_) => cycles += 1,
+            Err(f) => break f,
+        }
+        assert!(cycles < 100, "never stopped");
+    };
+    assert!(
+        matches!(fault, CycleFault::NotEnabled { node: n, statusword } if n == node(1)
+            && DriveState::from_statusword(statusword) == Some(DriveState::SwitchedOn)),
+        "{fault:?}"
+    );
+    // 20 ms at the cell's period, from the SYNC after the first torque.
+    let expected = 20_000_000 / PERIOD.as_nanos() as i64 + 1;
+    assert!((cycles as i64 - expected).abs() <= 1, "{cycles} cycles");
 }
 
 #[test]
@@ -84,6 +189,9 @@ fn each_enable_step_waits_for_the_previous_one_in_the_statusword() {
     let mut c = cell(&[1]);
     let mut spy = c.bus.endpoint();
     c.start().unwrap();
+    // Start ends switched on; the first torque enables operation.
+    c.cycle(&[0.0]).unwrap();
+    c.cycle(&[0.0]).unwrap();
     // The controlwords the master sent to node 1 and the statuswords node 1 answered, in
     // bus order.
     let mut last_state = None;
@@ -834,6 +942,7 @@ fn a_drive_in_fault_from_before_is_reset_at_start_and_one_that_stays_fails_namin
         ["drive 2: came to the start in fault (error code 0x2310), reset by 1 fault reset(s)"]
     );
     c.cycle(&[1.0, 1.0]).unwrap();
+    c.cycle(&[1.0, 1.0]).unwrap();
     assert_eq!(
         c.nodes[1].drive.status().state,
         DriveState::OperationEnabled
@@ -1307,7 +1416,7 @@ fn a_drive_that_never_reports_following_is_not_judged_by_it() {
     configs[0].faults.ignore_at_ns = Some(0);
     let mut c = Cell::new(master_params(&[1]), configs);
     c.start().unwrap();
-    for _ in 0..50 {
+    for _ in 0..52 {
         c.cycle(&[0.5]).unwrap();
     }
     let bits = c.master.status_bits_of(0);

@@ -152,6 +152,7 @@ fn cycle_loop(
     let mut policy = SafetyPolicy::new(SafetyParams::from_cell(cell));
     let mut run_end = RunEnd::from_cell(cell);
     let period_ns = policy.params().period_ns;
+    let keep_alive_every = std::time::Duration::from_nanos(period_ns);
     let stall_at = cell
         .faults
         .loop_stall_at_s
@@ -246,8 +247,10 @@ fn cycle_loop(
                     }
                     policy.stopped().then_some(false)
                 },
+                // At most a period at a time: while it waits for the first torque (up to
+                // the start timeout) the adapter keeps the hardware's watchdogs fed.
                 |timeout| {
-                    let _ = ports.wait_torque_event(timeout);
+                    let _ = ports.wait_torque_event(timeout.min(keep_alive_every));
                 },
             );
             match answer {

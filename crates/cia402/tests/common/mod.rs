@@ -285,16 +285,42 @@ impl Cell {
         let dt = self.period_ns() as f64 * 1e-9;
         while self.now_ns < end {
             self.now_ns += self.period_ns();
-            for n in &mut self.nodes {
-                n.joint.step(n.drive.actuation(), dt);
-                n.drive.set_measured(JointMeasurement {
-                    position_rad: n.joint.position,
-                    velocity_rad_s: n.joint.velocity,
-                    torque_nm: n.joint.applied,
-                });
-            }
+            self.move_joints(dt);
             self.deliver();
         }
+    }
+
+    /// `dt` of every joint under its drive's actuation, and the drives' measurement of it.
+    fn move_joints(&mut self, dt: f64) {
+        for n in &mut self.nodes {
+            n.joint.step(n.drive.actuation(), dt);
+            n.drive.set_measured(JointMeasurement {
+                position_rad: n.joint.position,
+                velocity_rad_s: n.joint.velocity,
+                torque_nm: n.joint.applied,
+            });
+        }
+    }
+
+    /// Lets `duration` pass between cycles, the master's [`Master::keep_alive`] called
+    /// every quarter period (as the plant does while it waits for its first torque).
+    pub fn keep_alive_for(&mut self, duration: Duration) {
+        let end = self.now_ns + duration.as_nanos() as u64;
+        let step = self.period_ns() / 4;
+        let dt = step as f64 * 1e-9;
+        while self.now_ns < end {
+            self.now_ns += step;
+            self.move_joints(dt);
+            self.master
+                .keep_alive(self.now_ns, &mut BusSink::new(&mut self.master_bus));
+            self.deliver();
+        }
+    }
+
+    /// The master's [`Master::keep_alive`] once, its frames left on the bus.
+    pub fn keep_alive_now(&mut self) {
+        self.master
+            .keep_alive(self.now_ns, &mut BusSink::new(&mut self.master_bus));
     }
 
     /// Sends a frame onto the bus from a node outside the cell.
