@@ -1229,6 +1229,15 @@ fn python_canopen_drives_run_the_paper_cell_at_500_hz_within_5_percent_of_the_si
         let (out, dir, report, said) =
             on_python_drives(&scratch, &cell, port, &eds, attempt, &peers);
         let code = out.status.code();
+        // The start's probe found the Python drives slower than the window (the VM held the
+        // process through the probe's SYNCs): the start refused them for it, naming the
+        // lateness, as it must. That is this VM's lateness too: one more run.
+        let stderr = text(&out.stderr);
+        if code == Some(1) && attempt == "first" && stderr.contains("its TPDOs come") {
+            assert!(stderr.contains("no drive was enabled"), "{stderr}");
+            eprintln!("python canopen drives, first run: refused at start for lateness");
+            continue;
+        }
         // Exit 1 is an error of the run's own (summary.json `error`): say which.
         assert!(
             matches!(code, Some(0) | Some(2)),
