@@ -12,7 +12,7 @@
 //!   same way; this factorisation makes dM/dt - 2C skew-symmetric;
 //! - G_i = g sum_{k >= i} m_k (c_k - p_i).x.
 
-use nalgebra::{DMatrix, DVector, Vector2};
+use nalgebra::{DMatrix, DVector, Vector2, Vector3};
 
 use crate::{MAX_JOINTS, Manipulator, cross, perp};
 
@@ -257,8 +257,13 @@ impl Manipulator for PlanarChain {
             .sum()
     }
 
-    fn end_effector(&self, q: &DVector<f64>) -> Vector2<f64> {
-        self.geometry(q, None).p[self.links.len()]
+    fn task_dim(&self) -> usize {
+        2
+    }
+
+    fn end_effector(&self, q: &DVector<f64>) -> Vector3<f64> {
+        let p = self.geometry(q, None).p[self.links.len()];
+        Vector3::new(p.x, p.y, 0.0)
     }
 
     fn jacobian(&self, q: &DVector<f64>, j: &mut DMatrix<f64>) {

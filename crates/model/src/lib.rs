@@ -15,8 +15,8 @@
 //!
 //! Spatial arms (any fixed-base tree of revolute and prismatic joints, from a URDF) are in
 //! [`spatial`] and [`urdf`]: Featherstone's algorithms in world coordinates, checked against
-//! Pinocchio (crates/model/tests/pinocchio.rs). They do not implement [`Manipulator`] yet,
-//! whose task space is planar.
+//! Pinocchio (crates/model/tests/pinocchio.rs). They implement [`Manipulator`] too, with the
+//! tip's position as their task space (3-D; the planar arms' is their tip's (x, y)).
 //!
 //! Everything here is a pure function of the state: no I/O, and no heap allocation once the
 //! caller's output buffers exist (the chain keeps its per-link work on the stack), so the same
@@ -34,13 +34,16 @@ pub use linalg::{NotPositiveDefinite, cholesky_solve_in_place};
 pub use task_space::{TaskSpaceDynamics, task_space_dynamics};
 pub use two_link::TwoLinkArm;
 
-use nalgebra::{DMatrix, DVector, Vector2};
+use nalgebra::{DMatrix, DVector, Vector2, Vector3};
+
+pub use spatial::SpatialModel;
 
 /// Largest number of joints any model (and, later, any wire sample) carries.
 pub const MAX_JOINTS: usize = 8;
 
-/// The equations of motion M(q) ddq + C(q, dq) dq + G(q) = tau of a planar serial arm and its
-/// end-effector kinematics. Output buffers are sized by the caller (n x n, n, 2 x n).
+/// The equations of motion M(q) ddq + C(q, dq) dq + G(q) = tau of a serial arm and its
+/// end-effector kinematics. Output buffers are sized by the caller (n x n, n, and
+/// [`Manipulator::task_dim`] x n).
 pub trait Manipulator {
     /// Number of joints n.
     fn dof(&self) -> usize;
@@ -52,13 +55,16 @@ pub trait Manipulator {
     fn gravity(&self, q: &DVector<f64>, g: &mut DVector<f64>);
     /// Bias torque h = C(q, dq) dq + G(q): the torque that holds the arm at zero acceleration.
     fn bias(&self, q: &DVector<f64>, dq: &DVector<f64>, h: &mut DVector<f64>);
-    /// Potential energy V(q) with V = 0 when every mass sits at y = 0.
+    /// Potential energy V(q), zero with every mass at the base's height (planar: y = 0).
     fn potential_energy(&self, q: &DVector<f64>) -> f64;
-    /// End-effector position x = f(q).
-    fn end_effector(&self, q: &DVector<f64>) -> Vector2<f64>;
-    /// End-effector Jacobian J(q) = dx/dq, 2 x n.
+    /// Dimension of the task space: 2 for a planar arm (its tip's x, y), 3 for a spatial one
+    /// (its tip's position in the world).
+    fn task_dim(&self) -> usize;
+    /// End-effector position x = f(q); a planar arm's z is 0.
+    fn end_effector(&self, q: &DVector<f64>) -> Vector3<f64>;
+    /// End-effector Jacobian J(q) = dx/dq, task_dim x n.
     fn jacobian(&self, q: &DVector<f64>, j: &mut DMatrix<f64>);
-    /// Time derivative of the Jacobian along the motion, dJ(q, dq), 2 x n.
+    /// Time derivative of the Jacobian along the motion, dJ(q, dq), task_dim x n.
     fn jacobian_dot(&self, q: &DVector<f64>, dq: &DVector<f64>, dj: &mut DMatrix<f64>);
     /// Mass of link `link` (0-based).
     fn link_mass(&self, link: usize) -> f64;
@@ -89,6 +95,8 @@ pub trait Manipulator {
 pub enum Robot {
     TwoLink(TwoLinkArm),
     Chain(PlanarChain),
+    /// A spatial arm (from a URDF).
+    Spatial(SpatialModel),
 }
 
 macro_rules! delegate {
@@ -96,6 +104,7 @@ macro_rules! delegate {
         match $self {
             Robot::TwoLink($model) => $body,
             Robot::Chain($model) => $body,
+            Robot::Spatial($model) => $body,
         }
     };
 }
@@ -119,8 +128,11 @@ impl Manipulator for Robot {
     fn potential_energy(&self, q: &DVector<f64>) -> f64 {
         delegate!(self, r => r.potential_energy(q))
     }
-    fn end_effector(&self, q: &DVector<f64>) -> Vector2<f64> {
-        delegate!(self, r => r.end_effector(q))
+    fn task_dim(&self) -> usize {
+        delegate!(self, r => r.task_dim())
+    }
+    fn end_effector(&self, q: &DVector<f64>) -> Vector3<f64> {
+        delegate!(self, r => Manipulator::end_effector(r, q))
     }
     fn jacobian(&self, q: &DVector<f64>, j: &mut DMatrix<f64>) {
         delegate!(self, r => r.jacobian(q, j))
@@ -133,6 +145,47 @@ impl Manipulator for Robot {
     }
     fn set_link_mass(&mut self, link: usize, mass: f64) {
         delegate!(self, r => r.set_link_mass(link, mass))
+    }
+}
+
+/// The spatial arm with its tip's position as the task space: the position rows of its
+/// tip's geometric Jacobian (world axes) and of their rate.
+impl Manipulator for SpatialModel {
+    fn dof(&self) -> usize {
+        SpatialModel::dof(self)
+    }
+    fn mass_matrix(&self, q: &DVector<f64>, m: &mut DMatrix<f64>) {
+        SpatialModel::mass_matrix(self, q, m)
+    }
+    fn coriolis_matrix(&self, q: &DVector<f64>, dq: &DVector<f64>, c: &mut DMatrix<f64>) {
+        SpatialModel::coriolis_matrix(self, q, dq, c)
+    }
+    fn gravity(&self, q: &DVector<f64>, g: &mut DVector<f64>) {
+        SpatialModel::gravity(self, q, g)
+    }
+    fn bias(&self, q: &DVector<f64>, dq: &DVector<f64>, h: &mut DVector<f64>) {
+        SpatialModel::bias(self, q, dq, h)
+    }
+    fn potential_energy(&self, q: &DVector<f64>) -> f64 {
+        SpatialModel::potential_energy(self, q)
+    }
+    fn task_dim(&self) -> usize {
+        3
+    }
+    fn end_effector(&self, q: &DVector<f64>) -> Vector3<f64> {
+        self.tip_pose(q).translation.vector
+    }
+    fn jacobian(&self, q: &DVector<f64>, j: &mut DMatrix<f64>) {
+        self.tip_position_rows(q, None, j);
+    }
+    fn jacobian_dot(&self, q: &DVector<f64>, dq: &DVector<f64>, dj: &mut DMatrix<f64>) {
+        self.tip_position_rows(q, Some(dq), dj);
+    }
+    fn link_mass(&self, link: usize) -> f64 {
+        self.body_mass(link)
+    }
+    fn set_link_mass(&mut self, link: usize, mass: f64) {
+        self.set_body_mass(link, mass)
     }
 }
 

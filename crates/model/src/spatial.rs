@@ -467,20 +467,101 @@ impl SpatialModel {
     /// tip point's velocity (dp/dq), rows 3-5 the angular velocity. Joints that do not move
     /// the tip (another finger) have zero columns.
     pub fn tip_jacobian(&self, q: &DVector<f64>, j: &mut DMatrix<f64>) {
-        let p = self.pass(q, None, false);
-        let tip = (p.pose[self.tip.0] * self.tip.1).translation.vector;
         j.fill(0.0);
+        self.tip_columns(q, None, |i, lin, ang| {
+            for r in 0..3 {
+                j[(r, i)] = lin[r];
+                j[(r + 3, i)] = ang[r];
+            }
+        });
+    }
+
+    /// The time derivative of [`tip_jacobian`](Self::tip_jacobian) along the motion,
+    /// 6 x n.
+    pub fn tip_jacobian_dot(&self, q: &DVector<f64>, dq: &DVector<f64>, dj: &mut DMatrix<f64>) {
+        dj.fill(0.0);
+        self.tip_columns(q, Some(dq), |i, lin, ang| {
+            for r in 0..3 {
+                dj[(r, i)] = lin[r];
+                dj[(r + 3, i)] = ang[r];
+            }
+        });
+    }
+
+    /// The position rows (3 x n) of the tip's Jacobian (`dq` None) or of its rate.
+    pub(crate) fn tip_position_rows(
+        &self,
+        q: &DVector<f64>,
+        dq: Option<&DVector<f64>>,
+        out: &mut DMatrix<f64>,
+    ) {
+        out.fill(0.0);
+        self.tip_columns(q, dq, |i, lin, _| {
+            for r in 0..3 {
+                out[(r, i)] = lin[r];
+            }
+        });
+    }
+
+    /// Every column of the tip's Jacobian (`dq` None) or of its rate along dq that moves
+    /// the tip: (joint, linear part, angular part). A column is S_i moved to the tip point
+    /// p: linear s_i + w_i x p, angular w_i. Its rate: S_i' = v_i x S_i (the subspace moves
+    /// with its body) moved to p, plus w_i x dp/dt, the tip point's velocity.
+    fn tip_columns(
+        &self,
+        q: &DVector<f64>,
+        dq: Option<&DVector<f64>>,
+        mut column: impl FnMut(usize, Vector3<f64>, Vector3<f64>),
+    ) {
+        let p = self.pass(q, dq, false);
+        let body = self.tip.0;
+        let tip = (p.pose[body] * self.tip.1).translation.vector;
+        let v = &p.v[body];
+        let v_tip = v.fixed_rows::<3>(0) + v.fixed_rows::<3>(3).cross(&tip);
         for i in 0..self.dof() {
-            if self.supports(i, self.tip.0) {
-                let s = &p.s[i];
-                let w = s.fixed_rows::<3>(3).into_owned();
-                let lin = s.fixed_rows::<3>(0) + w.cross(&tip);
-                for r in 0..3 {
-                    j[(r, i)] = lin[r];
-                    j[(r + 3, i)] = w[r];
-                }
+            if !self.supports(i, body) {
+                continue;
+            }
+            let w = p.s[i].fixed_rows::<3>(3).into_owned();
+            if dq.is_none() {
+                column(i, p.s[i].fixed_rows::<3>(0) + w.cross(&tip), w);
+            } else {
+                let s_dot = cross_motion(&p.v[i], &p.s[i]);
+                let w_dot = s_dot.fixed_rows::<3>(3).into_owned();
+                let lin = s_dot.fixed_rows::<3>(0) + w_dot.cross(&tip) + w.cross(&v_tip);
+                column(i, lin, w_dot);
             }
         }
+    }
+
+    /// V(q) = -sum m_i g . c_i over the bodies' centres of mass c_i in the world: zero
+    /// with every centre of mass at the world origin's height.
+    pub fn potential_energy(&self, q: &DVector<f64>) -> f64 {
+        let p = self.pass(q, None, false);
+        self.bodies
+            .iter()
+            .enumerate()
+            .map(|(i, b)| {
+                let com = p.pose[i] * nalgebra::Point3::from(b.inertia.com);
+                -b.inertia.mass * self.gravity.dot(&com.coords)
+            })
+            .sum()
+    }
+
+    /// Body `i`'s mass.
+    pub fn body_mass(&self, i: usize) -> f64 {
+        self.bodies[i].inertia.mass
+    }
+
+    /// Sets body `i`'s mass, its centre of mass kept and its rotational inertia scaled with
+    /// it (the same shape, denser or lighter; a massless body takes the mass as a point at
+    /// its centre of mass).
+    pub fn set_body_mass(&mut self, i: usize, mass: f64) {
+        let b = &mut self.bodies[i].inertia;
+        if b.mass > 0.0 {
+            b.inertia *= mass / b.mass;
+        }
+        b.mass = mass;
     }
 
     /// dJ(q, dq) dq of [`tip_jacobian`](Self::tip_jacobian): the tip point's classical

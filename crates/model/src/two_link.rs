@@ -1,6 +1,6 @@
 //! The paper's two-link arm, analytically (shared/MODEL.md, typos corrected).
 
-use nalgebra::{DMatrix, DVector, Vector2};
+use nalgebra::{DMatrix, DVector, Vector3};
 
 use crate::Manipulator;
 
@@ -80,10 +80,18 @@ impl Manipulator for TwoLinkArm {
         self.g * (self.m1 * y1 + self.m2 * y2)
     }
 
-    fn end_effector(&self, q: &DVector<f64>) -> Vector2<f64> {
+    fn task_dim(&self) -> usize {
+        2
+    }
+
+    fn end_effector(&self, q: &DVector<f64>) -> Vector3<f64> {
         let (s1, c1) = q[0].sin_cos();
         let (s12, c12) = (q[0] + q[1]).sin_cos();
-        Vector2::new(self.l1 * c1 + self.l2 * c12, self.l1 * s1 + self.l2 * s12)
+        Vector3::new(
+            self.l1 * c1 + self.l2 * c12,
+            self.l1 * s1 + self.l2 * s12,
+            0.0,
+        )
     }
 
     fn jacobian(&self, q: &DVector<f64>, j: &mut DMatrix<f64>) {

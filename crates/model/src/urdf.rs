@@ -45,6 +45,8 @@ pub struct UrdfArm {
 /// Why a URDF is not an arm nerve can model.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum UrdfModelError {
+    #[error("cannot read the URDF {path}: {error}")]
+    Read { path: String, error: String },
     #[error("the URDF does not parse: {0}")]
     Parse(String),
     #[error("the URDF has no root link (every link is some joint's child)")]
@@ -117,8 +119,10 @@ pub fn from_urdf_str(text: &str, tip: &str) -> Result<UrdfArm, UrdfModelError> {
 
 /// The arm in the URDF file at `path`.
 pub fn from_urdf_file(path: &Path, tip: &str) -> Result<UrdfArm, UrdfModelError> {
-    let text = std::fs::read_to_string(path)
-        .map_err(|e| UrdfModelError::Parse(format!("{}: {e}", path.display())))?;
+    let text = std::fs::read_to_string(path).map_err(|e| UrdfModelError::Read {
+        path: path.display().to_string(),
+        error: e.to_string(),
+    })?;
     from_urdf_str(&text, tip)
 }
 

@@ -219,7 +219,7 @@ fn task_space_model_at_the_paper_pose() {
         task.gx
     );
     let x = arm.end_effector(&q);
-    assert!((x - nalgebra::Vector2::new(1.0, 1.0)).amax() < 1e-12);
+    assert!((x - nalgebra::Vector3::new(1.0, 1.0, 0.0)).amax() < 1e-12);
 }
 
 #[test]

@@ -78,10 +78,13 @@ fn check(what: &str, robot: &str, k: usize, ours: &[f64], theirs: &[f64], worst:
 }
 
 fn compare(robot: &str, rel: &str, tip: &str, seed: u64) {
-    let urdf = robots_dir().join(rel);
-    let arm = from_urdf_file(&urdf, tip).unwrap();
+    compare_file(robot, &robots_dir().join(rel), tip, seed);
+}
+
+fn compare_file(robot: &str, urdf: &Path, tip: &str, seed: u64) {
+    let arm = from_urdf_file(urdf, tip).unwrap();
     let model = &arm.model;
-    let reference = pinocchio(&urdf, tip, seed);
+    let reference = pinocchio(urdf, tip, seed);
     let n = model.dof();
     // Pinocchio's q order to ours, by joint name.
     let names: Vec<String> = reference["joints"]
@@ -217,6 +220,15 @@ fn panda_with_its_fingers_equals_pinocchio() {
             "panda_hand_tcp",
             2,
         );
+    }
+}
+
+/// The UR5e nerve ships (configs/urdf/ur5e.urdf, from Universal Robots' description).
+#[test]
+fn the_shipped_ur5e_equals_pinocchio() {
+    if require_pinocchio() {
+        let urdf = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../configs/urdf/ur5e.urdf");
+        compare_file("ur5e", &urdf, "tool0", 4);
     }
 }
 

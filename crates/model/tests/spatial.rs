@@ -104,10 +104,84 @@ fn spatial_arms() -> Vec<(UrdfArm, &'static str)> {
       <joint name="f" type="fixed"><parent link="slide"/><child link="flange"/>
         <origin xyz="0 0.05 0.02" rpy="0.2 0 0"/></joint>
     </robot>"#;
-    vec![(
-        nerve_model::urdf::from_urdf_str(text, "flange").unwrap(),
-        "spatial3",
-    )]
+    vec![
+        (
+            nerve_model::urdf::from_urdf_str(text, "flange").unwrap(),
+            "spatial3",
+        ),
+        (
+            from_urdf_file(&config("urdf/ur5e.urdf"), "tool0").unwrap(),
+            "ur5e",
+        ),
+    ]
+}
+
+/// As a [`Manipulator`] a spatial arm's task space is its tip's position: J and dJ the
+/// position rows of the tip's Jacobian and of its rate, dJ the derivative of J along the
+/// motion, G the gradient of V, and scaling every mass scales M, C and G.
+#[test]
+fn spatial_arms_as_manipulators_are_consistent() {
+    let mut rng = Lcg(5);
+    for (arm, name) in spatial_arms() {
+        let model = &arm.model;
+        let n = model.dof();
+        assert_eq!(Manipulator::task_dim(model), 3);
+        let (mut j6, mut dj6) = (DMatrix::zeros(6, n), DMatrix::zeros(6, n));
+        let (mut jp, mut jm) = (DMatrix::zeros(6, n), DMatrix::zeros(6, n));
+        let (mut j3, mut dj3) = (DMatrix::zeros(3, n), DMatrix::zeros(3, n));
+        let mut g = DVector::zeros(n);
+        let mut heavy = model.clone();
+        for k in 0..n {
+            heavy.set_link_mass(k, 2.0 * model.link_mass(k));
+            assert_eq!(heavy.link_mass(k), 2.0 * model.link_mass(k));
+        }
+        for _ in 0..200 {
+            let q = rng.vector(n, -1.0, 1.0);
+            let dq = rng.vector(n, -2.0, 2.0);
+            let eps = 1e-6;
+            model.tip_jacobian(&q, &mut j6);
+            model.tip_jacobian_dot(&q, &dq, &mut dj6);
+            model.tip_jacobian(&(&q + &dq * eps), &mut jp);
+            model.tip_jacobian(&(&q - &dq * eps), &mut jm);
+            let dj_fd = (&jp - &jm) / (2.0 * eps);
+            assert!(close(&dj6, &dj_fd, 1e-7), "{name}: dJ {dj6} vs {dj_fd}");
+            let a = model.tip_jacobian_dot_dq(&q, &dq);
+            assert!(
+                (&dj6 * &dq - a).norm() < 1e-10 * a.norm().max(1.0),
+                "{name}"
+            );
+            Manipulator::jacobian(model, &q, &mut j3);
+            Manipulator::jacobian_dot(model, &q, &dq, &mut dj3);
+            assert_eq!(j3, j6.rows(0, 3), "{name}");
+            assert_eq!(dj3, dj6.rows(0, 3), "{name}");
+            assert_eq!(
+                Manipulator::end_effector(model, &q),
+                model.tip_pose(&q).translation.vector
+            );
+            // G = dV/dq.
+            model.gravity(&q, &mut g);
+            for i in 0..n {
+                let mut e = DVector::zeros(n);
+                e[i] = eps;
+                let dv = (model.potential_energy(&(&q + &e)) - model.potential_energy(&(&q - &e)))
+                    / (2.0 * eps);
+                assert!((dv - g[i]).abs() < 1e-6 * g.norm().max(1.0), "{name}: G{i}");
+            }
+            let (mut a, mut b) = (DMatrix::zeros(n, n), DMatrix::zeros(n, n));
+            model.coriolis_matrix(&q, &dq, &mut a);
+            heavy.coriolis_matrix(&q, &dq, &mut b);
+            assert!(close(&b, &(2.0 * &a), 1e-13), "{name}: C scales");
+            model.mass_matrix(&q, &mut a);
+            heavy.mass_matrix(&q, &mut b);
+            assert!(close(&b, &(2.0 * &a), 1e-13), "{name}: M scales");
+            let mut gh = DVector::zeros(n);
+            heavy.gravity(&q, &mut gh);
+            assert!(
+                (&gh - 2.0 * &g).norm() < 1e-12 * g.norm().max(1.0),
+                "{name}: G scales"
+            );
+        }
+    }
 }
 
 #[test]
