@@ -1267,3 +1267,31 @@ fn require_rt_refuses_to_start_when_a_setting_cannot_be_applied() {
         "{stderr}"
     );
 }
+
+/// A URDF cell (the UR5e, computed torque) on the real-time loop: it converges as offline,
+/// and no process allocates in its loop.
+#[test]
+fn a_urdf_cell_runs_in_realtime_without_allocating() {
+    let _one_at_a_time = realtime_lock();
+    let scratch = Scratch::new("urdf-realtime");
+    let out = scratch.path("run");
+    let ur5e = cell(
+        &scratch,
+        "ur5e",
+        "ur5e-joint-computed-torque.toml",
+        TOLERANT,
+    );
+    let result = nerve_run(
+        &scratch,
+        &ur5e,
+        &namespace("urdf-realtime"),
+        &out,
+        &["--duration", "3"],
+    );
+    assert_eq!(result.status.code(), Some(0), "{}", text(&result.stderr));
+    assert_no_loop_allocations(&out);
+    let s = json(&out.join("summary.json"));
+    assert_eq!(s["cycles"], 3000, "{s}");
+    let rms = s["tracking"]["rms_second_half"].as_f64().unwrap();
+    assert!(rms < 1e-3, "second half {rms}: {s}");
+}

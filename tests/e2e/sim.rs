@@ -189,3 +189,50 @@ fn compare_prints_one_markdown_row_per_cell() {
         "compare writes nothing"
     );
 }
+
+/// The UR5e cells (a URDF arm: Universal Robots' kinematics and inertials) offline: the
+/// paper's RBF law, PD plus gravity and computed torque each track the six joint sines,
+/// never over the URDF's effort limits (the cell's default torque limit), the tip's
+/// position in three columns.
+#[test]
+fn the_ur5e_cells_track_within_the_urdfs_effort_limits() {
+    let scratch = Scratch::new("sim-ur5e");
+    let effort = [150.0, 150.0, 150.0, 28.0, 28.0, 28.0];
+    // Second-half rms bounds, rad, over what each measured (2.4e-5, 5.4e-3, 4.2e-3).
+    for (cell, bound) in [
+        ("ur5e-joint-computed-torque.toml", 1e-3),
+        ("ur5e-joint-pd-gravity.toml", 1e-2),
+        ("ur5e-joint.toml", 1e-2),
+    ] {
+        let out = scratch.path(cell);
+        let result = nerve(
+            &scratch.dir,
+            &[
+                "sim",
+                config(cell).to_str().unwrap(),
+                "--out",
+                out.to_str().unwrap(),
+                "--no-plots",
+            ],
+        );
+        assert!(result.status.success(), "{cell}: {}", text(&result.stderr));
+        let s = summary(&out);
+        let rms = s["tracking"]["rms_second_half"].as_f64().unwrap();
+        assert!(rms < bound, "{cell}: second half {rms}");
+        assert!(s["safe_stop"].is_null(), "{cell}: {s}");
+        for (j, limit) in effort.iter().enumerate() {
+            let (hi, lo) = (
+                s["torque"]["max_nm"][j].as_f64().unwrap(),
+                s["torque"]["min_nm"][j].as_f64().unwrap(),
+            );
+            assert!(
+                hi <= *limit && lo >= -limit,
+                "{cell}: joint {} {lo}..{hi} N m",
+                j + 1
+            );
+        }
+        let csv = std::fs::read_to_string(out.join("timeseries.csv")).unwrap();
+        let header = csv.lines().next().unwrap();
+        assert!(header.contains(",x1,x2,x3,ref1,"), "{header}");
+    }
+}

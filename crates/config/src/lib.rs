@@ -17,6 +17,7 @@ mod validate;
 use std::fmt;
 use std::path::{Path, PathBuf};
 
+pub use models::URDF_COMMAND_MARGIN;
 pub use names::UnknownName;
 pub use schema::*;
 
@@ -111,15 +112,7 @@ impl CellConfig {
             problems,
         };
         if !mentions_extends(&text) {
-            let mut cell = Self::parse(&text, &name).map_err(invalid)?;
-            if let Some(c) = cell.plant.cia402.as_mut() {
-                for d in &mut c.drive {
-                    if let Some(eds) = d.eds.as_mut() {
-                        *eds = dir_of(path).join(&*eds);
-                    }
-                }
-            }
-            return Ok(cell);
+            return Self::parse_in(&text, &name, dir_of(path)).map_err(invalid);
         }
         let merged = load_merged(path, &text, 0)?;
         let moved = moved_keys(&merged);
@@ -128,7 +121,7 @@ impl CellConfig {
         }
         let cell: CellConfig = serde_path_to_error::deserialize(toml::Value::Table(merged))
             .map_err(|e| invalid(vec![path_problem(e, None)]))?;
-        Self::finish(cell, &name).map_err(invalid)
+        Self::finish(cell, &name, None).map_err(invalid)
     }
 
     /// [`CellConfig::load`] with `overrides` set in the merged table before it is read:
@@ -153,12 +146,18 @@ impl CellConfig {
         }
         let cell: CellConfig = serde_path_to_error::deserialize(toml::Value::Table(merged))
             .map_err(|e| invalid(vec![path_problem(e, None)]))?;
-        Self::finish(cell, &name).map_err(invalid)
+        Self::finish(cell, &name, None).map_err(invalid)
     }
 
     /// Parses and validates config text; `name` is the cell's name (the file stem on load).
-    /// `extends` is only available through [`CellConfig::load`].
+    /// `extends` is only available through [`CellConfig::load`]; files it names (a URDF,
+    /// an EDS) are relative to the working directory.
     pub fn parse(text: &str, name: &str) -> Result<Self, Vec<Problem>> {
+        Self::parse_in(text, name, Path::new(""))
+    }
+
+    /// [`CellConfig::parse`] with the files it names relative to `dir`.
+    fn parse_in(text: &str, name: &str, dir: &Path) -> Result<Self, Vec<Problem>> {
         if let Ok(table) = toml::from_str::<toml::Table>(text) {
             let moved = moved_keys(&table);
             if !moved.is_empty() {
@@ -168,7 +167,7 @@ impl CellConfig {
         let de = toml::de::Deserializer::parse(text).map_err(|e| vec![syntax_problem(text, &e)])?;
         let cell: CellConfig =
             serde_path_to_error::deserialize(de).map_err(|e| vec![path_problem(e, Some(text))])?;
-        Self::finish(cell, name)
+        Self::finish(cell, name, Some(dir))
     }
 
     /// Validates again, after command-line overrides changed values (a `--duration`, say).
@@ -192,8 +191,24 @@ impl CellConfig {
         validate::realtime_plant(self)
     }
 
-    fn finish(mut cell: CellConfig, name: &str) -> Result<Self, Vec<Problem>> {
+    /// Names the cell, makes the files it names relative to `dir` (`None`: they were, by
+    /// [`resolve_paths`] as the files were merged), reads its arm, and validates.
+    fn finish(mut cell: CellConfig, name: &str, dir: Option<&Path>) -> Result<Self, Vec<Problem>> {
         cell.name = name.to_owned();
+        if let Some(dir) = dir {
+            if let Some(c) = cell.plant.cia402.as_mut() {
+                for d in &mut c.drive {
+                    if let Some(eds) = d.eds.as_mut() {
+                        *eds = dir.join(&*eds);
+                    }
+                }
+            }
+            if let Some(urdf) = cell.robot.urdf.as_mut() {
+                *urdf = dir.join(&*urdf);
+            }
+        }
+        // Without its joints nothing else in the cell can be judged.
+        models::read_arm(&mut cell).map_err(|p| vec![p])?;
         let problems = validate::validate(&cell);
         if problems.is_empty() {
             Ok(cell)
@@ -290,8 +305,12 @@ fn dir_of(path: &Path) -> &Path {
 }
 
 /// File names in a config are relative to the file that names them: made so here, before
-/// files are merged (`[[plant.cia402.drive]] eds`).
+/// files are merged (`[[plant.cia402.drive]] eds`, `[robot] urdf`).
 fn resolve_paths(table: &mut toml::Table, dir: &Path) {
+    if let Some(toml::Value::String(urdf)) = table.get_mut("robot").and_then(|r| r.get_mut("urdf"))
+    {
+        *urdf = dir.join(&*urdf).to_string_lossy().into_owned();
+    }
     let drives = table
         .get_mut("plant")
         .and_then(|p| p.get_mut("cia402"))

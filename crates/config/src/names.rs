@@ -67,7 +67,7 @@ macro_rules! named {
 }
 
 named! {
-    RobotModel ("robot model") { TwoLink => "two_link", PlanarChain => "planar_chain" }
+    RobotModel ("robot model") { TwoLink => "two_link", PlanarChain => "planar_chain", Urdf => "urdf" }
     LinkShapeConfig ("link shape") { PointMass => "point_mass", Uniform => "uniform" }
     AdapterKind ("plant adapter") { Sim => "sim", Cia402 => "cia402" }
     BusKind ("bus") { Socketcan => "socketcan", UdpMulticast => "udp_multicast" }

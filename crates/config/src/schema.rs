@@ -48,6 +48,8 @@ pub enum RobotModel {
     TwoLink,
     /// A planar chain of `mass.len()` links.
     PlanarChain,
+    /// A spatial arm from a URDF file (`urdf`, `tip`): its joints, inertials and limits.
+    Urdf,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
@@ -68,11 +70,27 @@ pub struct RobotConfig {
     /// Mass distribution of a planar chain (the two-link model is always point masses).
     #[serde(default)]
     pub links: LinkShapeConfig,
-    /// Link masses, kg, base to tip.
+    /// Link masses, kg, base to tip (planar models).
+    #[serde(default)]
     pub mass: Vec<f64>,
-    /// Link lengths, m.
+    /// Link lengths, m (planar models).
+    #[serde(default)]
     pub length: Vec<f64>,
-    /// Gravitational acceleration along -y, m/s^2.
+    /// model = "urdf": the URDF file (relative to the config file that names it). Read at
+    /// load: its moving joints are the cell's, in the file's depth-first order; its
+    /// effort, velocity and position limits are the defaults of `torque_limit`,
+    /// `supervisor.max_joint_velocity` and `joint_limits`, which may tighten them, never
+    /// loosen them.
+    #[serde(default)]
+    pub urdf: Option<std::path::PathBuf>,
+    /// model = "urdf": the link whose origin is the tip (the task space's point).
+    #[serde(default)]
+    pub tip: Option<String>,
+    /// The arm read from `urdf` at load (not a key in the file).
+    #[serde(skip)]
+    pub arm: Option<nerve_model::urdf::UrdfArm>,
+    /// Gravitational acceleration, m/s^2: along -y for planar models, along the URDF
+    /// world's -z for model = "urdf".
     #[serde(default = "default_gravity")]
     pub gravity: f64,
     /// Initial joint angles, rad (q1 from the horizontal, the others relative).
@@ -1296,7 +1314,19 @@ impl CellConfig {
 
     /// Number of joints of the robot.
     pub fn joints(&self) -> usize {
-        self.robot.mass.len()
+        match &self.robot.arm {
+            Some(arm) => arm.joints.len(),
+            None => self.robot.mass.len(),
+        }
+    }
+
+    /// Dimension of the tip's position: 3 for a URDF arm, 2 for a planar one.
+    pub fn task_dim(&self) -> usize {
+        if self.robot.model == RobotModel::Urdf {
+            3
+        } else {
+            2
+        }
     }
 
     /// Dimension of the controller's space: 2 in task space, the joint count in joint space.

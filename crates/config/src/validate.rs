@@ -23,7 +23,7 @@ const MAX_COUNT: u32 = 1_000_000;
 pub(crate) fn validate(cell: &CellConfig) -> Vec<Problem> {
     let mut c = Checker::default();
     let n = cell.joints();
-    robot(&mut c, &cell.robot);
+    robot(&mut c, cell);
     plant(&mut c, cell, n);
     cia402(&mut c, cell, n);
     controller(&mut c, cell, n);
@@ -135,9 +135,107 @@ impl Checker {
     }
 }
 
-fn robot(c: &mut Checker, r: &RobotConfig) {
-    let n = r.mass.len();
-    if n == 0 {
+/// model = "urdf": the URDF gives the inertials; the cell's limits may tighten the URDF's,
+/// never loosen them.
+fn urdf_robot(c: &mut Checker, cell: &CellConfig) {
+    let r = &cell.robot;
+    let Some(arm) = &r.arm else {
+        return; // the read failed, and said why
+    };
+    for (key, set) in [
+        ("robot.mass", !r.mass.is_empty()),
+        ("robot.length", !r.length.is_empty()),
+        ("robot.links", r.links != LinkShapeConfig::PointMass),
+    ] {
+        if set {
+            c.fail(
+                key,
+                "not used with model = \"urdf\" (the URDF gives the arm); remove it",
+            );
+        }
+    }
+    let n = arm.joints.len();
+    if n > MAX_JOINTS {
+        c.fail(
+            "robot.urdf",
+            format!("{n} moving joints; nerve supports at most {MAX_JOINTS}"),
+        );
+        return;
+    }
+    let joint = |i: usize| format!("joint {} ({})", i + 1, arm.joints[i].name);
+    if let Some(limit) = &r.torque_limit
+        && (limit.values().len() == 1 || limit.values().len() == n)
+    {
+        for (i, t) in limit.resolve(n).into_iter().enumerate() {
+            let effort = arm.joints[i].effort;
+            if effort > 0.0 && t > effort {
+                c.fail(
+                    format!("robot.torque_limit[{i}]"),
+                    format!(
+                        "{t} N m is above the URDF's effort limit of {} ({effort} N m): the cell \
+                         may tighten the URDF's limits, never loosen them",
+                        joint(i)
+                    ),
+                );
+            }
+        }
+    }
+    if let Some(limits) = &r.joint_limits
+        && limits.len() == n
+    {
+        for (i, &[lo, hi]) in limits.iter().enumerate() {
+            let j = &arm.joints[i];
+            if lo < j.lower || hi > j.upper {
+                c.fail(
+                    format!("robot.joint_limits[{i}]"),
+                    format!(
+                        "[{lo}, {hi}] is outside the URDF's position limits of {} ([{}, {}]): \
+                         the cell may tighten the URDF's limits, never loosen them",
+                        joint(i),
+                        j.lower,
+                        j.upper
+                    ),
+                );
+            }
+        }
+    }
+    if let Some(v) = &cell.supervisor.max_joint_velocity
+        && (v.values().len() == 1 || v.values().len() == n)
+    {
+        for (i, v) in v.resolve(n).into_iter().enumerate() {
+            let limit = arm.joints[i].velocity;
+            if limit > 0.0 && v > limit {
+                c.fail(
+                    format!("supervisor.max_joint_velocity[{i}]"),
+                    format!(
+                        "{v} rad/s is above the URDF's velocity limit of {} ({limit} rad/s): \
+                         the cell may tighten the URDF's limits, never loosen them",
+                        joint(i)
+                    ),
+                );
+            }
+        }
+    }
+}
+
+fn robot(c: &mut Checker, cell: &CellConfig) {
+    let r = &cell.robot;
+    if r.model == RobotModel::Urdf {
+        urdf_robot(c, cell);
+    } else {
+        for (key, set) in [
+            ("robot.urdf", r.urdf.is_some()),
+            ("robot.tip", r.tip.is_some()),
+        ] {
+            if set {
+                c.fail(key, "only for model = \"urdf\"; remove it");
+            }
+        }
+    }
+    let n = cell.joints();
+    if r.model == RobotModel::Urdf {
+        // Masses and lengths are the URDF's.
+    } else if n == 0 {
         c.fail("robot.mass", "needs one mass per link, got none");
     } else if n > MAX_JOINTS {
         c.fail(
@@ -157,14 +255,16 @@ fn robot(c: &mut Checker, r: &RobotConfig) {
             "model = \"two_link\" has point masses; use model = \"planar_chain\" for uniform links",
         );
     }
-    c.each("robot.mass", &r.mass, Checker::positive);
-    if c.length(
-        "robot.length",
-        r.length.len(),
-        n,
-        "one per link (robot.mass)",
-    ) {
-        c.each("robot.length", &r.length, Checker::positive);
+    if r.model != RobotModel::Urdf {
+        c.each("robot.mass", &r.mass, Checker::positive);
+        if c.length(
+            "robot.length",
+            r.length.len(),
+            n,
+            "one per link (robot.mass)",
+        ) {
+            c.each("robot.length", &r.length, Checker::positive);
+        }
     }
     c.non_negative("robot.gravity", r.gravity);
     if c.length("robot.q0", r.q0.len(), n, "one per joint") {
@@ -301,7 +401,13 @@ fn plant(c: &mut Checker, cell: &CellConfig, n: usize) {
 fn controller(c: &mut Checker, cell: &CellConfig, n: usize) {
     let ctl = &cell.controller;
     let dim = cell.space_dim();
-    if ctl.space == Space::Task && n != 2 {
+    if ctl.space == Space::Task && cell.robot.model == RobotModel::Urdf {
+        c.fail(
+            "controller.space",
+            "\"task\" is the planar end-effector position; task space on a spatial arm (its \
+             tip's pose) is not built yet: use space = \"joint\"",
+        );
+    } else if ctl.space == Space::Task && n != 2 {
         c.fail(
             "controller.space",
             format!("\"task\" needs a two-joint arm (the task space is the planar end-effector position), the robot has {n} joints; use space = \"joint\""),

@@ -100,9 +100,11 @@ fn missing_sections_and_keys_are_named() {
     assert_problem(no_loop, "(top level)", "missing field `loop`");
     assert_problem(
         &edited("mass = [2.0, 1.0]", ""),
-        "robot",
-        "missing field `mass`",
+        "robot.mass",
+        "missing: model = \"two_link\" needs one mass per link",
     );
+    // Alone: with no links nothing else about the robot can be judged.
+    assert_eq!(problems(&edited("mass = [2.0, 1.0]", "")).len(), 1);
     // The rbf section, required by kind = "rbf".
     let no_rbf = PAPER.replace("[controller.rbf]", "[unused]");
     assert!(

@@ -112,7 +112,7 @@ pub fn write_trace_outputs(cell: &CellConfig, dir: &Path) -> Result<RebuiltTrace
     let mut robot = cell.plant_robot();
     let mut payloads = PayloadSchedule::from_config(cell);
     let mut recorder = TickRecorder::new(cell);
-    let mut trace = Trace::with_capacity(n, dim, states.len());
+    let mut trace = Trace::with_capacity(n, dim, cell.task_dim(), states.len());
     let mut estimated = Vec::with_capacity(states.len());
     let mut tm = Telemetry::new(dim);
     let mut reference = Reference::new(dim);

@@ -88,12 +88,13 @@ impl Field {
         }
     }
 
-    /// Width of the field for n joints and space dimension m.
-    pub fn width(self, n: usize, m: usize) -> usize {
+    /// Width of the field for n joints, space dimension m and task dimension t (the tip's
+    /// position: 2 for a planar arm, 3 for a spatial one).
+    pub fn width(self, n: usize, m: usize, t: usize) -> usize {
         match self {
             Field::T | Field::ENorm => 1,
             Field::Q | Field::Dq | Field::Tau => n,
-            Field::X => 2,
+            Field::X => t,
             Field::Ref
             | Field::Pos
             | Field::RefVel
@@ -111,6 +112,7 @@ impl Field {
 pub struct Trace {
     joints: usize,
     dim: usize,
+    task: usize,
     offsets: [usize; Field::ALL.len()],
     width: usize,
     data: Vec<f64>,
@@ -120,23 +122,25 @@ pub struct Trace {
 }
 
 impl Trace {
-    /// An empty trace for n joints and space dimension m with room for `rows` rows.
     /// The bytes a trace of `rows` rows holds (`None` beyond `u64`).
-    pub fn bytes_for(joints: usize, dim: usize, rows: u64) -> Option<u64> {
-        let width: usize = Field::ALL.iter().map(|f| f.width(joints, dim)).sum();
+    pub fn bytes_for(joints: usize, dim: usize, task: usize, rows: u64) -> Option<u64> {
+        let width: usize = Field::ALL.iter().map(|f| f.width(joints, dim, task)).sum();
         rows.checked_mul(width as u64)?.checked_mul(8)
     }
 
-    pub fn with_capacity(joints: usize, dim: usize, rows: usize) -> Self {
+    /// An empty trace for n joints, space dimension m and task dimension t (see
+    /// [`Field::width`]) with room for `rows` rows.
+    pub fn with_capacity(joints: usize, dim: usize, task: usize, rows: usize) -> Self {
         let mut offsets = [0; Field::ALL.len()];
         let mut width = 0;
         for (i, f) in Field::ALL.iter().enumerate() {
             offsets[i] = width;
-            width += f.width(joints, dim);
+            width += f.width(joints, dim, task);
         }
         Self {
             joints,
             dim,
+            task,
             offsets,
             width,
             data: Vec::with_capacity(width * rows),
@@ -167,7 +171,10 @@ impl Trace {
     }
 
     fn span(&self, f: Field) -> (usize, usize) {
-        (self.offsets[f as usize], f.width(self.joints, self.dim))
+        (
+            self.offsets[f as usize],
+            f.width(self.joints, self.dim, self.task),
+        )
     }
 
     /// Appends a zeroed row and returns it for filling. No allocation within capacity.
@@ -197,7 +204,7 @@ impl Trace {
     pub fn header(&self) -> Vec<String> {
         let mut names = Vec::with_capacity(self.width);
         for f in Field::ALL {
-            let w = f.width(self.joints, self.dim);
+            let w = f.width(self.joints, self.dim, self.task);
             let square = matches!(f, Field::MHat | Field::CHat | Field::MTrue | Field::CTrue);
             for i in 0..w {
                 names.push(match (w, square) {

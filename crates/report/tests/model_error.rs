@@ -55,7 +55,7 @@ fn a_run_that_ends_in_its_first_half_has_no_model_error() {
 #[test]
 fn the_trace_form_reads_the_estimate_and_truth_fields() {
     // One joint, space dimension 1: M_hat is 1 below the truth everywhere, C and G exact.
-    let mut trace = Trace::with_capacity(1, 1, 4);
+    let mut trace = Trace::with_capacity(1, 1, 2, 4);
     for k in 0..4 {
         let mut row = trace.push_row();
         row.set(Field::T, [k as f64]);

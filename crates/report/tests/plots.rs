@@ -37,7 +37,7 @@ fn finish((dir, keep): (PathBuf, bool)) {
 /// A trace tracking a circle (task space, m = 2) or a sinusoid per joint (joint space,
 /// m = n) with an error decaying from 5 cm / 0.05 rad and estimates converging to the truth.
 fn synthetic(joints: usize, dim: usize, rows: usize, dt: f64) -> Trace {
-    let mut trace = Trace::with_capacity(joints, dim, rows);
+    let mut trace = Trace::with_capacity(joints, dim, 2, rows);
     let w = TAU / 5.0;
     for k in 0..rows {
         let t = k as f64 * dt;
@@ -187,7 +187,7 @@ fn a_long_trace_is_reduced_before_it_is_drawn() {
 #[test]
 fn empty_trace_is_an_error() {
     let (dir, _) = out_dir("empty");
-    let err = write_plots(&Trace::with_capacity(2, 2, 0), "task", "empty", &dir).unwrap_err();
+    let err = write_plots(&Trace::with_capacity(2, 2, 2, 0), "task", "empty", &dir).unwrap_err();
     assert!(matches!(err, PlotError::EmptyTrace), "{err:?}");
     assert_eq!(err.to_string(), "cannot plot an empty trace (0 rows)");
     assert!(!dir.exists(), "nothing is written for an empty trace");

@@ -106,8 +106,8 @@ impl TickRecorder {
             m: DMatrix::zeros(n, n),
             c: DMatrix::zeros(n, n),
             g: DVector::zeros(n),
-            j: DMatrix::zeros(2, n),
-            dj: DMatrix::zeros(2, n),
+            j: DMatrix::zeros(cell.task_dim(), n),
+            dj: DMatrix::zeros(cell.task_dim(), n),
         }
     }
 
@@ -126,16 +126,16 @@ impl TickRecorder {
         robot.mass_matrix(q, &mut self.m);
         robot.coriolis_matrix(q, dq, &mut self.c);
         robot.gravity(q, &mut self.g);
-        robot.jacobian(q, &mut self.j);
-        robot.jacobian_dot(q, dq, &mut self.dj);
         let x = robot.end_effector(q);
         let mut row = trace.push_row();
         row.set(Field::T, [t]);
         row.set(Field::Q, q.iter().copied());
         row.set(Field::Dq, dq.iter().copied());
-        row.set(Field::X, [x.x, x.y]);
+        row.set(Field::X, x.iter().copied().take(robot.task_dim()));
         match self.space {
             Space::Task => {
+                robot.jacobian(q, &mut self.j);
+                robot.jacobian_dot(q, dq, &mut self.dj);
                 if let Some(task) =
                     task_space_dynamics(&self.m, &self.c, &self.g, &self.j, &self.dj)
                 {
@@ -193,10 +193,10 @@ pub fn run_offline(
     // The run's end: at most the end timeout after the duration.
     let end_ticks = (cell.plant.end_timeout_s * rate).round() as u64 + 1;
     let rows = cycles.saturating_add(end_ticks);
-    let bytes = Trace::bytes_for(cell.joints(), cell.space_dim(), rows);
+    let bytes = Trace::bytes_for(cell.joints(), cell.space_dim(), cell.task_dim(), rows);
     if bytes.is_none_or(|b| b > MAX_TRACE_BYTES) {
         return OfflineRun {
-            trace: Trace::with_capacity(cell.joints(), cell.space_dim(), 0),
+            trace: Trace::with_capacity(cell.joints(), cell.space_dim(), cell.task_dim(), 0),
             cycles,
             slewed: 0,
             end: None,
@@ -213,7 +213,12 @@ pub fn run_offline(
     let mut run_end = RunEnd::from_cell(cell);
     let mut recorder = TickRecorder::new(cell);
     let limit = TorqueLimit::from_cell(cell);
-    let mut trace = Trace::with_capacity(cell.joints(), cell.space_dim(), rows as usize);
+    let mut trace = Trace::with_capacity(
+        cell.joints(),
+        cell.space_dim(),
+        cell.task_dim(),
+        rows as usize,
+    );
     let mut tau = DVector::zeros(cell.joints());
     let mut previous = DVector::zeros(cell.joints());
     let (mut slewed, mut error) = (0, None);

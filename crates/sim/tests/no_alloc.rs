@@ -29,7 +29,12 @@ fn allocations_per_run(cell: &CellConfig, ticks: u64) -> (u64, u64, u64) {
     let mut motion = Motion::new(cell);
     let mut space = SpaceMap::new(cell);
     let mut recorder = TickRecorder::new(cell);
-    let mut trace = Trace::with_capacity(cell.joints(), cell.space_dim(), ticks as usize);
+    let mut trace = Trace::with_capacity(
+        cell.joints(),
+        cell.space_dim(),
+        cell.task_dim(),
+        ticks as usize,
+    );
     let mut tau = DVector::zeros(cell.joints());
     let (mut in_controller, mut in_plant, mut in_recorder) = (0, 0, 0);
     for k in 0..ticks {
