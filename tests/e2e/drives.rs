@@ -11,9 +11,9 @@ use crate::harness::{
 };
 
 /// A port no other test (or run of the suite) uses: the process id spread over a range,
-/// plus the test's own offset.
+/// plus the test's own offset (below 64).
 fn port(offset: u16) -> u16 {
-    44_000 + (std::process::id() % 500) as u16 * 32 + offset
+    44_000 + (std::process::id() % 300) as u16 * 64 + offset
 }
 
 /// The paper cell on drives, on `port`, with `extra` TOML appended. The drives watch the
@@ -1339,6 +1339,17 @@ fn python_canopen_drives_run_the_paper_cell_at_500_hz_within_5_percent_of_the_si
 /// other gears, encoders and signs than nerve's, serial numbers 4001 and 4002, `eds` their
 /// data sheet) on `port`.
 fn python_drives_cell(scratch: &Scratch, name: &str, port: u16, eds: &Path) -> PathBuf {
+    python_drives_cell_for(scratch, name, port, eds, "")
+}
+
+/// [`python_drives_cell`] with `loop_extra` in its `[loop]`.
+fn python_drives_cell_for(
+    scratch: &Scratch,
+    name: &str,
+    port: u16,
+    eds: &Path,
+    loop_extra: &str,
+) -> PathBuf {
     let drive = |joint: u8, node: u8, gear: &str, increments: u32, direction: i8| {
         format!(
             "[[plant.cia402.drive]]\njoint = {joint}\nnode = {node}\ngear_ratio = {gear}\n\
@@ -1353,7 +1364,7 @@ fn python_drives_cell(scratch: &Scratch, name: &str, port: u16, eds: &Path) -> P
         name,
         "paper-two-link-cia402.toml",
         &format!(
-            "[loop]\nrate_hz = 500.0\n{}[plant.cia402]\nport = {port}\n\
+            "[loop]\nrate_hz = 500.0\n{loop_extra}{}[plant.cia402]\nport = {port}\n\
              drive_consumer_ms = 2000\n{}{}[drive_sim]\nenabled = false\n",
             // Python answers a SYNC in 0.2 ms at p50, 0.4 ms at p99: give the measurement
             // 60 % of the 1.6 ms torque window.
@@ -1391,6 +1402,106 @@ fn swapped_python_canopen_drives_fail_the_start_naming_the_serial_number() {
         stderr.contains(
             "drive 5: serial number (0x1018:04) is 0x00000fa2, the cell expects 0x00000fa1: \
              another device on this node id"
+        ),
+        "{stderr}"
+    );
+    assert_eq!(json(&dir.join("summary.json"))["cycles"], 0);
+    for d in report["drives"].as_array().unwrap() {
+        assert_ne!(d["state"], 3, "enabled: {d}");
+    }
+}
+
+/// Drives nerve did not write with the factor group (tools/peers/acme-ax40-units.eds: each
+/// drive's encoder resolution, gear ratio 1:1, positions in increments, velocities in
+/// increments/s) and a static TPDO1 in another order than nerve's (position actual first):
+/// start reads and judges the group, takes the mapping by the order it reads back, and
+/// the cell runs on them.
+#[test]
+fn python_canopen_drives_with_the_factor_group_and_a_reordered_static_tpdo_run() {
+    if !nerve_can::testing::require_python_modules(&[("can", "4.6.1"), ("canopen", "2.4.1")]) {
+        return;
+    }
+    let _one_at_a_time = realtime_lock();
+    let scratch = Scratch::new("drives-canopen-units");
+    let port = port(32);
+    let eds = crate::harness::config("../tools/peers/acme-ax40-units.eds");
+    let cell = python_drives_cell_for(&scratch, "canopen-units", port, &eds, "duration_s = 2.0\n");
+    let (out, dir, report, said) = on_python_drives(
+        &scratch,
+        &cell,
+        port,
+        &eds,
+        "units",
+        &["--serials", "4001,4002"],
+    );
+    let stderr = text(&out.stderr);
+    // This VM may hold the Python process past the window now and then (the 500 Hz test
+    // above): a stop for it is not this test's concern; a start that refused is.
+    assert!(
+        matches!(out.status.code(), Some(0) | Some(2)),
+        "{stderr}\npython: {said}"
+    );
+    let summary = json(&dir.join("summary.json"));
+    assert!(summary["cycles"].as_u64().unwrap() > 100, "{summary}");
+    // The group was read: only what the EDS leaves out goes unchecked.
+    for object in [
+        "position encoder resolution",
+        "gear ratio (0x6091)",
+        "SI unit",
+    ] {
+        assert!(
+            !stderr
+                .lines()
+                .any(|l| l.contains("not checked") && l.contains(object)),
+            "{object}: {stderr}"
+        );
+    }
+    // TPDO1 as the drives send it: position actual (4 bytes) before the statusword.
+    let log = std::fs::read_to_string(dir.join("can.log")).unwrap();
+    let tpdo1 = log
+        .lines()
+        .rev()
+        .find_map(|l| l.split_whitespace().nth(2)?.strip_prefix("185#"))
+        .expect("node 5's TPDO1 in can.log");
+    assert_eq!(tpdo1.len(), 16, "{tpdo1}");
+    let statusword = u16::from_str_radix(&tpdo1[8..10], 16).unwrap()
+        | u16::from_str_radix(&tpdo1[10..12], 16).unwrap() << 8;
+    assert_eq!(
+        statusword & 0x6F,
+        0x40,
+        "switch on disabled at the end: {tpdo1}"
+    );
+    for d in report["drives"].as_array().unwrap() {
+        assert!(d["syncs"].as_u64().unwrap() > 100, "{d}");
+    }
+}
+
+/// The same drives with node 6 shipped to report velocity in rev/min (0x60A9 = 0x00B44700,
+/// as many drives are): the start refuses it naming the unit, before anything is enabled.
+#[test]
+fn python_canopen_drives_in_rpm_fail_the_start_naming_the_unit() {
+    if !nerve_can::testing::require_python_modules(&[("can", "4.6.1"), ("canopen", "2.4.1")]) {
+        return;
+    }
+    let _one_at_a_time = realtime_lock();
+    let scratch = Scratch::new("drives-canopen-rpm");
+    let port = port(33);
+    let eds = crate::harness::config("../tools/peers/acme-ax40-units.eds");
+    let cell = python_drives_cell(&scratch, "canopen-rpm", port, &eds);
+    let (out, dir, report, said) = on_python_drives(
+        &scratch,
+        &cell,
+        port,
+        &eds,
+        "rpm",
+        &["--serials", "4001,4002", "--velocity-unit", "6:0x00B44700"],
+    );
+    let stderr = text(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{stderr}\npython: {said}");
+    assert!(
+        stderr.contains(
+            "drive 6: SI unit velocity (0x60A9) is rev/min (0x00b44700): the cell reads \
+             velocity actual (0x606C) in increments/s (0x00b50300)"
         ),
         "{stderr}"
     );

@@ -9,11 +9,16 @@ usage: canopen_drive.py --port PORT --eds FILE --nodes 5,6 --gear 60,80
                         --increments 1048576,10000 --direction 1,-1 --q0 0,1.5708
                         --rate 500 [--group GROUP] [--serials 11,12]
                         [--busy NODE:N] [--warning NODE:CODE:SECONDS]
+                        [--velocity-unit NODE:CODE]
 
 --serials sets each drive's 0x1018:04; --busy makes NODE answer its first N SDO uploads
 with abort 0x08000022 (canopen's SDO server sends the abort a read callback raises);
 --warning makes NODE send EMCY CODE (a warning: its statusword shows no fault) SECONDS
-after the first SYNC, and the error reset EMCY (0x0000) 0.5 s later.
+after the first SYNC, and the error reset EMCY (0x0000) 0.5 s later. Where the EDS has
+the factor group (acme-ax40-units.eds), each drive's 0x608F:01 is its --increments, and
+--velocity-unit sets NODE's SI unit velocity (0x60A9) to CODE (0x00B44700: rev/min), the
+unit a drive shipped that way reports (the script's velocities stay increments/s: a start
+must refuse it, never run it).
 
 The rated torque (0x6076) and the max torque (0x6072, which clips every target) are the
 EDS's.
@@ -87,6 +92,8 @@ class Drive:
         network.add_node(self.node)
         self.gear, self.increments = gear, increments
         self.direction = direction
+        if 0x608F in self.node.object_dictionary:
+            self.node.sdo[0x608F][1].raw = increments
         self.rated_nm = self.node.sdo[0x6076].raw / 1000.0
         self.max_permille = self.node.sdo[0x6072].raw
         self.state = SWITCH_ON_DISABLED
@@ -255,6 +262,7 @@ def main():
     p.add_argument("--serials")
     p.add_argument("--busy")
     p.add_argument("--warning")
+    p.add_argument("--velocity-unit")
     a = p.parse_args()
     floats = lambda s: [float(v) for v in s.split(",")]
     ints = lambda s: [int(v) for v in s.split(",")]
@@ -272,6 +280,9 @@ def main():
     if a.busy:
         node, n = ints(a.busy.replace(":", ","))
         by_node[node].busy_left = n
+    if a.velocity_unit:
+        node, code = a.velocity_unit.split(":")
+        by_node[int(node)].node.sdo[0x60A9].raw = int(code, 0)
     warning = None  # (drive, code, seconds after the first SYNC, sent, cleared)
     if a.warning:
         node, code, at = a.warning.split(":")
