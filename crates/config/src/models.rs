@@ -4,7 +4,7 @@ use nalgebra::Vector3;
 use nerve_model::{LinkShape, Manipulator, PlanarChain, PlanarLink, Robot, TwoLinkArm};
 
 use crate::Problem;
-use crate::schema::{CellConfig, LinkShapeConfig, PerAxis, RobotModel};
+use crate::schema::{CellConfig, FrictionConfig, LinkShapeConfig, PerAxis, RobotModel};
 
 impl CellConfig {
     /// The real robot: what the simulator integrates.
@@ -50,7 +50,9 @@ pub const URDF_COMMAND_MARGIN: f64 = 0.05;
 /// `supervisor.max_joint_velocity` from the velocity limits, `supervisor.max_joint_position`
 /// from the larger magnitude of each joint's position limits, and `joint_limits` from the
 /// position limits less [`URDF_COMMAND_MARGIN`] at each end (each where the URDF gives
-/// every joint one). What the cell states is checked against them in validation.
+/// every joint one), and `[plant.sim.friction]` from the joints' `<dynamics damping
+/// friction>` where any is not zero. What the cell states is checked against them in
+/// validation.
 pub(crate) fn read_arm(cell: &mut CellConfig) -> Result<(), Problem> {
     let r = &mut cell.robot;
     if r.model != RobotModel::Urdf {
@@ -107,6 +109,19 @@ pub(crate) fn read_arm(cell: &mut CellConfig) -> Result<(), Problem> {
     if cell.supervisor.max_joint_position.is_none() {
         cell.supervisor.max_joint_position =
             each(|j| j.lower.abs().max(j.upper.abs())).map(PerAxis::Each);
+    }
+    // The URDF's <dynamics damping friction> are the simulated arm's joint friction unless
+    // the cell states its own.
+    let (damping, friction): (Vec<f64>, Vec<f64>) =
+        arm.joints.iter().map(|j| (j.damping, j.friction)).unzip();
+    if damping.iter().chain(&friction).any(|v| *v != 0.0) {
+        let sim = cell.plant.sim.get_or_insert_with(Default::default);
+        if sim.friction.is_none() {
+            sim.friction = Some(FrictionConfig {
+                viscous: Some(PerAxis::Each(damping)),
+                coulomb: Some(PerAxis::Each(friction)),
+            });
+        }
     }
     cell.robot.arm = Some(arm);
     Ok(())

@@ -178,3 +178,17 @@ fn a_urdf_cell_names_what_is_wrong_with_its_arm() {
         "spatial arm",
     );
 }
+
+/// The Panda's URDF gives its joints friction (<dynamics damping friction>): the simulated
+/// arm's, unless the cell states its own.
+#[test]
+fn the_urdfs_joint_friction_is_the_simulated_arms() {
+    let cell = CellConfig::load(&configs_dir().join("panda-joint.toml")).unwrap();
+    assert_eq!(cell.joints(), 7);
+    let f = cell.sim().friction.clone().unwrap();
+    assert_eq!(f.viscous, Some(PerAxis::Each(vec![0.003; 7])));
+    assert_eq!(f.coulomb, Some(PerAxis::Each(vec![0.2; 7])));
+    // The UR5e's are zero: no friction is made up.
+    let ur5e = CellConfig::load(&configs_dir().join("ur5e-joint.toml")).unwrap();
+    assert!(ur5e.sim().friction.is_none());
+}

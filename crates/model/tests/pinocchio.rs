@@ -232,6 +232,16 @@ fn the_shipped_ur5e_equals_pinocchio() {
     }
 }
 
+/// The Panda nerve ships (configs/urdf/panda.urdf, from Franka's description: seven
+/// joints, the hand fixed).
+#[test]
+fn the_shipped_panda_equals_pinocchio() {
+    if require_pinocchio() {
+        let urdf = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../configs/urdf/panda.urdf");
+        compare_file("panda-7", &urdf, "panda_hand_tcp", 5);
+    }
+}
+
 #[test]
 fn xarm7_equals_pinocchio() {
     if require_pinocchio() {

@@ -113,6 +113,10 @@ fn spatial_arms() -> Vec<(UrdfArm, &'static str)> {
             from_urdf_file(&config("urdf/ur5e.urdf"), "tool0").unwrap(),
             "ur5e",
         ),
+        (
+            from_urdf_file(&config("urdf/panda.urdf"), "panda_hand_tcp").unwrap(),
+            "panda",
+        ),
     ]
 }
 
