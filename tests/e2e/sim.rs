@@ -200,7 +200,7 @@ fn the_urdf_cells_track_within_the_urdfs_effort_limits() {
     let ur5e = [150.0, 150.0, 150.0, 28.0, 28.0, 28.0];
     let panda = [87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0];
     // Second-half rms bounds, rad, over what each measured (UR5e 2.4e-5, 5.4e-3, 4.2e-3;
-    // Panda 4.7e-3, 3.6e-2, 7.3e-3).
+    // Panda 4.7e-3, 3.6e-2, 7.6e-3).
     for (cell, bound, effort) in [
         ("ur5e-joint-computed-torque.toml", 1e-3, &ur5e[..]),
         ("ur5e-joint-pd-gravity.toml", 1e-2, &ur5e),

@@ -653,9 +653,10 @@ pub struct ControllerConfig {
     /// Robust term (rbf, computed_torque).
     #[serde(default)]
     pub robust: RobustKind,
-    /// Robust gain ks.
+    /// Robust gain ks, per axis (a light wrist's may be far below a shoulder's: the
+    /// boundary layer's slope ks / phi counts like a gain on r).
     #[serde(default)]
-    pub ks: Option<f64>,
+    pub ks: Option<PerAxis>,
     /// Boundary-layer width phi (robust = "boundary_layer").
     #[serde(default)]
     pub phi: Option<f64>,

@@ -439,7 +439,7 @@ fn controller(c: &mut Checker, cell: &CellConfig, n: usize) {
             }
             RobustKind::Sign | RobustKind::BoundaryLayer => {
                 if let Some(ks) = c.required("controller.ks", &ctl.ks, "with a robust term") {
-                    c.non_negative("controller.ks", *ks);
+                    c.per_axis("controller.ks", ks, dim, axes, Checker::non_negative);
                 }
                 if ctl.robust == RobustKind::BoundaryLayer {
                     if let Some(phi) = c.required(

@@ -133,7 +133,8 @@ pub struct Controller {
     k: Vec<f64>,
     kp: Vec<f64>,
     kd: Vec<f64>,
-    robust: Robust,
+    /// The robust term of each axis (its own ks).
+    robust: Vec<Robust>,
     networks: Option<RbfNetworks>,
     ws: Workspace,
     telemetry: Telemetry,
@@ -149,16 +150,17 @@ impl Controller {
                 .map(|g| g.resolve(dim))
                 .unwrap_or_else(|| vec![0.0; dim])
         };
-        let robust = match ctl.robust {
-            RobustKind::None => Robust::None,
-            RobustKind::Sign => Robust::Sign {
-                ks: ctl.ks.unwrap_or(0.0),
-            },
-            RobustKind::BoundaryLayer => Robust::BoundaryLayer {
-                ks: ctl.ks.unwrap_or(0.0),
-                phi: ctl.phi.unwrap_or(1.0),
-            },
-        };
+        let robust = gains(&ctl.ks)
+            .into_iter()
+            .map(|ks| match ctl.robust {
+                RobustKind::None => Robust::None,
+                RobustKind::Sign => Robust::Sign { ks },
+                RobustKind::BoundaryLayer => Robust::BoundaryLayer {
+                    ks,
+                    phi: ctl.phi.unwrap_or(1.0),
+                },
+            })
+            .collect();
         let inputs = ctl
             .rbf
             .as_ref()
@@ -429,7 +431,7 @@ impl Controller {
                 for b in 0..dim {
                     model += tm.m_hat[(a, b)] * ws.ddxr[b] + tm.c_hat[(a, b)] * ws.dxr[b];
                 }
-                model + self.k[a] * tm.r[a] + self.robust.apply(tm.r[a])
+                model + self.k[a] * tm.r[a] + self.robust[a].apply(tm.r[a])
             } else {
                 let gravity = if self.kind == ControllerKind::PdGravity {
                     tm.g_hat[a]

@@ -139,6 +139,32 @@ fn first_rbf_tick_is_pure_feedback_and_the_networks_then_learn() {
     );
 }
 
+/// ks per axis: each axis's robust term its own (the first tick's torque is K r + ks_a
+/// sign(r_a) per axis); a scalar ks is every axis's.
+#[test]
+fn the_robust_gain_is_per_axis() {
+    let cell = paper_cell(|t| t.replacen("ks = 0.5", "ks = [0.5, 2.0]", 1));
+    let mut rbf = Controller::from_config(&cell);
+    let q = DVector::from_vec(cell.robot.q0.clone());
+    let (dq, mut tau) = (DVector::zeros(2), DVector::zeros(2));
+    rbf.step(&at(&cell, 0.0), &q, &dq, &mut tau);
+    let tm = rbf.telemetry();
+    for (a, ks) in [0.5, 2.0].into_iter().enumerate() {
+        let expected = 30.0 * tm.r[a] + ks * tm.r[a].signum();
+        assert!((tm.tau_space[a] - expected).abs() < 1e-12, "axis {a}");
+    }
+    let wrong = include_str!("../../../configs/paper-two-link.toml").replacen(
+        "ks = 0.5",
+        "ks = [0.5, 2.0, 1.0]",
+        1,
+    );
+    let problems = nerve_config::CellConfig::parse(&wrong, "test").unwrap_err();
+    assert!(
+        problems.iter().any(|p| p.key == "controller.ks"),
+        "{problems:#?}"
+    );
+}
+
 /// The paper cell's G-network basis at s: exp(-|s - c_i|^2 / b^2) with centres c_i spread
 /// over [0.25, 1.75] on every coordinate, b = 10 (the config's values, by hand).
 fn paper_xi_norm_sq(s: [f64; 2]) -> f64 {
