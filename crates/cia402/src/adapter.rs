@@ -511,11 +511,12 @@ impl PlantAdapter for Cia402Adapter {
     }
 
     fn keep_alive(&mut self) {
+        // Answers in the meantime (heartbeats, a late TPDO, the last SYNC's answers) are the
+        // master's to see before it sends another SYNC.
+        self.drain();
         let now = nerve_can::monotonic_ns();
         self.master
             .keep_alive(now, &mut BusSink::new(&mut self.bus));
-        // Answers in the meantime (heartbeats, a late TPDO) are the master's to see.
-        self.drain();
     }
 
     fn measure_latency_ns(&self) -> u64 {

@@ -107,7 +107,8 @@ pub struct MasterParams {
     pub drive_heartbeat_period: Duration,
     pub sdo_timeout: Duration,
     pub boot_timeout: Duration,
-    /// How long the walk to operation enabled may take.
+    /// How long the walk to switched on may take, and how long a drive may take to show
+    /// operation enabled after the first torque.
     pub enable_timeout: Duration,
     /// A joint slower than this (rad/s) counts as at rest.
     pub rest_velocity_rad_s: f64,
@@ -299,7 +300,7 @@ pub enum StartError {
         emcy_code: Option<u16>,
         resets: u8,
     },
-    #[error("drive {node}: not in operation enabled within the enable timeout ({})", describe_statusword(*.statusword))]
+    #[error("drive {node}: not switched on within the enable timeout ({})", describe_statusword(*.statusword))]
     EnableTimeout {
         node: NodeId,
         statusword: Option<u16>,
@@ -1111,6 +1112,8 @@ struct Drive {
     /// Whether a cycle has seen it in operation enabled (from then on, switched on is a
     /// drive that left operation).
     enabled: bool,
+    /// The disable's first round: disable operation (0x07) whatever its last statusword.
+    disable_operation_first: bool,
     /// What its statusword said in the cycles it was commanded torque in operation enabled.
     bits: StatusBits,
     /// Busy aborts of the current step so far, and when its next try goes out; and of the
@@ -1438,6 +1441,7 @@ impl Master {
                     idle_owed: [false; 2],
                     idle_skip: [false; 2],
                     enabled: false,
+                    disable_operation_first: false,
                     last_answer: None,
                     twin: SecondDeviceEvidence::default(),
                     fault_resets: 0,
@@ -1510,7 +1514,7 @@ impl Master {
         self.phase == Phase::Operational
     }
 
-    /// Brings every drive to operation enabled; see the module documentation.
+    /// Brings every drive to switched on, its joint measured; see the module documentation.
     pub fn poll_start(
         &mut self,
         now_ns: u64,
@@ -1835,8 +1839,9 @@ impl Master {
 
     /// What came since the last walk SYNC: a drive whose TPDO1 and TPDO2 both came is
     /// measured, its joint's state taken from them (the pose the loop's first tick starts
-    /// from, even if that tick's own TPDOs are late). Late answers count: until enabled the
-    /// arm stands held by its brakes, so any answer of the walk describes where it is.
+    /// from, even if that tick's own TPDOs are late). Late answers count: a drive not
+    /// enabled holds its joint by its brake, so any answer of the walk describes where it
+    /// is (one that came to the walk enabled is first brought to switched on).
     fn walk_measurement(&mut self, walk_began_ns: u64) {
         if self.state.sync_ns < walk_began_ns {
             return; // no walk SYNC sent yet
@@ -2554,15 +2559,17 @@ impl Master {
     /// Between cycles: the master's heartbeat when due; and while the drives wait switched
     /// on for the first torque (the plant waiting for its controller, up to its start
     /// timeout), a SYNC once none went out for a period, so drives that watch the
-    /// master's SYNC (CiA 301's 0x1006 monitoring, as CANopenNode has it) keep their
-    /// control. Once torque flows, only cycles send SYNC: a drive that moves by SYNC (a
-    /// simulated one in lockstep) must not be moved by another. Answers to a SYNC between
-    /// cycles are nobody's measurement: one still owed when the next cycle's SYNC goes out
-    /// is taken for the first TPDO of its kind in that cycle, which is counted late, never
-    /// taken for the cycle's answer.
+    /// master's SYNC (CiA 301's 0x1006 monitoring) with a timeout of two periods or more
+    /// keep their control (the gap to the next cycle's SYNC may reach two periods). Once
+    /// torque flows only cycles send SYNC, and in lockstep never another: simulated drives
+    /// there move by SYNC. Answers to a SYNC between cycles are nobody's measurement: one
+    /// still owed when the next cycle's SYNC goes out is taken for the first TPDO of its
+    /// kind in that cycle, which is counted late (answers later than a period, two SYNCs
+    /// owed at once, are beyond this bookkeeping).
     pub fn keep_alive(&mut self, now_ns: u64, tx: &mut impl FrameSink) {
         let period = ns(self.params.cycle_period);
         if self.phase == Phase::Operational
+            && self.params.realtime
             && !self.torque_sent
             && !self.window_open
             && now_ns >= self.last_sync_ns.saturating_add(period)
@@ -2733,18 +2740,28 @@ impl Master {
     /// from operation enabled to disable voltage, which lets a drive coast.
     pub fn disable(&mut self, tx: &mut impl FrameSink) {
         self.intent = Intent::Disable;
+        // A drive sent the first torque but not yet seen enabled may be enabled by now (its
+        // statusword lags a SYNC): the first round disables its operation, never its voltage.
+        let unconfirmed = self.torque_sent;
+        for d in &mut self.drives {
+            d.disable_operation_first = unconfirmed && !d.enabled;
+        }
         let _ = self.send_disable(tx);
+        for d in &mut self.drives {
+            d.disable_operation_first = false;
+        }
     }
 
     /// Whether every drive's frame went out.
     fn send_disable(&self, tx: &mut impl FrameSink) -> bool {
         let mut all_sent = true;
         for d in &self.drives {
-            let controlword = if d.state() == Some(DriveState::OperationEnabled) {
-                controlword::SWITCH_ON
-            } else {
-                controlword::DISABLE_VOLTAGE
-            };
+            let controlword =
+                if d.state() == Some(DriveState::OperationEnabled) || d.disable_operation_first {
+                    controlword::SWITCH_ON
+                } else {
+                    controlword::DISABLE_VOLTAGE
+                };
             let rpdo = Rpdo1 {
                 controlword,
                 target_torque: 0,

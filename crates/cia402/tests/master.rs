@@ -95,6 +95,41 @@ fn a_late_first_torque_finds_the_drives_switched_on_and_still_hearing_sync() {
     assert!((first[0] - c.master.state().position[0]).abs() < 0.05);
 }
 
+/// The run ends right after the first torque: the drive is enabled by now though its
+/// statusword (a SYNC behind) still says switched on. The disable takes it through
+/// switched on (disable operation) before its voltage, never straight off (it would coast).
+#[test]
+fn a_disable_right_after_the_first_torque_disables_operation_first() {
+    let mut c = started(&[1]);
+    c.cycle(&[1.0]).unwrap(); // enable operation goes out with the torque
+    let seen = c.cycle(&[1.0]).unwrap().statusword[0];
+    assert_eq!(
+        DriveState::from_statusword(seen),
+        Some(DriveState::SwitchedOn)
+    );
+    assert_eq!(
+        c.nodes[0].drive.status().state,
+        DriveState::OperationEnabled
+    );
+    c.disable();
+    let mut states = vec![DriveState::OperationEnabled];
+    for _ in 0..6 {
+        let _ = c.cycle(&[0.0]);
+        let now = c.nodes[0].drive.status().state;
+        if states.last() != Some(&now) {
+            states.push(now);
+        }
+    }
+    assert_eq!(
+        states,
+        [
+            DriveState::OperationEnabled,
+            DriveState::SwitchedOn,
+            DriveState::SwitchOnDisabled
+        ]
+    );
+}
+
 /// An answer to a SYNC between cycles still owed when a cycle's SYNC goes out would come
 /// in that cycle's window: the first TPDO of each kind is taken for it, never for the
 /// cycle's measurement.

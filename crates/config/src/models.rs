@@ -89,12 +89,29 @@ pub(crate) fn read_arm(cell: &mut CellConfig) -> Result<(), Problem> {
     if r.torque_limit.is_none() {
         r.torque_limit = each(|j| j.effort).map(PerAxis::Each);
     }
+    if cell.supervisor.max_joint_velocity.is_none() {
+        cell.supervisor.max_joint_velocity = each(|j| j.velocity).map(PerAxis::Each);
+    }
+    if cell.supervisor.max_joint_position.is_none() {
+        cell.supervisor.max_joint_position =
+            each(|j| j.lower.abs().max(j.upper.abs())).map(PerAxis::Each);
+    }
     if r.joint_limits.is_none() {
+        // Inside the URDF's limits and the supervisor's |q| bound (the cell's, or the one
+        // just filled), by the margin.
+        let n = arm.joints.len();
+        let bound = cell
+            .supervisor
+            .max_joint_position
+            .as_ref()
+            .filter(|b| b.values().len() == 1 || b.values().len() == n)
+            .map_or(vec![f64::INFINITY; n], |b| b.resolve(n));
         let m = URDF_COMMAND_MARGIN;
         let limits: Vec<[f64; 2]> = arm
             .joints
             .iter()
-            .map(|j| [j.lower + m, j.upper - m])
+            .zip(bound)
+            .map(|(j, b)| [j.lower.max(-b) + m, j.upper.min(b) - m])
             .collect();
         if limits
             .iter()
@@ -102,13 +119,6 @@ pub(crate) fn read_arm(cell: &mut CellConfig) -> Result<(), Problem> {
         {
             r.joint_limits = Some(limits);
         }
-    }
-    if cell.supervisor.max_joint_velocity.is_none() {
-        cell.supervisor.max_joint_velocity = each(|j| j.velocity).map(PerAxis::Each);
-    }
-    if cell.supervisor.max_joint_position.is_none() {
-        cell.supervisor.max_joint_position =
-            each(|j| j.lower.abs().max(j.upper.abs())).map(PerAxis::Each);
     }
     // The URDF's <dynamics damping friction> are the simulated arm's joint friction unless
     // the cell states its own.

@@ -199,6 +199,26 @@ fn urdf_robot(c: &mut Checker, cell: &CellConfig) {
             }
         }
     }
+    if let Some(b) = &cell.supervisor.max_joint_position
+        && (b.values().len() == 1 || b.values().len() == n)
+    {
+        for (i, b) in b.resolve(n).into_iter().enumerate() {
+            let j = &arm.joints[i];
+            let limit = j.lower.abs().max(j.upper.abs());
+            if b > limit {
+                c.fail(
+                    format!("supervisor.max_joint_position[{i}]"),
+                    format!(
+                        "{b} rad is beyond the URDF's position limits of {} ([{}, {}]): the \
+                         cell may tighten the URDF's limits, never loosen them",
+                        joint(i),
+                        j.lower,
+                        j.upper
+                    ),
+                );
+            }
+        }
+    }
     if let Some(v) = &cell.supervisor.max_joint_velocity
         && (v.values().len() == 1 || v.values().len() == n)
     {

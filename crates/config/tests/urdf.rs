@@ -131,6 +131,22 @@ fn a_cell_may_tighten_the_urdfs_limits_never_loosen_them() {
         "outside the URDF's position limits of joint 3 (elbow_joint)",
     );
     refused(
+        "loose-bound",
+        "max_tracking_error = 0.5",
+        "max_tracking_error = 0.5\nmax_joint_position = 7.0",
+        "supervisor.max_joint_position[2]",
+        "7 rad is beyond the URDF's position limits of joint 3 (elbow_joint)",
+    );
+    // A tighter bound brings the default command limits inside it.
+    let bounded = ur5e_edited(
+        "bound",
+        "max_tracking_error = 0.5",
+        "max_tracking_error = 0.5\nmax_joint_position = 3.0",
+    )
+    .unwrap();
+    let m = nerve_config::URDF_COMMAND_MARGIN;
+    assert_eq!(bounded.robot.joint_limits.unwrap()[0], [-3.0 + m, 3.0 - m]);
+    refused(
         "loose-velocity",
         "max_tracking_error = 0.5",
         "max_tracking_error = 0.5\nmax_joint_velocity = 4.0",

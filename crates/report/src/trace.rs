@@ -1,7 +1,7 @@
 //! The per-tick time series of a run, in one flat preallocated buffer.
 //!
-//! A row is a fixed set of fields whose widths depend on the joint count n and the
-//! controller's space dimension m; rows are appended without allocation up to the capacity
+//! A row is a fixed set of fields whose widths depend on the joint count n, the
+//! controller's space dimension m and the arm's task dimension t (2 planar, 3 spatial); rows are appended without allocation up to the capacity
 //! given at creation, so the recorder can sit inside a control loop.
 
 use std::io::{self, Write};
@@ -15,7 +15,7 @@ pub enum Field {
     Q,
     /// Joint rates, rad/s (n).
     Dq,
-    /// End-effector position from the plant's true kinematics, m (2).
+    /// End-effector position from the plant's true kinematics, m (t).
     X,
     /// Reference in the controller's space (m).
     Ref,
