@@ -163,23 +163,60 @@ fn urdf_robot(c: &mut Checker, cell: &CellConfig) {
         return;
     }
     let joint = |i: usize| format!("joint {} ({})", i + 1, arm.joints[i].name);
-    if let Some(limit) = &r.torque_limit
-        && (limit.values().len() == 1 || limit.values().len() == n)
-    {
-        for (i, t) in limit.resolve(n).into_iter().enumerate() {
-            let effort = arm.joints[i].effort;
-            if effort > 0.0 && t > effort {
-                c.fail(
-                    format!("robot.torque_limit[{i}]"),
-                    format!(
-                        "{t} N m is above the URDF's effort limit of {} ({effort} N m): the cell \
-                         may tighten the URDF's limits, never loosen them",
-                        joint(i)
-                    ),
-                );
+    const TIGHTEN: &str = "the cell may tighten the URDF's limits, never loosen them";
+    // A per-axis value of the cell against the URDF's joint by joint: `over` says how one
+    // loosens it.
+    let mut within =
+        |key: &str, v: &Option<PerAxis>, over: &dyn Fn(usize, f64) -> Option<String>| {
+            let Some(v) = v
+                .as_ref()
+                .filter(|v| v.values().len() == 1 || v.values().len() == n)
+            else {
+                return;
+            };
+            for (i, x) in v.resolve(n).into_iter().enumerate() {
+                if let Some(why) = over(i, x) {
+                    c.fail(format!("{key}[{i}]"), format!("{why}: {TIGHTEN}"));
+                }
             }
-        }
-    }
+        };
+    within("robot.torque_limit", &r.torque_limit, &|i, t| {
+        let effort = arm.joints[i].effort;
+        (effort > 0.0 && t > effort).then(|| {
+            format!(
+                "{t} N m is above the URDF's effort limit of {} ({effort} N m)",
+                joint(i)
+            )
+        })
+    });
+    within(
+        "supervisor.max_joint_position",
+        &cell.supervisor.max_joint_position,
+        &|i, b| {
+            let j = &arm.joints[i];
+            (b > j.lower.abs().max(j.upper.abs())).then(|| {
+                format!(
+                    "{b} rad is beyond the URDF's position limits of {} ([{}, {}])",
+                    joint(i),
+                    j.lower,
+                    j.upper
+                )
+            })
+        },
+    );
+    within(
+        "supervisor.max_joint_velocity",
+        &cell.supervisor.max_joint_velocity,
+        &|i, v| {
+            let limit = arm.joints[i].velocity;
+            (limit > 0.0 && v > limit).then(|| {
+                format!(
+                    "{v} rad/s is above the URDF's velocity limit of {} ({limit} rad/s)",
+                    joint(i)
+                )
+            })
+        },
+    );
     if let Some(limits) = &r.joint_limits
         && limits.len() == n
     {
@@ -194,43 +231,6 @@ fn urdf_robot(c: &mut Checker, cell: &CellConfig) {
                         joint(i),
                         j.lower,
                         j.upper
-                    ),
-                );
-            }
-        }
-    }
-    if let Some(b) = &cell.supervisor.max_joint_position
-        && (b.values().len() == 1 || b.values().len() == n)
-    {
-        for (i, b) in b.resolve(n).into_iter().enumerate() {
-            let j = &arm.joints[i];
-            let limit = j.lower.abs().max(j.upper.abs());
-            if b > limit {
-                c.fail(
-                    format!("supervisor.max_joint_position[{i}]"),
-                    format!(
-                        "{b} rad is beyond the URDF's position limits of {} ([{}, {}]): the \
-                         cell may tighten the URDF's limits, never loosen them",
-                        joint(i),
-                        j.lower,
-                        j.upper
-                    ),
-                );
-            }
-        }
-    }
-    if let Some(v) = &cell.supervisor.max_joint_velocity
-        && (v.values().len() == 1 || v.values().len() == n)
-    {
-        for (i, v) in v.resolve(n).into_iter().enumerate() {
-            let limit = arm.joints[i].velocity;
-            if limit > 0.0 && v > limit {
-                c.fail(
-                    format!("supervisor.max_joint_velocity[{i}]"),
-                    format!(
-                        "{v} rad/s is above the URDF's velocity limit of {} ({limit} rad/s): \
-                         the cell may tighten the URDF's limits, never loosen them",
-                        joint(i)
                     ),
                 );
             }
