@@ -590,6 +590,50 @@ fn a_controller_that_stops_answering_is_a_deadline_miss() {
         seq > last_answer && seq - last_answer <= 200 + 1 && seq <= 699,
         "stop at {seq}, last answer {last_answer}"
     );
+    // Through the silence the plant faded from the last answer to its hold law: 100 misses
+    // in (exp(-20) of the last answer left), the torque over each tick is the cell's gravity
+    // at the state it was computed from, less M(q) dq / plant.miss_damping_s (0.05 s), and by
+    // the stop the arm stands.
+    use nerve_model::Manipulator;
+    let loaded = nerve_config::CellConfig::load(&cell).unwrap();
+    let robot = loaded.plant_robot();
+    let mut all = states(&out.join("recording.mcap"));
+    all.sort_by_key(|x| x.seq);
+    let (mut g, mut m) = (nalgebra::DVector::zeros(2), nalgebra::DMatrix::zeros(2, 2));
+    let mut compared = 0;
+    for pair in all.windows(2) {
+        let (before, after) = (&pair[0], &pair[1]);
+        let s = after.seq;
+        if before.seq + 1 != s || s <= last_answer + 100 || s >= seq {
+            continue;
+        }
+        let q = nalgebra::DVector::from_column_slice(&before.q[..2]);
+        let dq = nalgebra::DVector::from_column_slice(&before.dq[..2]);
+        robot.gravity(&q, &mut g);
+        robot.mass_matrix(&q, &mut m);
+        let hold = &g - &m * &dq / 0.05;
+        for j in 0..2 {
+            let applied = after.tau_applied[j];
+            assert!(
+                (applied - hold[j]).abs() < 1e-6 * (1.0 + hold[j].abs()),
+                "seq {s} joint {}: applied {applied}, hold law {}",
+                j + 1,
+                hold[j]
+            );
+        }
+        compared += 1;
+    }
+    assert!(compared >= 50, "{compared} ticks compared");
+    let speed = |x: &StateSample| x.dq[0].abs().max(x.dq[1].abs());
+    let silent = all.iter().find(|x| x.seq > last_answer).unwrap();
+    let last = all.iter().rfind(|x| x.seq < seq).unwrap();
+    assert!(
+        last.seq > last_answer + 150 && speed(last) < 0.1 * speed(silent) + 1e-3,
+        "still moving at the stop (seq {}): {:?}, {:?} when the silence began",
+        last.seq,
+        &last.dq[..2],
+        &silent.dq[..2]
+    );
 }
 
 #[test]

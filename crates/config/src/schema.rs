@@ -143,6 +143,14 @@ pub struct PlantConfig {
     /// Consecutive missing or late torques that latch a safe stop.
     #[serde(default = "default_max_missed")]
     pub max_missed_cycles: u32,
+    /// While torques are missing the plant blends from the last torque it took to its hold
+    /// law (gravity at the measured pose, less M(q) dq / `miss_damping_s`) with this time
+    /// constant, s: a light joint is not pushed by a stale torque until the stop.
+    #[serde(default = "default_miss_fade")]
+    pub miss_fade_s: f64,
+    /// The hold law's braking time constant, s: it commands the acceleration -dq / this.
+    #[serde(default = "default_miss_damping")]
+    pub miss_damping_s: f64,
     /// The torque for tick k must arrive by t_k + deadline_fraction * T.
     #[serde(default = "default_deadline_fraction")]
     pub deadline_fraction: f64,
@@ -177,6 +185,8 @@ impl Default for PlantConfig {
             sim: None,
             cia402: None,
             max_missed_cycles: default_max_missed(),
+            miss_fade_s: default_miss_fade(),
+            miss_damping_s: default_miss_damping(),
             deadline_fraction: default_deadline_fraction(),
             measure_fraction: default_measure_fraction(),
             safe_stop_hold_s: default_safe_stop_hold(),
@@ -516,6 +526,12 @@ pub enum StaticTpdo1 {
 
 fn default_max_missed() -> u32 {
     3
+}
+fn default_miss_fade() -> f64 {
+    0.005
+}
+fn default_miss_damping() -> f64 {
+    0.05
 }
 fn default_measure_fraction() -> f64 {
     0.25

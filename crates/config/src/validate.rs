@@ -18,6 +18,9 @@ pub const MAX_DURATION_S: f64 = 1e7;
 const MAX_WAIT_S: f64 = 86_400.0;
 const MAX_WAIT_MS: f64 = 60_000.0;
 const MAX_COUNT: u32 = 1_000_000;
+/// The hold law's braking time constant in periods, at least: it commands dq / miss_damping_s
+/// of deceleration, which with a period of actuation delay overshoots when that is near 1.
+const MIN_DAMPING_PERIODS: f64 = 4.0;
 
 /// All problems of a parsed config (empty: valid).
 pub(crate) fn validate(cell: &CellConfig) -> Vec<Problem> {
@@ -763,6 +766,27 @@ fn realtime(c: &mut Checker, cell: &CellConfig, n: usize) {
     }
     let p = &cell.plant;
     c.count("plant.max_missed_cycles", p.max_missed_cycles, 1, MAX_COUNT);
+    c.in_range("plant.miss_fade_s", p.miss_fade_s, f64::MIN_POSITIVE, 60.0);
+    if c.in_range(
+        "plant.miss_damping_s",
+        p.miss_damping_s,
+        f64::MIN_POSITIVE,
+        60.0,
+    ) && cell.timing.rate_hz.is_finite()
+        && cell.timing.rate_hz > 0.0
+        && p.miss_damping_s * cell.timing.rate_hz < MIN_DAMPING_PERIODS
+    {
+        c.fail(
+            "plant.miss_damping_s",
+            format!(
+                "must be at least {MIN_DAMPING_PERIODS} periods ({} s at {} Hz): a faster brake \
+                 overshoots with a period of actuation delay, got {}",
+                MIN_DAMPING_PERIODS / cell.timing.rate_hz,
+                cell.timing.rate_hz,
+                p.miss_damping_s
+            ),
+        );
+    }
     if c.positive("plant.deadline_fraction", p.deadline_fraction) && p.deadline_fraction >= 1.0 {
         c.fail(
             "plant.deadline_fraction",

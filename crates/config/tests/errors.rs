@@ -366,6 +366,17 @@ fn values_that_would_overflow_time_arithmetic_are_bounded() {
         "at most",
     );
     assert_problem(
+        &plant("miss_fade_s", "0.0"),
+        "plant.miss_fade_s",
+        "must be > 0",
+    );
+    // The paper cell runs at 1 kHz: the brake may be no faster than 4 ms.
+    assert_problem(
+        &plant("miss_damping_s", "0.003"),
+        "plant.miss_damping_s",
+        "must be at least 4 periods (0.004 s at 1000 Hz)",
+    );
+    assert_problem(
         &plant("max_missed_cycles", "0").replacen("max_missed_cycles = 10\n", "", 1),
         "plant.max_missed_cycles",
         "1 to",

@@ -9,7 +9,8 @@ use std::process::ExitCode;
 use nerve_config::{CellConfig, LoopMode};
 use nerve_ipc::{MAX_JOINTS, NO_JOINT, Ports, Role, StateSample, VerdictSample, flags};
 use nerve_plant::{
-    EndStep, PlantAdapter, RunEnd, SafetyParams, SafetyPolicy, SupervisorStop, TorqueOffer, Verdict,
+    EndStep, MissHold, PlantAdapter, RunEnd, SafetyParams, SafetyPolicy, SupervisorStop,
+    TorqueOffer, Verdict,
 };
 use nerve_report::{EndReport, HealthReport, PlantStatus, SafeStop};
 use nerve_rt::{PeriodicClock, now_ns};
@@ -150,6 +151,7 @@ fn cycle_loop(
     let lockstep = cell.timing.mode == LoopMode::Lockstep;
     let wait = Wait::for_process(cell, &cell.timing.plant);
     let mut policy = SafetyPolicy::new(SafetyParams::from_cell(cell));
+    let mut hold = MissHold::from_cell(cell);
     let mut run_end = RunEnd::from_cell(cell);
     let period_ns = policy.params().period_ns;
     let keep_alive_every = std::time::Duration::from_nanos(period_ns);
@@ -259,7 +261,8 @@ fn cycle_loop(
                 Some(false) => {}
                 None => {
                     last_roundtrip = 0;
-                    policy.torque_missing(k);
+                    let (q, dq) = adapter.state();
+                    policy.torque_missing(k, hold.target(q, dq));
                 }
             }
         }

@@ -13,7 +13,8 @@
 //! - [`SafetyPolicy`] is the plant's safety logic as a state machine the process loop drives
 //!   step by step: the deadline arithmetic, missing and late torques, the supervisor's
 //!   heartbeat (by seq, so a stall of the plant itself is not the supervisor's silence), the
-//!   torque clamp, the non-finite check, the plant's own overruns and the latch (first reason
+//!   torque clamp, the non-finite check, the fade to [`MissHold`]'s hold law while torques
+//!   are missing, the plant's own overruns and the latch (first reason
 //!   wins). It records facts only ([`StopCause`] is `Copy`); text is made after the loop. The
 //!   loop in the binary only moves samples between the ports, the adapter and this policy,
 //!   which is why the policy can be unit-tested with scripted inputs and no processes.
@@ -24,6 +25,7 @@
 
 mod adapter;
 mod end;
+mod hold;
 mod limits;
 mod reason;
 mod safety;
@@ -33,6 +35,7 @@ pub use adapter::{
     PlantFault, StartError, StatusBitCounts,
 };
 pub use end::{EndStep, RunEnd};
+pub use hold::MissHold;
 pub use limits::TorqueLimit;
 pub use nerve_model::MAX_JOINTS;
 pub use reason::StopReason;

@@ -30,6 +30,9 @@ pub struct SafetyParams {
     pub measure_ns: u64,
     /// Consecutive missing torques (or incomplete measurements) that latch a stop.
     pub max_missed_cycles: u32,
+    /// How much of the last torque a miss keeps against the hold law, per tick:
+    /// exp(-T / `plant.miss_fade_s`) (see [`MissHold`](crate::MissHold)).
+    pub miss_fade: f64,
     /// The newest verdict may be for a tick at most this many ticks back.
     pub heartbeat_cycles: u64,
     /// Ticks the plant goes on after a stop (braking, then holding).
@@ -60,6 +63,7 @@ impl SafetyParams {
                 * cell.plant.deadline_fraction
                 * period_ns as f64) as u64,
             max_missed_cycles: cell.plant.max_missed_cycles,
+            miss_fade: (-(period_ns as f64 * 1e-9) / cell.plant.miss_fade_s).exp(),
             heartbeat_cycles: (cell.supervisor.heartbeat_timeout_ms * 1e-3 * rate).ceil() as u64,
             hold_cycles: (cell.plant.safe_stop_hold_s * rate).round() as u64,
             start_timeout_ns: ns(cell.timing.start_timeout_s),
@@ -253,6 +257,8 @@ pub enum TorqueOffer {
 pub struct SafetyPolicy {
     p: SafetyParams,
     command: [f64; MAX_JOINTS],
+    /// The last torque taken from the controller (shaped): what a run of misses fades from.
+    taken: [f64; MAX_JOINTS],
     latched: Option<Latched>,
     misses: u64,
     consecutive_misses: u32,
@@ -274,6 +280,7 @@ impl SafetyPolicy {
         Self {
             p: params,
             command: [0.0; MAX_JOINTS],
+            taken: [0.0; MAX_JOINTS],
             latched: None,
             misses: 0,
             consecutive_misses: 0,
@@ -311,6 +318,7 @@ impl SafetyPolicy {
             let value = tau[joint];
             self.latch(k, k, StopCause::NonFiniteTorque { joint, value });
             self.command = [0.0; MAX_JOINTS];
+            self.taken = [0.0; MAX_JOINTS];
             return TorqueOffer::Taken;
         }
         let previous = self.command;
@@ -322,13 +330,42 @@ impl SafetyPolicy {
         {
             self.slewed += 1;
         }
+        self.taken = self.command;
         TorqueOffer::Taken
     }
 
-    /// Tick `k`'s torque did not come by its deadline: the previous command is held.
-    pub fn torque_missing(&mut self, k: u64) {
+    /// Tick `k`'s torque did not come by its deadline. The command fades from the last torque
+    /// taken towards `hold`, the hold law at the measured state ([`MissHold::target`](
+    /// crate::MissHold::target)): the m-th miss in a row applies w^m of the one and 1 - w^m
+    /// of the other (w = [`SafetyParams::miss_fade`]), clamped and slewed like a taken torque.
+    /// A joint whose `hold` is not finite keeps the last torque.
+    pub fn torque_missing(&mut self, k: u64, hold: &[f64]) {
         self.misses += 1;
         self.consecutive_misses = self.consecutive_misses.saturating_add(1);
+        let n = self.p.joints;
+        let kept = self
+            .p
+            .miss_fade
+            .powi(self.consecutive_misses.min(i32::MAX as u32) as i32);
+        let previous = self.command;
+        for ((c, &last), &h) in self.command[..n]
+            .iter_mut()
+            .zip(&self.taken[..n])
+            .zip(hold.iter().chain(std::iter::repeat(&f64::NAN)))
+        {
+            *c = if h.is_finite() {
+                kept * last + (1.0 - kept) * h
+            } else {
+                last
+            };
+        }
+        if self
+            .p
+            .torque_limit
+            .shape(&previous[..n], &mut self.command[..n])
+        {
+            self.slewed += 1;
+        }
         if k == 0 || self.p.lockstep {
             self.timed_out(k, Awaited::Torque);
         } else if self.consecutive_misses >= self.p.max_missed_cycles {
@@ -502,7 +539,8 @@ impl SafetyPolicy {
         self.last_verdict_seq.is_some_and(|s| s >= k)
     }
 
-    /// The torque to apply over this tick: the latest answer, clamped; held after a miss.
+    /// The torque to apply over this tick: the latest answer, clamped; after a miss, the fade
+    /// from it to the hold law.
     pub fn command(&self) -> &[f64] {
         &self.command[..self.p.joints]
     }

@@ -12,6 +12,9 @@ static ALLOCATOR: nerve_alloc_count::CountingAllocator = nerve_alloc_count::Coun
 
 const PERIOD: u64 = 1_000_000;
 
+/// No hold law known (a measurement that is not finite): a miss keeps the last torque.
+const UNKNOWN: [f64; 2] = [f64::NAN; 2];
+
 /// The paper cell with a 60 / 20 N m limit, 3 missed cycles, 100 ms heartbeat, 1 s hold.
 fn cell(extra: &str) -> CellConfig {
     let text = std::fs::read_to_string(concat!(
@@ -77,15 +80,15 @@ fn the_cells_numbers_become_ticks_and_nanoseconds() {
 fn intermittent_misses_reset_the_consecutive_count() {
     let mut p = started();
     // miss, miss, answer, miss, miss: never three in a row.
-    p.torque_missing(1);
-    p.torque_missing(2);
+    p.torque_missing(1, &UNKNOWN);
+    p.torque_missing(2, &UNKNOWN);
     assert_eq!(p.offer_torque(3, 3, 2, &[0.5, 0.5]), TorqueOffer::Taken);
-    p.torque_missing(4);
-    p.torque_missing(5);
+    p.torque_missing(4, &UNKNOWN);
+    p.torque_missing(5, &UNKNOWN);
     assert!(!p.stopped(), "{:?}", p.latched());
     assert_eq!(p.misses(), 4);
     // The third in a row stops, at that tick.
-    p.torque_missing(6);
+    p.torque_missing(6, &UNKNOWN);
     let l = p.latched().unwrap();
     assert_eq!(l.cause, StopCause::DeadlineMiss { consecutive: 3 });
     assert_eq!((l.seq, l.cycle), (6, 6));
@@ -93,11 +96,56 @@ fn intermittent_misses_reset_the_consecutive_count() {
 }
 
 #[test]
-fn a_miss_holds_the_previous_torque() {
-    let mut p = started();
-    p.offer_torque(1, 1, 2, &[5.0, -3.0]);
-    p.torque_missing(2);
-    assert_eq!(p.command(), &[5.0, -3.0]);
+fn a_run_of_misses_fades_from_the_last_torque_to_the_hold_law() {
+    let mut c = cell("");
+    c.plant.max_missed_cycles = 100;
+    let mut p = SafetyPolicy::new(SafetyParams::from_cell(&c));
+    // 1 ms ticks, plant.miss_fade_s 5 ms by default: each miss keeps exp(-0.2) more of it.
+    let w = (-0.2f64).exp();
+    assert!((p.params().miss_fade - w).abs() < 1e-15);
+    p.offer_torque(0, 0, 2, &[5.0, -3.0]);
+    let hold = [1.0, 2.0];
+    let mut expected = [0.0; 2];
+    for m in 1..=40 {
+        p.torque_missing(m, &hold);
+        let kept = w.powi(m as i32);
+        for j in 0..2 {
+            expected[j] = [5.0, -3.0][j] * kept + hold[j] * (1.0 - kept);
+            assert!(
+                (p.command()[j] - expected[j]).abs() < 1e-12,
+                "miss {m}: {:?}",
+                p.command()
+            );
+        }
+    }
+    // 40 ms of misses: the last torque is gone, 3e-4 of it left.
+    assert!((p.command()[0] - 1.0).abs() < 2e-3 && (p.command()[1] - 2.0).abs() < 2e-3);
+    // A joint the hold law knows nothing about keeps its last torque.
+    p.offer_torque(41, 41, 2, &[5.0, -3.0]);
+    p.torque_missing(42, &[f64::NAN, 2.0]);
+    assert_eq!(p.command()[0], 5.0);
+    assert!((p.command()[1] - (-3.0 * w + 2.0 * (1.0 - w))).abs() < 1e-12);
+    // An answer ends the run of misses: the next miss fades from that answer, once more by w.
+    p.offer_torque(43, 43, 2, &[-4.0, 4.0]);
+    p.torque_missing(44, &[0.0, 0.0]);
+    assert!((p.command()[0] + 4.0 * w).abs() < 1e-12);
+    assert!(!p.stopped());
+}
+
+#[test]
+fn the_fade_is_clamped_and_slewed_like_a_taken_torque() {
+    let mut c = cell("");
+    c.plant.max_missed_cycles = 100;
+    c.robot.torque_rate_limit = Some(nerve_config::PerAxis::Each(vec![1.0, 1.0]));
+    let mut p = SafetyPolicy::new(SafetyParams::from_cell(&c));
+    p.offer_torque(0, 0, 2, &[1.0, -1.0]);
+    // A hold law beyond the 60 / 20 N m limit, and far from the last torque.
+    p.torque_missing(1, &[500.0, -500.0]);
+    assert_eq!(p.command(), &[2.0, -2.0]);
+    for k in 2..200 {
+        p.torque_missing(k, &[500.0, -500.0]);
+    }
+    assert_eq!(p.command(), &[60.0, -20.0]);
 }
 
 #[test]
@@ -105,7 +153,7 @@ fn a_late_torque_is_dropped_and_never_applied() {
     let mut p = started();
     assert_eq!(p.offer_torque(1, 1, 2, &[1.0, 1.0]), TorqueOffer::Taken);
     // Tick 2's answer does not come in time...
-    p.torque_missing(2);
+    p.torque_missing(2, &UNKNOWN);
     // ... and arrives during tick 3: too late.
     assert_eq!(p.offer_torque(3, 2, 2, &[9.0, 9.0]), TorqueOffer::Late);
     assert_eq!(
@@ -154,7 +202,7 @@ fn the_rate_limit_slews_each_joint_after_the_clamp_and_counts_when_it_acts() {
     assert_eq!(p.command(), &[12.0, -7.0]);
     assert_eq!(p.slewed_torques(), 1);
     // A miss holds the command; the next answer slews from what was held.
-    p.torque_missing(2);
+    p.torque_missing(2, &UNKNOWN);
     assert_eq!(p.command(), &[12.0, -7.0]);
     p.offer_torque(3, 3, 2, &[-60.0, 20.0]);
     assert_eq!(p.command(), &[2.0, -2.0]);
@@ -196,7 +244,7 @@ fn the_first_stop_reason_wins() {
         },
     );
     for k in 6..10 {
-        p.torque_missing(k);
+        p.torque_missing(k, &UNKNOWN);
     }
     p.check_heartbeat(10_000);
     let l = p.latched().unwrap();
@@ -290,7 +338,7 @@ fn the_supervisors_stop_is_relayed_with_its_seq_and_an_unknown_code_still_stops(
 #[test]
 fn the_handshake_times_out_by_name() {
     let mut p = policy();
-    p.torque_missing(0);
+    p.torque_missing(0, &UNKNOWN);
     assert_eq!(
         cause(&p),
         StopCause::HandshakeTimeout {
@@ -314,7 +362,7 @@ fn lockstep_waits_for_every_torque_and_verdict_and_times_out_at_once() {
     p.offer_torque(0, 0, 2, &[0.0, 0.0]);
     p.offer_verdict(0, ok(0));
     assert!(p.waits_for_verdict(1));
-    p.torque_missing(1);
+    p.torque_missing(1, &UNKNOWN);
     assert_eq!(cause(&p).reason(), StopReason::LockstepTimeout);
 
     let mut p = lockstep_policy();
@@ -355,9 +403,9 @@ fn the_deadline_arithmetic() {
 #[test]
 fn the_run_is_over_after_the_hold_time_and_at_once_after_a_plant_fault() {
     let mut p = started();
-    p.torque_missing(1);
-    p.torque_missing(2);
-    p.torque_missing(3);
+    p.torque_missing(1, &UNKNOWN);
+    p.torque_missing(2, &UNKNOWN);
+    p.torque_missing(3, &UNKNOWN);
     assert!(p.stopped());
     assert!(!p.run_over(3) && !p.run_over(1002));
     assert!(p.run_over(1003));
@@ -458,10 +506,10 @@ fn every_decision_is_allocation_free_a_safe_stop_included() {
         for k in 1..2_000u64 {
             let _ = p.torque_deadline(k, k * PERIOD, k * PERIOD + 10);
             match k % 7 {
-                0 => p.torque_missing(k),
+                0 => p.torque_missing(k, &[3.0, -1.0]),
                 1 => {
                     p.offer_torque(k, k - 1, 2, &[1.0, 1.0]);
-                    p.torque_missing(k);
+                    p.torque_missing(k, &UNKNOWN);
                 }
                 _ => {
                     p.offer_torque(k, k, 2, &[100.0, -100.0]);

@@ -700,7 +700,7 @@ pub(crate) fn judge_measurement(req: &Request, m: &Measurement) -> Vec<Check> {
     checks.push(DEADLINE_MISSES.ok_unless(
         m.misses_per_10k_low >= 1.0,
         misses,
-        "each miss holds the previous torque; fewer need a quieter CPU for the controller",
+        "each miss fades the previous torque towards the plant's hold law; fewer need a quieter CPU for the controller",
     ));
     let horizon = if req.duration_s.is_some() {
         format!("the cell's {} s", m.horizon_s)
