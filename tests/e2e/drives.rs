@@ -572,6 +572,50 @@ fn a_drive_that_stops_following_the_torque_stops_the_arm_naming_it() {
     }
 }
 
+/// A drive whose brake takes 100 ms to release after the first torque runs the cell (held,
+/// switched on, until then); one that takes 400 ms is stopped at
+/// `plant.cia402.operation_enable_ms` (200 ms by default), naming the joint and the key,
+/// before its brake would have let go (the walk's own 2 s would have outlasted the run).
+#[test]
+fn a_slow_brake_release_is_waited_for_up_to_the_operation_enable_timeout() {
+    let _one_at_a_time = realtime_lock();
+    for (offset, ms, stops) in [(34, 100.0, false), (35, 400.0, true)] {
+        let scratch = Scratch::new("drives-slow-enable");
+        let cell = drive_cell(
+            &scratch,
+            "slowenable",
+            port(offset),
+            &format!(
+                "[loop]\nduration_s = 1.5\n{TOLERANT}[drive_sim.faults]\nslow_enable_joint = 2\n\
+                 slow_enable_ms = {ms}\n"
+            ),
+        );
+        let ns = namespace(&format!("drives-slow-enable-{offset}"));
+        let (out, dir) = run(&scratch, &cell, &ns, &[]);
+        let stderr = text(&out.stderr);
+        let plant = json(&dir.join("plant-status.json"));
+        let stop = &plant["safe_stop"];
+        if !stops {
+            assert_eq!(out.status.code(), Some(0), "{stderr}");
+            assert!(stop.is_null(), "{stop}");
+            continue;
+        }
+        assert_eq!(out.status.code(), Some(2), "{stderr}");
+        assert_eq!(stop["reason"], "plant_fault", "{stop}");
+        let detail = stop["detail"].as_str().unwrap();
+        assert!(
+            detail
+                .contains("did not show operation enabled within plant.cia402.operation_enable_ms")
+                && detail.contains("joint 2"),
+            "{detail}"
+        );
+        // 200 ms after the first torque: at most that many ticks (a tick the VM made the
+        // plant skip is not counted), before the drive's 400 ms were up.
+        let seq = stop["seq"].as_u64().unwrap();
+        assert!(seq <= 260, "stopped at seq {seq}");
+    }
+}
+
 /// A drive busy for its first SDO requests (0x08000022, as while its brake releases) is
 /// asked again after a back-off and the cell runs; one that stays busy fails the start
 /// naming the object, the tries and the code.

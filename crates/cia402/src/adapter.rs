@@ -257,8 +257,16 @@ impl Cia402Adapter {
                 self.joint_of(node),
                 Some(u32::from(state as u8)),
             ),
-            CycleFault::NotEnabled { node, statusword } => (
-                FaultKind::DriveFault,
+            CycleFault::NotEnabled {
+                node,
+                statusword,
+                first,
+            } => (
+                if first {
+                    FaultKind::NotEnabled
+                } else {
+                    FaultKind::LeftEnabled
+                },
                 self.joint_of(node),
                 Some(statusword.into()),
             ),

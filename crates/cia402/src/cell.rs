@@ -136,6 +136,7 @@ pub fn master_params(cell: &CellConfig, cfg: &Cia402Config) -> MasterParams {
     }
     p.drive_consumer_timeout = Duration::from_millis(consumer_ms);
     p.sdo_timeout = Duration::from_millis(cfg.sdo_timeout_ms.into());
+    p.operation_enable_timeout = Duration::from_millis(cfg.operation_enable_ms.into());
     p.max_unsent_cycles = cell.plant.max_missed_cycles;
     p.boot_timeout = Duration::from_secs_f64(cell.timing.start_timeout_s);
     p
@@ -192,6 +193,10 @@ pub fn sim_drives(cell: &CellConfig, cfg: &Cia402Config, run_start_ns: u64) -> V
                 brake_slips_at_ns: (f.brake_slip_joint == this)
                     .then(|| f.brake_slip_at_s.map(ns))
                     .flatten(),
+                enable_delay_ns: match (f.slow_enable_joint == this, f.slow_enable_ms) {
+                    (true, Some(ms)) => (ms * 1e6).round() as u64,
+                    _ => 0,
+                },
                 busy_sdo_answers: if f.busy_joint == this {
                     f.busy_sdo_answers
                 } else {

@@ -94,6 +94,9 @@ pub struct DriveFaults {
     /// The drive answers its first this many SDO requests with abort 0x08000022 (the
     /// present device state: busy, as while a brake releases).
     pub busy_sdo_answers: u32,
+    /// Enable operation (switched on to operation enabled) takes the drive this long the
+    /// first time (its brake releasing), ns: until then it stays switched on.
+    pub enable_delay_ns: u64,
     /// 0x607E as the drive was left (bit 7: position inverted, bit 6: velocity inverted;
     /// it reports them so).
     pub polarity: u8,
@@ -613,6 +616,11 @@ pub struct SimDrive {
     tpdos_dropped: u64,
     /// SDO requests answered busy so far.
     busy_answered: u32,
+    /// When enable operation was first asked for, and whether the brake has let go since.
+    enable_asked_ns: Option<u64>,
+    enable_released: bool,
+    /// The time of the frame (or poll) being handled.
+    now_ns: u64,
     /// The segmented upload of 0x1008 under way: the bytes sent so far and the toggle the
     /// next segment request must carry.
     upload: Option<(usize, bool)>,
@@ -647,6 +655,9 @@ impl SimDrive {
             rng: config.faults.drop_seed,
             tpdos_dropped: 0,
             busy_answered: 0,
+            enable_asked_ns: None,
+            enable_released: false,
+            now_ns: 0,
             upload: None,
             config,
         })
@@ -853,6 +864,7 @@ impl SimDrive {
 
     /// Timers: the fault hooks, the heartbeat producer and the heartbeat consumer.
     pub fn poll(&mut self, now_ns: u64, tx: &mut impl FrameSink) {
+        self.now_ns = now_ns;
         if self.nmt == NodeState::Initialising {
             return;
         }
@@ -965,6 +977,7 @@ impl SimDrive {
 
     /// Takes one frame from the bus at `now_ns`.
     pub fn on_frame(&mut self, now_ns: u64, frame: &Frame, tx: &mut impl FrameSink) {
+        self.now_ns = now_ns;
         if self.nmt == NodeState::Initialising {
             return;
         }
@@ -1359,6 +1372,19 @@ impl SimDrive {
                 self.send(tx, self.emcy(0).encode());
             }
             DriveState::Fault | DriveState::FaultReactionActive => {}
+            // The first enable waits for the brake (the controlword comes again with every
+            // SYNC's RPDO).
+            DriveState::SwitchedOn
+                if command == Command::EnableOperation
+                    && self.config.faults.enable_delay_ns > 0
+                    && !self.enable_released =>
+            {
+                let asked = *self.enable_asked_ns.get_or_insert(self.now_ns);
+                if self.now_ns.saturating_sub(asked) >= self.config.faults.enable_delay_ns {
+                    self.enable_released = true;
+                    self.state = DriveState::SwitchedOn.after(command);
+                }
+            }
             state => self.state = state.after(command),
         }
     }

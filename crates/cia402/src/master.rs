@@ -107,9 +107,12 @@ pub struct MasterParams {
     pub drive_heartbeat_period: Duration,
     pub sdo_timeout: Duration,
     pub boot_timeout: Duration,
-    /// How long the walk to switched on may take, and how long a drive may take to show
-    /// operation enabled after the first torque.
+    /// How long the walk to switched on may take.
     pub enable_timeout: Duration,
+    /// How long a drive may take to show operation enabled after the first torque (its
+    /// brake's release included): until then the controller's torques move nothing, so
+    /// this is kept short.
+    pub operation_enable_timeout: Duration,
     /// A joint slower than this (rad/s) counts as at rest.
     pub rest_velocity_rad_s: f64,
     /// Cycles in a row whose torque commands did not all go out before a cycle fails
@@ -121,7 +124,8 @@ pub struct MasterParams {
 impl MasterParams {
     /// Defaults for everything but the drives: synchronous window nine tenths of the period, heartbeat every 20 ms, drives react after
     /// 100 ms without one, drives' heartbeat 100 ms, SDO timeout 100 ms, 2 s for boot-up
-    /// and for the enable walk, at rest below 0.01 rad/s.
+    /// and for the enable walk, 200 ms to operation enabled after the first torque, at rest
+    /// below 0.01 rad/s.
     pub fn new(master_node: NodeId, cycle_period: Duration, drives: Vec<DriveParams>) -> Self {
         Self {
             master_node,
@@ -134,6 +138,7 @@ impl MasterParams {
             sdo_timeout: Duration::from_millis(100),
             boot_timeout: Duration::from_secs(2),
             enable_timeout: Duration::from_secs(2),
+            operation_enable_timeout: Duration::from_millis(200),
             rest_velocity_rad_s: 0.01,
             max_unsent_cycles: 5,
             drives,
@@ -524,8 +529,19 @@ pub enum CycleFault {
     },
     #[error("drive {node}: left NMT operational ({state:?})")]
     NodeState { node: NodeId, state: NmtState },
-    #[error("drive {node}: no longer in operation enabled ({})", describe_statusword(Some(*.statusword)))]
-    NotEnabled { node: NodeId, statusword: u16 },
+    /// In torque, a drive not in operation enabled: it fell out of it, or (`first`) it
+    /// never showed it within `operation_enable_timeout` of the first torque.
+    #[error("drive {node}: {} ({})", if *.first {
+        "not in operation enabled within plant.cia402.operation_enable_ms of the first torque \
+         (a brake that does not release, a power stage that does not come up)"
+    } else {
+        "no longer in operation enabled"
+    }, describe_statusword(Some(*.statusword)))]
+    NotEnabled {
+        node: NodeId,
+        statusword: u16,
+        first: bool,
+    },
     /// The torque commands of this many cycles in a row did not all go out (the transmit
     /// queue full, ENOBUFS): a drive without its RPDO goes on with the last torque.
     #[error(
@@ -1266,7 +1282,7 @@ pub struct Master {
     last_sync_ns: u64,
     last_sync_idle: bool,
     /// Whether a command has carried torque (enable operation) yet, and the SYNC that
-    /// followed the first: the drives have `enable_timeout` from then to show operation
+    /// followed the first: the drives have `operation_enable_timeout` from then to show operation
     /// enabled.
     torque_sent: bool,
     first_torque_ns: Option<u64>,
@@ -1425,7 +1441,13 @@ impl Master {
                     statusword: None,
                     last_emcy: None,
                     static_read: Vec::with_capacity(8),
-                    absent: Vec::new(),
+                    // One whose EDS has no synchronous window is not asked for it, and is
+                    // as unguarded against late answers as one that answers "no object".
+                    absent: d
+                        .eds
+                        .as_ref()
+                        .filter(|e| !e.has(SYNC_WINDOW))
+                        .map_or_else(Vec::new, |_| vec![SYNC_WINDOW]),
                     static_pdos: Vec::new(),
                     layouts: [UsedPdo::Rpdo1, UsedPdo::Tpdo1, UsedPdo::Tpdo2].map(UsedPdo::packed),
                     unused_frames: 0,
@@ -2646,16 +2668,17 @@ impl Master {
                 });
             }
             // Switched on is a drive not yet enabled by the first torque, for at most
-            // `enable_timeout` after it was sent.
+            // `operation_enable_timeout` after it was sent.
             let enabling = state == DriveState::SwitchedOn
                 && !d.enabled
                 && self.first_torque_ns.is_none_or(|t| {
-                    self.state.sync_ns.saturating_sub(t) <= ns(self.params.enable_timeout)
+                    self.state.sync_ns.saturating_sub(t) <= ns(self.params.operation_enable_timeout)
                 });
             if self.intent == Intent::Torque && state != DriveState::OperationEnabled && !enabling {
                 return Err(CycleFault::NotEnabled {
                     node: d.node(),
                     statusword,
+                    first: !d.enabled,
                 });
             }
             if self.intent == Intent::Torque

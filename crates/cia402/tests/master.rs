@@ -161,12 +161,15 @@ fn an_answer_owed_to_a_sync_between_cycles_is_never_taken_for_the_next_cycles() 
     assert!(heartbeats > 0);
 }
 
-/// The first torque enables operation; a drive still switched on `enable_timeout` after
-/// it (its RPDOs never sent here) stops the cycle naming it.
+/// The first torque enables operation; a drive still switched on `operation_enable_timeout`
+/// after it (its RPDOs never sent here) stops the cycle naming it, whatever the walk's own
+/// (longer) `enable_timeout`.
 #[test]
-fn a_drive_not_enabled_within_the_enable_timeout_of_the_first_torque_stops_the_cycle() {
+fn a_drive_not_enabled_within_the_operation_enable_timeout_of_the_first_torque_stops_the_cycle() {
     let mut params = master_params(&[1]);
-    params.enable_timeout = Duration::from_millis(20);
+    assert_eq!(params.operation_enable_timeout, Duration::from_millis(200));
+    params.enable_timeout = Duration::from_secs(2);
+    params.operation_enable_timeout = Duration::from_millis(20);
     params.max_unsent_cycles = 1_000;
     let mut c = Cell::new(params, vec![drive_config(1)]);
     c.start().unwrap();
@@ -180,13 +183,65 @@ fn a_drive_not_enabled_within_the_enable_timeout_of_the_first_torque_stops_the_c
         assert!(cycles < 100, "never stopped");
     };
     assert!(
-        matches!(fault, CycleFault::NotEnabled { node: n, statusword } if n == node(1)
+        matches!(fault, CycleFault::NotEnabled { node: n, statusword, first: true } if n == node(1)
             && DriveState::from_statusword(statusword) == Some(DriveState::SwitchedOn)),
         "{fault:?}"
+    );
+    assert!(
+        fault
+            .to_string()
+            .starts_with("drive 1: not in operation enabled within plant.cia402.operation_enable_ms of the first torque"),
+        "{fault}"
     );
     // 20 ms at the cell's period, from the SYNC after the first torque.
     let expected = 20_000_000 / PERIOD.as_nanos() as i64 + 1;
     assert!((cycles as i64 - expected).abs() <= 1, "{cycles} cycles");
+}
+
+/// A drive whose brake takes its time: switched on for 40 ms after the first torque, then
+/// enabled, within the 200 ms default; one that needs 300 ms is stopped at 200 naming it.
+#[test]
+fn a_slow_enable_runs_within_the_operation_enable_timeout_and_not_beyond() {
+    let period_ms = PERIOD.as_secs_f64() * 1e3;
+    for (delay_ms, fails) in [(40.0, false), (300.0, true)] {
+        let mut config = drive_config(1);
+        config.faults.enable_delay_ns = (delay_ms * 1e6) as u64;
+        let mut c = Cell::new(master_params(&[1]), vec![config]);
+        c.start().unwrap();
+        let mut cycles = 0u32;
+        let outcome = loop {
+            match c.cycle(&[1.0]) {
+                Ok(_) if c.nodes[0].drive.status().state == DriveState::OperationEnabled => {
+                    break Ok(cycles);
+                }
+                Ok(_) => cycles += 1,
+                Err(f) => break Err((cycles, f)),
+            }
+            assert!(cycles < 1000, "neither enabled nor stopped");
+        };
+        match (outcome, fails) {
+            (Ok(waited), false) => {
+                assert!(
+                    (waited as f64 * period_ms - delay_ms).abs() <= 2.0 * period_ms,
+                    "{waited}"
+                );
+                for _ in 0..20 {
+                    c.cycle(&[1.0]).unwrap();
+                }
+            }
+            (Err((waited, fault)), true) => {
+                assert!(
+                    matches!(fault, CycleFault::NotEnabled { first: true, .. }),
+                    "{fault:?}"
+                );
+                assert!(
+                    (waited as f64 * period_ms - 200.0).abs() <= 2.0 * period_ms,
+                    "{waited}"
+                );
+            }
+            (other, _) => panic!("{delay_ms} ms: {other:?}"),
+        }
+    }
 }
 
 #[test]
@@ -721,6 +776,22 @@ fn with_an_eds_start_asks_a_drive_nothing_it_does_not_have() {
     c.cycle(&[1.0, -1.0]).unwrap();
 }
 
+#[test]
+fn a_drive_whose_eds_has_no_synchronous_window_is_not_asked_and_the_start_says_so() {
+    let mut params = master_params(&[1]);
+    params.drives[0].eds = Some(sim_eds_without(&[0x1007]));
+    let mut c = Cell::new(params, vec![drive_config(1)]);
+    c.start().unwrap();
+    assert_eq!(
+        c.master.start_notes(),
+        [
+            "drive 1: has no synchronous window (0x1007:00): nothing keeps an answer later than \
+          a period from looking current"
+        ]
+    );
+    c.cycle(&[1.0]).unwrap();
+}
+
 fn is_tpdo2_of_node_2(f: &Frame) -> bool {
     matches!(
         nerve_cia402::codec::Message::decode(f),
@@ -1140,7 +1211,7 @@ fn when_the_master_goes_silent_each_drive_quick_stops_within_its_consumer_time()
     c.master_alive = true;
     let err = c.cycle(&[0.0, 0.0]).unwrap_err();
     assert!(
-        matches!(err, CycleFault::NotEnabled { node: n, statusword } if n == node(1)
+        matches!(err, CycleFault::NotEnabled { node: n, statusword, first: false } if n == node(1)
             && DriveState::from_statusword(statusword) == Some(DriveState::QuickStopActive)),
         "{err:?}"
     );

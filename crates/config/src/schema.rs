@@ -275,6 +275,11 @@ pub struct Cia402Config {
     /// How long the master waits for an SDO answer, ms.
     #[serde(default = "default_sdo_timeout")]
     pub sdo_timeout_ms: u32,
+    /// How long a drive may take to show operation enabled after the first torque (the
+    /// start ends switched on; the first torque enables), brake release included, ms. Until
+    /// then the controller's torque moves nothing, so it is short.
+    #[serde(default = "default_operation_enable")]
+    pub operation_enable_ms: u32,
     /// At the end of a run, once the drives are disabled, how long the master goes on
     /// watching every joint, ms (0: not watched): a joint the cell says is held by a brake
     /// (`holding_brake`) that moves more than `brake_slip_rad` fails the run's end.
@@ -351,6 +356,9 @@ fn default_master_heartbeat() -> u32 {
 }
 fn default_drive_consumer() -> u32 {
     100
+}
+fn default_operation_enable() -> u32 {
+    200
 }
 fn default_sdo_timeout() -> u32 {
     100
@@ -480,6 +488,12 @@ pub struct DriveSimFaults {
     pub busy_joint: Option<usize>,
     #[serde(default)]
     pub busy_sdo_answers: u32,
+    /// This joint's drive takes `slow_enable_ms` from the first enable operation to
+    /// operation enabled (a brake that releases slowly), switched on until then.
+    #[serde(default)]
+    pub slow_enable_joint: Option<usize>,
+    #[serde(default)]
+    pub slow_enable_ms: Option<f64>,
     /// This joint's drive was left with max torque (0x6072) `max_torque_per_mille` (per
     /// mille of its rated torque), and clips every target torque to it.
     #[serde(default)]

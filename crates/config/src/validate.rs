@@ -1245,6 +1245,34 @@ pub(crate) fn realtime_plant(cell: &CellConfig) -> Vec<Problem> {
 /// The drives of a CiA 402 cell and their simulator: what can be checked without the
 /// protocol crate (the bus load and the torque-fits-per-mille checks live with the protocol,
 /// nerve-cia402, and run when a process loads the cell).
+/// A drive-sim fault named by a joint and an amount (0 to `max`): each needs the other.
+fn joint_and_amount(
+    c: &mut Checker,
+    (joint_key, joint): (&str, Option<usize>),
+    (amount_key, amount): (&str, Option<f64>),
+    max: f64,
+) {
+    let key = |k: &str| format!("drive_sim.faults.{k}");
+    match (joint, amount) {
+        (Some(_), Some(v)) => {
+            c.in_range(&key(amount_key), v, 0.0, max);
+        }
+        (Some(_), None) => {
+            c.fail(
+                key(amount_key),
+                format!("missing: required with {}", key(joint_key)),
+            );
+        }
+        (None, Some(_)) => {
+            c.fail(
+                key(joint_key),
+                format!("missing: required with {}", key(amount_key)),
+            );
+        }
+        (None, None) => {}
+    }
+}
+
 fn cia402(c: &mut Checker, cell: &CellConfig, n: usize) {
     let adapter = cell.plant.adapter;
     let drive_sim = &cell.drive_sim;
@@ -1309,6 +1337,25 @@ fn cia402(c: &mut Checker, cell: &CellConfig, n: usize) {
     c.count("plant.cia402.master_node", cfg.master_node as u32, 1, 127);
     c.count("plant.cia402.heartbeat_ms", cfg.heartbeat_ms, 1, 60_000);
     c.count("plant.cia402.sdo_timeout_ms", cfg.sdo_timeout_ms, 1, 60_000);
+    let period_ms = 1e3 / cell.timing.rate_hz;
+    if c.count(
+        "plant.cia402.operation_enable_ms",
+        cfg.operation_enable_ms,
+        1,
+        60_000,
+    ) && period_ms.is_finite()
+        && f64::from(cfg.operation_enable_ms) < 3.0 * period_ms
+    {
+        c.fail(
+            "plant.cia402.operation_enable_ms",
+            format!(
+                "must be at least three periods ({} ms): a drive shows operation enabled in \
+                 the statusword that answers a later SYNC; got {}",
+                3.0 * period_ms,
+                cfg.operation_enable_ms
+            ),
+        );
+    }
     c.count("plant.cia402.brake_check_ms", cfg.brake_check_ms, 0, 60_000);
     c.positive("plant.cia402.brake_slip_rad", cfg.brake_slip_rad);
     if c.count(
@@ -1417,6 +1464,7 @@ fn cia402(c: &mut Checker, cell: &CellConfig, n: usize) {
         ("drive_sim.faults.reboot_joint", f.reboot_joint),
         ("drive_sim.faults.ignore_joint", f.ignore_joint),
         ("drive_sim.faults.busy_joint", f.busy_joint),
+        ("drive_sim.faults.slow_enable_joint", f.slow_enable_joint),
         ("drive_sim.faults.max_torque_joint", f.max_torque_joint),
         ("drive_sim.faults.polarity_joint", f.polarity_joint),
         ("drive_sim.faults.guarding_joint", f.guarding_joint),
@@ -1508,6 +1556,12 @@ fn cia402(c: &mut Checker, cell: &CellConfig, n: usize) {
             "polarity_joint and a nonzero polarity (bit 7 position, bit 6 velocity) go together",
         );
     }
+    joint_and_amount(
+        c,
+        ("slow_enable_joint", f.slow_enable_joint),
+        ("slow_enable_ms", f.slow_enable_ms),
+        60_000.0,
+    );
     if f.busy_joint.is_some() && f.busy_sdo_answers == 0 {
         c.fail(
             "drive_sim.faults.busy_sdo_answers",
@@ -1559,24 +1613,12 @@ fn cia402(c: &mut Checker, cell: &CellConfig, n: usize) {
             "missing: required with drive_sim.faults.boot_fault_joint (e.g. 0x2310, over-current)",
         );
     }
-    match (f.late_joint, f.late_by_us) {
-        (Some(_), Some(us)) => {
-            c.in_range("drive_sim.faults.late_by_us", us, 0.0, 1e6);
-        }
-        (Some(_), None) => {
-            c.fail(
-                "drive_sim.faults.late_by_us",
-                "missing: required with drive_sim.faults.late_joint",
-            );
-        }
-        (None, Some(_)) => {
-            c.fail(
-                "drive_sim.faults.late_joint",
-                "missing: required with drive_sim.faults.late_by_us",
-            );
-        }
-        (None, None) => {}
-    }
+    joint_and_amount(
+        c,
+        ("late_joint", f.late_joint),
+        ("late_by_us", f.late_by_us),
+        1e6,
+    );
     if let Some(p) = f.pdos
         && !(1..=4).contains(&p)
     {

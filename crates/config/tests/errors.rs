@@ -707,3 +707,24 @@ fn a_run_without_a_length_runs_until_stopped_and_only_offline_runs_need_one() {
             .is_empty()
     );
 }
+
+#[test]
+fn a_drive_cells_operation_enable_timeout_must_outlast_a_statusword_round_trip() {
+    let path = configs_dir().join("paper-two-link-cia402.toml");
+    let set = |v: i64| {
+        vec![(
+            "plant.cia402.operation_enable_ms".to_string(),
+            toml::Value::Integer(v),
+        )]
+    };
+    let cell = CellConfig::load(&path).unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(cell.plant.cia402.as_ref().unwrap().operation_enable_ms, 200);
+    assert!(CellConfig::load_with(&path, &set(3)).is_ok());
+    let message = CellConfig::load_with(&path, &set(2))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        message.contains("plant.cia402.operation_enable_ms: must be at least three periods (3 ms)"),
+        "{message}"
+    );
+}

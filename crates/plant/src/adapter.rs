@@ -110,10 +110,15 @@ pub enum FaultKind {
     /// At the end, a joint the cell says is held by a brake moved beyond the slip allowed
     /// once its drive was disabled.
     BrakeNotHolding = 10,
+    /// A drive sent the first torque did not show operation enabled within
+    /// `plant.cia402.operation_enable_ms` (its brake, its power stage).
+    NotEnabled = 11,
+    /// A drive left operation enabled while it ran, without a fault.
+    LeftEnabled = 12,
 }
 
 impl FaultKind {
-    pub const ALL: [FaultKind; 10] = [
+    pub const ALL: [FaultKind; 12] = [
         FaultKind::NonFiniteState,
         FaultKind::SingularInertia,
         FaultKind::DriveFault,
@@ -124,6 +129,8 @@ impl FaultKind {
         FaultKind::NotFollowing,
         FaultKind::CommandsUnsent,
         FaultKind::BrakeNotHolding,
+        FaultKind::NotEnabled,
+        FaultKind::LeftEnabled,
     ];
 
     pub fn code(self) -> u32 {
@@ -157,6 +164,8 @@ impl FaultKind {
             FaultKind::NotFollowing => "not_following",
             FaultKind::CommandsUnsent => "commands_unsent",
             FaultKind::BrakeNotHolding => "brake_not_holding",
+            FaultKind::NotEnabled => "not_enabled",
+            FaultKind::LeftEnabled => "left_enabled",
         }
     }
 }
@@ -198,6 +207,12 @@ impl fmt::Display for PlantFault {
             FaultKind::BrakeNotHolding => {
                 "the holding brake did not hold the joint once its drive was disabled"
             }
+            FaultKind::NotEnabled => {
+                "the drive did not show operation enabled within plant.cia402.operation_enable_ms \
+                 of the first torque (a brake that does not release, a power stage that does not \
+                 come up)"
+            }
+            FaultKind::LeftEnabled => "the drive left operation enabled while it ran",
         };
         write!(f, "{what}")?;
         if let Some(j) = self.joint {
