@@ -338,11 +338,29 @@ fn killing_the_plant_leaves_the_drives_to_quick_stop_by_themselves() {
         500,
         &format!("[loop]\nduration_s = 20.0\n{TOLERANT}[drive_sim.faults]\nguarding_joint = 2\n"),
     );
-    let (run, out) = start_run(&scratch, &cell, "drives-kill-plant");
-    wait_for_file(&out.join("progress.json"), Duration::from_secs(30));
-    std::thread::sleep(Duration::from_millis(1000));
-    kill_child(run.pid(), "plant", SIGKILL);
-    let done = run.wait(Duration::from_secs(30));
+    // The plant must be running to be killed: one whose start this VM made refuse the drives
+    // for lateness (the probe) has ended by itself; that run must say so, and one more runs.
+    let mut attempt = 0;
+    let (done, out) = loop {
+        attempt += 1;
+        let (run, out) = start_run(&scratch, &cell, &format!("drives-kill-plant-{attempt}"));
+        wait_for_file(&out.join("progress.json"), Duration::from_secs(30));
+        std::thread::sleep(Duration::from_millis(1000));
+        if let Some(plant) = child_pid(run.pid(), "plant") {
+            signal(plant, SIGKILL);
+            break (run.wait(Duration::from_secs(30)), out);
+        }
+        let ended = run.wait(Duration::from_secs(30));
+        let stderr = text(&ended.stderr);
+        assert!(
+            attempt == 1
+                && (stderr.contains("its TPDOs come")
+                    || stderr.contains("SYNCs of the start's probe"))
+                && stderr.contains("no drive was enabled"),
+            "the plant was gone before it was killed:\n{stderr}"
+        );
+        eprintln!("killing the plant, first run: the start refused the drives for lateness");
+    };
     let stderr = text(&done.stderr);
     assert_eq!(done.status.code(), Some(2), "{stderr}");
     assert!(
@@ -785,13 +803,17 @@ fn drives_with_two_pdos_and_a_static_mapping_start_and_run() {
     let absent = "has no 0x1402:01, 0x1403:01, 0x1802:01, 0x1803:01 (PDOs the cell does not use)";
     for line in [
         format!("drive 1: {absent}; TPDO1 (in its own order) mapped static, as the cell needs"),
-        format!(
-            "drive 2: {absent}; came to the start in fault (error code 0x2310), reset by 1 \
-             fault reset(s)"
-        ),
+        // A reset the VM kept the drive from confirming in time is sent again: one or more.
+        format!("drive 2: {absent}; came to the start in fault (error code 0x2310), reset by "),
     ] {
         assert!(stderr.contains(&line), "expected {line:?} in:\n{stderr}");
     }
+    assert!(
+        stderr.contains("reset by 1 fault reset(s)")
+            || stderr.contains("reset by 2 fault reset(s)")
+            || stderr.contains("reset by 3 fault reset(s)"),
+        "{stderr}"
+    );
     let summary = json(&dir.join("summary.json"));
     assert!(summary["safe_stop"].is_null(), "{summary}");
     assert_eq!(summary["cycles"], 2000, "{summary}");
