@@ -391,10 +391,11 @@ impl Controller {
                 );
             }
             ControllerKind::ComputedTorque | ControllerKind::PdGravity => {
-                self.nominal.gravity(q, &mut ws.g);
                 if self.kind == ControllerKind::ComputedTorque {
-                    self.nominal.mass_matrix(q, &mut ws.m);
-                    self.nominal.coriolis_matrix(q, dq, &mut ws.c);
+                    self.nominal
+                        .dynamics(q, dq, &mut ws.m, &mut ws.c, &mut ws.g);
+                } else {
+                    self.nominal.gravity(q, &mut ws.g);
                 }
                 match self.space {
                     Space::Joint => {

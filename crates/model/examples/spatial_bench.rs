@@ -1,6 +1,7 @@
 //! nerve's spatial model per call, as ../shared/pinocchio-bench/bench.cpp times Pinocchio's:
 //! rnea (inverse dynamics), crba (M), the Coriolis matrix, gravity and the tip's Jacobian
-//! over 1000 random states (q in [-1, 1], dq and ddq in [-1, 1]), the median of 5 blocks of
+//! (and nerve's own: M, C, G, J and dJ dq in one call, and forward dynamics by the
+//! articulated-body algorithm beside the Cholesky solve of M) over 1000 random states (q in [-1, 1], dq and ddq in [-1, 1]), the median of 5 blocks of
 //! 200 000 calls. Run it in release, in the same minutes as Pinocchio's:
 //!
 //!     cargo run --release -p nerve-model --example spatial_bench -- URDF TIP
@@ -90,6 +91,29 @@ fn main() {
         },
         iters,
     );
+    let terms = per_call_ns(
+        |i| {
+            let [q, dq, _] = at(i);
+            black_box(model.terms(q, dq, &mut m, &mut c, &mut g, &mut j));
+        },
+        iters,
+    );
+    let aba = per_call_ns(
+        |i| {
+            let [q, dq, ddq] = at(i);
+            model.articulated_body(q, dq, ddq, 0, &mut tau);
+            black_box(&tau);
+        },
+        iters,
+    );
+    let cholesky = per_call_ns(
+        |i| {
+            let [q, dq, ddq] = at(i);
+            let _ = model.forward_dynamics(q, dq, ddq, &mut m, &mut tau);
+            black_box(&tau);
+        },
+        iters,
+    );
     println!(
         "{urdf} n {n}: rnea {rnea:.0} ns, crba {crba:.0} ns, coriolis {coriolis:.0} ns, \
          gravity {gravity:.0} ns, tip jacobian {jacobian:.0} ns"
@@ -97,5 +121,9 @@ fn main() {
     println!(
         "sum M + C + G + J: {:.0} ns",
         crba + coriolis + gravity + jacobian
+    );
+    println!(
+        "one call M + C + G + J + dJ dq: {terms:.0} ns; forward dynamics: articulated body \
+         {aba:.0} ns, Cholesky {cholesky:.0} ns"
     );
 }

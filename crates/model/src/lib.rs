@@ -55,6 +55,20 @@ pub trait Manipulator {
     fn gravity(&self, q: &DVector<f64>, g: &mut DVector<f64>);
     /// Bias torque h = C(q, dq) dq + G(q): the torque that holds the arm at zero acceleration.
     fn bias(&self, q: &DVector<f64>, dq: &DVector<f64>, h: &mut DVector<f64>);
+    /// M(q), C(q, dq) and G(q) in one call: the three above here; a spatial arm computes
+    /// them from one kinematic pass.
+    fn dynamics(
+        &self,
+        q: &DVector<f64>,
+        dq: &DVector<f64>,
+        m: &mut DMatrix<f64>,
+        c: &mut DMatrix<f64>,
+        g: &mut DVector<f64>,
+    ) {
+        self.mass_matrix(q, m);
+        self.coriolis_matrix(q, dq, c);
+        self.gravity(q, g);
+    }
     /// Potential energy V(q), zero with every mass at the base's height (planar: y = 0).
     fn potential_energy(&self, q: &DVector<f64>) -> f64;
     /// Dimension of the task space: 2 for a planar arm (its tip's x, y), 3 for a spatial one
@@ -125,6 +139,16 @@ impl Manipulator for Robot {
     fn bias(&self, q: &DVector<f64>, dq: &DVector<f64>, h: &mut DVector<f64>) {
         delegate!(self, r => r.bias(q, dq, h))
     }
+    fn dynamics(
+        &self,
+        q: &DVector<f64>,
+        dq: &DVector<f64>,
+        m: &mut DMatrix<f64>,
+        c: &mut DMatrix<f64>,
+        g: &mut DVector<f64>,
+    ) {
+        delegate!(self, r => Manipulator::dynamics(r, q, dq, m, c, g))
+    }
     fn potential_energy(&self, q: &DVector<f64>) -> f64 {
         delegate!(self, r => r.potential_energy(q))
     }
@@ -165,6 +189,16 @@ impl Manipulator for SpatialModel {
     }
     fn bias(&self, q: &DVector<f64>, dq: &DVector<f64>, h: &mut DVector<f64>) {
         SpatialModel::bias(self, q, dq, h)
+    }
+    fn dynamics(
+        &self,
+        q: &DVector<f64>,
+        dq: &DVector<f64>,
+        m: &mut DMatrix<f64>,
+        c: &mut DMatrix<f64>,
+        g: &mut DVector<f64>,
+    ) {
+        SpatialModel::dynamics(self, q, dq, m, c, g)
     }
     fn potential_energy(&self, q: &DVector<f64>) -> f64 {
         SpatialModel::potential_energy(self, q)

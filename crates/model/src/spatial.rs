@@ -25,7 +25,11 @@
 //! - the tip: its pose, its geometric Jacobian at the tip point in world axes (Pinocchio's
 //!   LOCAL_WORLD_ALIGNED: linear rows dp/dq, angular rows the angular velocity), and
 //!   dJ dq, the tip point's classical acceleration at ddq = 0: a_lin + a_ang x p + w x v_p.
-//! - forward dynamics: M ddq = tau - h by Cholesky.
+//! - forward dynamics by the articulated-body algorithm (world coordinates: the articulated
+//!   inertias and bias forces are summed into the parent as they are, O(n), joints may be
+//!   locked), and M ddq = tau - h by Cholesky beside it.
+//! - [`SpatialModel::terms`]: M, C, G, J and dJ dq from one pass; G_i = S_i . Ic_i a_g from
+//!   the composite inertias the mass matrix sums anyway.
 //!
 //! Per-body work lives in stack arrays of [`MAX_BODIES`]; no call allocates beyond the
 //! caller's output buffers.
@@ -399,10 +403,100 @@ impl SpatialModel {
     /// M(q), n x n, by the composite-rigid-body algorithm.
     pub fn mass_matrix(&self, q: &DVector<f64>, m: &mut DMatrix<f64>) {
         let p = self.pass(q, None, true);
-        let n = self.dof();
-        let mut composite = p.inertia;
+        let composite = self.composite(&p.inertia);
+        self.crba(&p, &composite, m);
+    }
+
+    /// C(q, dq), n x n, with dM/dt - 2C skew-symmetric (see the module documentation).
+    pub fn coriolis_matrix(&self, q: &DVector<f64>, dq: &DVector<f64>, c: &mut DMatrix<f64>) {
+        let p = self.pass(q, Some(dq), true);
+        let composite = self.composite(&p.inertia);
+        self.coriolis(&p, &composite, c);
+    }
+
+    /// M, C and G at (q, dq), the tip's Jacobian (6 x n, as [`tip_jacobian`](
+    /// Self::tip_jacobian)) and dJ dq (as [`tip_jacobian_dot_dq`](Self::tip_jacobian_dot_dq))
+    /// from one kinematic pass and one set of composite inertias: G_i = S_i . Ic_i a_g (the
+    /// gravity wrench of the subtree beyond joint i), which the composite-rigid-body sums
+    /// already hold. What a controller with a model and the recorder need every tick, in
+    /// one call.
+    pub fn terms(
+        &self,
+        q: &DVector<f64>,
+        dq: &DVector<f64>,
+        m: &mut DMatrix<f64>,
+        c: &mut DMatrix<f64>,
+        g: &mut DVector<f64>,
+        j: &mut DMatrix<f64>,
+    ) -> Vector6<f64> {
+        let p = self.joint_terms(q, dq, m, c, g);
+        j.fill(0.0);
+        self.columns(&p, false, |i, lin, ang| {
+            for r in 0..3 {
+                j[(r, i)] = lin[r];
+                j[(r + 3, i)] = ang[r];
+            }
+        });
+        self.jacobian_dot_dq(&p, dq)
+    }
+
+    /// M, C and G at (q, dq) from one pass (see [`terms`](Self::terms)), and the pass.
+    fn joint_terms(
+        &self,
+        q: &DVector<f64>,
+        dq: &DVector<f64>,
+        m: &mut DMatrix<f64>,
+        c: &mut DMatrix<f64>,
+        g: &mut DVector<f64>,
+    ) -> Pass {
+        let p = self.pass(q, Some(dq), true);
+        let composite = self.composite(&p.inertia);
+        self.crba(&p, &composite, m);
+        self.coriolis(&p, &composite, c);
+        let a_g = -self.gravity;
+        let base = Vector6::new(a_g.x, a_g.y, a_g.z, 0.0, 0.0, 0.0);
+        for i in 0..self.dof() {
+            g[i] = p.s[i].dot(&(composite[i] * base));
+        }
+        p
+    }
+
+    /// M, C and G at (q, dq) from one kinematic pass (see [`terms`](Self::terms)).
+    pub fn dynamics(
+        &self,
+        q: &DVector<f64>,
+        dq: &DVector<f64>,
+        m: &mut DMatrix<f64>,
+        c: &mut DMatrix<f64>,
+        g: &mut DVector<f64>,
+    ) {
+        self.joint_terms(q, dq, m, c, g);
+    }
+
+    /// Each body's inertia plus those of every body it carries (summed from the tips).
+    fn composite(&self, inertia: &[Matrix6<f64>; MAX_BODIES]) -> [Matrix6<f64>; MAX_BODIES] {
+        let mut composite = *inertia;
+        for i in (0..self.dof()).rev() {
+            if let Some(j) = self.bodies[i].parent {
+                let ci = composite[i];
+                composite[j] += ci;
+            }
+        }
+        composite
+    }
+
+    /// Bit j of entry i: body j is body i or one of its ancestors.
+    fn ancestry(&self) -> [u64; MAX_BODIES] {
+        let mut a = [0u64; MAX_BODIES];
+        for (i, b) in self.bodies.iter().enumerate() {
+            a[i] = b.parent.map_or(0, |j| a[j]) | 1 << i;
+        }
+        a
+    }
+
+    fn crba(&self, p: &Pass, composite: &[Matrix6<f64>; MAX_BODIES], m: &mut DMatrix<f64>) {
         m.fill(0.0);
-        for i in (0..n).rev() {
+        for i in 0..self.dof() {
             let force = composite[i] * p.s[i];
             let mut k = Some(i);
             while let Some(j) = k {
@@ -411,18 +505,14 @@ impl SpatialModel {
                 m[(i, j)] = mji;
                 k = self.bodies[j].parent;
             }
-            if let Some(j) = self.bodies[i].parent {
-                let ci = composite[i];
-                composite[j] += ci;
-            }
         }
     }
 
-    /// C(q, dq), n x n, with dM/dt - 2C skew-symmetric (see the module documentation).
-    pub fn coriolis_matrix(&self, q: &DVector<f64>, dq: &DVector<f64>, c: &mut DMatrix<f64>) {
-        let p = self.pass(q, Some(dq), true);
+    /// C_ij = S_i . (Ic_k S_j' + Bc_k S_j), k the deeper of i and j. With k = i (j supports
+    /// i) that is (Ic_i S_i) . S_j' + (Bc_i^T S_i) . S_j, with k = j it is S_i . w_j: two
+    /// vectors per body and one per column, then a dot product per entry.
+    fn coriolis(&self, p: &Pass, composite: &[Matrix6<f64>; MAX_BODIES], c: &mut DMatrix<f64>) {
         let n = self.dof();
-        let mut composite = p.inertia;
         let mut b = [Matrix6::zeros(); MAX_BODIES];
         let mut s_dot = [Vector6::zeros(); MAX_BODIES];
         for i in 0..n {
@@ -433,26 +523,33 @@ impl SpatialModel {
                 0.5 * (vx_star * inertia - inertia * vx + cross_force_bar_matrix(&(inertia * v)));
             s_dot[i] = cross_motion(v, &p.s[i]);
         }
-        // Composite sums from the tips.
         for i in (0..n).rev() {
             if let Some(j) = self.bodies[i].parent {
-                let (ci, bi) = (composite[i], b[i]);
-                composite[j] += ci;
+                let bi = b[i];
                 b[j] += bi;
             }
         }
+        let (mut alpha, mut beta, mut w) = (
+            [Vector6::zeros(); MAX_BODIES],
+            [Vector6::zeros(); MAX_BODIES],
+            [Vector6::zeros(); MAX_BODIES],
+        );
+        for i in 0..n {
+            alpha[i] = composite[i] * p.s[i];
+            beta[i] = b[i].tr_mul(&p.s[i]);
+            w[i] = composite[i] * s_dot[i] + b[i] * p.s[i];
+        }
+        let ancestry = self.ancestry();
         c.fill(0.0);
         for i in 0..n {
             for j in 0..n {
-                // The deeper of the two, when one supports the other.
-                let k = if self.supports(j, i) {
-                    i
-                } else if self.supports(i, j) {
-                    j
+                c[(i, j)] = if ancestry[i] >> j & 1 == 1 {
+                    alpha[i].dot(&s_dot[j]) + beta[i].dot(&p.s[j])
+                } else if ancestry[j] >> i & 1 == 1 {
+                    p.s[i].dot(&w[j])
                 } else {
-                    continue;
+                    0.0
                 };
-                c[(i, j)] = p.s[i].dot(&(composite[k] * s_dot[j] + b[k] * p.s[j]));
             }
         }
     }
@@ -511,9 +608,19 @@ impl SpatialModel {
         &self,
         q: &DVector<f64>,
         dq: Option<&DVector<f64>>,
-        mut column: impl FnMut(usize, Vector3<f64>, Vector3<f64>),
+        column: impl FnMut(usize, Vector3<f64>, Vector3<f64>),
     ) {
         let p = self.pass(q, dq, false);
+        self.columns(&p, dq.is_some(), column);
+    }
+
+    /// [`tip_columns`](Self::tip_columns) of a pass made (with `rate`) with the velocities.
+    fn columns(
+        &self,
+        p: &Pass,
+        rate: bool,
+        mut column: impl FnMut(usize, Vector3<f64>, Vector3<f64>),
+    ) {
         let body = self.tip.0;
         let tip = (p.pose[body] * self.tip.1).translation.vector;
         let v = &p.v[body];
@@ -523,7 +630,7 @@ impl SpatialModel {
                 continue;
             }
             let w = p.s[i].fixed_rows::<3>(3).into_owned();
-            if dq.is_none() {
+            if !rate {
                 column(i, p.s[i].fixed_rows::<3>(0) + w.cross(&tip), w);
             } else {
                 let s_dot = cross_motion(&p.v[i], &p.s[i]);
@@ -568,6 +675,10 @@ impl SpatialModel {
     /// acceleration and the angular acceleration at ddq = 0.
     pub fn tip_jacobian_dot_dq(&self, q: &DVector<f64>, dq: &DVector<f64>) -> Vector6<f64> {
         let p = self.pass(q, Some(dq), false);
+        self.jacobian_dot_dq(&p, dq)
+    }
+
+    fn jacobian_dot_dq(&self, p: &Pass, dq: &DVector<f64>) -> Vector6<f64> {
         let body = self.tip.0;
         let tip = (p.pose[body] * self.tip.1).translation.vector;
         let mut a = Vector6::zeros();
@@ -582,6 +693,68 @@ impl SpatialModel {
         let a_ang = a.fixed_rows::<3>(3).into_owned();
         let lin = a.fixed_rows::<3>(0) + a_ang.cross(&tip) + w.cross(&v_tip);
         Vector6::new(lin.x, lin.y, lin.z, a_ang.x, a_ang.y, a_ang.z)
+    }
+
+    /// ddq = M^-1 (tau - h) by the articulated-body algorithm (Featherstone, in world
+    /// coordinates, so no body-to-body transforms are needed: every quantity of
+    /// [`pass`](Self::pass) is already in the world frame). The joints of `locked` (bit i for
+    /// joint i) are held: their ddq is 0 and their bodies move with their parents as one
+    /// rigid body (a locked joint passes its articulated inertia on whole). O(n), and one
+    /// kinematic pass where the Cholesky path needs two passes and an n^3 factorisation.
+    /// False where a joint's articulated inertia about its axis is not positive (a model
+    /// without mass beyond an unlocked joint).
+    pub fn articulated_body(
+        &self,
+        q: &DVector<f64>,
+        dq: &DVector<f64>,
+        tau: &DVector<f64>,
+        locked: u64,
+        ddq: &mut DVector<f64>,
+    ) -> bool {
+        let p = self.pass(q, Some(dq), true);
+        let n = self.dof();
+        // Articulated inertias and bias forces, started as each body's own.
+        let mut ia = p.inertia;
+        let mut pa = [Vector6::zeros(); MAX_BODIES];
+        let mut c = [Vector6::zeros(); MAX_BODIES];
+        let mut u = [Vector6::zeros(); MAX_BODIES];
+        let mut d = [0.0; MAX_BODIES];
+        let mut ui = [0.0; MAX_BODIES];
+        for i in 0..n {
+            pa[i] = cross_force(&p.v[i], &(p.inertia[i] * p.v[i]));
+            c[i] = cross_motion(&p.v[i], &p.s[i]) * dq[i];
+        }
+        for i in (0..n).rev() {
+            let held = locked >> i & 1 == 1;
+            let (mut ia_parent, mut pa_parent) = (ia[i], pa[i] + ia[i] * c[i]);
+            if !held {
+                u[i] = ia[i] * p.s[i];
+                d[i] = p.s[i].dot(&u[i]);
+                if d[i] <= 0.0 || !d[i].is_finite() {
+                    return false;
+                }
+                ui[i] = tau[i] - p.s[i].dot(&pa[i]);
+                ia_parent -= u[i] * u[i].transpose() / d[i];
+                pa_parent = pa[i] + ia_parent * c[i] + u[i] * (ui[i] / d[i]);
+            }
+            if let Some(j) = self.bodies[i].parent {
+                ia[j] += ia_parent;
+                pa[j] += pa_parent;
+            }
+        }
+        let g = -self.gravity;
+        let base = Vector6::new(g.x, g.y, g.z, 0.0, 0.0, 0.0);
+        let mut a = [Vector6::zeros(); MAX_BODIES];
+        for i in 0..n {
+            let a_in = self.bodies[i].parent.map_or(base, |j| a[j]) + c[i];
+            ddq[i] = if locked >> i & 1 == 1 {
+                0.0
+            } else {
+                (ui[i] - u[i].dot(&a_in)) / d[i]
+            };
+            a[i] = a_in + p.s[i] * ddq[i];
+        }
+        true
     }
 
     /// ddq = M^-1 (tau - h), into `ddq`; `m` is scratch (n x n).

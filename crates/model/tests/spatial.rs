@@ -237,6 +237,52 @@ fn spatial_arms_have_the_properties_of_rigid_bodies() {
                 .forward_dynamics(&q, &dq, &tau, &mut scratch, &mut back)
                 .unwrap();
             assert!((&back - &ddq).norm() < 1e-9, "{name}: forward dynamics");
+            // One call gives what the separate ones do.
+            let (mut m1, mut c1, mut g1, mut j1) = (
+                DMatrix::zeros(n, n),
+                DMatrix::zeros(n, n),
+                DVector::zeros(n),
+                DMatrix::zeros(6, n),
+            );
+            let a1 = model.terms(&q, &dq, &mut m1, &mut c1, &mut g1, &mut j1);
+            model.tip_jacobian(&q, &mut j);
+            assert_eq!(m1, m, "{name}: terms M");
+            assert!(close(&c1, &c, 1e-13), "{name}: terms C");
+            assert!(
+                (&g1 - &g).norm() <= 1e-13 * g.norm().max(1.0),
+                "{name}: terms G"
+            );
+            assert_eq!(j1, j, "{name}: terms J");
+            assert_eq!(
+                a1,
+                model.tip_jacobian_dot_dq(&q, &dq),
+                "{name}: terms dJ dq"
+            );
+            // So does the articulated-body algorithm, and with joints locked it solves the
+            // reduced system M_ff ddq_f = (tau - h)_f at ddq_locked = 0.
+            let mut aba = DVector::zeros(n);
+            assert!(model.articulated_body(&q, &dq, &tau, 0, &mut aba));
+            assert!(
+                (&aba - &ddq).norm() < 1e-9,
+                "{name}: ABA {aba} against {ddq}"
+            );
+            let locked: u64 = (1 << (n / 2)) | 1;
+            assert!(model.articulated_body(&q, &dq, &tau, locked, &mut aba));
+            let free: Vec<usize> = (0..n).filter(|i| locked >> i & 1 == 0).collect();
+            let m_ff = DMatrix::from_fn(free.len(), free.len(), |a, b| m[(free[a], free[b])]);
+            let rhs = DVector::from_fn(free.len(), |a, _| tau[free[a]] - h[free[a]]);
+            let reduced = m_ff.cholesky().unwrap().solve(&rhs);
+            for (a, &i) in free.iter().enumerate() {
+                assert!(
+                    (aba[i] - reduced[a]).abs() < 1e-9 * reduced.norm().max(1.0),
+                    "{name}: locked ABA joint {i}"
+                );
+            }
+            assert!(
+                (0..n)
+                    .filter(|i| locked >> i & 1 == 1)
+                    .all(|i| aba[i] == 0.0)
+            );
             // J dq is the tip's velocity, dJ dq its acceleration at ddq = 0 (differences
             // of the pose along the motion q(t) = q + dq t).
             model.tip_jacobian(&q, &mut j);

@@ -185,6 +185,8 @@ struct Rk4Scratch {
     dq: DVector<f64>,
     m: DMatrix<f64>,
     h: DVector<f64>,
+    /// The net joint torque of a stage (command, disturbances, friction).
+    net: DVector<f64>,
 }
 
 impl SimPlant {
@@ -277,6 +279,7 @@ impl SimPlant {
                 dq: v(),
                 m: DMatrix::zeros(n, n),
                 h: v(),
+                net: v(),
             },
         }
     }
@@ -349,7 +352,8 @@ impl SimPlant {
     /// ddq = M^-1 (tau + d(t) - friction(dq) - C dq - G) at (t, q, dq), into `ddq`; the
     /// joints of `locked` (bit i for joint i) held: their ddq is 0, the others move under
     /// the reduced system M_ff ddq_f = (tau - h)_f (the brakes take whatever torque the
-    /// locked joints need).
+    /// locked joints need). A spatial arm by the articulated-body algorithm, the planar
+    /// models by M, h and a Cholesky solve.
     #[allow(clippy::too_many_arguments)]
     fn acceleration(
         locked: u64,
@@ -359,12 +363,35 @@ impl SimPlant {
         disturbances: &[Disturbance],
         m: &mut DMatrix<f64>,
         h: &mut DVector<f64>,
+        net: &mut DVector<f64>,
         t: f64,
         q: &DVector<f64>,
         dq: &DVector<f64>,
         tau: &DVector<f64>,
         ddq: &mut DVector<f64>,
     ) -> bool {
+        let coulomb_sign = |v: f64| {
+            if v > 0.0 {
+                1.0
+            } else if v < 0.0 {
+                -1.0
+            } else {
+                0.0
+            }
+        };
+        if let Robot::Spatial(arm) = robot {
+            // O(n) and one kinematic pass: the articulated-body algorithm, on the command
+            // and the disturbances less friction.
+            net.copy_from(tau);
+            for d in disturbances {
+                d.add_to(t, net);
+            }
+            for i in 0..net.len() {
+                net[i] -= viscous[i] * dq[i] + coulomb[i] * coulomb_sign(dq[i]);
+            }
+            return arm.articulated_body(q, dq, net, locked, ddq);
+        }
+        // The planar models: M and h, and a Cholesky solve.
         robot.mass_matrix(q, m);
         robot.bias(q, dq, h);
         ddq.copy_from(tau);
@@ -372,14 +399,7 @@ impl SimPlant {
             d.add_to(t, ddq);
         }
         for i in 0..ddq.len() {
-            let coulomb_sign = if dq[i] > 0.0 {
-                1.0
-            } else if dq[i] < 0.0 {
-                -1.0
-            } else {
-                0.0
-            };
-            ddq[i] -= h[i] + viscous[i] * dq[i] + coulomb[i] * coulomb_sign;
+            ddq[i] -= h[i] + viscous[i] * dq[i] + coulomb[i] * coulomb_sign(dq[i]);
         }
         for i in (0..ddq.len()).filter(|i| locked >> i & 1 == 1) {
             m.row_mut(i).fill(0.0);
@@ -461,6 +481,7 @@ impl SimPlant {
                     disturbances,
                     &mut s.m,
                     &mut s.h,
+                    &mut s.net,
                     t + c * h,
                     &s.q,
                     &s.dq,

@@ -123,9 +123,7 @@ impl TickRecorder {
     ) {
         let Tick { t, q, dq, tau } = tick;
         let e_norm = self.evaluator.evaluate(reference, robot, q, dq);
-        robot.mass_matrix(q, &mut self.m);
-        robot.coriolis_matrix(q, dq, &mut self.c);
-        robot.gravity(q, &mut self.g);
+        robot.dynamics(q, dq, &mut self.m, &mut self.c, &mut self.g);
         let x = robot.end_effector(q);
         let mut row = trace.push_row();
         row.set(Field::T, [t]);
