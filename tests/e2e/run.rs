@@ -1313,10 +1313,11 @@ fn require_rt_refuses_to_start_when_a_setting_cannot_be_applied() {
 }
 
 /// A URDF cell (the UR5e, computed torque) on the real-time loop: it converges as offline,
-/// and no process allocates in its loop. Its wrist 3 turns about 1.3e-4 kg m^2: ticks the
-/// controller misses hold the last torque on it, and under CI's load a run with 66 misses in
-/// its first 110 ticks was stopped by the supervisor (|dq6| 15.7 rad/s, exit 2). Such a run
-/// must show the misses and be stopped by a bound; then one more run, which must track.
+/// and no process allocates in its loop. Its wrist 3 turns about 1.3e-4 kg m^2: under CI's
+/// load a run with 66 misses in its first 110 ticks was stopped by the supervisor (|dq6| 15.7
+/// rad/s, exit 2) while the plant held the last torque through misses (it fades it to a hold
+/// law now). A run stopped so must show the misses and be stopped by a bound; then one more
+/// run, which must track.
 #[test]
 fn a_urdf_cell_runs_in_realtime_without_allocating() {
     let _one_at_a_time = realtime_lock();

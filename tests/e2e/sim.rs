@@ -192,19 +192,19 @@ fn compare_prints_one_markdown_row_per_cell() {
 
 /// The UR5e and Panda cells (URDF arms: their makers' kinematics and inertials; the
 /// Panda's joint friction) offline: the paper's RBF law, PD plus gravity and computed
-/// torque each track the joint sines, never over the URDF's effort limits (the cell's
+/// torque each track the UR5e's pick-and-place cycle and the Panda's joint sines, never over the URDF's effort limits (the cell's
 /// default torque limit), the tip's position in three columns.
 #[test]
 fn the_urdf_cells_track_within_the_urdfs_effort_limits() {
     let scratch = Scratch::new("sim-urdf");
     let ur5e = [150.0, 150.0, 150.0, 28.0, 28.0, 28.0];
     let panda = [87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0];
-    // Second-half rms bounds, rad, over what each measured (UR5e 2.4e-5, 5.4e-3, 4.2e-3;
+    // Second-half rms bounds, rad, over what each measured (UR5e 2.2e-5, 8.8e-3, 1.8e-3;
     // Panda 4.7e-3, 3.6e-2, 7.6e-3).
     for (cell, bound, effort) in [
         ("ur5e-joint-computed-torque.toml", 1e-3, &ur5e[..]),
-        ("ur5e-joint-pd-gravity.toml", 1e-2, &ur5e),
-        ("ur5e-joint.toml", 1e-2, &ur5e),
+        ("ur5e-joint-pd-gravity.toml", 2e-2, &ur5e),
+        ("ur5e-joint.toml", 5e-3, &ur5e),
         ("panda-joint-computed-torque.toml", 1e-2, &panda),
         ("panda-joint-pd-gravity.toml", 5e-2, &panda),
         ("panda-joint.toml", 1e-2, &panda),
