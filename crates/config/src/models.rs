@@ -118,6 +118,7 @@ pub(crate) fn read_arm(cell: &mut CellConfig) -> Result<(), Problem> {
             .all(|[lo, hi]| lo.is_finite() && hi.is_finite() && lo < hi)
         {
             r.joint_limits = Some(limits);
+            r.joint_limits_from_urdf = true;
         }
     }
     // The URDF's <dynamics damping friction> are the simulated arm's joint friction unless

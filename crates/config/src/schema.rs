@@ -109,6 +109,10 @@ pub struct RobotConfig {
     /// target outside it is refused before it reaches the motion generator.
     #[serde(default)]
     pub joint_limits: Option<Vec<[f64; 2]>>,
+    /// Whether `joint_limits` are the URDF's less the command margin, filled at load (not a
+    /// key in the file): the arm may then stand in the margin, inside the URDF's limits.
+    #[serde(skip)]
+    pub joint_limits_from_urdf: bool,
 }
 
 fn default_gravity() -> f64 {

@@ -320,13 +320,30 @@ fn robot(c: &mut Checker, cell: &CellConfig) {
             if c.each(&key, &[lo, hi], Checker::finite) {
                 if lo >= hi {
                     c.fail(&key, format!("needs lower < upper, got [{lo}, {hi}]"));
-                } else if let Some(&q) = r.q0.get(i)
-                    && !(lo..=hi).contains(&q)
-                {
-                    c.fail(
-                        "robot.q0",
-                        format!("joint {} starts at {q} rad, outside robot.joint_limits[{i}] = [{lo}, {hi}]", i + 1),
-                    );
+                } else if let Some(&q) = r.q0.get(i) {
+                    // Defaults from the URDF end a margin inside its limits: the arm may
+                    // stand in the margin (commands may not take it there).
+                    let m = if r.joint_limits_from_urdf {
+                        crate::models::URDF_COMMAND_MARGIN
+                    } else {
+                        0.0
+                    };
+                    if !(lo - m..=hi + m).contains(&q) {
+                        let what = if r.joint_limits_from_urdf {
+                            format!(
+                                "[{}, {}], the URDF's limits (within \
+                                 supervisor.max_joint_position)",
+                                lo - m,
+                                hi + m
+                            )
+                        } else {
+                            format!("robot.joint_limits[{i}] = [{lo}, {hi}]")
+                        };
+                        c.fail(
+                            "robot.q0",
+                            format!("joint {} starts at {q} rad, outside {what}", i + 1),
+                        );
+                    }
                 }
             }
         }

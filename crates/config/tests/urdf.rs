@@ -208,3 +208,21 @@ fn the_urdfs_joint_friction_is_the_simulated_arms() {
     let ur5e = CellConfig::load(&configs_dir().join("ur5e-joint.toml")).unwrap();
     assert!(ur5e.sim().friction.is_none());
 }
+
+/// The default command limits end 0.05 rad inside the URDF's: an arm left standing in that
+/// margin still loads (it cannot be commanded there, but it may start there), one beyond the
+/// URDF's limits is refused naming them.
+#[test]
+fn an_arm_may_stand_in_the_urdfs_margin_but_not_beyond_its_limits() {
+    let home = "q0 = [0.0, -1.3, 1.6,";
+    let cell = ur5e_edited("margin", home, "q0 = [0.0, -1.3, 3.12,").unwrap();
+    let limits = cell.robot.joint_limits.as_ref().unwrap();
+    assert!((limits[2][1] - (std::f64::consts::PI - 0.05)).abs() < 1e-12);
+    refused(
+        "beyond",
+        home,
+        "q0 = [0.0, -1.3, 3.2,",
+        "robot.q0",
+        "joint 3 starts at 3.2 rad, outside [-3.141592653589793, 3.141592653589793], the URDF's limits",
+    );
+}
