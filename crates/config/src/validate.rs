@@ -534,7 +534,13 @@ fn controller(c: &mut Checker, cell: &CellConfig, n: usize) {
         {
             c.each("controller.nominal.mass", m, Checker::positive);
         }
-        if let Some(l) = &nom.length
+        if nom.length.is_some() && cell.robot.model == RobotModel::Urdf {
+            c.fail(
+                "controller.nominal.length",
+                "a URDF arm's geometry is its URDF's: [controller.nominal] sets its bodies' \
+                 masses (each body's inertia scaled with it) and gravity, not lengths",
+            );
+        } else if let Some(l) = &nom.length
             && c.length("controller.nominal.length", l.len(), n, "one per link")
         {
             c.each("controller.nominal.length", l, Checker::positive);

@@ -173,6 +173,13 @@ fn a_urdf_cell_names_what_is_wrong_with_its_arm() {
     );
     refused("no-tip", "tip = \"tool0\"\n", "", "robot.tip", "missing");
     refused(
+        "nominal-length",
+        "[controller.rbf]",
+        "[controller.nominal]\nlength = [0.1, 0.4, 0.4, 0.1, 0.1, 0.1]\n\n[controller.rbf]",
+        "controller.nominal.length",
+        "a URDF arm's geometry is its URDF's",
+    );
+    refused(
         "planar-keys",
         "gravity = 9.81",
         "gravity = 9.81\nmass = [1.0, 1.0, 1.0, 1.0, 1.0, 1.0]",
