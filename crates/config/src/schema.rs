@@ -152,9 +152,11 @@ pub struct PlantConfig {
     /// constant, s: a light joint is not pushed by a stale torque until the stop.
     #[serde(default = "default_miss_fade")]
     pub miss_fade_s: f64,
-    /// The hold law's braking time constant, s: it commands the acceleration -dq / this.
-    #[serde(default = "default_miss_damping")]
-    pub miss_damping_s: f64,
+    /// The hold law's braking time constant, s (about the acceleration -dq / this it
+    /// commands). Absent: 50 ms, or the fewest periods the cell's actuation delay allows
+    /// where that is longer ([`CellConfig::miss_damping_s`]).
+    #[serde(default)]
+    pub miss_damping_s: Option<f64>,
     /// The torque for tick k must arrive by t_k + deadline_fraction * T.
     #[serde(default = "default_deadline_fraction")]
     pub deadline_fraction: f64,
@@ -190,7 +192,7 @@ impl Default for PlantConfig {
             cia402: None,
             max_missed_cycles: default_max_missed(),
             miss_fade_s: default_miss_fade(),
-            miss_damping_s: default_miss_damping(),
+            miss_damping_s: None,
             deadline_fraction: default_deadline_fraction(),
             measure_fraction: default_measure_fraction(),
             safe_stop_hold_s: default_safe_stop_hold(),
@@ -547,9 +549,6 @@ fn default_max_missed() -> u32 {
 }
 fn default_miss_fade() -> f64 {
     0.005
-}
-fn default_miss_damping() -> f64 {
-    0.05
 }
 fn default_measure_fraction() -> f64 {
     0.25
@@ -1314,7 +1313,33 @@ pub struct FaultsConfig {
     pub loop_stall_at_s: Option<f64>,
 }
 
+/// The hold law's default braking time constant, s.
+pub const DEFAULT_MISS_DAMPING_S: f64 = 0.05;
+
 impl CellConfig {
+    /// The periods of actuation delay a torque meets: the simulator's
+    /// `actuation_delay_cycles`, and at least one (drives apply a torque at the next SYNC;
+    /// assumed of any plant, on the safe side).
+    pub fn actuation_delay_periods(&self) -> u32 {
+        self.sim().actuation_delay_cycles.max(1)
+    }
+
+    /// The fastest brake the hold law may have without overshoot, in periods: with d periods
+    /// of delay the velocity follows z^(d+1) - z^d + T / Td = 0, whose roots stay real and
+    /// positive while T / Td <= d^d / (d + 1)^(d + 1) (4 periods for d = 1, 6.75 for 2).
+    pub fn min_miss_damping_periods(&self) -> f64 {
+        let d = f64::from(self.actuation_delay_periods());
+        (d + 1.0).powf(d + 1.0) / d.powf(d)
+    }
+
+    /// `plant.miss_damping_s`, or its default: 50 ms, or the fewest periods the delay allows
+    /// where that is longer (a slow cell).
+    pub fn miss_damping_s(&self) -> f64 {
+        self.plant.miss_damping_s.unwrap_or_else(|| {
+            DEFAULT_MISS_DAMPING_S.max(self.min_miss_damping_periods() / self.timing.rate_hz)
+        })
+    }
+
     /// The simulator's settings: `[plant.sim]`, or its defaults when the section is absent.
     pub fn sim(&self) -> &SimConfig {
         static DEFAULT: std::sync::LazyLock<SimConfig> =

@@ -18,9 +18,6 @@ pub const MAX_DURATION_S: f64 = 1e7;
 const MAX_WAIT_S: f64 = 86_400.0;
 const MAX_WAIT_MS: f64 = 60_000.0;
 const MAX_COUNT: u32 = 1_000_000;
-/// The hold law's braking time constant in periods, at least: it commands dq / miss_damping_s
-/// of deceleration, which with a period of actuation delay overshoots when that is near 1.
-const MIN_DAMPING_PERIODS: f64 = 4.0;
 
 /// All problems of a parsed config (empty: valid).
 pub(crate) fn validate(cell: &CellConfig) -> Vec<Problem> {
@@ -321,27 +318,27 @@ fn robot(c: &mut Checker, cell: &CellConfig) {
                 if lo >= hi {
                     c.fail(&key, format!("needs lower < upper, got [{lo}, {hi}]"));
                 } else if let Some(&q) = r.q0.get(i) {
-                    // Defaults from the URDF end a margin inside its limits: the arm may
-                    // stand in the margin (commands may not take it there).
-                    let m = if r.joint_limits_from_urdf {
-                        crate::models::URDF_COMMAND_MARGIN
-                    } else {
-                        0.0
-                    };
-                    if !(lo - m..=hi + m).contains(&q) {
-                        let what = if r.joint_limits_from_urdf {
+                    // Defaults from the URDF end a margin inside its limits (and the
+                    // supervisor's |q| bound): the arm may stand in the margin, which
+                    // commands may not take it to, but strictly inside the limits (on its
+                    // |q| bound it would be stopped at its first sag).
+                    let problem = if r.joint_limits_from_urdf {
+                        let m = crate::models::URDF_COMMAND_MARGIN;
+                        let (lo, hi) = (lo - m, hi + m);
+                        (q <= lo || q >= hi).then(|| {
                             format!(
-                                "[{}, {}], the URDF's limits (within \
-                                 supervisor.max_joint_position)",
-                                lo - m,
-                                hi + m
+                                "strictly inside ({lo}, {hi}), the URDF's limits (within \
+                                 supervisor.max_joint_position)"
                             )
-                        } else {
-                            format!("robot.joint_limits[{i}] = [{lo}, {hi}]")
-                        };
+                        })
+                    } else {
+                        (!(lo..=hi).contains(&q))
+                            .then(|| format!("inside robot.joint_limits[{i}] = [{lo}, {hi}]"))
+                    };
+                    if let Some(needed) = problem {
                         c.fail(
                             "robot.q0",
-                            format!("joint {} starts at {q} rad, outside {what}", i + 1),
+                            format!("joint {} starts at {q} rad, not {needed}", i + 1),
                         );
                     }
                 }
@@ -790,25 +787,24 @@ fn realtime(c: &mut Checker, cell: &CellConfig, n: usize) {
     let p = &cell.plant;
     c.count("plant.max_missed_cycles", p.max_missed_cycles, 1, MAX_COUNT);
     c.in_range("plant.miss_fade_s", p.miss_fade_s, f64::MIN_POSITIVE, 60.0);
-    if c.in_range(
-        "plant.miss_damping_s",
-        p.miss_damping_s,
-        f64::MIN_POSITIVE,
-        60.0,
-    ) && cell.timing.rate_hz.is_finite()
+    if let Some(damping) = p.miss_damping_s
+        && c.in_range("plant.miss_damping_s", damping, f64::MIN_POSITIVE, 60.0)
+        && cell.timing.rate_hz.is_finite()
         && cell.timing.rate_hz > 0.0
-        && p.miss_damping_s * cell.timing.rate_hz < MIN_DAMPING_PERIODS
     {
-        c.fail(
-            "plant.miss_damping_s",
-            format!(
-                "must be at least {MIN_DAMPING_PERIODS} periods ({} s at {} Hz): a faster brake \
-                 overshoots with a period of actuation delay, got {}",
-                MIN_DAMPING_PERIODS / cell.timing.rate_hz,
-                cell.timing.rate_hz,
-                p.miss_damping_s
-            ),
-        );
+        let periods = cell.min_miss_damping_periods();
+        if damping * cell.timing.rate_hz < periods {
+            c.fail(
+                "plant.miss_damping_s",
+                format!(
+                    "must be at least {periods} periods ({} s at {} Hz): with {} period(s) of \
+                     actuation delay a faster brake overshoots, got {damping}",
+                    periods / cell.timing.rate_hz,
+                    cell.timing.rate_hz,
+                    cell.actuation_delay_periods(),
+                ),
+            );
+        }
     }
     if c.positive("plant.deadline_fraction", p.deadline_fraction) && p.deadline_fraction >= 1.0 {
         c.fail(
@@ -1265,9 +1261,6 @@ pub(crate) fn realtime_plant(cell: &CellConfig) -> Vec<Problem> {
     c.problems
 }
 
-/// The drives of a CiA 402 cell and their simulator: what can be checked without the
-/// protocol crate (the bus load and the torque-fits-per-mille checks live with the protocol,
-/// nerve-cia402, and run when a process loads the cell).
 /// A drive-sim fault named by a joint and an amount (0 to `max`): each needs the other.
 fn joint_and_amount(
     c: &mut Checker,
@@ -1296,6 +1289,9 @@ fn joint_and_amount(
     }
 }
 
+/// The drives of a CiA 402 cell and their simulator: what can be checked without the
+/// protocol crate (the bus load and the torque-fits-per-mille checks live with the protocol,
+/// nerve-cia402, and run when a process loads the cell).
 fn cia402(c: &mut Checker, cell: &CellConfig, n: usize) {
     let adapter = cell.plant.adapter;
     let drive_sim = &cell.drive_sim;

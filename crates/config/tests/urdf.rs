@@ -230,6 +230,15 @@ fn an_arm_may_stand_in_the_urdfs_margin_but_not_beyond_its_limits() {
         home,
         "q0 = [0.0, -1.3, 3.2,",
         "robot.q0",
-        "joint 3 starts at 3.2 rad, outside [-3.141592653589793, 3.141592653589793], the URDF's limits",
+        "joint 3 starts at 3.2 rad, not strictly inside (-3.141592653589793, 3.141592653589793), \
+         the URDF's limits",
+    );
+    // On the limit itself (the supervisor's |q| bound): stopped at its first sag, so refused.
+    refused(
+        "on-limit",
+        home,
+        "q0 = [0.0, -1.3, 3.141592653589793,",
+        "robot.q0",
+        "not strictly inside",
     );
 }

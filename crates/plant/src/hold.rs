@@ -15,10 +15,14 @@
 //! for the m-th miss in a row (the blend is [`SafetyPolicy`](crate::SafetyPolicy)'s; this
 //! module computes `tau_hold` at the measured state). With gravity compensated the hold law is
 //! passive, dE/dt = dq^T (tau - g) = -dq^T M dq / miss_damping_s <= 0, whatever the arm's
-//! coupling, and it commands the same deceleration -dq / miss_damping_s in every direction:
-//! scaled by the mass matrix, the wrist gets a hundred-thousandth of the shoulder's torque for
-//! the same braking. A model that leaves out the drives' rotor inertia brakes a real arm more
-//! slowly than that, never harder.
+//! coupling: it only takes energy out. The arm then moves by ddq = -dq / miss_damping_s -
+//! M^-1 C dq: the braking is the same in every direction, the Coriolis and centripetal
+//! coupling left as it is (compensating it too would make the decay exact for an exact model
+//! but feed the model's C errors in at speed, and lose the passivity argument). Scaled by the
+//! mass matrix, the UR5e's wrist 3 gets about 1/20 000 of the shoulder's torque for the same
+//! braking. A model that leaves out the drives' rotor inertia brakes a real arm more slowly
+//! than that, never harder. The brake may be no faster than the cell's actuation delay allows
+//! without overshoot ([`CellConfig::min_miss_damping_periods`]).
 //!
 //! Everything is allocated in [`MissHold::new`]; [`MissHold::target`] writes into its own
 //! buffers (the models are allocation-free per call for the caller's buffers).
@@ -58,11 +62,12 @@ impl MissHold {
     /// The hold law of a validated cell: its arm as `[robot]` describes it (the URDF, or the
     /// planar model's masses and lengths), braking with `plant.miss_damping_s`.
     pub fn from_cell(cell: &CellConfig) -> Self {
-        Self::new(cell.plant_robot(), cell.plant.miss_damping_s)
+        Self::new(cell.plant_robot(), cell.miss_damping_s())
     }
 
-    /// tau_hold at the measured state. A joint whose measurement is not finite gets NaN, which
-    /// the policy reads as "nothing better than the last torque".
+    /// tau_hold at the measured state. A measurement that is not finite on any joint gives no
+    /// target (NaN on every joint: M and g need the whole state), which the policy reads as
+    /// "keep the command as it is".
     pub fn target(&mut self, q: &[f64], dq: &[f64]) -> &[f64] {
         let n = self.q.len();
         self.q.copy_from_slice(&q[..n]);

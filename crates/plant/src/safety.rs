@@ -338,7 +338,8 @@ impl SafetyPolicy {
     /// taken towards `hold`, the hold law at the measured state ([`MissHold::target`](
     /// crate::MissHold::target)): the m-th miss in a row applies w^m of the one and 1 - w^m
     /// of the other (w = [`SafetyParams::miss_fade`]), clamped and slewed like a taken torque.
-    /// A joint whose `hold` is not finite keeps the last torque.
+    /// A joint whose `hold` is not finite keeps its command as it is (a fade under way is not
+    /// undone).
     pub fn torque_missing(&mut self, k: u64, hold: &[f64]) {
         self.misses += 1;
         self.consecutive_misses = self.consecutive_misses.saturating_add(1);
@@ -353,11 +354,9 @@ impl SafetyPolicy {
             .zip(&self.taken[..n])
             .zip(hold.iter().chain(std::iter::repeat(&f64::NAN)))
         {
-            *c = if h.is_finite() {
-                kept * last + (1.0 - kept) * h
-            } else {
-                last
-            };
+            if h.is_finite() {
+                *c = kept * last + (1.0 - kept) * h;
+            }
         }
         if self
             .p

@@ -39,7 +39,7 @@ fn the_hold_law_is_gravity_less_m_dq_over_the_braking_time_and_passive() {
         let cell = config(name);
         let n = cell.joints();
         let robot = cell.plant_robot();
-        let rate = 1.0 / cell.plant.miss_damping_s;
+        let rate = 1.0 / cell.miss_damping_s();
         let mut hold = MissHold::from_cell(&cell);
         let (mut g, mut m) = (DVector::zeros(n), DMatrix::zeros(n, n));
         for seed in 0..50 {

@@ -120,14 +120,18 @@ fn a_run_of_misses_fades_from_the_last_torque_to_the_hold_law() {
     }
     // 40 ms of misses: the last torque is gone, 3e-4 of it left.
     assert!((p.command()[0] - 1.0).abs() < 2e-3 && (p.command()[1] - 2.0).abs() < 2e-3);
-    // A joint the hold law knows nothing about keeps its last torque.
+    // A joint the hold law knows nothing about keeps its command as it is: a fade under way
+    // is not undone (nor pushed on).
     p.offer_torque(41, 41, 2, &[5.0, -3.0]);
-    p.torque_missing(42, &[f64::NAN, 2.0]);
-    assert_eq!(p.command()[0], 5.0);
-    assert!((p.command()[1] - (-3.0 * w + 2.0 * (1.0 - w))).abs() < 1e-12);
+    p.torque_missing(42, &[1.0, 2.0]);
+    let faded = p.command()[0];
+    assert!((faded - (5.0 * w + 1.0 - w)).abs() < 1e-12);
+    p.torque_missing(43, &[f64::NAN, 2.0]);
+    assert_eq!(p.command()[0], faded);
+    assert!((p.command()[1] - (-3.0 * w * w + 2.0 * (1.0 - w * w))).abs() < 1e-12);
     // An answer ends the run of misses: the next miss fades from that answer, once more by w.
-    p.offer_torque(43, 43, 2, &[-4.0, 4.0]);
-    p.torque_missing(44, &[0.0, 0.0]);
+    p.offer_torque(44, 44, 2, &[-4.0, 4.0]);
+    p.torque_missing(45, &[0.0, 0.0]);
     assert!((p.command()[0] + 4.0 * w).abs() < 1e-12);
     assert!(!p.stopped());
 }

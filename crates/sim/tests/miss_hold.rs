@@ -22,19 +22,31 @@ struct Outcome {
     peak: Vec<f64>,
     /// |dq| per joint at the last miss.
     last: Vec<f64>,
+    /// Times each joint's velocity changed sign while above a thousandth of its peak: a
+    /// brake that overshoots.
+    reversals: Vec<u32>,
 }
 
 /// The arm stands at q0 and the controller's last torque is gravity plus `offset` on every
 /// joint (what a tracking controller adds to gravity, taken back a tick later); then
-/// `misses` ticks without an answer. `fade`: the plant's policy and hold law; otherwise the
-/// last torque is held.
-fn silent_controller(cell: &CellConfig, offset: f64, misses: u64, fade: bool) -> Outcome {
+/// `misses` ticks without an answer. `fade`: the plant's policy and hold law (braking with
+/// the cell's time constant, or `damping` s); otherwise the last torque is held.
+fn silent_controller(
+    cell: &CellConfig,
+    offset: f64,
+    misses: u64,
+    fade: bool,
+    damping: Option<f64>,
+) -> Outcome {
     let n = cell.joints();
     let mut cell = cell.clone();
     cell.plant.max_missed_cycles = misses as u32 + 1;
     let mut plant = SimPlant::from_config(&cell);
     let mut policy = SafetyPolicy::new(SafetyParams::from_cell(&cell));
-    let mut hold = MissHold::from_cell(&cell);
+    let mut hold = match damping {
+        Some(d) => MissHold::new(cell.plant_robot(), d),
+        None => MissHold::from_cell(&cell),
+    };
     let mut g = DVector::zeros(n);
     plant.robot().gravity(&plant.state().0.clone(), &mut g);
     let last: Vec<f64> = g.iter().map(|g| g + offset).collect();
@@ -42,6 +54,7 @@ fn silent_controller(cell: &CellConfig, offset: f64, misses: u64, fade: bool) ->
     let mut command = DVector::from_column_slice(policy.command());
     plant.step(&command).unwrap();
     let mut peak = vec![0.0f64; n];
+    let mut velocities = Vec::new();
     for k in 1..=misses {
         if fade {
             let (q, dq) = plant.state();
@@ -53,18 +66,33 @@ fn silent_controller(cell: &CellConfig, offset: f64, misses: u64, fade: bool) ->
         for (p, v) in peak.iter_mut().zip(plant.state().1.iter()) {
             *p = p.max(v.abs());
         }
+        velocities.push(plant.state().1.clone());
         assert!(!policy.stopped(), "{:?}", policy.latched());
     }
     let last = plant.state().1.iter().map(|v| v.abs()).collect();
-    Outcome { peak, last }
+    let reversals = (0..n)
+        .map(|j| {
+            let significant: Vec<f64> = velocities
+                .iter()
+                .map(|v| v[j])
+                .filter(|v| v.abs() > 1e-3 * peak[j])
+                .collect();
+            significant.windows(2).filter(|w| w[0] * w[1] < 0.0).count() as u32
+        })
+        .collect();
+    Outcome {
+        peak,
+        last,
+        reversals,
+    }
 }
 
 #[test]
 fn a_silent_controller_leaves_the_ur5e_braked_not_spun_by_its_last_torque() {
     // The case CI met: wrist 3 (1.3e-4 kg m^2 about its axis) under a held torque.
     let cell = config("ur5e-joint.toml");
-    let held = silent_controller(&cell, 0.1, 200, false);
-    let faded = silent_controller(&cell, 0.1, 200, true);
+    let held = silent_controller(&cell, 0.1, 200, false, None);
+    let faded = silent_controller(&cell, 0.1, 200, true, None);
     // The baseline: 0.1 N m held for 200 ms spins the wrist (measured: 152 rad/s); the fade
     // peaks at 3.4 rad/s there and leaves 0.085 rad/s after the 200 ms.
     assert!(held.peak[5] > 50.0, "held: {:?}", held.peak);
@@ -109,7 +137,7 @@ fn the_hold_law_brakes_without_overshoot_through_a_period_of_actuation_delay() {
         err.contains("plant.miss_damping_s") && err.contains("4 periods"),
         "{err}"
     );
-    let faded = silent_controller(&cell, 5.0, 250, true);
+    let faded = silent_controller(&cell, 5.0, 250, true, None);
     for j in 0..2 {
         assert!(
             faded.last[j] < 1e-3 * faded.peak[j],
@@ -118,4 +146,12 @@ fn the_hold_law_brakes_without_overshoot_through_a_period_of_actuation_delay() {
             faded.peak
         );
     }
+    assert_eq!(faded.reversals, [0, 0], "{:?}", faded.peak);
+    // The reason for the rule: half of it (two periods) rings through the delay.
+    let ringing = silent_controller(&cell, 5.0, 250, true, Some(2.0 / 250.0));
+    assert!(
+        ringing.reversals.iter().any(|&r| r >= 2),
+        "{:?}",
+        ringing.reversals
+    );
 }
