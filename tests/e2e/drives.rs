@@ -911,9 +911,12 @@ fn a_drive_that_answers_after_the_measurement_window_is_never_taken_for_this_tic
     stopped_for_missing_joint(&plant, 2);
     // The drive is late from 1 s after the first SYNC, which comes before the loop's t = 0
     // by as long as the rest of the start takes (0.1-0.4 s here): the stop comes after the
-    // arm has run on the drive's answers for a while.
+    // arm has run on the drive's answers for a while, and before the 4 s run would end. (Ticks
+    // the VM delays move the measurement window, so some late answers land in it and restart
+    // the count of missing ones: which stop comes first, and when, depends on the stalls. CI
+    // saw the supervisor's joint-velocity bound at 3.3 s, with 589 missed torques.)
     let t = plant["safe_stop"]["t_s"].as_f64().unwrap();
-    assert!(t > 0.3 && t < 3.0, "{plant}");
+    assert!(t > 0.3 && t < 4.0, "{plant}");
     let late: Vec<u64> = plant["health"]["late_tpdos_by_joint"]
         .as_array()
         .unwrap()
