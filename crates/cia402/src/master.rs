@@ -2667,6 +2667,11 @@ impl Master {
                     emcy_code: d.last_emcy,
                 });
             }
+            // Whether it is enabled and follows, only a statusword of this cycle tells: a
+            // drive whose TPDO1 did not come is missing (below), its state unknown.
+            if d.tpdo1.is_none() {
+                continue;
+            }
             // Switched on is a drive not yet enabled by the first torque, for at most
             // `operation_enable_timeout` after it was sent.
             let enabling = state == DriveState::SwitchedOn
