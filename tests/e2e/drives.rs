@@ -1664,8 +1664,25 @@ fn a_drive_too_slow_for_the_window_never_hands_the_loop_an_unmeasured_pose() {
             q0[0], q0[1]
         ),
     );
-    let (out, dir) = run(&scratch, &cell, &namespace(test), &[]);
-    let stderr = text(&out.stderr);
+    // Under load the start's probe can measure the 0.5 ms drive past the 0.9 ms window and
+    // refuse it, as it must: that run must say so with nothing enabled; then one more.
+    let mut attempt = 0;
+    let (out, dir, stderr) = loop {
+        attempt += 1;
+        let (out, dir) = run(
+            &scratch,
+            &cell,
+            &namespace(&format!("{test}-{attempt}")),
+            &[],
+        );
+        let stderr = text(&out.stderr);
+        if attempt == 1 && out.status.code() == Some(1) && stderr.contains("its TPDOs come") {
+            assert!(stderr.contains("no drive was enabled"), "{stderr}");
+            eprintln!("late drive, first run: the start refused it for lateness");
+            continue;
+        }
+        break (out, dir, stderr);
+    };
     assert_eq!(out.status.code(), Some(2), "{stderr}");
     let csv = std::fs::read_to_string(dir.join("timeseries.csv")).unwrap();
     let first: Vec<f64> = csv
