@@ -160,6 +160,16 @@ fn compare_file(robot: &str, urdf: &Path, tip: &str, seed: u64) {
             &vector(&s["ddq"]),
             &mut worst,
         );
+        // The articulated-body algorithm the simulator integrates, against Pinocchio's aba.
+        assert!(model.articulated_body(&q, &dq, &tau, 0, &mut ddq));
+        check(
+            "ddq (articulated body)",
+            robot,
+            k,
+            &in_order(&ddq),
+            &vector(&s["ddq"]),
+            &mut worst,
+        );
         let pose = model.tip_pose(&q);
         check(
             "tip position",
